@@ -1,0 +1,39 @@
+"""Per-feature standardization; statistics come from training windows only and are stored in
+every checkpoint (as plain lists, so a checkpoint needs no pickled classes)."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+_MIN_STD = 1e-6
+
+
+class Normalizer(torch.nn.Module):
+    def __init__(self, frame_mean, frame_std, h_mean, h_std):
+        super().__init__()
+        self.register_buffer("frame_mean", torch.as_tensor(np.asarray(frame_mean), dtype=torch.float32))
+        self.register_buffer("frame_std", torch.as_tensor(np.asarray(frame_std), dtype=torch.float32).clamp_min(_MIN_STD))
+        self.register_buffer("h_mean", torch.as_tensor(np.asarray(h_mean), dtype=torch.float32))
+        self.register_buffer("h_std", torch.as_tensor(np.asarray(h_std), dtype=torch.float32).clamp_min(_MIN_STD))
+
+    @classmethod
+    def fit(cls, frames: np.ndarray, H: np.ndarray) -> "Normalizer":
+        """frames: (N, FRAME_DIM) per-sample frames; H: (N, H_DIM)."""
+        return cls(frames.mean(0), frames.std(0), H.mean(0), H.std(0))
+
+    def normalize_frames(self, frames):
+        return (frames - self.frame_mean) / self.frame_std
+
+    def normalize_h(self, H):
+        return (H - self.h_mean) / self.h_std
+
+    def denormalize_h(self, H_n):
+        return H_n * self.h_std + self.h_mean
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k).tolist() for k in ("frame_mean", "frame_std", "h_mean", "h_std")}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Normalizer":
+        return cls(d["frame_mean"], d["frame_std"], d["h_mean"], d["h_std"])

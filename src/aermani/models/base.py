@@ -1,0 +1,94 @@
+"""The one contract every residual model honours (DESIGN.md section 6).
+
+All tensors here are in *normalized* units; the Normalizer travels beside the model in every
+checkpoint and the predictor (aermani.runtime) converts to physical units.
+
+frames : (B, L+1, FRAME_DIM)  frame j = (zeta_j, tau_{j-1}); the last frame is "now" (zeta_t, tau_{t-1})
+H      : (B, S, H_DIM)        H_t .. H_{t+S-1}
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+from aermani.conventions import FRAME_DIM, H_DIM
+
+
+@dataclass(frozen=True)
+class WindowSpec:
+    history: int = 10  # L: the window holds L+1 frames
+    horizon: int = 8  # S
+    frame_dim: int = FRAME_DIM
+    h_dim: int = H_DIM
+
+    def __post_init__(self):
+        if int(self.history) < 1:
+            raise ValueError(f"history L must be >= 1, got L={self.history}")
+        if int(self.horizon) < 1:
+            raise ValueError(f"horizon S must be >= 1, got S={self.horizon}")
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+class ResidualModel(nn.Module):
+    """Base class. Subclasses store every constructor argument in ``self.config`` (JSON-able)
+    so that ``build_model(name, spec, **config)`` rebuilds them from a checkpoint alone."""
+
+    name: str = "base"
+    probabilistic: bool = False  # True: sample() draws from a predictive distribution
+    trainable: bool = True  # False: fitted in closed form by prepare(); no optimizer steps
+    use_ema: bool = False  # evaluate with an exponential moving average of the weights
+
+    def __init__(self, spec: WindowSpec, **config):
+        super().__init__()
+        self.spec = spec
+        self.config = dict(config)
+
+    # -- training ---------------------------------------------------------------------------
+    def prepare(self, frames: torch.Tensor, H: torch.Tensor, num_train: int) -> None:
+        """Called once before training with a subset of the training windows (normalized)
+        and the total number of training windows. Closed-form models fit here."""
+
+    def loss(self, frames: torch.Tensor, H: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Training objective; returns a dict holding at least 'loss'."""
+        raise NotImplementedError
+
+    # -- inference --------------------------------------------------------------------------
+    def predict(self, frames: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """Point estimate of H over the horizon: (B, S, H_DIM)."""
+        raise NotImplementedError
+
+    def sample(self, frames: torch.Tensor, n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        """n draws of the horizon: (n, B, S, H_DIM). Deterministic models repeat predict()."""
+        return self.predict(frames, generator).unsqueeze(0).expand(n, -1, -1, -1)
+
+    def predictive_std(self, frames: torch.Tensor) -> torch.Tensor | None:
+        """Analytic predictive std (B, S, H_DIM) where the model has one (GP), else None."""
+        return None
+
+
+MODEL_REGISTRY = {
+    "regime_diffusion": "aermani.models.diffusion:RegimeDiffusion",
+    "diffusion": "aermani.models.diffusion:StateDiffusion",
+    "mlp": "aermani.models.mlp:MLPResidual",
+    "gp": "aermani.models.gp:GPResidual",
+    "gpt2": "aermani.models.gpt2:GPT2Residual",
+    "sysid": "aermani.models.sysid:SysIDResidual",
+}
+
+
+def model_class(name: str) -> type[ResidualModel]:
+    """Import a model's module only when that model is chosen."""
+    if name not in MODEL_REGISTRY:
+        raise ValueError(f"unknown model {name!r}; choose one of {sorted(MODEL_REGISTRY)}")
+    module, attr = MODEL_REGISTRY[name].split(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def build_model(name: str, spec: WindowSpec, **config) -> ResidualModel:
+    return model_class(name)(spec, **config)
