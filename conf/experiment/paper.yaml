@@ -1,0 +1,9 @@
+# @package _global_
+# The paper's budget (Implementation): Adam 2e-4, batch 256, 50k steps, K = 20. Use a GPU: trainer=gpu.
+task_name: paper
+data:
+  batch_size: 256
+trainer:
+  max_steps: 50000
+  val_check_interval: 2500
+  limit_val_batches: 1.0

@@ -1,0 +1,15 @@
+# One run = one folder under outputs/ (DESIGN section 1); multiruns too.
+run:
+  dir: ${paths.root_dir}/outputs/${task_name}/runs/${now:%Y-%m-%d_%H-%M-%S}_${run_name}
+sweep:
+  dir: ${paths.root_dir}/outputs/${task_name}/multiruns/${now:%Y-%m-%d_%H-%M-%S}
+  subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+job:
+  chdir: false
+  config:
+    override_dirname:
+      exclude_keys: [experiment, hydra.launcher, hparams_search, debug, logger, trainer]
+job_logging:
+  handlers:
+    file:
+      filename: ${hydra:runtime.output_dir}/${task_name}.log

@@ -1,0 +1,4 @@
+# W&B offline + CSV always.
+defaults:
+  - wandb
+  - csv

@@ -1,0 +1,6 @@
+# Local dashboard: tensorboard --logdir outputs/
+tensorboard:
+  _target_: lightning.pytorch.loggers.TensorBoardLogger
+  save_dir: ${paths.output_dir}
+  name: tensorboard
+  version: ""

@@ -1,0 +1,9 @@
+# Weights & Biases, offline by default (no account needed): `wandb sync <run dir>/wandb/offline-run-*` uploads.
+wandb:
+  _target_: lightning.pytorch.loggers.WandbLogger
+  project: aermani
+  name: ${run_name}
+  save_dir: ${paths.output_dir}
+  offline: true
+  log_model: false
+  group: ${task_name}

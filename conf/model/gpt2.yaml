@@ -1,0 +1,10 @@
+# Autoregressive GPT-2 (HF GPT2Model from a GPT2Config, no downloaded weights) over per-step tokens.
+name: gpt2
+config: {}
+ema_decay: 0.999
+prepare_windows: 0
+optimizer:
+  _target_: torch.optim.Adam
+  _partial_: true
+  lr: 3.0e-4
+scheduler: null

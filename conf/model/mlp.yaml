@@ -1,0 +1,10 @@
+# DNN baseline (Neural-Lander style): spectral-norm bounded ReLU MLP on (zeta_t, tau_{t-1}).
+name: mlp
+config: {}
+ema_decay: 0.999
+prepare_windows: 0
+optimizer:
+  _target_: torch.optim.Adam
+  _partial_: true
+  lr: 1.0e-3
+scheduler: null

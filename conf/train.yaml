@@ -1,0 +1,28 @@
+# python train.py                      -> regime_diffusion on the simulated default data, reduced CPU budget
+# python train.py -m model=regime_diffusion,diffusion,mlp,gp,gpt2,sysid
+defaults:
+  - _self_
+  - paths: default
+  - sim: default
+  - data: sim
+  - model: regime_diffusion
+  - trainer: cpu
+  - logger: default
+  - callbacks: default
+  - hydra: default
+  - experiment: null
+  - hparams_search: null
+  - debug: null
+
+task_name: train
+run_name: ${model.name}
+seed: 0
+# The window every model sees (DESIGN section 4): L+1 frames of history, S steps of horizon.
+# Ablate with window.history=5,10,20 (L) ; window.horizon must divide by the U-Net's downsampling.
+window:
+  history: 10
+  horizon: 8
+# Resume from <run dir>/checkpoints/last.ckpt when it exists (rerun the same command, same hydra.run.dir).
+resume: true
+ckpt_path: null
+optimized_metric: val/rmse_norm

@@ -1,0 +1,114 @@
+"""The online residual predictor the controller calls (paper Algorithm 1, DESIGN section 7).
+
+A rolling buffer of the last L+1 frames (chi_j, chi_dot_j, tau_{j-1}) in physical units feeds the model;
+``estimate()`` returns the first element H_t of the predicted horizon, zeros until the buffer is full.
+No Lightning or Hydra here: this is the hot path.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+
+from aermani.conventions import CHI_DIM, FRAME_DIM, H_DIM, TAU_DIM
+from aermani.runtime.artifact import Artifact, load_artifact
+
+DIFFUSION_MODELS = ("regime_diffusion", "diffusion")
+
+
+class ZeroPredictor:
+    """H_hat = 0 always: the paper's "ASMC" row (model=none)."""
+
+    ready = True
+    last_latency_s = 0.0
+
+    def reset(self) -> None:
+        pass
+
+    def push(self, chi, chi_dot, tau_prev) -> None:
+        pass
+
+    def estimate(self) -> np.ndarray:
+        return np.zeros(H_DIM)
+
+
+class OnlinePredictor:
+    """Args:
+        artifact: an Artifact or a path to a checkpoint.
+        output_step: diffusion only; 1 hands the paper's H^1 (iterate before the last denoise) to the
+            controller, 0 the fully denoised H^0. None: the model's default (1, as in Algorithm 1).
+        n_samples: diffusion/GP: average this many samples (drawn as one batch).
+        seed: seeds the sampling noise, so a closed-loop trial is reproducible.
+        backend: diffusion only; "eager", "torchscript" or "compile" for the fast sampler.
+    """
+
+    def __init__(self, artifact, output_step: int | None = None, n_samples: int = 1, seed: int = 0,
+                 backend: str = "eager"):
+        if not isinstance(artifact, Artifact):
+            artifact = load_artifact(artifact)
+        self.artifact = artifact
+        self.model = artifact.model.eval()
+        self.normalizer = artifact.normalizer
+        self.window = artifact.spec.history + 1
+        is_diffusion = self.model.name in DIFFUSION_MODELS
+        if not is_diffusion and (output_step is not None or backend != "eager"):
+            raise ValueError(
+                f"output_step={output_step} and backend={backend!r} are diffusion-only options; "
+                f"model {self.model.name!r} takes output_step=None and backend='eager'"
+            )
+        if n_samples < 1:
+            raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+        self.output_step = 1 if (is_diffusion and output_step is None) else output_step
+        self.n_samples = int(n_samples)
+        self.generator = torch.Generator().manual_seed(int(seed))
+        self._seed = int(seed)
+        self._sampler = self.model.fast_sampler(batch=self.n_samples, backend=backend) if is_diffusion else None
+        self._buffer = np.zeros((self.window, FRAME_DIM), dtype=np.float32)
+        self._count = 0
+        self.last_latency_s = 0.0
+
+    @property
+    def ready(self) -> bool:
+        return self._count >= self.window
+
+    def reset(self) -> None:
+        self._count = 0
+        self._buffer[:] = 0.0
+        self.generator.manual_seed(self._seed)
+
+    def push(self, chi, chi_dot, tau_prev) -> None:
+        frame = np.concatenate([np.asarray(chi, dtype=np.float32).ravel(),
+                                np.asarray(chi_dot, dtype=np.float32).ravel(),
+                                np.asarray(tau_prev, dtype=np.float32).ravel()])
+        if frame.shape[0] != FRAME_DIM:
+            raise ValueError(
+                f"frame width {frame.shape[0]} does not match the expected {FRAME_DIM} "
+                f"(chi {CHI_DIM} + chi_dot {CHI_DIM} + tau {TAU_DIM})"
+            )
+        self._buffer[:-1] = self._buffer[1:]
+        self._buffer[-1] = frame
+        self._count += 1
+
+    @torch.inference_mode()
+    def estimate(self) -> np.ndarray:
+        if not self.ready:
+            return np.zeros(H_DIM)
+        start = time.perf_counter()
+        frames = self.normalizer.normalize_frames(torch.from_numpy(self._buffer)).unsqueeze(0)
+        if self._sampler is not None:
+            batch = frames.expand(self.n_samples, -1, -1)
+            H_n = self._sampler(batch, generator=self.generator, final_step=self.output_step).mean(0)
+        elif self.model.probabilistic and self.n_samples > 1:
+            H_n = self.model.sample(frames, self.n_samples, self.generator).mean(0)[0]
+        else:
+            H_n = self.model.predict(frames, self.generator)[0]
+        H_t = self.normalizer.denormalize_h(H_n[0]).numpy().astype(np.float64)
+        self.last_latency_s = time.perf_counter() - start
+        return H_t
+
+
+def make_predictor(ckpt_path: str | None, **options):
+    """The evaluator's one door: no checkpoint means the controller alone (H_hat = 0)."""
+    return ZeroPredictor() if ckpt_path in (None, "", "none") else OnlinePredictor(ckpt_path, **options)

@@ -1,0 +1,1 @@
+"""Lightning training of residual models (imports Lightning; not used by the runtime)."""

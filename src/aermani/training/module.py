@@ -1,0 +1,129 @@
+"""One LightningModule trains every residual model of the zoo through the model contract.
+
+The module owns what every model shares: the optimizer (passed half-built by Hydra), EMA weights,
+validation metrics, and the artifact written into every checkpoint.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import lightning as L
+import torch
+
+from aermani.conventions import H_NAMES
+from aermani.models.base import WindowSpec, build_model
+from aermani.runtime.artifact import CHECKPOINT_KEY, artifact_dict
+
+
+class ResidualLitModule(L.LightningModule):
+    def __init__(self, model_name: str, model_config: dict, spec: dict, optimizer=None, scheduler=None,
+                 ema_decay: float = 0.999, prepare_windows: int = 20000, val_seed: int = 0):
+        super().__init__()
+        self.save_hyperparameters(ignore=["optimizer", "scheduler"])
+        self.spec = WindowSpec(**spec)
+        self.model = build_model(model_name, self.spec, **dict(model_config))
+        self.optimizer_factory = optimizer
+        self.scheduler_factory = scheduler
+        if not 0.0 <= ema_decay < 1.0:
+            raise ValueError(f"ema_decay must be in [0, 1), got {ema_decay}")
+        self.ema = None
+        if self.model.use_ema:
+            self.ema = copy.deepcopy(self.model).requires_grad_(False).eval()
+        self.normalizer = None  # set in setup() from the datamodule (training statistics)
+        self.register_buffer("prepared", torch.zeros((), dtype=torch.bool))
+        self.automatic_optimization = self.model.trainable
+        self._val_sq = None
+        self._val_n = 0
+        self._val_losses = []
+
+    # -- wiring ------------------------------------------------------------------------------
+    def setup(self, stage: str) -> None:
+        dm = self.trainer.datamodule
+        if self.normalizer is None:
+            self.normalizer = copy.deepcopy(dm.normalizer)
+        self.data_schema = dm.schema
+
+    def on_fit_start(self) -> None:
+        # Closed-form fits and GP inducing points need data once; a resumed run is already prepared.
+        if not bool(self.prepared):
+            dm = self.trainer.datamodule
+            frames, H = dm.prepare_subset(self.hparams.prepare_windows)
+            self.model.prepare(frames.to(self.device), H.to(self.device), dm.num_train_windows)
+            if self.ema is not None:
+                self.ema.load_state_dict(self.model.state_dict())
+            self.prepared.fill_(True)
+
+    def configure_optimizers(self):
+        if not self.model.trainable:
+            return None
+        optimizer = self.optimizer_factory(params=self.model.parameters())
+        if self.scheduler_factory is None:
+            return optimizer
+        scheduler = self.scheduler_factory(optimizer=optimizer)
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
+
+    @property
+    def eval_model(self):
+        return self.ema if self.ema is not None else self.model
+
+    # -- training ----------------------------------------------------------------------------
+    def training_step(self, batch, batch_idx):
+        if not self.model.trainable:
+            return None
+        losses = self.model.loss(batch["frames"], batch["H"])
+        for key, value in losses.items():
+            self.log(f"train/{key}", value, prog_bar=key == "loss", on_step=True, on_epoch=False)
+        return losses["loss"]
+
+    def on_train_batch_end(self, outputs, batch, batch_idx) -> None:
+        if self.ema is None:
+            return
+        step = self.global_step
+        decay = min(self.hparams.ema_decay, (1 + step) / (10 + step))  # warm-up: early EMA follows fast
+        with torch.no_grad():
+            for p_ema, p in zip(self.ema.parameters(), self.model.parameters()):
+                p_ema.lerp_(p.detach(), 1.0 - decay)
+            for b_ema, b in zip(self.ema.buffers(), self.model.buffers()):
+                b_ema.copy_(b)
+
+    # -- validation --------------------------------------------------------------------------
+    def on_validation_epoch_start(self) -> None:
+        self._val_sq = torch.zeros(len(H_NAMES), device=self.device, dtype=torch.float64)
+        self._val_n = 0
+        self._val_losses = []
+
+    def validation_step(self, batch, batch_idx):
+        frames, H = batch["frames"], batch["H"]
+        # Fixed noise per batch: validation numbers of stochastic models are reproducible.
+        generator = torch.Generator(device=frames.device).manual_seed(self.hparams.val_seed + batch_idx)
+        model = self.eval_model
+        H_hat = model.predict(frames, generator)
+        err = (H_hat[:, 0] - H[:, 0]).double()
+        self._val_sq += (err**2).sum(0)
+        self._val_n += err.shape[0]
+        if self.model.trainable:
+            self._val_losses.append(model.loss(frames, H)["loss"].detach())
+
+    def on_validation_epoch_end(self) -> None:
+        if self._val_n == 0:
+            return
+        rmse_norm = (self._val_sq / self._val_n).sqrt()
+        rmse = rmse_norm * self.normalizer.h_std.to(rmse_norm)
+        metrics = {"val/rmse_norm": rmse_norm.mean()}
+        for i, name in enumerate(H_NAMES):
+            metrics[f"val/rmse_norm/{name}"] = rmse_norm[i]
+            metrics[f"val/rmse/{name}"] = rmse[i]
+        if self._val_losses:
+            metrics["val/loss"] = torch.stack(self._val_losses).mean()
+        self.log_dict({k: v.float() for k, v in metrics.items()}, prog_bar=False)
+        self.log("val/rmse_norm", metrics["val/rmse_norm"].float(), prog_bar=True)
+
+    # -- checkpoint --------------------------------------------------------------------------
+    def artifact(self) -> dict:
+        meta = {"schema": self.data_schema, "trained_steps": int(self.global_step),
+                "prepared": bool(self.prepared)}
+        return artifact_dict(self.eval_model, self.normalizer, self.spec, meta)
+
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        checkpoint[CHECKPOINT_KEY] = self.artifact()
