@@ -1,0 +1,180 @@
+"""Diffusion residual models (paper section II-E, eq. (9)-(10)).
+
+regime_diffusion : eps_theta(H^k, k | zeta_t, tau_{t-1}, r_t) with r_t = TCN(frames); encoder and denoiser
+                   trained jointly on eq. (9), no auxiliary loss (the method).
+diffusion        : the same denoiser conditioned on (zeta_t, tau_{t-1}) only (DroneDiffusion baseline).
+
+Scheduling is diffusers': DDPMScheduler for training (K = num_train_timesteps, epsilon prediction,
+variance "fixed_small" = the posterior variance) and for DDPM sampling; DDIMScheduler (eta = 0) when
+inference="ddim". Diffusion steps use the diffusers 0-based index: t = k - 1 for the paper's k = 1..K.
+
+clip_sample defaults to False: targets are standardized (about N(0, 1) per component, tails beyond 3),
+so diffusers' default clamp of the predicted H^0 to [-1, 1] would cut real residuals. With clip_sample=True
+the clamp range is clip_sample_range (default 5 standard deviations).
+
+sample(frames, n, generator, final_step) is the straightforward reference loop (scheduler.step in Python);
+the runtime uses fast_sampler(), which is tested to reproduce it.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from diffusers import DDIMScheduler, DDPMScheduler
+
+from aermani.models.base import ResidualModel, WindowSpec
+from aermani.models.encoder import TCNEncoder
+from aermani.models.unet import ConditionalUNet1D
+
+INFERENCE = ("ddpm", "ddim")
+
+
+class _DiffusionResidual(ResidualModel):
+    probabilistic = True
+    use_ema = True
+    uses_encoder = False
+
+    def __init__(
+        self,
+        spec: WindowSpec,
+        num_train_timesteps: int = 20,
+        beta_schedule: str = "squaredcos_cap_v2",
+        down_dims=(32, 64),
+        kernel_size: int = 3,
+        groups: int = 8,
+        cond_dim: int = 64,
+        time_dim: int = 32,
+        depth: int = 1,
+        mid_blocks: int = 0,
+        inference: str = "ddpm",
+        inference_steps: int | None = None,
+        predict_samples: int = 1,
+        clip_sample: bool = False,
+        clip_sample_range: float = 5.0,
+        **extra,
+    ):
+        K = int(num_train_timesteps)
+        if K < 1:
+            raise ValueError(f"num_train_timesteps K must be >= 1, got {num_train_timesteps}")
+        if inference not in INFERENCE:
+            raise ValueError(f"inference must be one of {INFERENCE}, got {inference!r}")
+        steps = K if inference_steps is None else int(inference_steps)
+        if not 1 <= steps <= K:
+            raise ValueError(f"inference_steps must be in [1, K={K}], got {inference_steps}")
+        if int(predict_samples) < 1:
+            raise ValueError(f"predict_samples must be >= 1, got {predict_samples}")
+        config = dict(
+            num_train_timesteps=K, beta_schedule=beta_schedule, down_dims=[int(d) for d in down_dims],
+            kernel_size=int(kernel_size), groups=int(groups), cond_dim=int(cond_dim), time_dim=int(time_dim),
+            depth=int(depth), mid_blocks=int(mid_blocks), inference=inference, inference_steps=steps,
+            predict_samples=int(predict_samples), clip_sample=bool(clip_sample),
+            clip_sample_range=float(clip_sample_range), **extra,
+        )
+        super().__init__(spec, **config)
+        sched_kw = dict(
+            num_train_timesteps=K, beta_schedule=beta_schedule, prediction_type="epsilon",
+            clip_sample=bool(clip_sample), clip_sample_range=float(clip_sample_range),
+        )
+        try:
+            self.train_scheduler = DDPMScheduler(variance_type="fixed_small", **sched_kw)
+        except (NotImplementedError, ValueError) as e:
+            raise ValueError(f"unsupported beta_schedule {beta_schedule!r}: {e}") from None
+        if inference == "ddpm":
+            self.scheduler = DDPMScheduler(variance_type="fixed_small", **sched_kw)
+        else:
+            self.scheduler = DDIMScheduler(set_alpha_to_one=True, **sched_kw)
+        self.scheduler.set_timesteps(steps)
+        self.encoder = self._build_encoder()
+        cond_in = spec.frame_dim + (self.encoder.proj.out_features if self.encoder is not None else 0)
+        self.denoiser = ConditionalUNet1D(
+            spec.horizon, spec.h_dim, cond_in, down_dims=config["down_dims"], kernel_size=config["kernel_size"],
+            groups=config["groups"], cond_dim=config["cond_dim"], time_dim=config["time_dim"],
+            depth=config["depth"], mid_blocks=config["mid_blocks"],
+        )
+
+    def _build_encoder(self):
+        return None
+
+    # -- conditioning -----------------------------------------------------------------------
+    def condition(self, frames: torch.Tensor) -> torch.Tensor:
+        """(B, L+1, F) -> (B, cond_in): (zeta_t, tau_{t-1}) = the last frame, plus r_t where used."""
+        self._check_frames(frames)
+        now = frames[:, -1]
+        if self.encoder is None:
+            return now
+        return torch.cat([now, self.encoder(frames)], dim=-1)
+
+    def _check_frames(self, frames):
+        want = (self.spec.history + 1, self.spec.frame_dim)
+        if frames.dim() != 3 or tuple(frames.shape[1:]) != want:
+            raise ValueError(f"frames must have shape (B, {want[0]}, {want[1]}), got {tuple(frames.shape)}")
+
+    # -- training ---------------------------------------------------------------------------
+    def loss(self, frames: torch.Tensor, H: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Eq. (9): E ||eps - eps_theta(H^k, k | c)||^2, gradients through denoiser and encoder."""
+        cond = self.condition(frames)
+        eps = torch.randn_like(H)
+        t = torch.randint(0, self.config["num_train_timesteps"], (H.shape[0],), device=H.device)
+        noisy = self.train_scheduler.add_noise(H, eps, t)
+        return {"loss": F.mse_loss(self.denoiser(noisy, t, cond), eps)}
+
+    # -- inference --------------------------------------------------------------------------
+    def sample(self, frames, n: int = 1, generator: torch.Generator | None = None, final_step: int = 0):
+        """n reverse-process draws (n, B, S, h_dim). final_step=1 returns H^1, the iterate before the
+        last denoising step (paper Algorithm 1); 0 returns H^0."""
+        if final_step not in (0, 1):
+            raise ValueError(f"final_step must be 0 (H^0) or 1 (H^1), got {final_step}")
+        if final_step >= len(self.scheduler.timesteps):
+            raise ValueError(f"final_step=1 needs at least 2 inference steps, have {len(self.scheduler.timesteps)}")
+        B = frames.shape[0]
+        cond = self.condition(frames).repeat(n, 1)
+        return reference_loop(self.denoiser, self.scheduler, cond, self.spec, generator, final_step).view(
+            n, B, self.spec.horizon, self.spec.h_dim
+        )
+
+    @torch.no_grad()
+    def predict(self, frames, generator: torch.Generator | None = None):
+        return self.sample(frames, self.config["predict_samples"], generator).mean(0)
+
+    def fast_sampler(self, batch: int = 1, backend: str = "eager", final_step: int = 0):
+        from aermani.runtime.fast_diffusion import FastDiffusionSampler
+
+        return FastDiffusionSampler(self, batch=batch, backend=backend, final_step=final_step)
+
+
+@torch.no_grad()
+def reference_loop(denoiser, scheduler, cond, spec, generator=None, final_step: int = 0):
+    """The straightforward reverse process: H^K ~ N(0, I), then scheduler.step per timestep.
+    Noise is drawn from `generator` in a fixed order (initial sample, then each step that adds noise),
+    which the fast sampler reproduces."""
+    shape = (cond.shape[0], spec.horizon, spec.h_dim)
+    x = torch.randn(shape, generator=generator, device=cond.device, dtype=cond.dtype)
+    steps = scheduler.timesteps
+    for t in steps[: len(steps) - final_step]:
+        eps = denoiser(x, t, cond)
+        x = scheduler.step(eps, t, x, generator=generator).prev_sample
+    return x
+
+
+class StateDiffusion(_DiffusionResidual):
+    """DroneDiffusion baseline: condition (zeta_t, tau_{t-1}) only."""
+
+    name = "diffusion"
+
+
+class RegimeDiffusion(_DiffusionResidual):
+    """The method: condition (zeta_t, tau_{t-1}, r_t), r_t from the TCN regime encoder."""
+
+    name = "regime_diffusion"
+    uses_encoder = True
+
+    def __init__(self, spec: WindowSpec, embed_dim: int = 32, encoder_channels: int = 64,
+                 encoder_pool: str = "mean", **config):
+        if int(embed_dim) <= 0:
+            raise ValueError(f"embed_dim must be > 0, got embed_dim={embed_dim}")
+        self._enc_args = dict(embed_dim=int(embed_dim), channels=int(encoder_channels), pool=encoder_pool)
+        super().__init__(spec, embed_dim=int(embed_dim), encoder_channels=int(encoder_channels),
+                         encoder_pool=encoder_pool, **config)
+
+    def _build_encoder(self):
+        return TCNEncoder(self.spec.frame_dim, **self._enc_args)
