@@ -1,0 +1,118 @@
+"""SysID baseline (SINDy-style sparse regression, Kaiser et al. 2018): H_t as a sparse linear
+combination of a polynomial (degree <= 2 by default) and trigonometric library of the current
+frame (zeta_t, tau_{t-1}), fitted once in prepare() by sequentially thresholded least squares
+(pysindy's STLSQ on the library matrix; the SINDy ODE wrapper is not needed: the target H_t is
+given, not a derivative to estimate). Predict evaluates the same library in torch; the
+coefficients live in a buffer so the state_dict carries the fitted law. H_t is repeated over S.
+
+Trig terms act on the angles (roll, pitch, yaw, alpha1, alpha2). Frames arrive normalized, so
+pass ``angle_mean``/``angle_std`` (the Normalizer's frame statistics at those indices) to take
+sin/cos of physical radians; without them sin/cos act on the normalized values.
+"""
+
+from __future__ import annotations
+
+import itertools
+import warnings
+
+import numpy as np
+import torch
+
+from aermani.conventions import CHI_NAMES, FRAME_DIM
+from aermani.models.base import ResidualModel, WindowSpec
+
+ANGLE_IDX = (3, 4, 5, 6, 7)  # frame indices of roll, pitch, yaw, alpha1, alpha2
+FRAME_NAMES = (*CHI_NAMES, *(f"d{c}" for c in CHI_NAMES), *(f"tau{i + 1}" for i in range(8)))
+
+
+def _monomials(dim: int, degree: int) -> list[tuple[int, ...]]:
+    """Index tuples of all monomials of total degree 1..degree (with repetition, sorted)."""
+    return [c for d in range(1, degree + 1) for c in itertools.combinations_with_replacement(range(dim), d)]
+
+
+class SysIDResidual(ResidualModel):
+    name = "sysid"
+    probabilistic = False
+    trainable = False
+    use_ema = False
+
+    def __init__(
+        self,
+        spec: WindowSpec,
+        degree: int = 2,
+        threshold: float = 0.02,
+        alpha: float = 1e-3,
+        max_iter: int = 20,
+        trig: bool = True,
+        angle_mean: list[float] | None = None,
+        angle_std: list[float] | None = None,
+    ):
+        if int(degree) not in (1, 2, 3):
+            raise ValueError(f"degree must be 1, 2 or 3, got {degree}")
+        if threshold < 0 or alpha < 0 or int(max_iter) < 1:
+            raise ValueError(f"need threshold>=0, alpha>=0, max_iter>=1; got threshold={threshold}, "
+                             f"alpha={alpha}, max_iter={max_iter}")
+        if spec.frame_dim != FRAME_DIM:
+            raise ValueError(f"sysid library is defined on {FRAME_DIM}-D frames, got frame_dim={spec.frame_dim}")
+        for nm, v in (("angle_mean", angle_mean), ("angle_std", angle_std)):
+            if v is not None and len(v) != len(ANGLE_IDX):
+                raise ValueError(f"{nm} must list {len(ANGLE_IDX)} values (roll,pitch,yaw,alpha1,alpha2), got {v}")
+        super().__init__(spec, degree=int(degree), threshold=float(threshold), alpha=float(alpha),
+                         max_iter=int(max_iter), trig=bool(trig),
+                         angle_mean=None if angle_mean is None else [float(a) for a in angle_mean],
+                         angle_std=None if angle_std is None else [float(a) for a in angle_std])
+        self._monos = _monomials(spec.frame_dim, int(degree))
+        n_feat = 1 + len(self._monos) + (2 * len(ANGLE_IDX) if trig else 0)
+        self.register_buffer("coef", torch.zeros(n_feat, spec.h_dim))
+        self.register_buffer("fitted", torch.tensor(False))
+        # One (n_monomials, degree) gather table, padded with a column of ones, to build the library fast.
+        deg = int(degree)
+        table = torch.full((len(self._monos), deg), spec.frame_dim, dtype=torch.long)
+        for r, m in enumerate(self._monos):
+            table[r, : len(m)] = torch.tensor(m)
+        self.register_buffer("_table", table, persistent=False)
+        am = angle_mean if angle_mean is not None else [0.0] * len(ANGLE_IDX)
+        sd = angle_std if angle_std is not None else [1.0] * len(ANGLE_IDX)
+        self.register_buffer("_angle_mean", torch.tensor(am, dtype=torch.float32), persistent=False)
+        self.register_buffer("_angle_std", torch.tensor(sd, dtype=torch.float32), persistent=False)
+
+    def feature_names(self) -> list[str]:
+        names = ["1"] + ["*".join(FRAME_NAMES[i] for i in m) for m in self._monos]
+        if self.config["trig"]:
+            names += [f"{f}({FRAME_NAMES[i]})" for f in ("sin", "cos") for i in ANGLE_IDX]
+        return names
+
+    def library(self, x: torch.Tensor) -> torch.Tensor:
+        """Theta(x): (N, n_features) for current frames x (N, 24)."""
+        padded = torch.cat([x, torch.ones_like(x[:, :1])], dim=1)
+        cols = [torch.ones_like(x[:, :1]), padded[:, self._table].prod(-1)]
+        if self.config["trig"]:
+            ang = x[:, list(ANGLE_IDX)] * self._angle_std.to(x) + self._angle_mean.to(x)
+            cols += [torch.sin(ang), torch.cos(ang)]
+        return torch.cat(cols, dim=1)
+
+    def prepare(self, frames: torch.Tensor, H: torch.Tensor, num_train: int) -> None:
+        import pysindy  # only needed to fit
+
+        theta = self.library(frames[:, -1].double()).cpu().numpy()
+        y = H[:, 0].double().cpu().numpy()
+        opt = pysindy.STLSQ(threshold=self.config["threshold"], alpha=self.config["alpha"],
+                            max_iter=self.config["max_iter"])
+        with warnings.catch_warnings():  # "eliminated all coefficients" for an H component is a valid outcome
+            warnings.simplefilter("ignore", UserWarning)
+            opt.fit(theta, y)
+        coef = np.asarray(opt.coef_).T  # (n_features, 8)
+        self.coef.copy_(torch.as_tensor(coef, dtype=self.coef.dtype))
+        self.fitted.fill_(True)
+
+    def predict(self, frames: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        h = self.library(frames[:, -1]) @ self.coef.to(frames)
+        return h.unsqueeze(1).expand(-1, self.spec.horizon, -1)
+
+    def loss(self, frames: torch.Tensor, H: torch.Tensor) -> dict[str, torch.Tensor]:
+        # Closed-form model: the loss is a validation metric only (no parameters to step).
+        mse = torch.mean((self.predict(frames) - H) ** 2)
+        return {"loss": mse, "mse": mse}
+
+    def n_active(self) -> int:
+        return int((self.coef != 0).sum())
