@@ -1,0 +1,29 @@
+# python evaluate.py ckpt_path=outputs/.../predictor.pt eval=open_loop
+# python evaluate.py ckpt_path=outputs/.../predictor.pt eval=closed_loop
+# python evaluate.py model=none eval=closed_loop           (controller alone: the paper's ASMC row)
+defaults:
+  - _self_
+  - paths: default
+  - sim: default
+  - data: sim
+  - eval: open_loop
+  - controller: asmc
+  - mission: pick_place
+  - logger: csv
+  - hydra: default
+
+task_name: eval
+run_name: ${eval.name}
+seed: 0
+ckpt_path: null
+model: from_ckpt   # or none
+# Used only with model=none for open-loop scoring (a checkpoint carries its own window).
+window:
+  history: 10
+  horizon: 8
+# Online predictor options (DESIGN section 7). output_step: null = model default (diffusion: 1, the
+# paper's H^1); n_samples: average of n samples; backend: eager | torchscript | compile (diffusion only).
+predictor:
+  output_step: null
+  n_samples: 1
+  backend: eager
