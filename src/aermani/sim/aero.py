@@ -1,0 +1,106 @@
+"""Unmodelled aerodynamic effects, plain-float math (called every physics step).
+
+- body drag, linear + quadratic in airspeed, body axes;
+- ground effect: Cheeseman-Bennett thrust gain 1 / (1 - (R / 4h)^2), height clamped at min_ratio * R;
+- rotor downwash on the arm: each link collects a downward force proportional to rotor thrust, to the length of link
+  seen from above (|sin| of its angle to the vertical) and to a Gaussian footprint of each rotor wake;
+- wind: constant mean plus an Ornstein-Uhlenbeck gust per world axis (seeded).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def body_drag(vb, lin, quad):
+    """Drag force in body axes for body-axes airspeed vb."""
+    speed = math.sqrt(vb[0] * vb[0] + vb[1] * vb[1] + vb[2] * vb[2])
+    return (
+        -(lin[0] + quad[0] * speed) * vb[0],
+        -(lin[1] + quad[1] * speed) * vb[1],
+        -(lin[2] + quad[2] * speed) * vb[2],
+    )
+
+
+def ground_effect_gain(height: float, rotor_radius: float, min_ratio: float) -> float:
+    ratio = height / rotor_radius
+    if ratio < min_ratio:
+        ratio = min_ratio
+    k = 0.25 / ratio
+    return 1.0 / (1.0 - k * k)
+
+
+class Downwash:
+    """Downwash force on two sample points per arm link; returns the equivalent generalized forces."""
+
+    def __init__(self, rotor_xy, rotor_radius: float, coeff: float, width: float):
+        d = abs(float(rotor_xy[0][0]))
+        if any(abs(abs(x) - d) > 1e-12 or abs(abs(y) - d) > 1e-12 for x, y in rotor_xy):
+            raise ValueError(f"Downwash expects an X layout with rotors at (+-d, +-d), got {rotor_xy}")
+        self.d = d
+        self.inv2s2 = 1.0 / (2.0 * (width * rotor_radius) ** 2)
+        self.cy = math.exp(-d * d * self.inv2s2)  # lateral offset of every rotor from the arm plane y = 0
+        self.coeff = coeff
+
+    def wrench(self, thrusts, alpha1, alpha2, mount, l1, l2):
+        """(Fz_body, My_body, tau_joint1, tau_joint2) of the downwash for rotor thrusts and joint angles.
+
+        A downward force Fd at body point (px, 0, pz) adds Fz = -Fd, base moment My = px*Fd about the COM and
+        torque (px - ox)*Fd about each joint at (ox, oz) that carries it (virtual work, exact for the multibody).
+        Rotors sit at x = +-d, y = +-d, so the Gaussian footprint factorizes: exp(-d^2 k) * exp(-(px -+ d)^2 k)."""
+        k = self.inv2s2
+        d = self.d
+        front = (thrusts[0] + thrusts[3]) * self.cy
+        back = (thrusts[1] + thrusts[2]) * self.cy
+        s1 = math.sin(alpha1)
+        s12 = math.sin(alpha1 + alpha2)
+        x2 = -l1 * s1  # joint 2 (x); joint 1 is at x = 0
+        fz = my = t1 = t2 = 0.0
+        exp = math.exp
+        w1 = 0.5 * self.coeff * l1 * abs(s1)
+        if w1 > 1e-9:
+            for f in (0.25, 0.75):
+                px = f * x2
+                fd = w1 * (front * exp(-(px - d) ** 2 * k) + back * exp(-(px + d) ** 2 * k))
+                fz -= fd
+                my += px * fd
+                t1 += px * fd
+        w2 = 0.5 * self.coeff * l2 * abs(s12)
+        if w2 > 1e-9:
+            for f in (0.25, 0.75):
+                px = x2 - f * l2 * s12
+                fd = w2 * (front * exp(-(px - d) ** 2 * k) + back * exp(-(px + d) ** 2 * k))
+                fz -= fd
+                my += px * fd
+                t1 += px * fd
+                t2 += (px - x2) * fd
+        return fz, my, t1, t2
+
+
+class Gusts:
+    """Exact discrete OU process per world axis; normals drawn in blocks to keep the step cheap."""
+
+    def __init__(self, rng: np.random.Generator, std: float, time_constant: float, dt: float, block: int = 4096):
+        self.rng, self.std, self.block = rng, std, block
+        self.a = math.exp(-dt / time_constant)
+        self.b = std * math.sqrt(1.0 - self.a * self.a)
+        self.reset()
+
+    def reset(self) -> None:
+        self.g = [float(x) for x in self.std * self.rng.standard_normal(3)]  # start in the stationary distribution
+        self._buf = self.rng.standard_normal((self.block, 3)).tolist()
+        self._i = 0
+
+    def step(self):
+        if self._i == self.block:
+            self._buf = self.rng.standard_normal((self.block, 3)).tolist()
+            self._i = 0
+        n = self._buf[self._i]
+        self._i += 1
+        a, b, g = self.a, self.b, self.g
+        g[0] = a * g[0] + b * n[0]
+        g[1] = a * g[1] + b * n[1]
+        g[2] = a * g[2] + b * n[2]
+        return g
