@@ -1,0 +1,223 @@
+"""Fly the data-collection flights in the simulator (paper, "Data Collection" / "Model Validation").
+
+Training set: one flight per payload condition (``payloads_g``, default 0/200/400 g) of ``flight_s``
+(300 s) each. A PID cascade (control.pid) at ``control_hz`` tracks a seeded random smooth reference
+(control.trajectories.RandomSinusoidTrajectory); the physics runs at ``physics_hz`` with the command
+zero-order held; every ``control_hz/log_hz``-th control step is logged: the *measured* chi, chi_dot
+(sensor noise as configured in the sim parameters), the command tau, plus ground truth and reference
+for analysis.
+
+Pick-and-drop: each flight starts without payload; after ``events.first_s`` (uniform range) the
+payload of its condition is attached at the gripper, held for ``events.hold_s`` (uniform range),
+released, left off for another ``hold_s``, and so on. The 0 g condition draws the same kind of
+schedule but attaches nothing (attaching a massless body is meaningless in PyBullet, where mass 0
+means static): its ``attached`` flag stays False and the schedule is recorded in meta.
+
+Start: every flight starts airborne at rest in hover at (0, 0, 1 m), yaw 0, arm tucked (0, 90 deg);
+the reference blends smoothly from that pose into its motion over ``trajectory.blend_s`` (no
+take-off from the ground: ground effect is exercised when the reference flies low, z >= 0.8 m).
+
+Validation flight: the deterministic lemniscate (figure-eight with altitude, yaw and arm motion),
+``validation.payload_g`` (100 g) attached for the whole flight, ``validation.duration_s`` long.
+
+Flights (optionally split into ``chunks_per_flight`` independent sub-flights, each restarting from
+hover, to balance the work) run in a process pool of ``processes`` workers. Every job is seeded from
+(seed, flight, chunk) alone, so the result does not depend on the number of processes.
+A flight that leaves the flyable envelope (NaN, z < 0.05 m, tilt > 80 deg) raises RuntimeError.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import time
+
+import numpy as np
+
+from aermani.conventions import CHI_DIM, MBAR
+from aermani.data.labels import residual_labels
+
+FAMILY = {"random": 0, "lemniscate": 1, "hover": 2}
+DEG = np.pi / 180.0
+
+
+def event_schedule(rng: np.random.Generator, duration_s: float, first_s, hold_s) -> list[tuple[float, str]]:
+    """Alternating [(t, "attach"), (t, "release"), ...] inside [0, duration_s)."""
+    out, t, action = [], float(rng.uniform(*first_s)), "attach"
+    while t < duration_s:
+        out.append((round(t, 6), action))
+        t += float(rng.uniform(*hold_s))
+        action = "release" if action == "attach" else "attach"
+    return out
+
+
+def _jobs(c: dict) -> list[dict]:
+    """Plain-data job descriptions (picklable), in a fixed order."""
+    jobs = []
+    k = int(c["chunks_per_flight"])
+    chunk_s = float(c["flight_s"]) / k
+    ev = c["events"]
+    for f, grams in enumerate(c["payloads_g"]):
+        for ch in range(k):
+            ss = np.random.SeedSequence([int(c["seed"]), f, ch])
+            traj_seed, ev_seed, sim_seed = (int(x) for x in ss.generate_state(3))
+            events = (event_schedule(np.random.default_rng(ev_seed), chunk_s, ev["first_s"], ev["hold_s"])
+                      if ev["enabled"] else [])
+            tcfg = dict(c["trajectory"])
+            jobs.append({"split": "train", "flight": f, "chunk": ch, "t0": ch * chunk_s, "duration_s": chunk_s,
+                         "payload_kg": float(grams) / 1000.0, "attach_all": False, "events": events,
+                         "traj_kind": tcfg.pop("kind", "random"), "traj_kwargs": tcfg, "traj_seed": traj_seed,
+                         "sim_seed": sim_seed})
+    v = c["validation"]
+    if float(v["duration_s"]) > 0:
+        tcfg = dict(v.get("trajectory") or {"kind": "lemniscate"})
+        sim_seed = int(np.random.SeedSequence([int(c["seed"]), 10_000]).generate_state(1)[0])
+        jobs.append({"split": "validation", "flight": 0, "chunk": 0, "t0": 0.0, "duration_s": float(v["duration_s"]),
+                     "payload_kg": float(v["payload_g"]) / 1000.0, "attach_all": True, "events": [],
+                     "traj_kind": tcfg.pop("kind", "lemniscate"), "traj_kwargs": tcfg, "traj_seed": 0,
+                     "sim_seed": sim_seed})
+    return jobs
+
+
+def fly(job: dict, c: dict) -> dict:
+    """Run one (sub-)flight; returns per-sample arrays (no labels/segments yet)."""
+    from aermani.control.pid import PIDCascade
+    from aermani.control.trajectories import build_trajectory
+    from aermani.sim.params import SimParams
+    from aermani.sim.vehicle import AerialManipulatorSim
+
+    params = SimParams.from_dict(c["sim"])
+    traj = build_trajectory(job["traj_kind"], job["traj_seed"], **job["traj_kwargs"])
+    n_sub = int(round(float(c["physics_hz"]) / float(c["control_hz"])))
+    k_log = int(round(float(c["control_hz"]) / float(c["log_hz"])))
+    dt_c = 1.0 / float(c["control_hz"])
+    n_ctrl = int(round(job["duration_s"] * float(c["control_hz"])))
+    n_log = (n_ctrl + k_log - 1) // k_log
+
+    log = {k: np.zeros((n_log, CHI_DIM)) for k in ("chi", "chi_dot", "tau", "chi_true", "chi_dot_true",
+                                                   "chi_ddot_true", "chi_d", "chi_dot_d", "chi_ddot_d")}
+    log.update(t=np.zeros(n_log), payload_mass=np.zeros(n_log), attached=np.zeros(n_log, bool),
+               motor_thrusts=np.zeros((n_log, 4)), ee_pos=np.zeros((n_log, 3)))
+    sim = AerialManipulatorSim(params, seed=job["sim_seed"], gui=False)
+    try:
+        chi0, _, _ = traj(0.0)
+        sim.reset(chi0)
+        pid = PIDCascade(**c["pid"])
+        pid.reset()
+        if job["attach_all"] and job["payload_kg"] > 0:
+            sim.attach_payload(job["payload_kg"])
+        events, e = list(job["events"]), 0
+        ref = traj.evaluate(np.arange(n_ctrl) * dt_c)  # the whole reference at once (vectorized)
+        for i in range(n_ctrl):
+            t = i * dt_c
+            while e < len(events) and events[e][0] <= t + 1e-9:
+                if job["payload_kg"] > 0:  # 0 g condition: schedule kept, nothing attached
+                    if events[e][1] == "attach":
+                        sim.attach_payload(job["payload_kg"])
+                    else:
+                        sim.release_payload()
+                e += 1
+            chi, chi_dot = sim.measure()
+            chi_d, chi_dot_d, chi_ddot_d = ref[0][i], ref[1][i], ref[2][i]
+            tau = np.asarray(pid.command(chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d, dt_c), dtype=np.float64)
+            if i % k_log == 0:
+                j = i // k_log
+                ct, cdt = sim.true_state()
+                if j % 50 == 0:  # cheap periodic check; the whole log is checked at the end
+                    _check_envelope(ct[None], job, t)
+                log["t"][j] = job["t0"] + t
+                log["chi"][j], log["chi_dot"][j], log["tau"][j] = chi, chi_dot, tau
+                log["chi_true"][j], log["chi_dot_true"][j] = ct, cdt
+                log["chi_ddot_true"][j] = sim.true_accel()
+                log["chi_d"][j], log["chi_dot_d"][j], log["chi_ddot_d"][j] = chi_d, chi_dot_d, chi_ddot_d
+                log["payload_mass"][j] = sim.payload_mass
+                log["attached"][j] = sim.payload_attached
+                log["motor_thrusts"][j] = sim.motor_thrusts
+                log["ee_pos"][j] = sim.end_effector_position()
+            sim.set_command(tau)
+            sim.step(n_sub)
+    finally:
+        sim.close()
+    _check_envelope(log["chi_true"], job, job["duration_s"])
+    log["condition_mass"] = np.full(n_log, job["payload_kg"])
+    log["trajectory_family"] = np.full(n_log, FAMILY.get(job["traj_kind"], -1), dtype=np.int64)
+    return log
+
+
+def _check_envelope(chi_true: np.ndarray, job: dict, t: float) -> None:
+    """chi_true (n, 8): raise if any row is NaN, below 5 cm or tilted beyond 80 deg."""
+    bad = ~np.isfinite(chi_true).all(1) | (chi_true[:, 2] < 0.05) | (np.abs(chi_true[:, 3:5]).max(1) > 80 * DEG)
+    if bad.any():
+        row = chi_true[int(np.flatnonzero(bad)[0])]
+        raise RuntimeError(f"{job['split']} flight {job['flight']} chunk {job['chunk']} left the flight envelope "
+                           f"(checked at t={t:.2f} s; chi={np.round(row, 3).tolist()}); lower the trajectory "
+                           f"ranges or check the PID gains")
+
+
+def _run(args):
+    job, c = args
+    t0 = time.perf_counter()
+    out = fly(job, c)
+    return out, time.perf_counter() - t0
+
+
+def run_jobs(jobs: list[dict], c: dict) -> list[tuple[dict, float]]:
+    procs = min(int(c["processes"]), len(jobs))
+    if procs <= 1:
+        return [_run((j, c)) for j in jobs]
+    # Longest jobs first so the pool finishes together; results are put back in job order.
+    order = sorted(range(len(jobs)), key=lambda i: -jobs[i]["duration_s"])
+    with mp.get_context("spawn").Pool(procs) as pool:
+        res = pool.map(_run, [(jobs[i], c) for i in order], chunksize=1)
+    out = [None] * len(jobs)
+    for i, r in zip(order, res):
+        out[i] = r
+    return out
+
+
+def add_labels(log: dict, c: dict, segment_start: int) -> dict:
+    """Segment ids (every ``segment_s``; a short remainder joins the last segment), H labels,
+    analysis classes. Returns the arrays; segment ids start at ``segment_start``."""
+    n = len(log["t"])
+    seg_len = max(1, int(round(float(c["segment_s"]) * float(c["log_hz"]))))
+    n_seg = max(1, n // seg_len)
+    log["segment"] = segment_start + np.minimum(np.arange(n) // seg_len, n_seg - 1).astype(np.int64)
+    d = c["derivative"]
+    log["H"], log["chi_ddot"] = residual_labels(log["tau"], log["chi_dot"], log["segment"], 1.0 / float(c["log_hz"]),
+                                                d["method"], d.get("window", 9), d.get("order", 3))
+    log["H_true"] = log["tau"] - MBAR * log["chi_ddot_true"]
+    a1 = log["chi"][:, 6]
+    log["arm_pose_class"] = np.where(a1 < -15 * DEG, 1, np.where(a1 > 15 * DEG, 2, 0)).astype(np.int64)
+    v = np.linalg.norm(log["chi_dot_d"][:, :3], axis=1)
+    log["speed_class"] = np.digitize(v, [0.5, 1.0]).astype(np.int64)
+    return log
+
+
+def concat(logs: list[dict]) -> dict:
+    if not logs:
+        return {}
+    return {k: np.concatenate([lg[k] for lg in logs]) for k in logs[0]}
+
+
+def generate(c: dict) -> tuple[dict, dict, dict]:
+    """All flights of a resolved data config -> (train arrays, validation arrays, meta info)."""
+    jobs = _jobs(c)
+    t0 = time.perf_counter()
+    results = run_jobs(jobs, c)
+    wall = time.perf_counter() - t0
+    train, val, info, seg = [], [], [], 0
+    for job, (log, job_wall) in zip(jobs, results):
+        log["flight"] = np.full(len(log["t"]), job["flight"], dtype=np.int64)
+        start = seg if job["split"] == "train" else (0 if not val else int(val[-1]["segment"][-1]) + 1)
+        log = add_labels(log, c, start)
+        if job["split"] == "train":
+            seg = int(log["segment"][-1]) + 1
+            train.append(log)
+        else:
+            val.append(log)
+        info.append({k: job[k] for k in ("split", "flight", "chunk", "t0", "duration_s", "payload_kg", "events",
+                                         "traj_kind", "traj_seed", "sim_seed")} | {"wall_s": job_wall,
+                                                                                  "samples": len(log["t"])})
+    train_a, val_a = concat(train), concat(val)
+    if not val_a:  # no validation flight: an empty split with the right trailing shapes
+        val_a = {k: v[:0] for k, v in train_a.items()}
+    return train_a, val_a, {"flights": info, "seeds": {"seed": int(c["seed"])}, "flights_wall_s": wall}

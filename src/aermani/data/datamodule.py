@@ -1,0 +1,172 @@
+"""LightningDataModule over flight windows (CONTRACTS "Data API").
+
+- Split: by segment. The training file's segment ids are permuted with ``split_seed`` (default: the
+  data seed) and ``val_fraction`` of them (at least one when > 0) are held out, so overlapping
+  windows never straddle train/val.
+- Normalization: Normalizer.fit on the per-sample frames and H covered by *training* windows only.
+- Batches: frames and H of every sample are normalized once into float32 tensors; a window batch is
+  one fancy-index gather (ends[:, None] + offsets). The DataLoader gets a BatchSampler and
+  batch_size=None, so the Dataset's __getitem__ receives the whole index batch.
+- Validation flight: ``validation_flight_windows()`` returns the windows of the held-out 100 g
+  flight in physical units; if the dataset has none (CSV without validation_path), the held-out
+  segments' windows are returned instead (``validation_source`` tells which).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler, SequentialSampler
+
+try:
+    import lightning as L
+
+    _Base = L.LightningDataModule
+except ImportError:  # pragma: no cover
+    _Base = object
+
+from aermani.conventions import DATA_SCHEMA
+from aermani.data import config as dcfg
+from aermani.data.normalization import Normalizer
+from aermani.data.windows import covered_mask, frame_array, gather_windows, window_starts
+
+
+class WindowBatches(Dataset):
+    """Window batches gathered from pre-normalized per-sample tensors; index = a list of window ids."""
+
+    def __init__(self, F: torch.Tensor, H: torch.Tensor, ends: np.ndarray, L: int, S: int):
+        self.F, self.H = F, H
+        self.ends = torch.as_tensor(ends, dtype=torch.long)
+        self.f_off = torch.arange(-L, 1)
+        self.h_off = torch.arange(S)
+
+    def __len__(self) -> int:
+        return len(self.ends)
+
+    def __getitem__(self, idx) -> dict:
+        t = self.ends[torch.as_tensor(idx, dtype=torch.long)]
+        return {"frames": self.F[t[:, None] + self.f_off], "H": self.H[t[:, None] + self.h_off]}
+
+
+class FlightDataModule(_Base):
+    def __init__(self, data_cfg, spec, batch_size: int | None = None, val_fraction: float | None = None,
+                 seed: int | None = None, num_workers: int | None = None, generator=None):
+        super().__init__()
+        over = {k: v for k, v in (("batch_size", batch_size), ("val_fraction", val_fraction),
+                                  ("split_seed", seed), ("num_workers", num_workers)) if v is not None}
+        self.cfg = dcfg.resolve({**dcfg.to_plain(data_cfg), **over})  # all config errors raise here
+        if isinstance(spec, dict):
+            from aermani.models.base import WindowSpec
+
+            spec = WindowSpec(**spec)
+        L, S = int(spec.history), int(spec.horizon)
+        if L < 1 or S < 1:
+            raise ValueError(f"window needs L >= 1 and S >= 1, got L={L}, S={S}")
+        self.spec, self.L, self.S = spec, L, S
+        self.batch_size = int(self.cfg["batch_size"])
+        self.num_workers = int(self.cfg["num_workers"])
+        seed_ = self.cfg["split_seed"]
+        self.split_seed = int(self.cfg["seed"] if seed_ is None else seed_)
+        self._generator = generator
+        self._ready = False
+        self.schema = DATA_SCHEMA
+        self.normalizer: Normalizer | None = None
+        self.dataset = None
+        self.dataset_meta: dict | None = None
+
+    # -- lightning hooks ---------------------------------------------------------------------
+    def prepare_data(self) -> None:
+        """Generate-and-cache on one process (rank 0); setup() then only loads."""
+        from aermani.data.dataset import load_or_generate
+
+        load_or_generate(self.cfg, generator=self._generator)
+
+    def setup(self, stage: str | None = None) -> None:
+        if self._ready:
+            return
+        from aermani.data.dataset import load_or_generate
+
+        ds = load_or_generate(self.cfg, generator=self._generator)
+        self.dataset, self.dataset_meta = ds, ds.meta
+        tr = ds.train
+        segs = np.unique(tr["segment"])
+        rng = np.random.default_rng(self.split_seed)
+        vf = float(self.cfg["val_fraction"])
+        n_val = 0 if vf == 0 or len(segs) < 2 else min(len(segs) - 1, max(1, int(round(vf * len(segs)))))
+        self.val_segments = np.sort(rng.permutation(segs)[:n_val])
+        self.train_segments = np.setdiff1d(segs, self.val_segments)
+        ends = window_starts(tr["segment"], self.L, self.S)
+        in_val = np.isin(tr["segment"][ends], self.val_segments)
+        self.train_ends, self.val_ends = ends[~in_val], ends[in_val]
+        if len(self.train_ends) == 0:
+            raise ValueError(f"no training windows: segments too short for L={self.L}, S={self.S} "
+                             f"(segment_s={self.cfg['segment_s']}, log_hz={self.cfg['log_hz']})")
+        F = frame_array(tr)
+        n = len(F)
+        fmask = covered_mask(n, self.train_ends, -self.L, 0)
+        hmask = covered_mask(n, self.train_ends, 0, self.S - 1)
+        self.normalizer = Normalizer.fit(F[fmask], tr["H"][hmask])
+        self._F_phys, self._H_phys = F, tr["H"]
+        self.F_n = self.normalizer.normalize_frames(torch.as_tensor(F, dtype=torch.float32))
+        self.H_n = self.normalizer.normalize_h(torch.as_tensor(tr["H"], dtype=torch.float32))
+        self._ready = True
+
+    # -- loaders -----------------------------------------------------------------------------
+    def _loader(self, ends: np.ndarray, shuffle: bool) -> DataLoader:
+        ds = WindowBatches(self.F_n, self.H_n, ends, self.L, self.S)
+        if shuffle:
+            g = torch.Generator().manual_seed(self.split_seed)
+            base = RandomSampler(range(len(ds)), generator=g)
+        else:
+            base = SequentialSampler(range(len(ds)))
+        return DataLoader(ds, batch_size=None, sampler=BatchSampler(base, self.batch_size, drop_last=False),
+                          num_workers=self.num_workers, persistent_workers=self.num_workers > 0)
+
+    def train_dataloader(self) -> DataLoader:
+        self.setup()
+        return self._loader(self.train_ends, shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        self.setup()
+        ends = self.val_ends if len(self.val_ends) else self.train_ends[: self.batch_size]
+        return self._loader(ends, shuffle=False)
+
+    # -- extras ------------------------------------------------------------------------------
+    @property
+    def num_train_windows(self) -> int:
+        self.setup()
+        return len(self.train_ends)
+
+    @property
+    def num_val_windows(self) -> int:
+        self.setup()
+        return len(self.val_ends)
+
+    @property
+    def validation_source(self) -> str:
+        self.setup()
+        return "validation_flight" if len(self.dataset.validation.get("t", ())) else "heldout_segments"
+
+    def validation_flight_windows(self) -> tuple[np.ndarray, np.ndarray]:
+        """(frames (n, L+1, 24), H (n, S, 8)) float64 physical, every valid window of the validation flight."""
+        self.setup()
+        v = self.dataset.validation
+        if self.validation_source == "validation_flight":
+            return gather_windows(v, window_starts(v["segment"], self.L, self.S), self.L, self.S)
+        return gather_windows(self.dataset.train, self.val_ends, self.L, self.S, frames=self._F_phys)
+
+    def validation_flight_arrays(self) -> dict:
+        """The validation flight's raw per-sample arrays (for plots and closed-loop replays)."""
+        self.setup()
+        return self.dataset.validation
+
+    def prepare_subset(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """A seeded random subset of at most n training windows, normalized float32."""
+        self.setup()
+        if int(n) <= 0:
+            raise ValueError(f"prepare_subset needs n > 0, got {n}")
+        rng = np.random.default_rng(self.split_seed + 1)
+        k = min(int(n), len(self.train_ends))
+        pick = np.sort(rng.choice(len(self.train_ends), size=k, replace=False))
+        b = WindowBatches(self.F_n, self.H_n, self.train_ends, self.L, self.S)[pick]
+        return b["frames"], b["H"]

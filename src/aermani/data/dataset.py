@@ -1,0 +1,358 @@
+"""On-disk flight datasets: cached, atomic, verified, deterministic.
+
+Layout (schema ``conventions.DATA_SCHEMA`` = "aermani-flight/1")::
+
+    <root>/<key>/               key = config.cache_key(cfg): 16 hex of sha256 over the generating config
+        train.npz               the training flights (one per payload condition), concatenated
+        validation.npz          the open-loop validation flight (may hold 0 samples)
+        meta.json               see below
+
+Each .npz is an uncompressed zip of .npy members (fixed timestamps, so same arrays -> same bytes),
+one member per field, all with the same leading length N (samples at log_hz):
+
+    field           shape    dtype    meaning
+    t               (N,)     float64  time since the start of its flight [s]
+    chi             (N, 8)   float64  *measured* generalized coordinates (sensor noise on)
+    chi_dot         (N, 8)   float64  measured generalized velocities (Euler rates)
+    tau             (N, 8)   float64  command computed at sample j, held until j+1
+    H               (N, 8)   float64  label tau - MBAR chi_ddot, chi_ddot from chi_dot (labels.py)
+    segment         (N,)     int64    contiguous segment id, unique across the file; windows never cross it
+    flight          (N,)     int64    flight id (0.. per file)
+    payload_mass    (N,)     float64  payload attached at this sample [kg] (0 when none)
+    attached        (N,)     bool     payload attached
+  optional (analysis only; never a model input; checked when present):
+    chi_ddot        (N, 8)   float64  the differentiated chi_dot used for H
+    chi_true, chi_dot_true, chi_ddot_true (N, 8) float64  simulator ground truth
+    H_true          (N, 8)   float64  tau - MBAR chi_ddot_true
+    chi_d, chi_dot_d, chi_ddot_d (N, 8) float64  reference
+    condition_mass  (N,)     float64  the flight's payload condition [kg]
+    arm_pose_class  (N,)     int64    0 tucked/compact, 1 forward (alpha1 < -15 deg), 2 back (> 15 deg)
+    speed_class     (N,)     int64    0 < 0.5 m/s, 1 0.5-1.0 m/s, 2 > 1.0 m/s (reference speed)
+    trajectory_family (N,)   int64    0 random sinusoids, 1 lemniscate, 2 hover, -1 unknown/real log
+    motor_thrusts   (N, 4)   float64  rotor thrusts [N]
+    ee_pos          (N, 3)   float64  end-effector position [m]
+
+meta.json: {"schema", "generator_version", "package_version", "git_commit", "cache_key", "config"
+(the full resolved data config, sim parameters included), "rates" {log_hz, control_hz, physics_hz},
+"MBAR", "seeds", "flights" (per-flight info), "derivative", "arrays" {split: {field: {shape, dtype}}},
+"files" {name: {bytes, members: {field: [start, end) byte range}}}, "created_unix"}.
+
+Writing: everything goes to ``<root>/.tmp-<key>-<pid>-<rand>/``, each file fsynced, then the
+directory is renamed onto ``<root>/<key>`` (atomic on POSIX). On any error the temp dir is removed;
+an existing complete dataset is never overwritten unless ``overwrite=True`` (then swapped in by
+rename, the old one removed afterwards). Loading verifies every required field, shapes and dtypes
+against the schema and meta, finiteness, and zip CRCs; errors name the file and the field.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import time
+import uuid
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from aermani.conventions import CHI_DIM, DATA_SCHEMA, H_DIM, MBAR, TAU_DIM
+from aermani.data import config as dcfg
+
+SPLITS = ("train", "validation")
+# field -> (trailing shape, dtype kind) ; kind: "f" float64, "i" int64, "b" bool
+REQUIRED = {
+    "t": ((), "f"),
+    "chi": ((CHI_DIM,), "f"),
+    "chi_dot": ((CHI_DIM,), "f"),
+    "tau": ((TAU_DIM,), "f"),
+    "H": ((H_DIM,), "f"),
+    "segment": ((), "i"),
+    "flight": ((), "i"),
+    "payload_mass": ((), "f"),
+    "attached": ((), "b"),
+}
+OPTIONAL = {
+    "chi_ddot": ((CHI_DIM,), "f"),
+    "chi_true": ((CHI_DIM,), "f"),
+    "chi_dot_true": ((CHI_DIM,), "f"),
+    "chi_ddot_true": ((CHI_DIM,), "f"),
+    "H_true": ((H_DIM,), "f"),
+    "chi_d": ((CHI_DIM,), "f"),
+    "chi_dot_d": ((CHI_DIM,), "f"),
+    "chi_ddot_d": ((CHI_DIM,), "f"),
+    "condition_mass": ((), "f"),
+    "arm_pose_class": ((), "i"),
+    "speed_class": ((), "i"),
+    "trajectory_family": ((), "i"),
+    "motor_thrusts": ((4,), "f"),
+    "ee_pos": ((3,), "f"),
+}
+SCHEMA_FIELDS = {**REQUIRED, **OPTIONAL}
+_DTYPES = {"f": np.float64, "i": np.int64, "b": np.bool_}
+
+
+class DatasetError(ValueError):
+    """A dataset file is missing, truncated, or violates the schema."""
+
+
+@dataclass
+class FlightDataset:
+    train: dict
+    validation: dict
+    meta: dict
+    path: Path | None = None
+    extra: dict = field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------------------- arrays --
+def coerce(arrays: dict, where: str = "arrays") -> dict:
+    """Cast schema fields to their on-disk dtypes; drop None; refuse non-schema fields."""
+    out = {}
+    for k, v in arrays.items():
+        if v is None:
+            continue
+        if k not in SCHEMA_FIELDS:
+            raise DatasetError(f"{where}: field {k!r} is not in schema {DATA_SCHEMA}; allowed: {sorted(SCHEMA_FIELDS)}")
+        out[k] = np.ascontiguousarray(np.asarray(v).astype(_DTYPES[SCHEMA_FIELDS[k][1]], copy=False))
+    return out
+
+
+def verify_arrays(arrays: dict, where: str, expected: dict | None = None) -> None:
+    """Schema check: required fields, shapes consistent, dtypes, finite values."""
+    for k in REQUIRED:
+        if k not in arrays:
+            raise DatasetError(f"{where}: required field {k!r} missing")
+    n = len(arrays["t"])
+    for k, a in arrays.items():
+        if k not in SCHEMA_FIELDS:
+            raise DatasetError(f"{where}: field {k!r} is not in schema {DATA_SCHEMA}")
+        trail, kind = SCHEMA_FIELDS[k]
+        if a.shape != (n, *trail):
+            raise DatasetError(f"{where}: field {k!r} has shape {a.shape}, expected {(n, *trail)}")
+        if a.dtype != _DTYPES[kind]:
+            raise DatasetError(f"{where}: field {k!r} has dtype {a.dtype}, expected {np.dtype(_DTYPES[kind])}")
+        if kind == "f" and not np.isfinite(a).all():
+            bad = int(np.flatnonzero(~np.isfinite(a.reshape(n, -1)).all(1))[0]) if n else 0
+            raise DatasetError(f"{where}: field {k!r} holds non-finite values (first at sample {bad})")
+        if expected is not None and k in expected:
+            e = expected[k]
+            if list(a.shape) != list(e["shape"]) or str(a.dtype) != e["dtype"]:
+                raise DatasetError(f"{where}: field {k!r} is {a.shape} {a.dtype}, meta.json says {e['shape']} {e['dtype']}")
+    if expected is not None:
+        for k in expected:
+            if k not in arrays:
+                raise DatasetError(f"{where}: field {k!r} listed in meta.json is missing")
+    if n and np.any(np.diff(arrays["segment"]) < 0):
+        raise DatasetError(f"{where}: field 'segment' must be non-decreasing (contiguous segment ids)")
+
+
+def _write_npz(path: Path, arrays: dict) -> dict:
+    """Deterministic uncompressed npz; returns {"bytes", "members": {field: [start, end)}}."""
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for k in sorted(arrays):
+            info = zipfile.ZipInfo(f"{k}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_STORED
+            with zf.open(info, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, arrays[k], allow_pickle=False)
+    with open(path, "rb+") as f:
+        os.fsync(f.fileno())
+    with zipfile.ZipFile(path) as zf:
+        infos = sorted(zf.infolist(), key=lambda i: i.header_offset)
+        ends = [i.header_offset for i in infos[1:]] + [zf.start_dir]
+        members = {i.filename[:-4]: [i.header_offset, e] for i, e in zip(infos, ends)}
+    return {"bytes": path.stat().st_size, "members": members}
+
+
+def _read_npz(path: Path, file_meta: dict | None) -> dict:
+    name = path.name
+    if not path.is_file():
+        raise DatasetError(f"{path}: file missing")
+    try:
+        zf = zipfile.ZipFile(path)
+    except (zipfile.BadZipFile, OSError) as e:
+        size = path.stat().st_size
+        msg = f"{path}: not a readable npz archive ({e})"
+        if file_meta and size < file_meta["bytes"]:
+            hit = [k for k, (s, t) in sorted(file_meta["members"].items(), key=lambda kv: kv[1][0]) if t > size]
+            where = f"; field {hit[0]!r} is cut off" if hit else ""
+            msg = f"{path}: truncated ({size} of {file_meta['bytes']} bytes){where}"
+        raise DatasetError(msg) from None
+    out = {}
+    with zf:
+        for info in zf.infolist():
+            k = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
+            try:
+                with zf.open(info) as f:
+                    out[k] = np.lib.format.read_array(f, allow_pickle=False)
+            except Exception as e:  # CRC error, short member, bad header
+                raise DatasetError(f"{path}: field {k!r} unreadable ({type(e).__name__}: {e})") from None
+    del name
+    return out
+
+
+# -------------------------------------------------------------------------------- metadata --
+def _git_commit() -> str | None:
+    root = dcfg.project_root()
+    if root is None or not (root / ".git").exists():
+        return None
+    try:
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=5)
+        return sha.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "") if sha.returncode == 0 else None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def _package_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("aermani")
+    except Exception:  # pragma: no cover
+        return "unknown"
+
+
+def base_meta(c: dict) -> dict:
+    return {
+        "schema": DATA_SCHEMA,
+        "generator_version": dcfg.GENERATOR_VERSION,
+        "package_version": _package_version(),
+        "git_commit": _git_commit(),
+        "cache_key": dcfg.cache_key(c),
+        "config": c,
+        "rates": {k: float(c[k]) for k in ("log_hz", "control_hz", "physics_hz")},
+        "MBAR": MBAR.tolist(),
+        "derivative": c["derivative"],
+        "created_unix": time.time(),
+    }
+
+
+# ------------------------------------------------------------------------------ write/read --
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:  # pragma: no cover (platforms without directory fds)
+        return
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def write_dataset(path, train: dict, validation: dict, meta: dict, overwrite: bool = False) -> Path:
+    """Atomically write a dataset directory (see module docstring). Returns the final path."""
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{path} already holds a dataset; pass overwrite=True to replace it")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.parent / f".tmp-{path.name}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    tmp.mkdir()
+    try:
+        meta = dict(meta)
+        meta["arrays"], meta["files"] = {}, {}
+        for split, arrays in (("train", train), ("validation", validation)):
+            arrays = coerce(arrays, f"{split}.npz")
+            verify_arrays(arrays, f"{split}.npz")
+            meta["files"][f"{split}.npz"] = _write_npz(tmp / f"{split}.npz", arrays)
+            meta["arrays"][split] = {k: {"shape": list(a.shape), "dtype": str(a.dtype)} for k, a in arrays.items()}
+        with open(tmp / "meta.json", "w") as f:
+            json.dump(meta, f, indent=1, sort_keys=True, default=_json_default)
+            f.flush()
+            os.fsync(f.fileno())
+        _fsync_dir(tmp)
+        if path.exists():  # overwrite: move the old one aside first, drop it after the swap
+            old = path.parent / f".old-{path.name}-{uuid.uuid4().hex[:8]}"
+            os.rename(path, old)
+            os.rename(tmp, path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.rename(tmp, path)
+        _fsync_dir(path.parent)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return path
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serializable: {type(o).__name__}")
+
+
+def load_dataset(path) -> FlightDataset:
+    """Load and verify a dataset directory; raises DatasetError naming the file and field."""
+    path = Path(path)
+    mpath = path / "meta.json"
+    if not mpath.is_file():
+        raise DatasetError(f"{mpath}: file missing (not a dataset directory)")
+    try:
+        meta = json.loads(mpath.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise DatasetError(f"{mpath}: unreadable JSON ({e})") from None
+    if meta.get("schema") != DATA_SCHEMA:
+        raise DatasetError(f"{mpath}: field 'schema' is {meta.get('schema')!r}, expected {DATA_SCHEMA!r}")
+    splits = {}
+    for split in SPLITS:
+        fname = f"{split}.npz"
+        arrays = _read_npz(path / fname, meta.get("files", {}).get(fname))
+        verify_arrays(arrays, str(path / fname), meta.get("arrays", {}).get(split))
+        splits[split] = arrays
+    return FlightDataset(splits["train"], splits["validation"], meta, path)
+
+
+def dataset_path(data_cfg) -> Path:
+    c = dcfg.resolve(data_cfg)
+    return dcfg.resolve_root(c["root"]) / dcfg.cache_key(c)
+
+
+def load_or_generate(data_cfg, generator=None, verbose: bool = False) -> FlightDataset:
+    """The dataset for this config: loaded from the cache, or generated (then cached) on first use.
+
+    source=csv reads the logs directly every time (the CSV files are the source of truth).
+    ``generator(c) -> (train, validation, info)`` replaces the simulator (tests)."""
+    c = dcfg.resolve(data_cfg)
+    if c["source"] == "csv":
+        from aermani.data.logs import load_csv_dataset
+
+        return load_csv_dataset(c)
+    if generator is None:
+        from aermani.data.collect import generate as generator
+    c = _with_sim_params(c)
+    path = dcfg.resolve_root(c["root"]) / dcfg.cache_key(c)
+    if path.exists() and not c["regenerate"]:
+        return load_dataset(path)
+    t0 = time.perf_counter()
+    train, validation, info = generator(c)
+    meta = base_meta(c)
+    meta.update(info)
+    meta["generation_wall_s"] = time.perf_counter() - t0
+    try:
+        write_dataset(path, train, validation, meta, overwrite=bool(c["regenerate"]))
+    except FileExistsError:  # another process finished the same dataset first: use theirs
+        pass
+    if verbose:
+        print(f"dataset written to {path} in {meta['generation_wall_s']:.1f} s")
+    return load_dataset(path)
+
+
+def _with_sim_params(c: dict) -> dict:
+    """Resolve the sim parameter dict to the full SimParams (so `sim: null` and the explicit
+    defaults share one cache entry), with physics_hz taken from the data config."""
+    try:
+        from aermani.sim.params import SimParams
+    except ImportError:  # simulator not installed: keep the dict as given
+        return c
+    c = dict(c)
+    sim = dict(c.get("sim") or {})
+    sim["physics_hz"] = float(c["physics_hz"])
+    c["sim"] = SimParams.from_dict(sim).to_dict()
+    return c

@@ -1,0 +1,172 @@
+"""Real-vehicle flight logs as plain CSV, trained through the same pipeline (``data=csv path=...``).
+
+One flight per file; ``path`` is a file or a folder (every ``*.csv`` in it, sorted by name). A header
+row names the columns (any order; extra columns are ignored; '#' lines are comments):
+
+    t                                   time [s], increasing, uniform at log_hz (default 100 Hz)
+    x y z roll pitch yaw alpha1 alpha2  chi: measured coordinates [m, rad], Euler Z-Y-X
+    x_dot ... alpha2_dot                chi_dot: Euler-angle rates and joint rates (8 columns)
+    tau_x ... tau_alpha2                tau: the command sent at this sample [N, N m] (8 columns):
+                                        world force, torques conjugate to the Euler angles, joint torques
+  optional:
+    payload_mass                        attached payload [kg] (analysis only; default 0)
+    attached                            0/1 (analysis only; default payload_mass > 0)
+    segment                             integer id; rows with one id must be contiguous. Default:
+                                        a new segment at every time gap (> 1.5/log_hz) and every
+                                        ``segment_s`` seconds.
+
+H is computed here by labels.py (``derivative`` of the data config), per segment, from chi_dot.
+The training set is ``path``; the open-loop validation flight is ``validation_path`` when given,
+otherwise empty (the DataModule then scores open loop on its held-out segments).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from aermani.conventions import CHI_NAMES
+from aermani.data import config as dcfg
+from aermani.data.labels import residual_labels, segment_bounds
+
+CHI_COLS = list(CHI_NAMES)
+CHI_DOT_COLS = [f"{n}_dot" for n in CHI_NAMES]
+TAU_COLS = [f"tau_{n}" for n in CHI_NAMES]
+REQUIRED_COLS = ["t", *CHI_COLS, *CHI_DOT_COLS, *TAU_COLS]
+OPTIONAL_COLS = ["payload_mass", "attached", "segment"]
+
+
+def csv_files(path) -> list[Path]:
+    p = Path(path).expanduser()
+    if p.is_dir():
+        files = sorted(p.glob("*.csv"))
+        if not files:
+            raise ValueError(f"no *.csv files in folder {p}")
+        return files
+    if not p.is_file():
+        raise ValueError(f"CSV log path {p} does not exist")
+    return [p]
+
+
+def read_csv(path) -> dict[str, np.ndarray]:
+    """Columns of one CSV file as float arrays; raises ValueError naming a missing column."""
+    path = Path(path)
+    with open(path) as f:
+        header = None
+        for line in f:
+            if line.strip() and not line.lstrip().startswith("#"):
+                header = [h.strip() for h in line.strip().split(",")]
+                break
+    if header is None:
+        raise ValueError(f"{path}: empty CSV (no header row)")
+    missing = [c for c in REQUIRED_COLS if c not in header]
+    if missing:
+        raise ValueError(f"{path}: missing column(s) {missing}; required: {REQUIRED_COLS}")
+    try:
+        data = np.loadtxt(path, delimiter=",", comments="#", skiprows=_header_line(path) + 1, ndmin=2)
+    except ValueError as e:
+        raise ValueError(f"{path}: unreadable numbers ({e})") from None
+    if data.shape[1] != len(header):
+        raise ValueError(f"{path}: {data.shape[1]} values per row but {len(header)} header columns")
+    cols = {h: data[:, i] for i, h in enumerate(header)}
+    for c in REQUIRED_COLS:
+        if not np.isfinite(cols[c]).all():
+            raise ValueError(f"{path}: column {c!r} holds non-finite values")
+    return cols
+
+
+def _header_line(path: Path) -> int:
+    with open(path) as f:
+        for i, line in enumerate(f):
+            if line.strip() and not line.lstrip().startswith("#"):
+                return i
+    return 0
+
+
+def flight_from_csv(path, c: dict, flight: int, segment_start: int) -> dict:
+    cols = read_csv(path)
+    n = len(cols["t"])
+    t = cols["t"]
+    dt = 1.0 / float(c["log_hz"])
+    steps = np.diff(t)
+    if n > 1 and (steps <= 0).any():
+        raise ValueError(f"{path}: column 't' must be strictly increasing")
+    if n > 1 and abs(np.median(steps) - dt) > 0.05 * dt:
+        raise ValueError(f"{path}: median time step {np.median(steps):.5f} s does not match log_hz={c['log_hz']} "
+                         f"({dt:.5f} s); resample the log or set data.log_hz")
+    if "segment" in cols:
+        seg_raw = cols["segment"].astype(np.int64)
+        b = segment_bounds(seg_raw)
+        if len(np.unique(seg_raw)) != len(b) - 1:
+            raise ValueError(f"{path}: column 'segment' ids must be contiguous (an id reappears later)")
+        seg = np.repeat(np.arange(len(b) - 1), np.diff(b))
+    else:
+        gap = np.concatenate([[0], np.cumsum(steps > 1.5 * dt)])  # new piece at each time gap
+        seg_len = max(1, int(round(float(c["segment_s"]) * float(c["log_hz"]))))
+        seg = np.zeros(n, dtype=np.int64)
+        nxt = 0
+        for s, e in zip(segment_bounds(gap)[:-1], segment_bounds(gap)[1:]):
+            k = max(1, (e - s) // seg_len)
+            seg[s:e] = nxt + np.minimum(np.arange(e - s) // seg_len, k - 1)
+            nxt += k
+    out = {
+        "t": t,
+        "chi": np.stack([cols[k] for k in CHI_COLS], 1),
+        "chi_dot": np.stack([cols[k] for k in CHI_DOT_COLS], 1),
+        "tau": np.stack([cols[k] for k in TAU_COLS], 1),
+        "segment": segment_start + seg.astype(np.int64),
+        "flight": np.full(n, flight, dtype=np.int64),
+        "payload_mass": cols.get("payload_mass", np.zeros(n)),
+    }
+    out["attached"] = (cols["attached"] > 0.5) if "attached" in cols else out["payload_mass"] > 0
+    d = c["derivative"]
+    out["H"], out["chi_ddot"] = residual_labels(out["tau"], out["chi_dot"], out["segment"], dt, d["method"],
+                                                d.get("window", 9), d.get("order", 3))
+    out["trajectory_family"] = np.full(n, -1, dtype=np.int64)
+    return out
+
+
+def load_flights(path, c: dict) -> dict:
+    flights, seg = [], 0
+    for i, f in enumerate(csv_files(path)):
+        fl = flight_from_csv(f, c, i, seg)
+        if len(fl["t"]):
+            seg = int(fl["segment"][-1]) + 1
+        flights.append(fl)
+    return {k: np.concatenate([fl[k] for fl in flights]) for k in flights[0]}
+
+
+def load_csv_dataset(data_cfg):
+    """FlightDataset from CSV logs (not cached: the CSV files are the source of truth)."""
+    from aermani.data.dataset import FlightDataset, base_meta, coerce, verify_arrays
+
+    c = dcfg.resolve(data_cfg)
+    train = coerce(load_flights(c["path"], c), "csv train")
+    verify_arrays(train, f"csv {c['path']}")
+    if c.get("validation_path"):
+        val = coerce(load_flights(c["validation_path"], c), "csv validation")
+        verify_arrays(val, f"csv {c['validation_path']}")
+    else:
+        val = {k: v[:0] for k, v in train.items()}
+    meta = base_meta(c)
+    meta["files"] = {"train": [str(p) for p in csv_files(c["path"])]}
+    return FlightDataset(train, val, meta, None)
+
+
+def write_csv(path, arrays: dict, include_segment: bool = True) -> Path:
+    """Write one flight's arrays in this schema (full float precision, so a round trip is exact)."""
+    path = Path(path)
+    cols = {"t": arrays["t"]}
+    for key, names in (("chi", CHI_COLS), ("chi_dot", CHI_DOT_COLS), ("tau", TAU_COLS)):
+        for i, n in enumerate(names):
+            cols[n] = arrays[key][:, i]
+    if "payload_mass" in arrays:
+        cols["payload_mass"] = arrays["payload_mass"]
+    if "attached" in arrays:
+        cols["attached"] = np.asarray(arrays["attached"]).astype(np.float64)
+    if include_segment and "segment" in arrays:
+        cols["segment"] = np.asarray(arrays["segment"]).astype(np.float64)
+    data = np.stack(list(cols.values()), 1)
+    np.savetxt(path, data, delimiter=",", header=",".join(cols), comments="", fmt="%.17g")
+    return path

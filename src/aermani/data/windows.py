@@ -1,0 +1,62 @@
+"""History/horizon windows over flight arrays (CONTRACTS "Conventions"), fully vectorized.
+
+Frame j = (chi_j, chi_dot_j, tau_{j-1}) (24,). A window ending at t holds frames t-L..t and targets
+H_t..H_{t+S-1}. It is valid when every sample it touches, tau_{t-L-1} through H_{t+S-1}, lies in one
+contiguous segment run: t-L-1 >= segment start and t+S-1 <= segment end.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from aermani.conventions import FRAME_DIM
+
+
+def _check_LS(L: int, S: int) -> None:
+    if int(L) < 1:
+        raise ValueError(f"history L must be >= 1, got L={L}")
+    if int(S) < 1:
+        raise ValueError(f"horizon S must be >= 1, got S={S}")
+
+
+def window_starts(segment: np.ndarray, L: int, S: int) -> np.ndarray:
+    """Valid window end indices t (int64, ascending). (Named per CONTRACTS; returns ends.)"""
+    _check_LS(L, S)
+    segment = np.asarray(segment)
+    n = len(segment)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    # Run id per sample: a repeated id after another segment still counts as a new run.
+    run = np.concatenate([[0], np.cumsum(segment[1:] != segment[:-1])])
+    t = np.arange(L + 1, n - S + 1, dtype=np.int64)
+    return t[run[t - L - 1] == run[t + S - 1]]
+
+
+def frame_array(arrays: dict) -> np.ndarray:
+    """Per-sample frames (N, 24): row j = (chi_j, chi_dot_j, tau_{j-1}); row 0's tau part is zero
+    (never used by a valid window)."""
+    chi, chi_dot, tau = (np.asarray(arrays[k]) for k in ("chi", "chi_dot", "tau"))
+    tau_prev = np.zeros_like(tau)
+    tau_prev[1:] = tau[:-1]
+    out = np.concatenate([chi, chi_dot, tau_prev], axis=1)
+    assert out.shape[1] == FRAME_DIM
+    return out
+
+
+def gather_windows(arrays: dict, t_idx: np.ndarray, L: int, S: int, frames: np.ndarray | None = None):
+    """frames (n, L+1, 24) and H (n, S, 8) for window ends t_idx, in the arrays' units and dtype.
+    Pass a precomputed ``frames`` (from frame_array) to avoid rebuilding it."""
+    _check_LS(L, S)
+    t_idx = np.asarray(t_idx, dtype=np.int64)
+    F = frame_array(arrays) if frames is None else frames
+    H = np.asarray(arrays["H"])
+    return F[t_idx[:, None] + np.arange(-L, 1)], H[t_idx[:, None] + np.arange(S)]
+
+
+def covered_mask(n: int, t_idx: np.ndarray, lo: int, hi: int) -> np.ndarray:
+    """Boolean (n,) mask of samples t+lo .. t+hi covered by any window end t (difference array)."""
+    diff = np.zeros(n + 1, dtype=np.int64)
+    t_idx = np.asarray(t_idx, dtype=np.int64)
+    np.add.at(diff, t_idx + lo, 1)
+    np.add.at(diff, t_idx + hi + 1, -1)
+    return np.cumsum(diff[:-1]) > 0
