@@ -13,7 +13,7 @@ vehicle:
   yaw_torque_coeff: 0.027  # kQ/kT [m]
   max_motor_thrust: 17.985 # [N] per rotor: hover with 300 g payload = 45 % of max total thrust
   motor_time_constant: 0.03
-  gear_height: 0.3
+  gear_height: 0.35        # landing-gear feet below the base COM (rest height of the base)
 arm:
   mount_offset: 0.08
   link_lengths: [0.18, 0.18]

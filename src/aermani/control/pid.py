@@ -82,8 +82,8 @@ class PIDCascade:
         """tau (8) for the measured state and the reference (plain floats: ~10x cheaper than small numpy ops)."""
         if not dt > 0:
             raise ValueError(f"dt must be positive, got {dt!r}")
-        x, xd = np.asarray(chi, float).tolist(), np.asarray(chi_dot, float).tolist()
-        r, rd, rdd = (np.asarray(v, float).tolist() for v in (chi_d, chi_dot_d, chi_ddot_d))
+        x, xd, r, rd, rdd = (v.tolist() if isinstance(v, np.ndarray) else [float(u) for u in v]
+                             for v in (chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d))
         if not (len(x) == len(xd) == len(r) == len(rd) == len(rdd) == 8):
             raise ValueError("chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d must each have 8 entries")
         lp, la, lj = self.lim

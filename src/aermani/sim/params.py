@@ -27,7 +27,7 @@ class VehicleParams:
     yaw_torque_coeff: float = 0.027  # kQ/kT [m]: yaw reaction torque = coeff * thrust
     max_motor_thrust: float = _F_MAX  # [N] per rotor
     motor_time_constant: float = 0.03  # [s] first-order lag of rotor thrust
-    gear_height: float = 0.30  # landing-gear feet below the base COM (keeps a tucked arm off the floor)
+    gear_height: float = 0.35  # landing-gear feet below the base COM (a tucked arm clears the floor by ~9 cm)
 
 
 @dataclass

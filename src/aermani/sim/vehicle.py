@@ -175,14 +175,17 @@ class AerialManipulatorSim:
     def _apply_tau(self, tau) -> None:
         """Generalized command -> rotor thrust commands and joint torques, with the state at the moment it acts."""
         self._tau = tau
-        R = _rot(self._raw[1])
-        T = float(tau[0] * R[0][2] + tau[1] * R[1][2] + tau[2] * R[2][2])  # F_world . b3
-        roll, pitch, _ = _euler(self._raw[1])
-        mx, my, mz = euler_torque_to_body_moment(roll, pitch, float(tau[3]), float(tau[4]), float(tau[5]))
+        x, y, z, w = self._raw[1]
+        b3x, b3y, b3z = 2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y)
+        t0, t1, t2, t3, t4, t5, t6, t7 = tau.tolist()
+        T = t0 * b3x + t1 * b3y + t2 * b3z  # F_world . b3
+        roll = math.atan2(2 * (w * x + y * z), b3z)
+        pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+        mx, my, mz = euler_torque_to_body_moment(roll, pitch, t3, t4, t5)
         d, kap = self._d, self._kappa
         base = []
-        for (x, y) in self._rotor_xy:
-            base.append(T / 4.0 + (y * mx - x * my) / (4 * d * d))
+        for rx, ry in self._rotor_xy:
+            base.append(T / 4.0 + (ry * mx - rx * my) / (4 * d * d))
         yaw = [s * mz / (4 * kap) for s in _YAW_SIGN]
         # largest share of the yaw moment that keeps every rotor inside [0, fmax]; then clip the rest
         k = 1.0
@@ -194,7 +197,7 @@ class AerialManipulatorSim:
         fmax = self._fmax
         self._fc = [min(fmax, max(0.0, f0 + k * fy)) for f0, fy in zip(base, yaw)]
         lim = self.params.arm.torque_limit
-        self._tj = [min(lim, max(-lim, float(tau[6]))), min(lim, max(-lim, float(tau[7])))]
+        self._tj = [min(lim, max(-lim, t6)), min(lim, max(-lim, t7))]
 
     # ------------------------------------------------------------------ physics
     def _read(self):
@@ -329,8 +332,8 @@ class AerialManipulatorSim:
         chi, chi_dot = self.true_state()
         if self.params.effects.sensor_noise:
             n = self._noise_std * self._rng_sensor.standard_normal(16)
-            chi = chi + n[:8]
-            chi_dot = chi_dot + n[8:]
+            chi += n[:8]
+            chi_dot += n[8:]
             chi[5] = (chi[5] + math.pi) % (2 * math.pi) - math.pi
         return chi, chi_dot
 
@@ -415,7 +418,7 @@ class AerialManipulatorSim:
     # ------------------------------------------------------------------ helpers
     @staticmethod
     def _vec8(x, name):
-        arr = np.asarray(x, dtype=float).reshape(-1)
-        if arr.shape != (8,) or not np.all(np.isfinite(arr)):
+        arr = np.array(x, dtype=float).reshape(-1)  # a copy: later changes to the caller's array do not leak in
+        if arr.shape != (8,) or not math.isfinite(float(arr.sum())):
             raise ValueError(f"{name} must be 8 finite numbers (chi order), got shape {np.shape(x)}")
         return arr

@@ -1,0 +1,106 @@
+"""Real-time factor of the closed-loop simulator: PID at 100 Hz on 400 Hz physics, one process, one core.
+
+Flight: 5 s hover, then a figure-eight (peak 1.5 m/s) with smooth arm motion, a 300 g grasp at 20 s and release at
+40 s; default effects (drag, downwash, ground effect, sensor noise) plus wind. Timed: measure + PID + set_command +
+step, i.e. everything a data-collection loop does except logging.
+
+    python experiments/bench_sim.py [--sim-s 60] [--repeats 3]
+
+Prints a table and one JSON line per repeat plus the median (the "bench": "sim_rtf" lines). rtf = simulated /
+wall seconds; rtf_cpu = simulated / process CPU seconds (the single-core figure on a shared, loaded machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import statistics
+import time
+
+import numpy as np
+
+from aermani.control.pid import PIDCascade
+from aermani.conventions import check_rate_divides
+from aermani.sim.params import SimParams
+from aermani.sim.vehicle import AerialManipulatorSim
+
+
+def reference(t: float):
+    """Hover for 5 s, then a lemniscate (a = 1.5 m, peak speed 1.5 m/s) at z = 1.5 m with arm motion."""
+    a, z, speed = 1.5, 1.5, 1.5
+    w = speed / (a * math.sqrt(2.0))
+    tt = max(0.0, t - 5.0)
+    on = 1.0 if t > 5.0 else 0.0
+    s, c, s2, c2 = math.sin(w * tt), math.cos(w * tt), math.sin(2 * w * tt), math.cos(2 * w * tt)
+    chi = np.array([a * s, a * s2, z, 0, 0, 0, 0.5 * math.sin(0.4 * t), 1.2 + 0.3 * math.cos(0.3 * t)])
+    chi_dot = np.array([on * a * w * c, on * 2 * a * w * c2, 0, 0, 0, 0, 0.2 * math.cos(0.4 * t),
+                        -0.09 * math.sin(0.3 * t)])
+    chi_ddot = np.array([-on * a * w * w * s, -on * 4 * a * w * w * s2, 0, 0, 0, 0, -0.08 * math.sin(0.4 * t),
+                         -0.027 * math.cos(0.3 * t)])
+    return chi, chi_dot, chi_ddot
+
+
+def run_once(sim_s: float, physics_hz: float, control_hz: float, seed: int) -> dict:
+    n_sub = check_rate_divides(physics_hz, control_hz, "physics_hz", "control_hz")
+    params = SimParams.from_dict({"physics_hz": physics_hz, "effects": {"wind": True}})
+    sim = AerialManipulatorSim(params, seed=seed)
+    pid = PIDCascade()
+    sim.reset(reference(0.0)[0])
+    dt = 1.0 / control_hz
+    n = int(round(sim_s * control_hz))
+    err2 = 0.0
+    t0, c0 = time.perf_counter(), time.process_time()
+    for k in range(n):
+        t = k * dt
+        if k == int(20 * control_hz):
+            sim.attach_payload(0.3)
+        elif k == int(40 * control_hz):
+            sim.release_payload()
+        ref = reference(t)
+        chi, chi_dot = sim.measure()
+        sim.set_command(pid.command(chi, chi_dot, *ref, dt))
+        sim.step(n_sub)
+        err2 += float(np.sum((chi[:3] - ref[0][:3]) ** 2))
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    chi, _ = sim.true_state()
+    sim.close()
+    return {
+        "bench": "sim_rtf", "controller": "pid", "control_hz": control_hz, "physics_hz": physics_hz,
+        "rtf": round(sim_s / wall, 2), "sim_s": sim_s, "wall_s": round(wall, 3),
+        "rtf_cpu": round(sim_s / cpu, 2), "cpu_s": round(cpu, 3),
+        "pos_rmse_m": round(math.sqrt(err2 / n), 4), "final_z": round(float(chi[2]), 3),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sim-s", type=float, default=60.0)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--physics-hz", type=float, default=400.0)
+    ap.add_argument("--control-hz", type=float, default=100.0)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    if args.sim_s <= 0 or args.repeats < 1:
+        raise ValueError(f"--sim-s must be > 0 and --repeats >= 1, got {args.sim_s} and {args.repeats}")
+    rows = [run_once(args.sim_s, args.physics_hz, args.control_hz, args.seed) for _ in range(args.repeats)]
+    print(f"{'repeat':>6} {'sim_s':>7} {'wall_s':>8} {'rtf':>7} {'cpu_s':>8} {'rtf_cpu':>8} {'pos_rmse_m':>11}")
+    for i, r in enumerate(rows):
+        print(f"{i:>6} {r['sim_s']:>7.1f} {r['wall_s']:>8.3f} {r['rtf']:>7.1f} {r['cpu_s']:>8.3f} {r['rtf_cpu']:>8.1f}"
+              f" {r['pos_rmse_m']:>11.4f}")
+    med = statistics.median(r["rtf"] for r in rows)
+    med_cpu = statistics.median(r["rtf_cpu"] for r in rows)
+    print(f"median real-time factor: {med:.1f}x wall, {med_cpu:.1f}x per CPU-second  ({platform.processor() or platform.machine()}, "
+          f"{os.cpu_count()} cpus visible, single process)")
+    for r in rows:
+        print(json.dumps(r))
+    summary = dict(rows[0], rtf=med, wall_s=round(statistics.median(r["wall_s"] for r in rows), 3),
+                   rtf_cpu=med_cpu, cpu_s=round(statistics.median(r["cpu_s"] for r in rows), 3),
+                   repeats=len(rows), stat="median")
+    print(json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main()
