@@ -1,0 +1,19 @@
+# Paper "Experimental Scenario": pick at A, place at B on a figure-eight at 1.5 m (aermani.control.mission).
+name: pick_place
+path: lemniscate
+speed: 0.5              # average speed along each path segment [m/s]; the closed-loop cells override it
+altitude: 1.5
+point_A: [1.0, 1.0]     # B is the mirror image (-1, -1)
+start_z: null           # null: the simulator's rest height (sim.vehicle.gear_height)
+yaw_deg: 0.0
+arm_tucked_deg: [0.0, 90.0]
+arm_grasp_deg: [50.0, 50.0]
+arm_release_deg: [-50.0, -50.0]
+ground_s: 1.0           # on the ground first: the predictor's buffer fills before lift-off
+takeoff_speed: 0.5
+arm_move_s: 2.0
+dwell_s: 1.0
+ramp_fraction: 0.4
+end_rest_s: 1.0
+return_and_land: true
+truncate_after: null

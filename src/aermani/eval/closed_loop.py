@@ -1,0 +1,411 @@
+"""Closed-loop evaluation: the pick-and-place mission flown by the ASMC with a residual predictor (Table II).
+
+Rates. Physics at ``physics_hz`` (400), the predictor fed one frame (chi_j, chi_dot_j, tau_{j-1}) every
+1/data_hz (100 Hz, the rate the models were trained on) from the same *measured* (noisy) stream the controller
+sees, where tau_{j-1} is the command held over the last frame interval; the ASMC runs at ``control_hz`` (50)
+on every other frame, queries the predictor right after that frame was pushed, and its command is held (ZOH)
+until the next control step. Algorithm 1: H_hat = 0 until the buffer holds L+1 frames (the mission starts
+with ``mission.ground_s`` on the ground, so the buffer is full before lift-off).
+
+H_hat handed to the controller = h_prior(chi, chi_ddot_d) + predictor estimate. ``h_prior``: "nominal" is the
+first-principles gravity/inertia model (aermani.control.nominal), "none" is zero, "auto" (default) is
+"nominal" for the controller alone (no predictor: the paper's ASMC row) and "none" with a learned predictor,
+whose H already holds gravity.
+
+Failures (checked on the true state at the data rate; a failure ends that trial, is counted, the run goes on):
+"nan" (non-finite state or command), "flip" (|roll| or |pitch| > max_tilt_deg), "ground_impact" (base within
+min_height of its rest height during the airborne phases, or descending faster than hard_hit_speed near the
+ground), "off_path" (farther than off_path_m from the reference path), "timeout" (wall clock), "exception".
+Scores use the true state at the control steps from lift-off to the end: position RMSE [m] (RMS of |p - p_d|,
+the paper's score), max position error, attitude RMSE (roll/pitch against the controller's desired tilt, yaw),
+joint RMSE [rad], control effort (RMS force [N] and RMS of the torque rows [N m]).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import multiprocessing as mp
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from aermani.control.asmc import AdaptiveSlidingModeController, ASMCConfig
+from aermani.control.mission import FLIGHT_PHASES, MissionConfig, PickPlaceMission
+from aermani.conventions import CHI_DIM, check_rate_divides
+from aermani.eval.metrics import cell_name, table2_markdown, write_metrics_json
+
+PRIORS = ("auto", "none", "nominal")
+FAILURES = ("nan", "flip", "ground_impact", "off_path", "timeout", "exception")
+
+
+@dataclass
+class FailureConfig:
+    max_tilt_deg: float = 90.0
+    min_height: float = 0.05  # above the rest height, during airborne phases
+    hard_hit_speed: float = 2.0  # [m/s] downward, within 0.1 m of the rest height
+    off_path_m: float = 2.0
+    max_wall_s: float = 600.0
+
+
+@dataclass
+class ClosedLoopConfig:
+    payloads_g: list = field(default_factory=lambda: [300, 500])
+    speeds: list = field(default_factory=lambda: [0.5, 1.0])
+    trials: int = 10
+    seed: int = 0
+    workers: int = 2
+    physics_hz: float = 400.0
+    control_hz: float = 50.0
+    data_hz: float = 100.0
+    joint_hz: float = 400.0  # servo-rate loop for the arm rows between control steps (= control_hz: none)
+    h_prior: str = "auto"
+    prefill: str = "zero"  # H_hat from the predictor before its buffer is full (Algorithm 1: zero)
+    initial_offset_xy_m: float = 0.05  # std of the initial horizontal offset
+    initial_offset_yaw_deg: float = 2.0
+    wind: bool | None = None  # None: as the sim config says
+    sensor_noise: bool | None = None
+    plots: bool = True  # figures of the first trial of each cell
+    mp_context: str = "fork"
+    predictor: dict = field(default_factory=dict)  # OnlinePredictor options (output_step, n_samples, backend)
+    failure: FailureConfig = field(default_factory=FailureConfig)
+    controller: dict = field(default_factory=dict)
+    mission: dict = field(default_factory=dict)
+    sim: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if isinstance(self.failure, dict):
+            known = {f.name for f in fields(FailureConfig)}
+            bad = sorted(set(self.failure) - known)
+            if bad:
+                raise ValueError(f"unknown closed_loop.failure keys {bad}; allowed: {sorted(known)}")
+            self.failure = FailureConfig(**self.failure)
+        if self.h_prior not in PRIORS:
+            raise ValueError(f"closed_loop.h_prior={self.h_prior!r}; allowed: {PRIORS}")
+        if self.prefill != "zero":
+            raise ValueError(f"closed_loop.prefill={self.prefill!r}; allowed: ('zero',)")
+        if int(self.trials) < 1 or int(self.workers) < 1:
+            raise ValueError(f"closed_loop.trials and workers must be >= 1, got {self.trials}, {self.workers}")
+        if not self.payloads_g or not self.speeds:
+            raise ValueError("closed_loop.payloads_g and speeds must be non-empty lists")
+        for v in self.speeds:
+            if not float(v) > 0:
+                raise ValueError(f"closed_loop.speeds must be > 0 m/s, got {v}")
+        check_rate_divides(self.physics_hz, self.data_hz, "physics_hz", "data_hz")
+        check_rate_divides(self.data_hz, self.control_hz, "data_hz", "control_hz")
+        check_rate_divides(self.physics_hz, self.joint_hz, "physics_hz", "joint_hz")
+        check_rate_divides(self.joint_hz, self.control_hz, "joint_hz", "control_hz")
+
+    @classmethod
+    def from_dict(cls, d) -> "ClosedLoopConfig":
+        if isinstance(d, ClosedLoopConfig):
+            return d
+        if hasattr(d, "_content"):  # an OmegaConf node
+            from omegaconf import OmegaConf
+
+            d = OmegaConf.to_container(d, resolve=True)
+        d = dict(d or {})
+        d.pop("name", None)
+        known = {f.name for f in fields(cls)}
+        bad = sorted(set(d) - known)
+        if bad:
+            raise ValueError(f"unknown closed_loop keys {bad}; allowed: {sorted(known)}")
+        return cls(**d)
+
+
+def _sim_dict(cfg: ClosedLoopConfig) -> dict:
+    sim = {k: (dict(v) if isinstance(v, dict) else v) for k, v in dict(cfg.sim).items()}
+    sim["physics_hz"] = cfg.physics_hz
+    eff = dict(sim.get("effects", {}))
+    if cfg.wind is not None:
+        eff["wind"] = bool(cfg.wind)
+    if cfg.sensor_noise is not None:
+        eff["sensor_noise"] = bool(cfg.sensor_noise)
+    sim["effects"] = eff
+    return sim
+
+
+def _mission_dict(cfg: ClosedLoopConfig, speed: float, rest_z: float) -> dict:
+    m = dict(cfg.mission)
+    m["speed"] = float(speed)
+    if m.get("start_z") is None:
+        m["start_z"] = rest_z
+    return m
+
+
+def validate(cfg: ClosedLoopConfig):
+    """Every config error surfaces here, before any flight: returns (SimParams, rest height)."""
+    from aermani.sim.params import SimParams
+
+    params = SimParams.from_dict(_sim_dict(cfg))
+    ASMCConfig.from_dict({**cfg.controller, "control_hz": cfg.control_hz})
+    rest_z = float(params.vehicle.gear_height)
+    for v in cfg.speeds:
+        MissionConfig.from_dict(_mission_dict(cfg, v, rest_z))
+    for p in cfg.payloads_g:
+        if not 0 <= float(p) / 1000.0 <= params.payload.max_mass:
+            raise ValueError(
+                f"closed_loop.payloads_g contains {p} g; allowed 0..{params.payload.max_mass * 1000:g} g "
+                f"(sim.payload.max_mass)"
+            )
+    return params, rest_z
+
+
+# ------------------------------------------------------------------------------------------------ one trial
+def _make_predictor(spec, options: dict):
+    if spec is None:
+        return None
+    if isinstance(spec, (str, Path)):
+        from aermani.runtime.online import make_predictor
+
+        return make_predictor(str(spec), **options)
+    if callable(spec) and not hasattr(spec, "estimate"):
+        return spec()
+    return spec  # already a predictor-like object (in-process runs)
+
+
+def run_trial(cfg: ClosedLoopConfig, payload_g: float, speed: float, seed: int, predictor=None,
+              keep_log: bool = False, sim_factory=None) -> dict:
+    """Fly the mission once. ``predictor``: None or an object with reset/push/ready/estimate/last_latency_s.
+    ``sim_factory(params, seed)`` overrides the simulator (tests). Returns per-trial scores (+ 'log')."""
+    from aermani.control.nominal import NominalResidual
+    from aermani.sim.params import SimParams
+
+    params = SimParams.from_dict(_sim_dict(cfg))
+    rest_z = float(params.vehicle.gear_height)
+    mission = PickPlaceMission(_mission_dict(cfg, speed, rest_z))
+    ctrl = AdaptiveSlidingModeController({**cfg.controller, "control_hz": cfg.control_hz})
+    prior_mode = cfg.h_prior if cfg.h_prior != "auto" else ("nominal" if predictor is None else "none")
+    prior = NominalResidual(params) if prior_mode == "nominal" else None
+    fc = cfg.failure
+    if sim_factory is None:
+        from aermani.sim.vehicle import AerialManipulatorSim
+
+        sim = AerialManipulatorSim(params, seed=int(seed), gui=False)
+    else:
+        sim = sim_factory(params, int(seed))
+    if predictor is not None:
+        predictor.reset()
+
+    rng = np.random.default_rng([int(seed), 7919])
+    chi0 = mission.start_state().copy()
+    chi0[:2] += rng.normal(0.0, cfg.initial_offset_xy_m, 2)
+    chi0[5] += np.deg2rad(rng.normal(0.0, cfg.initial_offset_yaw_deg))
+    n_data = check_rate_divides(cfg.physics_hz, cfg.data_hz, "physics_hz", "data_hz")
+    n_ctrl = n_data * check_rate_divides(cfg.data_hz, cfg.control_hz, "data_hz", "control_hz")
+    n_joint = check_rate_divides(cfg.physics_hz, cfg.joint_hz, "physics_hz", "joint_hz")
+    joint_loop = cfg.joint_hz > cfg.control_hz
+    n_steps = int(math.ceil(mission.duration * cfg.physics_hz))
+    mass = float(payload_g) / 1000.0
+    tau = np.zeros(CHI_DIM)
+    h_hat = np.zeros(CHI_DIM)
+    log = {k: [] for k in ("t", "chi", "chi_d", "tau", "h_hat", "phase")}
+    latency_ms, reason, t_fail = [], None, None
+    attach_t = detach_t = None
+    wall0 = time.perf_counter()
+    max_tilt = np.deg2rad(fc.max_tilt_deg)
+    phase_ids = {p: i for i, p in enumerate(("ground", "takeoff", "to_A", "grasp", "carry", "release", "return", "land"))}
+    try:
+        sim.reset(chi0)
+        for k in range(n_steps):
+            t = k / cfg.physics_hz
+            data_tick, ctrl_tick = k % n_data == 0, k % n_ctrl == 0
+            if data_tick or (joint_loop and k % n_joint == 0):
+                chi_m, chi_dot_m = sim.measure()
+            if data_tick and predictor is not None:
+                predictor.push(chi_m, chi_dot_m, tau)  # tau: the command held over the last frame interval
+            if ctrl_tick:
+                chi_d, chi_dot_d, chi_ddot_d = mission.reference(t)
+                h_hat = np.zeros(CHI_DIM) if prior is None else prior(chi_m, chi_ddot_d)
+                if predictor is not None and predictor.ready:
+                    h_hat = h_hat + np.asarray(predictor.estimate(), float)
+                    latency_ms.append(1e3 * float(predictor.last_latency_s))
+                tau = ctrl.command(chi_m, chi_dot_m, chi_d, chi_dot_d, chi_ddot_d, h_hat=h_hat)
+                log["t"].append(t)
+                log["chi"].append(sim.true_state()[0])
+                log["chi_d"].append(ctrl.last_chi_d.copy())
+                log["tau"].append(tau.copy())
+                log["h_hat"].append(h_hat.copy())
+                log["phase"].append(phase_ids[mission.phase(t)])
+            elif joint_loop and k % n_joint == 0:
+                # Servo-rate arm loop: the same law on the arm rows with a fresh encoder reading, H_hat held.
+                tau = tau.copy()
+                tau[6:] = ctrl.joint_rows(chi_m, chi_dot_m, *mission.reference(t), h_hat=h_hat)
+            if ctrl_tick or (joint_loop and k % n_joint == 0):
+                if np.all(np.isfinite(tau)):
+                    sim.set_command(tau)
+                else:
+                    reason = "nan"
+            if data_tick:
+                reason = reason or _check_failure(sim, mission, t, rest_z, fc, max_tilt)
+                if reason is None and time.perf_counter() - wall0 > fc.max_wall_s:
+                    reason = "timeout"
+            if reason is not None:
+                t_fail = t
+                break
+            if mission.t_grasp is not None and attach_t is None and t >= mission.t_grasp and mass > 0:
+                sim.attach_payload(mass)
+                attach_t = t
+            if mission.t_release is not None and attach_t is not None and detach_t is None and t >= mission.t_release:
+                sim.release_payload()
+                detach_t = t
+            sim.step(1)
+    except Exception as exc:  # a crashing physics step is a failed trial, not a crashed evaluation
+        reason, t_fail = f"exception:{type(exc).__name__}:{exc}"[:200], (k / cfg.physics_hz)
+    finally:
+        try:
+            sim.close()
+        except Exception:
+            pass
+    res = _score(log, mission)
+    res.update(payload_g=float(payload_g), speed=float(speed), seed=int(seed), failed=reason is not None,
+               failure=reason or "", t_fail=t_fail if t_fail is not None else float("nan"),
+               t_attach=attach_t if attach_t is not None else float("nan"),
+               t_detach=detach_t if detach_t is not None else float("nan"),
+               wall_s=time.perf_counter() - wall0, sigma_hat_final=float(np.max(ctrl.sigma_hat)),
+               latency_ms=latency_ms)
+    if keep_log:
+        res["log"] = {k: np.asarray(v) for k, v in log.items()}
+        res["log"]["events"] = mission.events
+    return res
+
+
+def _check_failure(sim, mission, t, rest_z, fc: FailureConfig, max_tilt) -> str | None:
+    chi, chi_dot = sim.true_state()
+    if not (np.all(np.isfinite(chi)) and np.all(np.isfinite(chi_dot))):
+        return "nan"
+    if abs(chi[3]) > max_tilt or abs(chi[4]) > max_tilt:
+        return "flip"
+    height = chi[2] - rest_z
+    if (mission.phase(t) in FLIGHT_PHASES and height < fc.min_height) or (height < 0.1 and chi_dot[2] < -fc.hard_hit_speed):
+        return "ground_impact"
+    if mission.path_distance(chi[:3]) > fc.off_path_m:
+        return "off_path"
+    return None
+
+
+def _score(log: dict, mission: PickPlaceMission) -> dict:
+    nan = float("nan")
+    if not log["t"]:
+        return dict(rmse=nan, max_err=nan, att_rmse=nan, joint_rmse=nan, effort_force=nan, effort_torque=nan, n=0)
+    t = np.asarray(log["t"])
+    chi, chi_d, tau = np.asarray(log["chi"]), np.asarray(log["chi_d"]), np.asarray(log["tau"])
+    m = t >= mission.segments[1][1] if len(mission.segments) > 1 else np.ones_like(t, bool)  # from lift-off
+    if not m.any():
+        m = np.ones_like(t, bool)
+    e = chi[m] - chi_d[m]
+    e[:, 3:6] = (e[:, 3:6] + np.pi) % (2 * np.pi) - np.pi
+    pe = np.linalg.norm(e[:, :3], axis=1)
+    fin = lambda x: float(x) if np.isfinite(x) else nan  # noqa: E731
+    return dict(
+        rmse=fin(np.sqrt(np.mean(pe**2))), max_err=fin(np.max(pe)),
+        att_rmse=fin(np.sqrt(np.mean(np.sum(e[:, 3:6] ** 2, axis=1)))),
+        joint_rmse=fin(np.sqrt(np.mean(np.sum(e[:, 6:] ** 2, axis=1)))),
+        effort_force=fin(np.sqrt(np.mean(np.sum(tau[m, :3] ** 2, axis=1)))),
+        effort_torque=fin(np.sqrt(np.mean(np.sum(tau[m, 3:] ** 2, axis=1)))), n=int(m.sum()),
+    )
+
+
+# --------------------------------------------------------------------------------------------- many trials
+_WORKER: dict = {}
+
+
+def _worker_init(predictor_spec, options):
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+    _WORKER["predictor"] = _make_predictor(predictor_spec, options)
+
+
+def _worker_trial(job):
+    cfg, payload_g, speed, seed, keep_log = job
+    return run_trial(cfg, payload_g, speed, seed, predictor=_WORKER.get("predictor"), keep_log=keep_log)
+
+
+def run_closed_loop(cfg, predictor=None, out_dir=None) -> dict:
+    """Fly every cell (payload x speed) ``trials`` times and return the flat metrics (DESIGN section 8).
+
+    cfg: ClosedLoopConfig or a dict of its fields; ``controller``, ``mission`` and ``sim`` hold those configs.
+    predictor: None (controller alone), a checkpoint path (each worker builds its OnlinePredictor), or a
+        picklable zero-argument factory returning a predictor-like object.
+    out_dir: where metrics.json (merged), closed_loop_trials.csv, closed_loop_table.md and plots go."""
+    cfg = ClosedLoopConfig.from_dict(cfg)
+    validate(cfg)
+    jobs, first = [], set()
+    for p in cfg.payloads_g:
+        for v in cfg.speeds:
+            for i in range(int(cfg.trials)):
+                keep = bool(cfg.plots and out_dir is not None and (p, v) not in first)
+                first.add((p, v))
+                jobs.append((cfg, float(p), float(v), int(cfg.seed) + i, keep))
+    wall0 = time.perf_counter()
+    workers = min(int(cfg.workers), len(jobs))
+    if workers == 1:
+        _worker_init(predictor, cfg.predictor)
+        results = [_worker_trial(j) for j in jobs]
+    else:
+        ctx = mp.get_context(cfg.mp_context)
+        with ctx.Pool(workers, initializer=_worker_init, initargs=(predictor, cfg.predictor)) as pool:
+            results = pool.map(_worker_trial, jobs, chunksize=1)
+    wall = time.perf_counter() - wall0
+    metrics = summarize(results, cfg)
+    metrics["closed_loop/wall_s"] = wall
+    if out_dir is not None:
+        write_outputs(results, metrics, cfg, Path(out_dir), "ASMC" if predictor is None else "ASMC + H_hat")
+    return metrics
+
+
+def summarize(results: list, cfg: ClosedLoopConfig) -> dict:
+    out, lat = {}, []
+    for p in cfg.payloads_g:
+        for v in cfg.speeds:
+            rs = [r for r in results if r["payload_g"] == float(p) and r["speed"] == float(v)]
+            ok = [r for r in rs if not r["failed"]]
+            key = f"closed_loop/{cell_name(p, v)}"
+            arr = lambda name: np.array([r[name] for r in ok], float)  # noqa: E731
+            mean = lambda name: float(np.mean(arr(name))) if ok else float("nan")  # noqa: E731
+            out[f"{key}/rmse_mean"] = mean("rmse")
+            out[f"{key}/rmse_std"] = float(np.std(arr("rmse"))) if ok else float("nan")
+            out[f"{key}/failures"] = len(rs) - len(ok)
+            out[f"{key}/trials"] = len(rs)
+            for name in ("max_err", "att_rmse", "joint_rmse", "effort_force", "effort_torque"):
+                out[f"{key}/{name}_mean"] = mean(name)
+    for r in results:
+        lat.extend(r["latency_ms"])
+    out["closed_loop/latency_ms_p50"] = float(np.percentile(lat, 50)) if lat else float("nan")
+    out["closed_loop/latency_ms_p99"] = float(np.percentile(lat, 99)) if lat else float("nan")
+    out["closed_loop/failures"] = int(sum(r["failed"] for r in results))
+    out["closed_loop/trials"] = len(results)
+    return out
+
+
+CSV_FIELDS = ("payload_g", "speed", "seed", "rmse", "max_err", "att_rmse", "joint_rmse", "effort_force",
+              "effort_torque", "failed", "failure", "t_fail", "t_attach", "t_detach", "sigma_hat_final", "wall_s")
+
+
+def write_outputs(results, metrics, cfg, out_dir: Path, method: str) -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with open(out_dir / "closed_loop_trials.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(CSV_FIELDS)
+        for r in results:
+            w.writerow([r[k] for k in CSV_FIELDS])
+    (out_dir / "closed_loop_table.md").write_text(table2_markdown(metrics, method, cfg.payloads_g, cfg.speeds))
+    write_metrics_json(out_dir / "metrics.json", metrics)
+    if cfg.plots:
+        from aermani.eval.plots import plot_mission, plot_tracking_error
+
+        for r in results:
+            if "log" in r:
+                name = cell_name(r["payload_g"], r["speed"])
+                plot_mission(r["log"], out_dir / "plots" / f"{name}_path.png", title=f"{method} {name}")
+                plot_tracking_error(r["log"], out_dir / "plots" / f"{name}_error.png", title=f"{method} {name}")
+
+
+def config_dict(cfg: ClosedLoopConfig) -> dict:
+    return asdict(cfg)

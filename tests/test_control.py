@@ -1,0 +1,78 @@
+import numpy as np
+import pytest
+
+from aermani.control.asmc import AdaptiveSlidingModeController, ASMCConfig
+from aermani.control.mission import PickPlaceMission
+
+DEG = np.pi / 180
+
+
+def test_mission_geometry_events_and_smoothness():
+    m = PickPlaceMission({"speed": 1.0, "start_z": 0.3})
+    assert np.allclose(m.reference(m.t_grasp)[0][:3], [1, 1, 1.5])
+    assert np.allclose(m.reference(m.t_release)[0][:3], [-1, -1, 1.5])
+    assert np.allclose(m.reference(m.t_grasp)[0][6:], [50 * DEG, 50 * DEG])
+    assert np.allclose(m.reference(0.0)[0][[0, 1, 2, 6, 7]], [0, 0, 0.3, 0, 90 * DEG])
+    assert np.allclose(m.reference(m.duration)[0][:3], [0, 0, 0.3])
+    ts = np.arange(0, m.duration, 0.002)
+    R = np.array([np.concatenate(m.reference(t)) for t in ts])
+    # analytic derivatives match finite differences; acceleration has no jumps (C2)
+    assert np.abs(np.gradient(R[:, :8], ts, axis=0) - R[:, 8:16])[3:-3].max() < 1e-2
+    assert np.abs(np.gradient(R[:, 8:16], ts, axis=0) - R[:, 16:])[3:-3].max() < 2e-2
+    assert np.abs(np.diff(R[:, 16:], axis=0)).max() < 0.2  # |jerk| < 100 /s^3
+    # average speed along the path segments is the requested one
+    for name, t0, dur, kind, data in m.segments:
+        if kind == "path":
+            assert data[0].length / dur == pytest.approx(1.0)
+
+
+def test_bad_configs_raise():
+    with pytest.raises(ValueError, match="robust"):
+        ASMCConfig(robust="bogus")
+    with pytest.raises(ValueError, match="lam"):
+        ASMCConfig(lam=[1, 2])
+    with pytest.raises(ValueError, match="mission.path"):
+        PickPlaceMission({"path": "spiral"})
+
+
+@pytest.mark.parametrize("robust", ["paper", "per_row", "scaled"])
+def test_asmc_law_matches_eq10(robust):
+    c = AdaptiveSlidingModeController({"robust": robust})
+    chi = np.array([0.1, -0.2, 1.4, 0, 0, 0.05, 0.1, 1.5])
+    chi_dot = np.array([0.0, 0.1, 0.0, 0, 0, 0, 0, 0])
+    chi_d = np.array([0, 0, 1.5, 0, 0, 0, 0, 1.57])
+    H = np.array([0, 0, 29.43, 0, 0, 0, 0, 0])
+    tau = c.command(chi, chi_dot, chi_d, np.zeros(8), np.zeros(8), H)
+    s = c.last_s
+    nominal = -c.lam * s + c.mbar * (-c.phi * (chi_dot - 0)) + H
+    robust_term = nominal - tau
+    if robust == "per_row":
+        assert np.allclose(robust_term, 0.1 * s / np.sqrt(s * s + 0.1))
+    else:
+        base = 0.1 * s / np.sqrt(s @ s + 0.1)
+        assert np.allclose(robust_term, base * (c.mbar / 2.0 if robust == "scaled" else 1.0))
+    # sigma_hat_dot = |s| - nu sigma_hat, explicit Euler at 1/50 s
+    norm = np.abs(s) if robust == "per_row" else np.linalg.norm(s)
+    assert np.allclose(c.sigma_hat, 0.1 + 0.02 * (norm - 2.0 * 0.1))
+
+
+def _sim_or_skip():
+    try:
+        from aermani.sim.vehicle import AerialManipulatorSim  # noqa: F401
+    except Exception as exc:  # the simulator lands separately
+        pytest.skip(f"simulator unavailable: {exc}")
+
+
+def test_short_mission_payload_events_real_sim():
+    _sim_or_skip()
+    from aermani.eval.closed_loop import ClosedLoopConfig, run_trial
+
+    cfg = ClosedLoopConfig.from_dict({"mission": {"truncate_after": "carry"}, "plots": False})
+    from aermani.sim.params import SimParams
+
+    r = run_trial(cfg, 300, 1.0, 0)
+    rest = SimParams().vehicle.gear_height
+    assert r["t_attach"] == pytest.approx(PickPlaceMission({"speed": 1.0, "start_z": rest}).t_grasp, abs=0.01)
+    if not r["failed"]:
+        assert np.isnan(r["t_detach"])  # released only at B (after carry)
+    assert r["n"] > 0 and np.isfinite(r["rmse"])

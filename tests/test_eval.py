@@ -1,0 +1,127 @@
+import json
+
+import numpy as np
+import pytest
+
+from aermani.eval.closed_loop import ClosedLoopConfig, run_trial, summarize, validate
+from aermani.eval.metrics import coverage, crps_samples, rmse, write_metrics_json
+from aermani.eval.open_loop import OraclePredictor, ZeroBatchPredictor, run_open_loop
+
+
+def _windows(n=300, seed=0):
+    rng = np.random.default_rng(seed)
+    return rng.normal(size=(n, 11, 24)), rng.normal(2.0, 3.0, size=(n, 8, 8))
+
+
+def test_open_loop_oracle_zero_and_norm():
+    frames, H = _windows()
+    std = np.full(8, 2.0)
+    m = run_open_loop(OraclePredictor(H), frames, H, std, batch_size=64)
+    assert m["open_loop/rmse_norm"] == pytest.approx(0.0, abs=1e-12)
+    z = run_open_loop(ZeroBatchPredictor(), frames, H, std, batch_size=64)
+    rms = np.sqrt(np.mean(H[:, 0] ** 2, axis=0))
+    for i in range(8):
+        assert z[f"open_loop/rmse/H{i + 1}"] == pytest.approx(rms[i])
+        assert z[f"open_loop/rmse_norm/H{i + 1}"] == pytest.approx(rms[i] / 2.0)
+    assert "open_loop/crps" not in z
+
+
+def test_crps_coverage_probabilistic():
+    frames, H = _windows(200)
+    y = H[:, 0]
+
+    class Gauss:
+        probabilistic = True
+
+        def predict_batch(self, f):
+            return np.zeros((len(f), 8))
+
+        def sample_batch(self, f, n):
+            return np.random.default_rng(len(f)).normal(0, 1, size=(n, len(f), 8))
+
+    m = run_open_loop(Gauss(), frames, H, np.ones(8), n_samples=400, batch_size=50)
+    assert 0 < m["open_loop/crps"] and 0 <= m["open_loop/coverage90"] <= 1
+    # a point mass at the truth scores CRPS 0 and covers everything
+    s = np.repeat(y[None], 5, axis=0)
+    assert np.allclose(crps_samples(s, y), 0) and np.allclose(coverage(s, y), 1)
+    # CRPS of N(0,1) samples at y=0 -> (sqrt2 - 1)/sqrt(pi) ~ 0.2337
+    s = np.random.default_rng(1).normal(size=(4000, 1, 1))
+    assert crps_samples(s, np.zeros((1, 1)))[0] == pytest.approx(0.2337, abs=0.01)
+    assert rmse([1.0, 3.0], [1.0, 1.0]) == pytest.approx(np.sqrt(2))
+
+
+def test_metrics_json_atomic_merge_and_nan(tmp_path):
+    p = write_metrics_json(tmp_path / "metrics.json", {"a": 1.0, "b": float("nan")})
+    write_metrics_json(p, {"c": np.float32(2.0)})
+    d = json.loads(p.read_text())
+    assert d == {"a": 1.0, "b": None, "c": 2.0}
+
+
+def test_bad_cell_and_mission_fail_before_flying():
+    with pytest.raises(ValueError, match="payloads_g"):
+        validate(ClosedLoopConfig.from_dict({"payloads_g": [900]}))
+    with pytest.raises(ValueError, match="mission.name"):
+        validate(ClosedLoopConfig.from_dict({"mission": {"name": "juggle"}}))
+    with pytest.raises(ValueError, match="unknown closed_loop keys"):
+        ClosedLoopConfig.from_dict({"cells": 3})
+    with pytest.raises(ValueError, match="speeds"):
+        ClosedLoopConfig.from_dict({"speeds": [0.0]})
+
+
+class FakeSim:
+    """Point-mass stand-in: integrates the commanded force; 'mode' forces one failure."""
+
+    def __init__(self, params, seed, mode=None):
+        self.dt, self.mode, self.k = params.dt, mode, 0
+        self.payload_attached = False
+
+    def reset(self, chi0, chi_dot0=None):
+        self.chi, self.chi_dot = np.array(chi0, float), np.zeros(8)
+
+    def set_command(self, tau):
+        self.tau = np.asarray(tau, float)
+
+    def step(self, n=1):
+        self.k += 1
+        acc = np.zeros(8)
+        acc[:3] = self.tau[:3] / 3.0 - np.array([0, 0, 9.81])
+        self.chi_dot += acc * self.dt
+        self.chi += self.chi_dot * self.dt
+        self.chi[2] = max(self.chi[2], 0.3)
+        t = self.k * self.dt
+        if t > 5.0:
+            if self.mode == "nan":
+                self.chi[0] = np.nan
+            elif self.mode == "flip":
+                self.chi[3] = 2.0
+            elif self.mode == "ground":
+                self.chi[2] = 0.31
+            elif self.mode == "off":
+                self.chi[0] = 5.0
+        if not (self.mode == "flip" and t > 5.0):
+            self.chi[3:6] = 0.0  # attitude held level
+
+    def true_state(self):
+        return self.chi.copy(), self.chi_dot.copy()
+
+    measure = true_state
+
+    def attach_payload(self, m):
+        self.payload_attached = True
+
+    def release_payload(self):
+        self.payload_attached = False
+
+    def close(self):
+        pass
+
+
+@pytest.mark.parametrize("mode,reason", [("nan", "nan"), ("flip", "flip"), ("ground", "ground_impact"), ("off", "off_path")])
+def test_failure_detector_fires_and_is_counted(mode, reason):
+    cfg = ClosedLoopConfig.from_dict({"payloads_g": [300], "speeds": [1.0], "trials": 2, "joint_hz": 50.0,
+                                      "mission": {"truncate_after": "to_A"}})
+    res = [run_trial(cfg, 300, 1.0, s, sim_factory=lambda p, sd: FakeSim(p, sd, mode)) for s in range(2)]
+    assert all(r["failed"] and r["failure"] == reason for r in res), [(r["failure"], r["t_fail"]) for r in res]
+    assert all(5.0 <= r["t_fail"] < 5.2 for r in res)
+    m = summarize(res, cfg)
+    assert m["closed_loop/p300_v1.0/failures"] == 2 and np.isnan(m["closed_loop/p300_v1.0/rmse_mean"])
