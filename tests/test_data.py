@@ -90,6 +90,22 @@ def test_labels_savgol_central_and_no_cross_segment_smoothing():
         differentiate(x, seg, dt, "spline")
 
 
+def test_savgol_matches_scipy_per_segment():
+    from scipy.signal import savgol_filter
+
+    rng = np.random.default_rng(0)
+    seg = np.repeat(np.arange(6), [50, 5, 30, 21, 1, 100])
+    x = rng.standard_normal((len(seg), 3))
+    got = differentiate(x, seg, 0.01, "savgol", 21, 3)
+    b = np.r_[0, np.cumsum([50, 5, 30, 21, 1, 100])]
+    for s, e in zip(b[:-1], b[1:]):
+        if e - s >= 21:
+            ref = savgol_filter(x[s:e], 21, 3, deriv=1, delta=0.01, axis=0, mode="interp")
+        else:  # shorter than the window: central differences (0 for a single sample)
+            ref = np.gradient(x[s:e], 0.01, axis=0) if e - s > 1 else np.zeros((1, 3))
+        assert np.allclose(got[s:e], ref, atol=1e-9)
+
+
 # ----------------------------------------------------------------------------------- windows --
 def test_window_shapes_and_frame_alignment():
     n, L, S = 60, 4, 3

@@ -183,7 +183,7 @@ def add_labels(log: dict, c: dict, segment_start: int) -> dict:
     log["segment"] = segment_start + np.minimum(np.arange(n) // seg_len, n_seg - 1).astype(np.int64)
     d = c["derivative"]
     log["H"], log["chi_ddot"] = residual_labels(log["tau"], log["chi_dot"], log["segment"], 1.0 / float(c["log_hz"]),
-                                                d["method"], d.get("window", 9), d.get("order", 3))
+                                                d["method"], d.get("window", 21), d.get("order", 3))
     log["H_true"] = log["tau"] - MBAR * log["chi_ddot_true"]
     a1 = log["chi"][:, 6]
     log["arm_pose_class"] = np.where(a1 < -15 * DEG, 1, np.where(a1 > 15 * DEG, 2, 0)).astype(np.int64)

@@ -33,7 +33,7 @@ DEFAULTS = {
     "chunks_per_flight": 1,
     "processes": 2,
     "validation": {"payload_g": 100, "duration_s": 60.0, "trajectory": {"kind": "lemniscate"}},
-    "derivative": {"method": "savgol", "window": 9, "order": 3},
+    "derivative": {"method": "savgol", "window": 21, "order": 3},
     "events": {"enabled": True, "first_s": [3.0, 10.0], "hold_s": [5.0, 20.0]},
     "trajectory": {"kind": "random"},
     "pid": {},
@@ -102,7 +102,7 @@ def resolve(cfg) -> dict:
     if int(c["processes"]) < 1:
         raise ValueError(f"processes must be >= 1, got {c['processes']}")
     d = c["derivative"]
-    check_derivative_cfg(d["method"], d.get("window", 9), d.get("order", 3))
+    check_derivative_cfg(d["method"], d.get("window", 21), d.get("order", 3))
     lo, hi = c["events"]["hold_s"]
     if not 0 < float(lo) <= float(hi):
         raise ValueError(f"events.hold_s must satisfy 0 < low <= high, got {c['events']['hold_s']}")

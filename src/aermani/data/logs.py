@@ -122,7 +122,7 @@ def flight_from_csv(path, c: dict, flight: int, segment_start: int) -> dict:
     out["attached"] = (cols["attached"] > 0.5) if "attached" in cols else out["payload_mass"] > 0
     d = c["derivative"]
     out["H"], out["chi_ddot"] = residual_labels(out["tau"], out["chi_dot"], out["segment"], dt, d["method"],
-                                                d.get("window", 9), d.get("order", 3))
+                                                d.get("window", 21), d.get("order", 3))
     out["trajectory_family"] = np.full(n, -1, dtype=np.int64)
     return out
 

@@ -1,0 +1,40 @@
+# Simulated flight data (paper "Data Collection" / "Model Validation"); see src/aermani/data/{collect,dataset}.py.
+# Generated on first use and cached under <root>/<hash of every generating key below + the sim parameters>.
+# Keys marked (serving) do not enter the cache key.
+source: sim
+root: outputs/datasets          # relative: from the repository root; absolute paths as given
+seed: 0
+log_hz: 100                     # samples on disk; control_hz must be a multiple
+control_hz: 100                 # PID cascade rate; physics_hz must be a multiple
+physics_hz: 400                 # overrides sim.physics_hz
+payloads_g: [0, 200, 400]       # one training flight per payload condition
+flight_s: 300                   # per condition: 3 x 5 min at 100 Hz = 90,000 samples
+segment_s: 10                   # train/val split unit; windows never cross a segment
+chunks_per_flight: 1            # >1: fly each condition as independent sub-flights (balances the pool)
+processes: 2                    # worker processes for the flights (serving: results do not depend on it)
+validation:                     # open-loop validation flight: lemniscate, payload attached throughout
+  payload_g: 100
+  duration_s: 60
+  trajectory: {kind: lemniscate}
+derivative:                     # chi_ddot for H = tau - MBAR chi_ddot, per segment (labels.py)
+  method: savgol                # savgol | central
+  window: 21                    # 0.21 s at 100 Hz; see labels.py for the measured label noise
+  order: 3
+events:                         # pick-and-drop: attach after first_s, then toggle every hold_s (uniform ranges)
+  enabled: true
+  first_s: [3.0, 10.0]
+  hold_s: [5.0, 20.0]
+trajectory:                     # control/trajectories.py RandomSinusoidTrajectory kwargs
+  kind: random
+  n_terms: 3
+  freq_hz: [0.03, 0.25]
+  angle_freq_hz: [0.03, 0.2]
+  blend_s: 4.0
+  min_speed_bound: 1.8
+pid: {}                         # PIDCascade kwargs (control/pid.py defaults)
+sim: ${sim}                      # the sim config group (conf/sim); null = SimParams defaults
+val_fraction: 0.2               # (serving) share of training segments held out for validation
+split_seed: null                # (serving) null = seed
+batch_size: 256                 # (serving)
+num_workers: 0                  # (serving)
+regenerate: false               # (serving) true: rebuild the cached dataset and replace it atomically

@@ -1,0 +1,49 @@
+"""Time the default dataset generation: 3 x 5 min training flights + the 60 s validation flight.
+
+    python experiments/bench_datagen.py                       # conf/data/sim.yaml defaults, 2 processes
+    python experiments/bench_datagen.py processes=1 chunks_per_flight=2
+
+Generates into a temporary root (never the cache), prints a table and one JSON object per line:
+{"bench": "datagen", "wall_s": ..., "flight_s": ..., "samples": ..., ...}
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+import time
+
+from aermani.data.dataset import load_or_generate
+from aermani.data.generate import build_cfg
+
+
+def main(argv: list[str]) -> int:
+    cfg = build_cfg(None, None, argv)
+    with tempfile.TemporaryDirectory(prefix="aermani-bench-") as root:
+        cfg["root"] = root
+        t0 = time.perf_counter()
+        ds = load_or_generate(cfg)
+        wall = time.perf_counter() - t0
+        size = sum(os.path.getsize(os.path.join(ds.path, f)) for f in os.listdir(ds.path))
+    m = ds.meta
+    flights = m["flights"]
+    sim_s = sum(f["duration_s"] for f in flights)
+    samples = len(ds.train["t"]) + len(ds.validation["t"])
+    print(f"{'job':<28}{'sim s':>8}{'wall s':>9}{'x real time':>13}")
+    for f in flights:
+        name = f"{f['split']} {f['payload_kg'] * 1000:.0f} g chunk {f['chunk']}"
+        print(f"{name:<28}{f['duration_s']:>8.0f}{f['wall_s']:>9.1f}{f['duration_s'] / f['wall_s']:>13.1f}")
+    print(f"{'total (' + str(cfg.get('processes', 2)) + ' processes)':<28}{sim_s:>8.0f}{wall:>9.1f}{sim_s / wall:>13.1f}")
+    print(f"flights {m['flights_wall_s']:.1f} s, labels+write+verify {wall - m['flights_wall_s']:.1f} s, "
+          f"{samples} samples, {size / 1e6:.1f} MB on disk, load avg {os.getloadavg()[0]:.2f} on {os.cpu_count()} cpus")
+    print(json.dumps({"bench": "datagen", "wall_s": round(wall, 2), "flight_s": sim_s, "samples": samples,
+                      "flights_wall_s": round(m["flights_wall_s"], 2), "processes": cfg.get("processes", 2),
+                      "chunks_per_flight": cfg.get("chunks_per_flight", 1), "bytes": size,
+                      "loadavg": round(os.getloadavg()[0], 2)}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,111 @@
+"""Draw one flight of a dataset to a PNG: 3-D path, joint angles, payload timeline, the 8 H components.
+
+    python -m aermani.data.plot outputs/datasets/<key> --split train --flight 2 --out flight2.png
+    python -m aermani.data.plot --generate flight_s=60       # the dataset of conf/data/sim.yaml + overrides
+    python -m aermani.data.plot logs/flight0.csv             # a real-vehicle CSV log (logs.py schema)
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from aermani.conventions import H_NAMES
+
+
+def plot_flight(arrays: dict, out, title: str = "") -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = arrays["t"]
+    chi = arrays["chi"]
+    fig = plt.figure(figsize=(15, 10), constrained_layout=True)
+    gs = fig.add_gridspec(4, 4)
+    ax = fig.add_subplot(gs[0:2, 0:2], projection="3d")
+    ax.plot(chi[:, 0], chi[:, 1], chi[:, 2], lw=0.6, label="measured")
+    if "chi_d" in arrays:
+        ax.plot(arrays["chi_d"][:, 0], arrays["chi_d"][:, 1], arrays["chi_d"][:, 2], lw=0.5, ls="--", label="reference")
+    ax.set_xlabel("x [m]"), ax.set_ylabel("y [m]"), ax.set_zlabel("z [m]"), ax.legend(loc="upper left")
+    ax.set_title("path")
+    aj = fig.add_subplot(gs[0, 2:])
+    for i, name in ((6, "alpha1"), (7, "alpha2")):
+        aj.plot(t, np.degrees(chi[:, i]), lw=0.7, label=name)
+        if "chi_d" in arrays:
+            aj.plot(t, np.degrees(arrays["chi_d"][:, i]), lw=0.5, ls="--", color=aj.lines[-1].get_color())
+    aj.set_ylabel("joint [deg]"), aj.legend(loc="upper right"), aj.set_title("joint angles (dashed: reference)")
+    ap = fig.add_subplot(gs[1, 2:], sharex=aj)
+    ap.fill_between(t, 1000 * arrays["payload_mass"], step="post", alpha=0.5, label="attached payload")
+    if "condition_mass" in arrays:
+        ap.plot(t, 1000 * arrays["condition_mass"], lw=0.8, ls=":", color="k", label="condition")
+    ap.set_ylabel("payload [g]"), ap.legend(loc="upper right"), ap.set_title("payload timeline")
+    H = arrays["H"]
+    for k in range(8):
+        a = fig.add_subplot(gs[2 + k // 4, k % 4], sharex=aj)
+        a.plot(t, H[:, k], lw=0.5, label="H (labels)")
+        if "H_true" in arrays:
+            a.plot(t, arrays["H_true"][:, k], lw=0.4, alpha=0.7, label="H (true accel)")
+        a.set_title(H_NAMES[k], fontsize=9)
+        if k >= 4:
+            a.set_xlabel("t [s]")
+        if k == 0:
+            a.legend(fontsize=7, loc="upper right")
+    fig.suptitle(title)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def select_flight(arrays: dict, flight: int) -> dict:
+    ids = np.unique(arrays["flight"])
+    if flight not in ids:
+        raise ValueError(f"flight {flight} not in this split; flights: {ids.tolist()}")
+    m = arrays["flight"] == flight
+    return {k: v[m] for k, v in arrays.items()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="aermani-plot-flight", description="Plot one flight to a PNG.")
+    ap.add_argument("source", nargs="?", help="dataset directory or a CSV log")
+    ap.add_argument("--generate", nargs="*", metavar="KEY=VALUE",
+                    help="use (generate if needed) the dataset of conf/data/sim.yaml with these overrides")
+    ap.add_argument("--split", default="train", choices=["train", "validation"])
+    ap.add_argument("--flight", type=int, default=0)
+    ap.add_argument("--out", default=None, help="PNG path (default: <source>/<split>_flight<k>.png)")
+    args = ap.parse_args(argv)
+    try:
+        if args.generate is not None:
+            from aermani.data.dataset import load_or_generate
+            from aermani.data.generate import build_cfg
+
+            ds = load_or_generate(build_cfg(None, None, args.generate))
+            arrays, where = getattr(ds, args.split), ds.path
+        elif args.source and Path(args.source).suffix == ".csv":
+            from aermani.data.logs import load_csv_dataset
+
+            arrays, where = load_csv_dataset({"source": "csv", "path": args.source}).train, Path(args.source).parent
+        elif args.source:
+            from aermani.data.dataset import load_dataset
+
+            arrays, where = getattr(load_dataset(args.source), args.split), Path(args.source)
+        else:
+            ap.error("give a dataset directory / CSV file, or --generate")
+        one = select_flight(arrays, args.flight)
+        out = args.out or Path(where) / f"{args.split}_flight{args.flight}.png"
+        mass = 1000 * float(one.get("condition_mass", one["payload_mass"]).max())
+        p = plot_flight(one, out, f"{args.split} flight {args.flight} ({mass:.0f} g condition, {one['t'][-1]:.0f} s)")
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(p)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
