@@ -299,3 +299,37 @@ def test_sensor_noise_levels():
     assert std[6] == pytest.approx(sp.joint_std, rel=0.1)
     assert std[11] == pytest.approx(sp.rate_std, rel=0.1)
     s.close()
+
+
+def test_reset_round_trips_state_through_world_angular_velocity(sim):
+    chi0 = np.array([0.2, -0.1, 1.2, 0.3, -0.4, 2.0, 0.5, -0.7])
+    chi_dot0 = np.array([0.5, -0.2, 0.1, 0.4, -0.3, 0.8, 1.0, -0.5])
+    sim.reset(chi0, chi_dot0)
+    chi, chi_dot = sim.true_state()
+    assert np.allclose(chi, chi0, atol=1e-9)
+    assert np.allclose(chi_dot, chi_dot0, atol=1e-9)
+    chi_m, chi_dot_m = sim.measure()  # clean params: no noise
+    assert np.array_equal(chi_m, chi) and np.array_equal(chi_dot_m, chi_dot)
+
+
+def test_two_clients_are_independent():
+    def fly_alone(other=None):
+        s = AerialManipulatorSim(clean_params(), seed=0)
+        s.reset(HOVER)
+        pid = PIDCascade()
+        for _ in range(50):
+            chi, chi_dot = s.measure()
+            s.set_command(pid.command(chi, chi_dot, HOVER + 0.2, Z8, Z8, 0.01))
+            s.step(4)
+            if other is not None:  # interleave a second client doing something else
+                other.set_command(np.ones(8))
+                other.step(3)
+        out = np.concatenate(s.true_state())
+        s.close()
+        return out
+
+    alone = fly_alone()
+    other = AerialManipulatorSim(clean_params(), seed=5)
+    other.attach_payload(0.4)
+    assert np.array_equal(fly_alone(other), alone)
+    other.close()

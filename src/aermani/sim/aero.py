@@ -33,7 +33,7 @@ def ground_effect_gain(height: float, rotor_radius: float, min_ratio: float) -> 
 
 
 class Downwash:
-    """Downwash force on two sample points per arm link; returns the equivalent generalized forces."""
+    """Downwash force on the arm links; returns the equivalent generalized forces."""
 
     def __init__(self, rotor_xy, rotor_radius: float, coeff: float, width: float):
         d = abs(float(rotor_xy[0][0]))
@@ -47,36 +47,24 @@ class Downwash:
     def wrench(self, thrusts, alpha1, alpha2, mount, l1, l2):
         """(Fz_body, My_body, tau_joint1, tau_joint2) of the downwash for rotor thrusts and joint angles.
 
-        A downward force Fd at body point (px, 0, pz) adds Fz = -Fd, base moment My = px*Fd about the COM and
-        torque (px - ox)*Fd about each joint at (ox, oz) that carries it (virtual work, exact for the multibody).
-        Rotors sit at x = +-d, y = +-d, so the Gaussian footprint factorizes: exp(-d^2 k) * exp(-(px -+ d)^2 k)."""
-        k = self.inv2s2
-        d = self.d
+        Force on a link = coeff * (horizontal length l |sin a|) * sum_r T_r * footprint_r at the link midpoint
+        (midpoint rule; the footprint width ~ one link length). A downward force Fd at body point (px, 0, pz) adds
+        Fz = -Fd, base moment My = px*Fd about the COM and torque (px - ox)*Fd about each joint at (ox, oz) that
+        carries it (virtual work, exact for the multibody). Rotors sit at (+-d, +-d), so the Gaussian footprint
+        factorizes: exp(-d^2 k) * exp(-(px -+ d)^2 k)."""
+        k, d, exp = self.inv2s2, self.d, math.exp
         front = (thrusts[0] + thrusts[3]) * self.cy
         back = (thrusts[1] + thrusts[2]) * self.cy
-        s1 = math.sin(alpha1)
-        s12 = math.sin(alpha1 + alpha2)
-        x2 = -l1 * s1  # joint 2 (x); joint 1 is at x = 0
-        fz = my = t1 = t2 = 0.0
-        exp = math.exp
-        w1 = 0.5 * self.coeff * l1 * abs(s1)
-        if w1 > 1e-9:
-            for f in (0.25, 0.75):
-                px = f * x2
-                fd = w1 * (front * exp(-(px - d) ** 2 * k) + back * exp(-(px + d) ** 2 * k))
-                fz -= fd
-                my += px * fd
-                t1 += px * fd
-        w2 = 0.5 * self.coeff * l2 * abs(s12)
-        if w2 > 1e-9:
-            for f in (0.25, 0.75):
-                px = x2 - f * l2 * s12
-                fd = w2 * (front * exp(-(px - d) ** 2 * k) + back * exp(-(px + d) ** 2 * k))
-                fz -= fd
-                my += px * fd
-                t1 += px * fd
-                t2 += (px - x2) * fd
-        return fz, my, t1, t2
+        h1 = -l1 * math.sin(alpha1)  # joint 2 x; joint 1 is at x = 0
+        h2 = -l2 * math.sin(alpha1 + alpha2)  # horizontal extent of link 2
+        c = self.coeff
+        p1 = 0.5 * h1
+        p2 = h1 + 0.5 * h2
+        fd1 = c * abs(h1) * (front * exp(-(p1 - d) ** 2 * k) + back * exp(-(p1 + d) ** 2 * k))
+        fd2 = c * abs(h2) * (front * exp(-(p2 - d) ** 2 * k) + back * exp(-(p2 + d) ** 2 * k))
+        t2 = 0.5 * h2 * fd2
+        t1 = p1 * fd1 + p2 * fd2
+        return -(fd1 + fd2), t1, t1, t2
 
 
 class Gusts:

@@ -233,9 +233,17 @@ class AerialManipulatorSim:
         apply_force, apply_torque = pb.applyExternalForce, pb.applyExternalTorque
         set_motors, step_sim = pb.setJointMotorControlArray, pb.stepSimulation
         zero3 = (0.0, 0.0, 0.0)
+        get_pose, get_vel, get_joints = pb.getBasePositionAndOrientation, pb.getBaseVelocity, pb.getJointStates
+        joints = _JOINTS
+        raw = self._raw
         for _ in range(int(n_substeps)):
-            raw = self._raw if self._raw is not None else self._read()
+            if raw is None:
+                pos, orn = get_pose(r, physicsClientId=c)
+                lin, ang = get_vel(r, physicsClientId=c)
+                js0, js1 = get_joints(r, joints, physicsClientId=c)
+                raw = (pos, orn, lin, ang, (js0[0], js1[0]), (js0[1], js1[1]))
             self._prev_raw = raw
+            self._raw = raw  # _apply_tau reads it
             while queue and queue[0][0] <= self._steps:
                 self._pending = queue.popleft()[1]
             if self._pending is not None:
@@ -255,14 +263,14 @@ class AerialManipulatorSim:
                 # Cheeseman-Bennett per rotor: gain = 1 / (1 - (R / 4h)^2), h clamped at ge_min * R
                 hz = pos[2] + r22 * rh
                 ax, ay = r20 * d, r21 * d
-                g = []
-                for h in (hz + ax + ay, hz - ax + ay, hz - ax - ay, hz + ax - ay):
-                    ratio = h * inv_rr
-                    if ratio < ge_min:
-                        ratio = ge_min
-                    kk = 0.25 / ratio
-                    g.append(1.0 / (1.0 - kk * kk))
-                f0, f1, f2, f3 = f0 * g[0], f1 * g[1], f2 * g[2], f3 * g[3]
+                h0 = max((hz + ax + ay) * inv_rr, ge_min)
+                h1 = max((hz - ax + ay) * inv_rr, ge_min)
+                h2 = max((hz - ax - ay) * inv_rr, ge_min)
+                h3 = max((hz + ax - ay) * inv_rr, ge_min)
+                f0 /= 1.0 - 0.0625 / (h0 * h0)
+                f1 /= 1.0 - 0.0625 / (h1 * h1)
+                f2 /= 1.0 - 0.0625 / (h2 * h2)
+                f3 /= 1.0 - 0.0625 / (h3 * h3)
             th = (f0, f1, f2, f3)
             self._thrusts = th
             fx = fy = 0.0
@@ -296,7 +304,7 @@ class AerialManipulatorSim:
             apply_torque(r, -1, (mx, my, mz), link_frame, physicsClientId=c)
             set_motors(r, _JOINTS, torque_mode, forces=(tj1, tj2), physicsClientId=c)
             step_sim(physicsClientId=c)
-            self._raw = None
+            raw = self._raw = None
             self._steps += 1
         self.time = self._steps * self.dt
 
