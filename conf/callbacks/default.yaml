@@ -7,8 +7,5 @@ model_checkpoint:
   save_top_k: 1
   save_last: true
   auto_insert_metric_name: false
-lr_monitor:
-  _target_: lightning.pytorch.callbacks.LearningRateMonitor
-  logging_interval: step
 progress_bar:
   _target_: lightning.pytorch.callbacks.RichProgressBar

@@ -3,7 +3,7 @@ name: diffusion
 config:
   num_train_timesteps: 20
 ema_decay: 0.999
-prepare_windows: 0
+prepare_windows: 1024
 optimizer:
   _target_: torch.optim.Adam
   _partial_: true

@@ -2,7 +2,7 @@
 name: gpt2
 config: {}
 ema_decay: 0.999
-prepare_windows: 0
+prepare_windows: 1024
 optimizer:
   _target_: torch.optim.Adam
   _partial_: true

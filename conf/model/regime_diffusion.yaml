@@ -5,7 +5,7 @@ config:
   num_train_timesteps: 20
   embed_dim: 32
 ema_decay: 0.999
-prepare_windows: 0
+prepare_windows: 1024
 optimizer:
   _target_: torch.optim.Adam
   _partial_: true

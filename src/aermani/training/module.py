@@ -74,6 +74,7 @@ class ResidualLitModule(L.LightningModule):
         losses = self.model.loss(batch["frames"], batch["H"])
         for key, value in losses.items():
             self.log(f"train/{key}", value, prog_bar=key == "loss", on_step=True, on_epoch=False)
+        self.log("train/lr", self.optimizers().param_groups[0]["lr"], on_step=True, on_epoch=False)
         return losses["loss"]
 
     def on_train_batch_end(self, outputs, batch, batch_idx) -> None:
@@ -116,8 +117,8 @@ class ResidualLitModule(L.LightningModule):
             metrics[f"val/rmse/{name}"] = rmse[i]
         if self._val_losses:
             metrics["val/loss"] = torch.stack(self._val_losses).mean()
+        self.log("val/rmse_norm", metrics.pop("val/rmse_norm").float(), prog_bar=True)
         self.log_dict({k: v.float() for k, v in metrics.items()}, prog_bar=False)
-        self.log("val/rmse_norm", metrics["val/rmse_norm"].float(), prog_bar=True)
 
     # -- checkpoint --------------------------------------------------------------------------
     def artifact(self) -> dict:
