@@ -75,6 +75,14 @@ def run_once(sim_s: float, physics_hz: float, control_hz: float, seed: int) -> d
     }
 
 
+def python_speed_probe() -> float:
+    """CPU seconds for a fixed 3M-iteration pure-Python loop: lets readers normalize RTFs across machines/loads."""
+    c0, acc = time.process_time(), 0
+    for i in range(3_000_000):
+        acc += i * i
+    return round(time.process_time() - c0, 3)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sim-s", type=float, default=60.0)
@@ -82,24 +90,33 @@ def main() -> None:
     ap.add_argument("--physics-hz", type=float, default=400.0)
     ap.add_argument("--control-hz", type=float, default=100.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=None, help="also append the JSON lines to this file")
     args = ap.parse_args()
     if args.sim_s <= 0 or args.repeats < 1:
         raise ValueError(f"--sim-s must be > 0 and --repeats >= 1, got {args.sim_s} and {args.repeats}")
     rows = [run_once(args.sim_s, args.physics_hz, args.control_hz, args.seed) for _ in range(args.repeats)]
+    probe = python_speed_probe()
     print(f"{'repeat':>6} {'sim_s':>7} {'wall_s':>8} {'rtf':>7} {'cpu_s':>8} {'rtf_cpu':>8} {'pos_rmse_m':>11}")
     for i, r in enumerate(rows):
         print(f"{i:>6} {r['sim_s']:>7.1f} {r['wall_s']:>8.3f} {r['rtf']:>7.1f} {r['cpu_s']:>8.3f} {r['rtf_cpu']:>8.1f}"
               f" {r['pos_rmse_m']:>11.4f}")
     med = statistics.median(r["rtf"] for r in rows)
     med_cpu = statistics.median(r["rtf_cpu"] for r in rows)
-    print(f"median real-time factor: {med:.1f}x wall, {med_cpu:.1f}x per CPU-second  ({platform.processor() or platform.machine()}, "
-          f"{os.cpu_count()} cpus visible, single process)")
+    cpu_name = platform.processor() or platform.machine()
+    print(f"median real-time factor: {med:.1f}x wall, {med_cpu:.1f}x per CPU-second  ({cpu_name}, "
+          f"{os.cpu_count()} cpus visible, single process, load {os.getloadavg()[0]:.1f}; "
+          f"python probe {probe:.3f} CPU s)")
     for r in rows:
         print(json.dumps(r))
     summary = dict(rows[0], rtf=med, wall_s=round(statistics.median(r["wall_s"] for r in rows), 3),
                    rtf_cpu=med_cpu, cpu_s=round(statistics.median(r["cpu_s"] for r in rows), 3),
-                   repeats=len(rows), stat="median")
-    print(json.dumps(summary))
+                   repeats=len(rows), stat="median", python_probe_cpu_s=probe,
+                   loadavg_1min=round(os.getloadavg()[0], 2))
+    lines = [json.dumps(r) for r in rows] + [json.dumps(summary)]
+    print(lines[-1])
+    if args.out:
+        with open(args.out, "a") as f:
+            f.write("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

@@ -252,9 +252,9 @@ def test_effects_switch_by_name_and_act():
     # downwash: a hanging arm sees none, an arm reaching under the front rotors most
     dw = aero.Downwash(((0.23, 0.23), (-0.23, 0.23), (-0.23, -0.23), (0.23, -0.23)), 0.178, 0.4, 1.0)
     th = (7.4,) * 4
-    assert dw.wrench(th, 0.0, 0.0, 0.08, 0.18, 0.18)[0] == 0.0
-    tucked = dw.wrench(th, 0.0, math.pi / 2, 0.08, 0.18, 0.18)
-    reach = dw.wrench(th, -math.pi / 2, 0.0, 0.08, 0.18, 0.18)
+    assert dw.wrench(th, 0.0, 0.0, 0.18, 0.18)[0] == 0.0
+    tucked = dw.wrench(th, 0.0, math.pi / 2, 0.18, 0.18)
+    reach = dw.wrench(th, -math.pi / 2, 0.0, 0.18, 0.18)
     assert reach[0] < tucked[0] < 0.0
     # pushing a forward-reaching arm (+x) down swings it back towards hanging: positive torque about +y
     assert reach[2] > 0 and reach[3] > 0 and tucked[3] < 0
@@ -333,3 +333,27 @@ def test_two_clients_are_independent():
     other.attach_payload(0.4)
     assert np.array_equal(fly_alone(other), alone)
     other.close()
+
+
+def test_arm_gravity_torques_are_minus_potential_gradient():
+    from aermani.sim.kinematics import arm_gravity_torques
+
+    l1, l2, m1, m2, mt, td = 0.18, 0.18, 0.25, 0.2, 0.1, 0.205
+
+    def potential(a1, a2, g):
+        pts = [(m1, 0.5 * l1, 0.0), (m2, l1, 0.5 * l2), (mt, l1, td)]
+        v = 0.0
+        for m, d1, d2 in pts:
+            x = -d1 * math.sin(a1) - d2 * math.sin(a1 + a2)
+            z = -d1 * math.cos(a1) - d2 * math.cos(a1 + a2)
+            v -= m * (g[0] * x + g[2] * z)
+        return v
+
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        a1, a2 = rng.uniform(-2, 2, 2)
+        g = rotation_zyx(*rng.uniform(-0.5, 0.5, 3)).T @ np.array([0, 0, -G])
+        eps = 1e-6
+        num = [-(potential(a1 + eps, a2, g) - potential(a1 - eps, a2, g)) / (2 * eps),
+               -(potential(a1, a2 + eps, g) - potential(a1, a2 - eps, g)) / (2 * eps)]
+        assert np.allclose(arm_gravity_torques(a1, a2, g, l1, l2, m1, m2, mt, td), num, atol=1e-6)

@@ -4,6 +4,7 @@ physics_hz: 400.0          # physics steps per second (log/control rates must di
 gravity: 9.81
 solver_iterations: 10
 latency_steps: 4           # command delay in physics steps, used when effects.latency is true
+aero_every: 4              # physics steps between refreshes of drag / ground effect / downwash geometry / damping
 vehicle:
   base_mass: 2.45          # frame + battery + electronics; with the 0.55 kg arm the system weighs 3.0 kg
   base_inertia: [0.035, 0.035, 0.06]

@@ -30,7 +30,9 @@ def rotation_zyx(roll: float, pitch: float, yaw: float) -> np.ndarray:
 def desired_roll_pitch(force_world, yaw: float) -> tuple[float, float]:
     """Roll and pitch (Z-Y-X) that align body z with force_world at the given yaw."""
     try:
-        fx, fy, fz = (float(v) for v in force_world)
+        if len(force_world) != 3:
+            raise ValueError
+        fx, fy, fz = float(force_world[0]), float(force_world[1]), float(force_world[2])
     except (TypeError, ValueError):
         raise ValueError(f"force_world must be a 3-vector, got {force_world!r}") from None
     n = math.sqrt(fx * fx + fy * fy + fz * fz)

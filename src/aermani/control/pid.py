@@ -18,6 +18,10 @@ from ..sim.kinematics import arm_gravity_torques
 from .attitude import desired_roll_pitch
 
 
+def _floats(v) -> list:
+    return v.tolist() if isinstance(v, np.ndarray) else [float(u) for u in v]
+
+
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -82,8 +86,7 @@ class PIDCascade:
         """tau (8) for the measured state and the reference (plain floats: ~10x cheaper than small numpy ops)."""
         if not dt > 0:
             raise ValueError(f"dt must be positive, got {dt!r}")
-        x, xd, r, rd, rdd = (v.tolist() if isinstance(v, np.ndarray) else [float(u) for u in v]
-                             for v in (chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d))
+        x, xd, r, rd, rdd = _floats(chi), _floats(chi_dot), _floats(chi_d), _floats(chi_dot_d), _floats(chi_ddot_d)
         if not (len(x) == len(xd) == len(r) == len(rd) == len(rdd) == 8):
             raise ValueError("chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d must each have 8 entries")
         lp, la, lj = self.lim

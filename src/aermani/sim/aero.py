@@ -44,8 +44,9 @@ class Downwash:
         self.cy = math.exp(-d * d * self.inv2s2)  # lateral offset of every rotor from the arm plane y = 0
         self.coeff = coeff
 
-    def wrench(self, thrusts, alpha1, alpha2, mount, l1, l2):
-        """(Fz_body, My_body, tau_joint1, tau_joint2) of the downwash for rotor thrusts and joint angles.
+    def geometry(self, alpha1, alpha2, l1, l2):
+        """Downwash per N of front-pair (rotors 0, 3) and back-pair (1, 2) thrust:
+        (fz, my, t1, t2) for the front pair followed by the same for the back pair (8 floats).
 
         Force on a link = coeff * (horizontal length l |sin a|) * sum_r T_r * footprint_r at the link midpoint
         (midpoint rule; the footprint width ~ one link length). A downward force Fd at body point (px, 0, pz) adds
@@ -53,18 +54,25 @@ class Downwash:
         carries it (virtual work, exact for the multibody). Rotors sit at (+-d, +-d), so the Gaussian footprint
         factorizes: exp(-d^2 k) * exp(-(px -+ d)^2 k)."""
         k, d, exp = self.inv2s2, self.d, math.exp
-        front = (thrusts[0] + thrusts[3]) * self.cy
-        back = (thrusts[1] + thrusts[2]) * self.cy
         h1 = -l1 * math.sin(alpha1)  # joint 2 x; joint 1 is at x = 0
         h2 = -l2 * math.sin(alpha1 + alpha2)  # horizontal extent of link 2
-        c = self.coeff
+        c1 = self.coeff * self.cy * abs(h1)
+        c2 = self.coeff * self.cy * abs(h2)
         p1 = 0.5 * h1
         p2 = h1 + 0.5 * h2
-        fd1 = c * abs(h1) * (front * exp(-(p1 - d) ** 2 * k) + back * exp(-(p1 + d) ** 2 * k))
-        fd2 = c * abs(h2) * (front * exp(-(p2 - d) ** 2 * k) + back * exp(-(p2 + d) ** 2 * k))
-        t2 = 0.5 * h2 * fd2
-        t1 = p1 * fd1 + p2 * fd2
-        return -(fd1 + fd2), t1, t1, t2
+        out = []
+        for s in (d, -d):
+            fd1 = c1 * exp(-(p1 - s) ** 2 * k)
+            fd2 = c2 * exp(-(p2 - s) ** 2 * k)
+            t1 = p1 * fd1 + p2 * fd2
+            out += [-(fd1 + fd2), t1, t1, 0.5 * h2 * fd2]
+        return tuple(out)
+
+    def wrench(self, thrusts, alpha1, alpha2, l1, l2):
+        """(Fz_body, My_body, tau_joint1, tau_joint2) of the downwash for rotor thrusts (4,) and joint angles."""
+        g = self.geometry(alpha1, alpha2, l1, l2)
+        tf, tb = thrusts[0] + thrusts[3], thrusts[1] + thrusts[2]
+        return tuple(tf * g[i] + tb * g[i + 4] for i in range(4))
 
 
 class Gusts:
@@ -77,7 +85,12 @@ class Gusts:
         self.reset()
 
     def reset(self) -> None:
-        self.g = [float(x) for x in self.std * self.rng.standard_normal(3)]  # start in the stationary distribution
+        # start in the stationary distribution; updated in place (callers may hold a reference to self.g)
+        g = [float(x) for x in self.std * self.rng.standard_normal(3)]
+        if hasattr(self, "g"):
+            self.g[:] = g
+        else:
+            self.g = g
         self._buf = self.rng.standard_normal((self.block, 3)).tolist()
         self._i = 0
 

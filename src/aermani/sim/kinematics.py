@@ -36,12 +36,10 @@ def arm_gravity_torques(alpha1, alpha2, g_body, l1, l2, m1, m2, m_tip, tip_dist)
     s12, c12 = math.sin(alpha1 + alpha2), math.cos(alpha1 + alpha2)
 
     # torque_y of force m*g at offset r = d*u(a) from a joint: m * (r_z gx - r_x gz) = m*d*(-c gx + s gz)
-    def t(m, d, s, c):
-        return m * d * (-c * gx + s * gz)
-
-    tau2 = t(m2, 0.5 * l2, s12, c12) + t(m_tip, tip_dist, s12, c12)
+    k12 = -c12 * gx + s12 * gz
+    tau2 = (m2 * 0.5 * l2 + m_tip * tip_dist) * k12
     # joint 1 sees link 1 plus everything beyond joint 2 (offset l1*u1 to joint 2)
-    tau1 = t(m1, 0.5 * l1, s1, c1) + t(m2 + m_tip, l1, s1, c1) + tau2
+    tau1 = (m1 * 0.5 * l1 + (m2 + m_tip) * l1) * (-c1 * gx + s1 * gz) + tau2
     return tau1, tau2
 
 

@@ -94,6 +94,8 @@ class SimParams:
     gravity: float = 9.81
     solver_iterations: int = 10
     latency_steps: int = 4  # command delay in physics steps when effects.latency is on
+    # physics steps between refreshes of the state-dependent aero/servo-damping terms (4 -> 100 Hz at 400 Hz)
+    aero_every: int = 4
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     arm: ArmParams = field(default_factory=ArmParams)
     aero: AeroParams = field(default_factory=AeroParams)
@@ -174,6 +176,8 @@ def _validate(p: SimParams) -> None:
     _nonneg("gravity", p.gravity)
     if int(p.solver_iterations) != p.solver_iterations or p.solver_iterations < 1:
         raise ValueError(f"solver_iterations must be an integer >= 1, got {p.solver_iterations!r}")
+    if int(p.aero_every) != p.aero_every or p.aero_every < 1:
+        raise ValueError(f"aero_every must be an integer >= 1, got {p.aero_every!r}")
     if int(p.latency_steps) != p.latency_steps or p.latency_steps < 0:
         raise ValueError(f"latency_steps must be an integer >= 0, got {p.latency_steps!r}")
     v, a, ae, s, pl = p.vehicle, p.arm, p.aero, p.sensors, p.payload

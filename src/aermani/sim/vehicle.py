@@ -10,7 +10,10 @@ saturation [0, max_motor_thrust] (yaw authority given up first); each rotor thru
 first-order lag. Rotor thrust is modelled directly (f = kT w^2 makes the thrust state equivalent to w^2); the yaw
 reaction torque is yaw_torque_coeff * thrust. Joint torques are clipped to the servo limit. The summed rotor wrench,
 drag, downwash and ground effect are applied as ONE base force + torque in the base frame every physics step
-(external forces last one stepSimulation), joint torques by one TORQUE_CONTROL call.
+(external forces last one stepSimulation), joint torques by one TORQUE_CONTROL call. State-dependent terms (drag,
+ground-effect gains, downwash geometry, gusts, servo damping) are refreshed every `aero_every` physics steps (default
+4, i.e. 100 Hz at 400 Hz physics) and held in between; rotor thrust, its lag and everything PyBullet integrates run
+at the full physics rate. aero_every = 1 refreshes every step (3 state reads per step; ~1.5x slower).
 
 Rotors (X, body axes): 0 (+x,+y) and 2 (-x,-y) spin CCW seen from above (reaction torque -z), 1 (-x,+y), 3 (+x,-y) CW.
 """
@@ -101,7 +104,8 @@ class AerialManipulatorSim:
         self._fmax = v.max_motor_thrust
         self._lag = 1.0 - math.exp(-self.dt / v.motor_time_constant)
         self._downwash = aero.Downwash(self._rotor_xy, v.rotor_radius, p.aero.downwash_coeff, p.aero.downwash_width)
-        self._gusts = aero.Gusts(self._rng_wind, p.aero.gust_std, p.aero.gust_time_constant, self.dt)
+        # gusts are advanced with the other state-dependent terms, every aero_every physics steps
+        self._gusts = aero.Gusts(self._rng_wind, p.aero.gust_std, p.aero.gust_time_constant, self.dt * p.aero_every)
         s = p.sensors
         self._noise_std = np.array(
             [s.position_std] * 3 + [s.attitude_std] * 3 + [s.joint_std] * 2
@@ -148,7 +152,8 @@ class AerialManipulatorSim:
         self._queue = deque()
         self._pending = None
         self._tau = hold
-        self._prev_raw = None
+        self._accel_ref = None
+        self._aero = None
         self._raw = None
         self._read()
         self._apply_tau(hold)
@@ -224,8 +229,8 @@ class AerialManipulatorSim:
         cq0, cq1, cq2 = ae.drag_quadratic
         wm0, wm1, wm2 = ae.wind_mean
         rh, inv_rr, ge_min = v.rotor_height, 1.0 / v.rotor_radius, ae.ground_effect_min_ratio
-        dw = self._downwash.wrench
-        gusts = self._gusts.step
+        dw_geom = self._downwash.geometry
+        gusts, gust = self._gusts.step, self._gusts.g
         queue = self._queue
         f = self._f
         sqrt = math.sqrt
@@ -236,73 +241,88 @@ class AerialManipulatorSim:
         get_pose, get_vel, get_joints = pb.getBasePositionAndOrientation, pb.getBaseVelocity, pb.getJointStates
         joints = _JOINTS
         raw = self._raw
-        for _ in range(int(n_substeps)):
-            if raw is None:
+        aero_every = p.aero_every
+        cache = self._aero
+        n = int(n_substeps)
+        for i in range(n):
+            steps = self._steps
+            aero_now = cache is None or steps % aero_every == 0
+            if queue and queue[0][0] <= steps:
+                while queue and queue[0][0] <= steps:
+                    self._pending = queue.popleft()[1]
+            if raw is None and (i == 0 or aero_now or self._pending is not None):
                 pos, orn = get_pose(r, physicsClientId=c)
                 lin, ang = get_vel(r, physicsClientId=c)
                 js0, js1 = get_joints(r, joints, physicsClientId=c)
-                raw = (pos, orn, lin, ang, (js0[0], js1[0]), (js0[1], js1[1]))
-            self._prev_raw = raw
-            self._raw = raw  # _apply_tau reads it
-            while queue and queue[0][0] <= self._steps:
-                self._pending = queue.popleft()[1]
+                raw = self._raw = (pos, orn, lin, ang, (js0[0], js1[0]), (js0[1], js1[1]))
+            if i == 0:
+                self._accel_ref = (raw, steps)
             if self._pending is not None:
-                self._apply_tau(self._pending)
+                self._apply_tau(self._pending)  # reads self._raw: the state when the command acts
                 self._pending = None
-            pos, orn, lin, ang, q, qd = raw
+            if aero_now:
+                # State-dependent terms, refreshed every aero_every physics steps (rotor thrust itself is not held).
+                pos, orn, lin, ang, q, qd = raw
+                x, y, z, w = orn
+                r20, r21, r22 = 2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)
+                g0 = g1 = g2 = g3 = 1.0
+                if use_ge:
+                    # Cheeseman-Bennett per rotor: gain = 1 / (1 - (R / 4h)^2), h clamped at ge_min * R
+                    hz = pos[2] + r22 * rh
+                    ax, ay = r20 * d, r21 * d
+                    h0 = (hz + ax + ay) * inv_rr
+                    h1 = (hz - ax + ay) * inv_rr
+                    h2 = (hz - ax - ay) * inv_rr
+                    h3 = (hz + ax - ay) * inv_rr
+                    h0 = ge_min if h0 < ge_min else h0
+                    h1 = ge_min if h1 < ge_min else h1
+                    h2 = ge_min if h2 < ge_min else h2
+                    h3 = ge_min if h3 < ge_min else h3
+                    g0, g1, g2, g3 = (1.0 / (1.0 - 0.0625 / (h0 * h0)), 1.0 / (1.0 - 0.0625 / (h1 * h1)),
+                                      1.0 / (1.0 - 0.0625 / (h2 * h2)), 1.0 / (1.0 - 0.0625 / (h3 * h3)))
+                ax_ = ay_ = az_ = 0.0
+                if use_drag:
+                    wx, wy, wz = lin
+                    if use_wind:
+                        gusts()
+                        gx, gy, gz = gust
+                        wx, wy, wz = wx - wm0 - gx, wy - wm1 - gy, wz - wm2 - gz
+                    r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)
+                    r10, r11, r12 = 2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)
+                    vb0 = r00 * wx + r10 * wy + r20 * wz  # R^T v_air
+                    vb1 = r01 * wx + r11 * wy + r21 * wz
+                    vb2 = r02 * wx + r12 * wy + r22 * wz
+                    sp = sqrt(vb0 * vb0 + vb1 * vb1 + vb2 * vb2)
+                    ax_ = -(cl0 + cq0 * sp) * vb0
+                    ay_ = -(cl1 + cq1 * sp) * vb1
+                    az_ = -(cl2 + cq2 * sp) * vb2
+                dwg = dw_geom(q[0], q[1], l1, l2) if use_dw else None
+                cache = self._aero = (g0, g1, g2, g3, ax_, ay_, az_, -jdamp * qd[0], -jdamp * qd[1], dwg)
+            g0, g1, g2, g3, fx, fy, dz, dj1, dj2, dwg = cache
             fc = self._fc
             f0 = f[0] + (fc[0] - f[0]) * lag
             f1 = f[1] + (fc[1] - f[1]) * lag
             f2 = f[2] + (fc[2] - f[2]) * lag
             f3 = f[3] + (fc[3] - f[3]) * lag
             f[0], f[1], f[2], f[3] = f0, f1, f2, f3
-            if use_drag or use_ge:
-                x, y, z, w = orn
-                r20, r21, r22 = 2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)
-            if use_ge:
-                # Cheeseman-Bennett per rotor: gain = 1 / (1 - (R / 4h)^2), h clamped at ge_min * R
-                hz = pos[2] + r22 * rh
-                ax, ay = r20 * d, r21 * d
-                h0 = max((hz + ax + ay) * inv_rr, ge_min)
-                h1 = max((hz - ax + ay) * inv_rr, ge_min)
-                h2 = max((hz - ax - ay) * inv_rr, ge_min)
-                h3 = max((hz + ax - ay) * inv_rr, ge_min)
-                f0 /= 1.0 - 0.0625 / (h0 * h0)
-                f1 /= 1.0 - 0.0625 / (h1 * h1)
-                f2 /= 1.0 - 0.0625 / (h2 * h2)
-                f3 /= 1.0 - 0.0625 / (h3 * h3)
-            th = (f0, f1, f2, f3)
-            self._thrusts = th
-            fx = fy = 0.0
-            fz = f0 + f1 + f2 + f3
+            f0, f1, f2, f3 = f0 * g0, f1 * g1, f2 * g2, f3 * g3
+            self._thrusts = (f0, f1, f2, f3)
+            fz = f0 + f1 + f2 + f3 + dz
             mx = d * (f0 + f1 - f2 - f3)
             my = d * (-f0 + f1 + f2 - f3)
             mz = kap * (-f0 + f1 - f2 + f3)
-            tj1 = self._tj[0] - jdamp * qd[0]
-            tj2 = self._tj[1] - jdamp * qd[1]
-            if use_dw:
-                dfz, dmy, dt1, dt2 = dw(th, q[0], q[1], mount, l1, l2)
-                fz += dfz
-                my += dmy
-                tj1 += dt1
-                tj2 += dt2
-            if use_drag:
-                wx, wy, wz = lin
-                if use_wind:
-                    gx, gy, gz = gusts()
-                    wx, wy, wz = wx - wm0 - gx, wy - wm1 - gy, wz - wm2 - gz
-                r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)
-                r10, r11, r12 = 2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)
-                vb0 = r00 * wx + r10 * wy + r20 * wz  # R^T v_air
-                vb1 = r01 * wx + r11 * wy + r21 * wz
-                vb2 = r02 * wx + r12 * wy + r22 * wz
-                sp = sqrt(vb0 * vb0 + vb1 * vb1 + vb2 * vb2)
-                fx -= (cl0 + cq0 * sp) * vb0
-                fy -= (cl1 + cq1 * sp) * vb1
-                fz -= (cl2 + cq2 * sp) * vb2
+            tj1 = self._tj[0] + dj1
+            tj2 = self._tj[1] + dj2
+            if dwg is not None:
+                # downwash is linear in the front-pair and back-pair thrust: geometry held, thrust current
+                tf, tb = f0 + f3, f1 + f2
+                fz += tf * dwg[0] + tb * dwg[4]
+                my += tf * dwg[1] + tb * dwg[5]
+                tj1 += tf * dwg[2] + tb * dwg[6]
+                tj2 += tf * dwg[3] + tb * dwg[7]
             apply_force(r, -1, (fx, fy, fz), zero3, link_frame, physicsClientId=c)
             apply_torque(r, -1, (mx, my, mz), link_frame, physicsClientId=c)
-            set_motors(r, _JOINTS, torque_mode, forces=(tj1, tj2), physicsClientId=c)
+            set_motors(r, joints, torque_mode, forces=(tj1, tj2), physicsClientId=c)
             step_sim(physicsClientId=c)
             raw = self._raw = None
             self._steps += 1
@@ -346,12 +366,16 @@ class AerialManipulatorSim:
         return chi, chi_dot
 
     def true_accel(self):
-        """chi_ddot over the last physics step (exact for Bullet's semi-implicit velocity update)."""
-        if self._prev_raw is None:
+        """Mean chi_ddot over the last step() call (its n_substeps physics steps, one held command).
+
+        For step(1) this is Bullet's exact acceleration of that step (semi-implicit velocity update); for
+        step(physics_hz / log_hz) it equals the backward difference of the true chi_dot at the log rate."""
+        if self._accel_ref is None:
             return np.zeros(8)
-        _, cd0 = self._state_from_raw(self._prev_raw)
+        raw0, steps0 = self._accel_ref
+        _, cd0 = self._state_from_raw(raw0)
         _, cd1 = self.true_state()
-        return (cd1 - cd0) / self.dt
+        return (cd1 - cd0) / ((self._steps - steps0) * self.dt)
 
     # ------------------------------------------------------------------ payload
     def attach_payload(self, mass_kg: float) -> None:
