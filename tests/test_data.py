@@ -342,3 +342,19 @@ def test_hover_residual_matches_carried_weight():
     assert before == pytest.approx(m0 * GRAVITY, rel=0.04)
     assert after - before == pytest.approx(0.4 * GRAVITY, rel=0.1)
     assert log["attached"][t > 8.5].all() and not log["attached"][t < 7.9].any()
+
+
+def test_generate_and_plot_cli(tmp_path, capsys):
+    pytest.importorskip("aermani.sim.vehicle")
+    from aermani.data import generate, plot
+
+    args = ["flight_s=4", "payloads_g=[200]", "segment_s=2", "validation.duration_s=2", "processes=1",
+            "--root", str(tmp_path)]
+    assert generate.main(args) == 0
+    out = capsys.readouterr().out
+    path = out.split()[1]
+    assert "400 samples" in out and (tmp_path / path.split("/")[-1] / "meta.json").is_file()
+    assert plot.main([path, "--out", str(tmp_path / "f.png")]) == 0
+    assert (tmp_path / "f.png").stat().st_size > 10_000
+    assert generate.main(["physics_hz=250", "--root", str(tmp_path)]) == 2
+    assert "physics_hz" in capsys.readouterr().err

@@ -5,7 +5,7 @@ Training set: one flight per payload condition (``payloads_g``, default 0/200/40
 (control.trajectories.RandomSinusoidTrajectory); the physics runs at ``physics_hz`` with the command
 zero-order held; every ``control_hz/log_hz``-th control step is logged: the *measured* chi, chi_dot
 (sensor noise as configured in the sim parameters), the command tau, plus ground truth and reference
-for analysis.
+for analysis (chi_ddot_true / H_true: central difference of the true chi_dot, per segment).
 
 Pick-and-drop: each flight starts without payload; after ``events.first_s`` (uniform range) the
 payload of its condition is attached at the gripper, held for ``events.hold_s`` (uniform range),
@@ -34,7 +34,7 @@ import time
 import numpy as np
 
 from aermani.conventions import CHI_DIM, MBAR
-from aermani.data.labels import residual_labels
+from aermani.data.labels import differentiate, residual_labels
 
 FAMILY = {"random": 0, "lemniscate": 1, "hover": 2}
 DEG = np.pi / 180.0
@@ -94,7 +94,7 @@ def fly(job: dict, c: dict) -> dict:
     n_log = (n_ctrl + k_log - 1) // k_log
 
     log = {k: np.zeros((n_log, CHI_DIM)) for k in ("chi", "chi_dot", "tau", "chi_true", "chi_dot_true",
-                                                   "chi_ddot_true", "chi_d", "chi_dot_d", "chi_ddot_d")}
+                                                   "chi_d", "chi_dot_d", "chi_ddot_d")}
     log.update(t=np.zeros(n_log), payload_mass=np.zeros(n_log), attached=np.zeros(n_log, bool),
                motor_thrusts=np.zeros((n_log, 4)), ee_pos=np.zeros((n_log, 3)))
     sim = AerialManipulatorSim(params, seed=job["sim_seed"], gui=False)
@@ -127,7 +127,6 @@ def fly(job: dict, c: dict) -> dict:
                 log["t"][j] = job["t0"] + t
                 log["chi"][j], log["chi_dot"][j], log["tau"][j] = chi, chi_dot, tau
                 log["chi_true"][j], log["chi_dot_true"][j] = ct, cdt
-                log["chi_ddot_true"][j] = sim.true_accel()
                 log["chi_d"][j], log["chi_dot_d"][j], log["chi_ddot_d"][j] = chi_d, chi_dot_d, chi_ddot_d
                 log["payload_mass"][j] = sim.payload_mass
                 log["attached"][j] = sim.payload_attached
@@ -184,6 +183,9 @@ def add_labels(log: dict, c: dict, segment_start: int) -> dict:
     d = c["derivative"]
     log["H"], log["chi_ddot"] = residual_labels(log["tau"], log["chi_dot"], log["segment"], 1.0 / float(c["log_hz"]),
                                                 d["method"], d.get("window", 21), d.get("order", 3))
+    # Noise-free reference label: central difference of the *true* chi_dot at log_hz (cheaper than
+    # querying sim.true_accel() every sample, and it is exactly what the labels estimate).
+    log["chi_ddot_true"] = differentiate(log["chi_dot_true"], log["segment"], 1.0 / float(c["log_hz"]), "central")
     log["H_true"] = log["tau"] - MBAR * log["chi_ddot_true"]
     a1 = log["chi"][:, 6]
     log["arm_pose_class"] = np.where(a1 < -15 * DEG, 1, np.where(a1 > 15 * DEG, 2, 0)).astype(np.int64)

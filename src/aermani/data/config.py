@@ -15,7 +15,7 @@ from aermani.conventions import DATA_SCHEMA, check_rate_divides
 from aermani.data.labels import check_derivative_cfg
 
 # Bump when the generator's output changes for the same config (invalidates caches).
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 SOURCES = ("sim", "csv")
 NON_GENERATING = ("root", "batch_size", "num_workers", "val_fraction", "split_seed", "processes", "regenerate",
                   "pin_memory")

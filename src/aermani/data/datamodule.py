@@ -79,14 +79,15 @@ class FlightDataModule(_Base):
         """Generate-and-cache on one process (rank 0); setup() then only loads."""
         from aermani.data.dataset import load_or_generate
 
-        load_or_generate(self.cfg, generator=self._generator)
+        self._loaded = load_or_generate(self.cfg, generator=self._generator)
 
     def setup(self, stage: str | None = None) -> None:
         if self._ready:
             return
         from aermani.data.dataset import load_or_generate
 
-        ds = load_or_generate(self.cfg, generator=self._generator)
+        ds = getattr(self, "_loaded", None) or load_or_generate(self.cfg, generator=self._generator)
+        self._loaded = None
         self.dataset, self.dataset_meta = ds, ds.meta
         tr = ds.train
         segs = np.unique(tr["segment"])

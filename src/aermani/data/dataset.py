@@ -22,7 +22,8 @@ one member per field, all with the same leading length N (samples at log_hz):
     attached        (N,)     bool     payload attached
   optional (analysis only; never a model input; checked when present):
     chi_ddot        (N, 8)   float64  the differentiated chi_dot used for H
-    chi_true, chi_dot_true, chi_ddot_true (N, 8) float64  simulator ground truth
+    chi_true, chi_dot_true (N, 8) float64  simulator ground truth (no sensor noise)
+    chi_ddot_true   (N, 8)   float64  central difference of chi_dot_true (per segment, noise-free)
     H_true          (N, 8)   float64  tau - MBAR chi_ddot_true
     chi_d, chi_dot_d, chi_ddot_d (N, 8) float64  reference
     condition_mass  (N,)     float64  the flight's payload condition [kg]

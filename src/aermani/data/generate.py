@@ -47,7 +47,8 @@ def build_cfg(config: str | None, sim_config: str | None, overrides: list[str]) 
             raise ValueError(f"override {o!r} must look like key=value (dotted keys allowed)")
         k, v = o.split("=", 1)
         _set(cfg, k.strip(), yaml.safe_load(v))
-    if cfg.get("sim") is None:
+    sim = cfg.get("sim")
+    if sim is None or (isinstance(sim, str) and sim.startswith("${")):  # null or the Hydra interpolation ${sim}
         sp = Path(sim_config) if sim_config else _default("conf/sim/default.yaml")
         if sp is not None:
             if not sp.is_file():
