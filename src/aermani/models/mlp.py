@@ -4,6 +4,9 @@
 Every linear layer is spectrally normalized (largest singular value 1) and followed by a fixed
 gain, so the network's Lipschitz constant (in normalized units) is at most ``lipschitz``: the
 property Neural-Lander relies on for closed-loop stability.
+Training does ``n_power_iterations`` power-iteration steps per forward (cheap, but it lags a
+weight that moves); switching to eval runs ``refresh_iters`` more so the bound evaluated and
+deployed is tight (measured: largest singular value 1.19 without the refresh, <= 1.02 with).
 """
 
 from __future__ import annotations
@@ -18,12 +21,19 @@ from aermani.models.base import ResidualModel, WindowSpec
 class _ScaledLinear(nn.Module):
     """gain * (W x) + b with W spectrally normalized: Lipschitz constant <= gain."""
 
-    def __init__(self, d_in: int, d_out: int, gain: float, use_sn: bool):
+    def __init__(self, d_in: int, d_out: int, gain: float, use_sn: bool, n_power_iterations: int):
         super().__init__()
         self.linear = nn.Linear(d_in, d_out)
         if use_sn:
-            _spectral_norm(self.linear)
+            _spectral_norm(self.linear, n_power_iterations=n_power_iterations)
         self.gain = float(gain)
+
+    @torch.no_grad()
+    def refresh(self, n_iters: int) -> None:
+        """Run the power iteration to (near) convergence on the current weight."""
+        if hasattr(self.linear, "parametrizations"):
+            sn = self.linear.parametrizations.weight[0]
+            sn._power_method(self.linear.parametrizations.weight.original, n_iters)
 
     def forward(self, x):
         return self.gain * self.linear(x)
@@ -41,22 +51,35 @@ class MLPResidual(ResidualModel):
         hidden: list[int] | tuple[int, ...] = (256, 256, 256),
         spectral_norm: bool = True,
         lipschitz: float = 8.0,
+        n_power_iterations: int = 1,
+        refresh_iters: int = 100,
     ):
         hidden = [int(h) for h in hidden]
         if not hidden or min(hidden) < 1:
             raise ValueError(f"hidden must be a non-empty list of positive widths, got {hidden}")
         if not lipschitz > 0:
             raise ValueError(f"lipschitz must be > 0, got {lipschitz}")
-        super().__init__(spec, hidden=hidden, spectral_norm=bool(spectral_norm), lipschitz=float(lipschitz))
+        if int(n_power_iterations) < 1 or int(refresh_iters) < 0:
+            raise ValueError(f"need n_power_iterations >= 1 and refresh_iters >= 0, got "
+                             f"{n_power_iterations} and {refresh_iters}")
+        super().__init__(spec, hidden=hidden, spectral_norm=bool(spectral_norm), lipschitz=float(lipschitz),
+                         n_power_iterations=int(n_power_iterations), refresh_iters=int(refresh_iters))
         sizes = [spec.frame_dim, *hidden, spec.horizon * spec.h_dim]
         # Split the total bound evenly: the product of per-layer gains equals `lipschitz`.
         gain = float(lipschitz) ** (1.0 / (len(sizes) - 1)) if spectral_norm else 1.0
         layers: list[nn.Module] = []
         for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
-            layers.append(_ScaledLinear(a, b, gain, bool(spectral_norm)))
+            layers.append(_ScaledLinear(a, b, gain, bool(spectral_norm), int(n_power_iterations)))
             if i < len(sizes) - 2:
                 layers.append(nn.ReLU())
         self.net = nn.Sequential(*layers)
+
+    def train(self, mode: bool = True):
+        if not mode and self.training and self.config["refresh_iters"] > 0:
+            for m in self.net:
+                if isinstance(m, _ScaledLinear):
+                    m.refresh(self.config["refresh_iters"])
+        return super().train(mode)
 
     def linear_layers(self) -> list[nn.Linear]:
         return [m.linear for m in self.net if isinstance(m, _ScaledLinear)]

@@ -6,8 +6,9 @@ given, not a derivative to estimate). Predict evaluates the same library in torc
 coefficients live in a buffer so the state_dict carries the fitted law. H_t is repeated over S.
 
 Trig terms act on the angles (roll, pitch, yaw, alpha1, alpha2). Frames arrive normalized, so
-pass ``angle_mean``/``angle_std`` (the Normalizer's frame statistics at those indices) to take
-sin/cos of physical radians; without them sin/cos act on the normalized values.
+call ``set_frame_stats(normalizer.frame_mean, normalizer.frame_std)`` before prepare() to take
+sin/cos of physical radians (the stats are persistent buffers: they travel in the state_dict);
+without it sin/cos act on the normalized values, still a valid but less physical basis.
 """
 
 from __future__ import annotations
@@ -44,8 +45,6 @@ class SysIDResidual(ResidualModel):
         alpha: float = 1e-3,
         max_iter: int = 20,
         trig: bool = True,
-        angle_mean: list[float] | None = None,
-        angle_std: list[float] | None = None,
     ):
         if int(degree) not in (1, 2, 3):
             raise ValueError(f"degree must be 1, 2 or 3, got {degree}")
@@ -54,13 +53,8 @@ class SysIDResidual(ResidualModel):
                              f"alpha={alpha}, max_iter={max_iter}")
         if spec.frame_dim != FRAME_DIM:
             raise ValueError(f"sysid library is defined on {FRAME_DIM}-D frames, got frame_dim={spec.frame_dim}")
-        for nm, v in (("angle_mean", angle_mean), ("angle_std", angle_std)):
-            if v is not None and len(v) != len(ANGLE_IDX):
-                raise ValueError(f"{nm} must list {len(ANGLE_IDX)} values (roll,pitch,yaw,alpha1,alpha2), got {v}")
         super().__init__(spec, degree=int(degree), threshold=float(threshold), alpha=float(alpha),
-                         max_iter=int(max_iter), trig=bool(trig),
-                         angle_mean=None if angle_mean is None else [float(a) for a in angle_mean],
-                         angle_std=None if angle_std is None else [float(a) for a in angle_std])
+                         max_iter=int(max_iter), trig=bool(trig))
         self._monos = _monomials(spec.frame_dim, int(degree))
         n_feat = 1 + len(self._monos) + (2 * len(ANGLE_IDX) if trig else 0)
         self.register_buffer("coef", torch.zeros(n_feat, spec.h_dim))
@@ -71,10 +65,19 @@ class SysIDResidual(ResidualModel):
         for r, m in enumerate(self._monos):
             table[r, : len(m)] = torch.tensor(m)
         self.register_buffer("_table", table, persistent=False)
-        am = angle_mean if angle_mean is not None else [0.0] * len(ANGLE_IDX)
-        sd = angle_std if angle_std is not None else [1.0] * len(ANGLE_IDX)
-        self.register_buffer("_angle_mean", torch.tensor(am, dtype=torch.float32), persistent=False)
-        self.register_buffer("_angle_std", torch.tensor(sd, dtype=torch.float32), persistent=False)
+        # Physical angle = normalized * std + mean; identity until set_frame_stats() is called.
+        self.register_buffer("angle_mean", torch.zeros(len(ANGLE_IDX)))
+        self.register_buffer("angle_std", torch.ones(len(ANGLE_IDX)))
+
+    def set_frame_stats(self, frame_mean, frame_std) -> None:
+        """Take the Normalizer's per-feature frame statistics (24,) so trig terms see radians."""
+        mean, std = torch.as_tensor(frame_mean).flatten(), torch.as_tensor(frame_std).flatten()
+        if mean.numel() != self.spec.frame_dim or std.numel() != self.spec.frame_dim:
+            raise ValueError(f"frame stats must have {self.spec.frame_dim} entries, got {mean.numel()} and {std.numel()}")
+        if bool(self.fitted):
+            raise ValueError("set_frame_stats() must come before prepare(): the fitted law depends on them")
+        self.angle_mean.copy_(mean[list(ANGLE_IDX)])
+        self.angle_std.copy_(std[list(ANGLE_IDX)])
 
     def feature_names(self) -> list[str]:
         names = ["1"] + ["*".join(FRAME_NAMES[i] for i in m) for m in self._monos]
@@ -87,7 +90,7 @@ class SysIDResidual(ResidualModel):
         padded = torch.cat([x, torch.ones_like(x[:, :1])], dim=1)
         cols = [torch.ones_like(x[:, :1]), padded[:, self._table].prod(-1)]
         if self.config["trig"]:
-            ang = x[:, list(ANGLE_IDX)] * self._angle_std.to(x) + self._angle_mean.to(x)
+            ang = x[:, list(ANGLE_IDX)] * self.angle_std.to(x) + self.angle_mean.to(x)
             cols += [torch.sin(ang), torch.cos(ang)]
         return torch.cat(cols, dim=1)
 
