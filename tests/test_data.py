@@ -203,6 +203,10 @@ def test_atomic_write_leaves_no_partial_and_keeps_good(tmp_path, monkeypatch):
     with pytest.raises(OSError, match="disk full"):
         write_dataset(target, train, val, {"schema": "aermani-flight/1"})
     assert not target.exists() and list((tmp_path / "ds").iterdir()) == []
+    stale = tmp_path / "ds" / f".tmp-{target.name}-999999999-abcd"  # a SIGKILLed generator's leftovers
+    stale.mkdir()
+    dsmod._remove_stale_tmp(target)
+    assert not stale.exists()
     monkeypatch.setattr(dsmod, "_write_npz", real)
     write_dataset(target, train, val, {"schema": "aermani-flight/1"})
     good = (target / "train.npz").read_bytes()
@@ -230,6 +234,10 @@ def test_csv_round_trip_and_missing_column(tmp_path):
     got = load_csv_dataset(cfg(tmp_path, source="csv", path=str(folder))).train
     for k in ("t", "chi", "chi_dot", "tau", "H", "segment", "flight", "payload_mass", "attached"):
         assert np.array_equal(got[k], tr[k]), k
+    dm = FlightDataModule(cfg(tmp_path, source="csv", path=str(folder), batch_size=32), SPEC)
+    dm.setup()
+    assert dm.validation_source == "heldout_segments" and dm.num_train_windows > 0
+    assert next(iter(dm.train_dataloader()))["frames"].shape == (32, 11, 24)
     # Without a segment column: split at segment_s and at time gaps.
     m = tr["flight"] == 0
     one = {k: v[m] for k, v in tr.items()}

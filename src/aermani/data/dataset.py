@@ -41,7 +41,8 @@ meta.json: {"schema", "generator_version", "package_version", "git_commit", "cac
 Writing: everything goes to ``<root>/.tmp-<key>-<pid>-<rand>/``, each file fsynced, then the
 directory is renamed onto ``<root>/<key>`` (atomic on POSIX). On any error the temp dir is removed;
 an existing complete dataset is never overwritten unless ``overwrite=True`` (then swapped in by
-rename, the old one removed afterwards). Loading verifies every required field, shapes and dtypes
+rename, the old one removed afterwards). A generator killed outright (SIGKILL) leaves only its
+``.tmp-*`` directory, which the next generation of that key removes. Loading verifies every required field, shapes and dtypes
 against the schema and meta, finiteness, and zip CRCs; errors name the file and the field.
 """
 
@@ -331,6 +332,7 @@ def load_or_generate(data_cfg, generator=None, verbose: bool = False) -> FlightD
     path = dcfg.resolve_root(c["root"]) / dcfg.cache_key(c)
     if path.exists() and not c["regenerate"]:
         return load_dataset(path)
+    _remove_stale_tmp(path)
     t0 = time.perf_counter()
     train, validation, info = generator(c)
     meta = base_meta(c)
@@ -343,6 +345,20 @@ def load_or_generate(data_cfg, generator=None, verbose: bool = False) -> FlightD
     if verbose:
         print(f"dataset written to {path} in {meta['generation_wall_s']:.1f} s")
     return load_dataset(path)
+
+
+def _remove_stale_tmp(path: Path) -> None:
+    """Drop temp dirs of this dataset left by a killed generator (its pid no longer exists)."""
+    if not path.parent.is_dir():
+        return
+    for p in path.parent.glob(f".tmp-{path.name}-*"):
+        try:
+            pid = int(p.name.split("-")[2])
+            os.kill(pid, 0)  # raises if no such process
+        except ProcessLookupError:
+            shutil.rmtree(p, ignore_errors=True)
+        except (ValueError, IndexError, PermissionError, OSError):
+            continue
 
 
 def _with_sim_params(c: dict) -> dict:
