@@ -154,9 +154,9 @@ def _check_envelope(chi_true: np.ndarray, job: dict, t: float) -> None:
 
 def _run(args):
     job, c = args
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     out = fly(job, c)
-    return out, time.perf_counter() - t0
+    return out, (time.perf_counter() - t0, time.process_time() - c0)
 
 
 def run_jobs(jobs: list[dict], c: dict) -> list[tuple[dict, float]]:
@@ -207,7 +207,7 @@ def generate(c: dict) -> tuple[dict, dict, dict]:
     results = run_jobs(jobs, c)
     wall = time.perf_counter() - t0
     train, val, info, seg = [], [], [], 0
-    for job, (log, job_wall) in zip(jobs, results):
+    for job, (log, (job_wall, job_cpu)) in zip(jobs, results):
         log["flight"] = np.full(len(log["t"]), job["flight"], dtype=np.int64)
         start = seg if job["split"] == "train" else (0 if not val else int(val[-1]["segment"][-1]) + 1)
         log = add_labels(log, c, start)
@@ -217,7 +217,7 @@ def generate(c: dict) -> tuple[dict, dict, dict]:
         else:
             val.append(log)
         info.append({k: job[k] for k in ("split", "flight", "chunk", "t0", "duration_s", "payload_kg", "events",
-                                         "traj_kind", "traj_seed", "sim_seed")} | {"wall_s": job_wall,
+                                         "traj_kind", "traj_seed", "sim_seed")} | {"wall_s": job_wall, "cpu_s": job_cpu,
                                                                                   "samples": len(log["t"])})
     train_a, val_a = concat(train), concat(val)
     if not val_a:  # no validation flight: an empty split with the right trailing shapes
