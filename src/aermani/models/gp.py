@@ -24,7 +24,7 @@ _KERNELS = ("rbf", "matern12", "matern32", "matern52")
 
 def _kmeans(x: torch.Tensor, k: int, iters: int, generator: torch.Generator) -> torch.Tensor:
     """Plain Lloyd iterations; empty clusters keep their previous centre."""
-    centres = x[torch.randperm(x.shape[0], generator=generator)[:k]].clone()
+    centres = x[torch.randperm(x.shape[0], generator=generator)[:k].to(x.device)].clone()
     for _ in range(iters):
         assign = torch.cdist(x, centres).argmin(1)
         sums = torch.zeros_like(centres).index_add_(0, assign, x)
@@ -100,11 +100,11 @@ class GPResidual(ResidualModel):
         m = self.config["num_inducing"]
         if x.shape[0] <= m:  # too few windows: repeat them with a little jitter
             idx = torch.randint(0, x.shape[0], (m,), generator=g)
-            z = x[idx] + 0.01 * torch.randn(m, x.shape[1], generator=g)
+            z = x[idx.to(x.device)] + 0.01 * torch.randn(m, x.shape[1], generator=g).to(x)
         elif self.config["inducing_init"] == "kmeans":
             z = _kmeans(x, m, self.config["kmeans_iters"], g)
         else:
-            z = x[torch.randperm(x.shape[0], generator=g)[:m]]
+            z = x[torch.randperm(x.shape[0], generator=g)[:m].to(x.device)]
         ip = self.gp.variational_strategy.base_variational_strategy.inducing_points
         with torch.no_grad():
             ip.copy_(z.unsqueeze(0).expand_as(ip))
