@@ -22,7 +22,7 @@ arm:
   gripper_mass: 0.1
   gripper_length: 0.05
   torque_limit: 3.0        # [N m] XM430-W210 class
-  armature: [0.0015, 0.0015]  # reflected servo inertia [kg m^2]
+  armature: [0.03, 0.045]     # reflected servo inertia [kg m^2] (see sim/params.py)
   joint_damping: 0.02
   joint_limit: 2.6
 aero:

@@ -40,7 +40,10 @@ class ArmParams:
     gripper_mass: float = 0.1
     gripper_length: float = 0.05  # link-2 tip to the grasp point (end effector)
     torque_limit: float = 3.0  # [N m] Dynamixel XM430-W210 class stall torque
-    armature: tuple = (0.0015, 0.0015)  # reflected servo inertia [kg m^2] about each joint axis
+    # Reflected servo inertia [kg m^2] about each joint axis. Chosen so each joint's total inertia is near the
+    # paper's nominal Mbar_alpha = 0.05: a learned residual H = tau - Mbar chi_ddot fed back through tau_{t-1}
+    # is only stable when the true inertia exceeds Mbar/2, and Table III's Lambda_alpha = 3 at 50 Hz needs > 0.03.
+    armature: tuple = (0.03, 0.045)
     joint_damping: float = 0.02  # [N m s/rad] servo back-EMF, applied as torque (PyBullet damping stays 0)
     joint_limit: float = 2.6  # [rad] symmetric limit on both joints
 

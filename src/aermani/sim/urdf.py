@@ -23,12 +23,13 @@ def link_inertias(p: SimParams) -> list[tuple[float, float, float]]:
     """Principal inertias of link1, link2 with the reflected servo inertia (armature) added about y.
 
     Adding only to Iyy would break Ixx + Izz >= Iyy for a slender link (PyBullet then silently zeroes the inertia),
-    so the armature is added to Ixx as well: the triangle inequality holds and the roll inertia grows by the same
-    small amount (a documented side effect, ~4 % of the base roll inertia)."""
+    so the armature is added as a thin disc about y (Iyy + a, Ixx + a/2, Izz + a/2): the triangle inequality holds.
+    Side effect (PyBullet has no joint armature): the extra inertia also counts when the arm is held rigid, so the
+    vehicle's pitch inertia grows by sum(a) and its roll and yaw inertia by sum(a)/2."""
     out = []
     for m, length, arm in zip(p.arm.link_masses, p.arm.link_lengths, p.arm.armature):
         ixx, iyy, izz = _rod_inertia(m, length, 0.012)
-        out.append((ixx + arm, iyy + arm, izz))
+        out.append((ixx + arm / 2, iyy + arm, izz + arm / 2))
     return out
 
 
