@@ -3,7 +3,8 @@
 
 Every linear layer is spectrally normalized (largest singular value 1) and followed by a fixed
 gain, so the network's Lipschitz constant (in normalized units) is at most ``lipschitz``: the
-property Neural-Lander relies on for closed-loop stability.
+property Neural-Lander relies on for closed-loop stability. Default 16: on a synthetic
+smooth-plus-quadratic law, 8 cost ~2x RMSE after 1.5k steps while 32 matched the unconstrained net.
 Training does ``n_power_iterations`` power-iteration steps per forward (cheap, but it lags a
 weight that moves); switching to eval runs ``refresh_iters`` more so the bound evaluated and
 deployed is tight (measured: largest singular value 1.19 without the refresh, <= 1.02 with).
@@ -50,7 +51,7 @@ class MLPResidual(ResidualModel):
         spec: WindowSpec,
         hidden: list[int] | tuple[int, ...] = (256, 256, 256),
         spectral_norm: bool = True,
-        lipschitz: float = 8.0,
+        lipschitz: float = 16.0,
         n_power_iterations: int = 1,
         refresh_iters: int = 100,
     ):
