@@ -17,6 +17,7 @@ defaults:
 task_name: train
 run_name: ${model.name}
 seed: 0
+threads: null        # torch CPU threads (null: torch's default); 1 helps GP/GPT-2 on a busy CPU
 # The window every model sees (DESIGN section 4): L+1 frames of history, S steps of horizon.
 # Ablate with window.history=5,10,20 (L) ; window.horizon must divide by the U-Net's downsampling.
 window:

@@ -50,6 +50,10 @@ class ResidualModel(nn.Module):
         self.config = dict(config)
 
     # -- training ---------------------------------------------------------------------------
+    def set_frame_stats(self, frame_mean: torch.Tensor, frame_std: torch.Tensor) -> None:
+        """Called before prepare() with the Normalizer's frame statistics, for models whose features need
+        physical units (sysid's sin/cos of angles). Default: not needed."""
+
     def prepare(self, frames: torch.Tensor, H: torch.Tensor, num_train: int) -> None:
         """Called once before training with a subset of the training windows (normalized)
         and the total number of training windows. Closed-form models fit here."""

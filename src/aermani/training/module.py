@@ -49,6 +49,7 @@ class ResidualLitModule(L.LightningModule):
         if not bool(self.prepared):
             dm = self.trainer.datamodule
             frames, H = dm.prepare_subset(self.hparams.prepare_windows)
+            self.model.set_frame_stats(self.normalizer.frame_mean, self.normalizer.frame_std)
             self.model.prepare(frames.to(self.device), H.to(self.device), dm.num_train_windows)
             if self.ema is not None:
                 self.ema.load_state_dict(self.model.state_dict())

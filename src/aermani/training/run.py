@@ -9,6 +9,7 @@ from pathlib import Path
 
 import hydra
 import lightning as L
+import torch
 from omegaconf import DictConfig, OmegaConf
 
 from aermani.eval.metrics import write_metrics_json
@@ -63,6 +64,8 @@ def train(cfg: DictConfig) -> float | None:
     module = build_module(cfg, spec)
     datamodule = FlightDataModule(OmegaConf.to_container(cfg.data, resolve=True), spec)
     L.seed_everything(cfg.seed, workers=True)
+    if cfg.get("threads"):
+        torch.set_num_threads(int(cfg.threads))
 
     trainer_kwargs = {}
     if not module.model.trainable:  # closed-form fit: one pass, no optimizer steps
