@@ -3,6 +3,8 @@
     python experiments/bench_closed_loop.py                       # defaults (conf/controller/asmc.yaml)
     python experiments/bench_closed_loop.py --robust paper --trials 10
     python experiments/bench_closed_loop.py --set controller.lam=[2,2,3.5,1.5,1.5,1.2,1,1] --set joint_hz=400
+    python experiments/bench_closed_loop.py --set payloads_g=[0] --trials 2   # the mission without payload
+The simulator is conf/sim/default.yaml (as the datasets), the controller conf/controller/asmc.yaml.
 Prints a readable table and one JSON line per cell; writes outputs under --out.
 """
 
@@ -47,6 +49,7 @@ def main():
     cfg = _load("eval/closed_loop.yaml")
     cfg["controller"] = _load("controller/asmc.yaml")
     cfg["mission"] = _load("mission/pick_place.yaml")
+    cfg["sim"] = _load("sim/default.yaml")  # the simulator the data are generated with, not dataclass defaults
     cfg.update(trials=a.trials, workers=a.workers)
     if a.robust:
         cfg["controller"]["robust"] = a.robust

@@ -76,3 +76,36 @@ def test_short_mission_payload_events_real_sim():
     if not r["failed"]:
         assert np.isnan(r["t_detach"])  # released only at B (after carry)
     assert r["n"] > 0 and np.isfinite(r["rmse"])
+
+
+def _sim_cfg():
+    import yaml
+    from pathlib import Path
+
+    return yaml.safe_load((Path(__file__).resolve().parents[1] / "conf" / "sim" / "default.yaml").read_text())
+
+
+def test_controller_alone_flies_to_A_with_servo_rate_arm():
+    """ASMC alone (Table III, nominal prior, no payload yet) flies takeoff + transit to A within stated bounds;
+    the arm rows at the servo rate hold the tucked pose (measured: RMSE 0.23 m, max 0.34 m, joint 0.02 rad)."""
+    _sim_or_skip()
+    from aermani.eval.closed_loop import ClosedLoopConfig, run_trial
+
+    cfg = ClosedLoopConfig.from_dict({"mission": {"truncate_after": "to_A"}, "plots": False, "sim": _sim_cfg(),
+                                      "joint_hz": 400.0})
+    r = run_trial(cfg, 300, 0.5, 0)
+    assert not r["failed"], r["failure"]
+    assert r["rmse"] < 0.35 and r["max_err"] < 0.6, (r["rmse"], r["max_err"])
+    assert r["att_rmse"] < 0.12 and r["joint_rmse"] < 0.06, (r["att_rmse"], r["joint_rmse"])
+
+
+def test_arm_rows_at_50hz_limit_cycle():
+    """Documents why the arm rows run at the servo rate: at 50 Hz ZOH Table III's Lambda_alpha = 3 on the
+    coupled arm (smallest free-base joint inertia ~0.012 kg m^2, dt K / J ~ 5 > 2) limit-cycles (joint RMSE ~1 rad)."""
+    _sim_or_skip()
+    from aermani.eval.closed_loop import ClosedLoopConfig, run_trial
+
+    cfg = ClosedLoopConfig.from_dict({"mission": {"truncate_after": "takeoff"}, "plots": False, "sim": _sim_cfg(),
+                                      "joint_hz": 50.0})
+    r = run_trial(cfg, 300, 0.5, 0)
+    assert r["joint_rmse"] > 0.3, r["joint_rmse"]

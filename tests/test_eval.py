@@ -6,6 +6,7 @@ import pytest
 from aermani.eval.closed_loop import ClosedLoopConfig, run_trial, summarize, validate
 from aermani.eval.metrics import coverage, crps_samples, rmse, write_metrics_json
 from aermani.eval.open_loop import OraclePredictor, ZeroBatchPredictor, run_open_loop
+from aermani.sim.params import SimParams
 
 
 def _windows(n=300, seed=0):
@@ -125,3 +126,49 @@ def test_failure_detector_fires_and_is_counted(mode, reason):
     assert all(5.0 <= r["t_fail"] < 5.2 for r in res)
     m = summarize(res, cfg)
     assert m["closed_loop/p300_v1.0/failures"] == 2 and np.isnan(m["closed_loop/p300_v1.0/rmse_mean"])
+
+
+def test_payload_attached_after_A_detached_after_B_full_mission():
+    """Point-mass stand-in (attitude level), whole mission: the payload attaches once at the grasp event at A and
+    detaches once at the release event at B, and the gripper state the sim saw matches."""
+    from aermani.control.mission import PickPlaceMission
+
+    seen = []
+
+    class Probe(FakeSim):
+        def attach_payload(self, m):
+            seen.append(("attach", self.k * self.dt, m, self.chi[:2].copy()))
+            super().attach_payload(m)
+
+        def release_payload(self):
+            seen.append(("release", self.k * self.dt, 0.0, self.chi[:2].copy()))
+            super().release_payload()
+
+    cfg = ClosedLoopConfig.from_dict({"payloads_g": [500], "speeds": [1.0], "trials": 1, "joint_hz": 50.0,
+                                      "plots": False})
+    r = run_trial(cfg, 500, 1.0, 0, sim_factory=lambda p, sd: Probe(p, sd))
+    rest = SimParams().vehicle.gear_height
+    mis = PickPlaceMission({"speed": 1.0, "start_z": rest})
+    assert not r["failed"], r["failure"]
+    assert [k for k, *_ in seen] == ["attach", "release"]
+    assert seen[0][2] == pytest.approx(0.5)
+    assert r["t_attach"] == pytest.approx(mis.t_grasp, abs=0.01) and r["t_detach"] == pytest.approx(mis.t_release, abs=0.01)
+    assert np.linalg.norm(seen[0][3] - mis.point_A[:2]) < 0.3 and np.linalg.norm(seen[1][3] - mis.point_B[:2]) < 0.3
+
+
+@pytest.mark.slow
+def test_learned_predictor_checkpoint_path_flies_and_counts(tmp_path):
+    """run_closed_loop(cfg, predictor=<predictor.pt>) with an (untrained) checkpoint: no crash or hang, failures
+    counted. Set AERMANI_TEST_PREDICTOR to a predictor.pt to run it."""
+    import os
+
+    ckpt = os.environ.get("AERMANI_TEST_PREDICTOR")
+    if not ckpt or not os.path.exists(ckpt):
+        pytest.skip("AERMANI_TEST_PREDICTOR not set")
+    from aermani.eval.closed_loop import run_closed_loop
+
+    cfg = {"payloads_g": [300], "speeds": [1.0], "trials": 1, "workers": 1, "plots": False,
+           "mission": {"truncate_after": "grasp"}, "failure": {"max_wall_s": 120.0}}
+    m = run_closed_loop(cfg, predictor=ckpt)
+    assert m["closed_loop/trials"] == 1 and m["closed_loop/failures"] in (0, 1)
+    assert np.isfinite(m["closed_loop/latency_ms_p50"])

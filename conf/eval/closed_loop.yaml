@@ -8,7 +8,7 @@ workers: 2
 physics_hz: 400.0
 control_hz: 50.0
 data_hz: 100.0          # predictor frames (the models' training rate)
-joint_hz: 400.0         # servo-rate loop for the arm rows (50 = arm rows only at the control rate)
+joint_hz: 400.0         # servo-rate arm rows (ros2_control torque mode); 50 limit-cycles (see eval/closed_loop.py)
 h_prior: auto           # auto | none | nominal  (auto: nominal for the controller alone, none with a model)
 prefill: zero           # Algorithm 1: H_hat = 0 until the buffer is full
 initial_offset_xy_m: 0.05

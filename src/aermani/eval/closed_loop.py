@@ -7,6 +7,14 @@ on every other frame, queries the predictor right after that frame was pushed, a
 until the next control step. Algorithm 1: H_hat = 0 until the buffer holds L+1 frames (the mission starts
 with ``mission.ground_s`` on the ground, so the buffer is full before lift-off).
 
+Arm rows at the servo rate (``joint_hz``, default 400). The paper's arm runs under ros2_control in torque
+mode, i.e. the joint rows of eq. (10) are closed at the servo/hardware-interface rate with fresh encoder readings
+while the flight rows run at 50 Hz; here the same law on rows 6, 7 is re-evaluated every 1/joint_hz with H_hat and
+sigma_hat held. Measured why: at joint_hz = 50 (ZOH) the coupled arm (free-base joint inertia eigenvalues 0.012 and
+0.045 kg m^2 with the disc armature; Kd = Lambda + Mbar Phi = 3.06, dt Kd / J_min = 5 > 2) limit-cycles with period
+two control steps: commands of +-10 N m against the 3 N m servo limit, joint RMSE 1.1 rad over the mission. At
+400 Hz dt Kd / J_min = 0.6 and the joint RMSE in transit is 0.02 rad.
+
 H_hat handed to the controller = h_prior(chi, chi_ddot_d) + predictor estimate. ``h_prior``: "nominal" is the
 first-principles gravity/inertia model (aermani.control.nominal), "none" is zero, "auto" (default) is
 "nominal" for the controller alone (no predictor: the paper's ASMC row) and "none" with a learned predictor,
