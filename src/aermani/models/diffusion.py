@@ -8,9 +8,11 @@ Scheduling is diffusers': DDPMScheduler for training (K = num_train_timesteps, e
 variance "fixed_small" = the posterior variance) and for DDPM sampling; DDIMScheduler (eta = 0) when
 inference="ddim". Diffusion steps use the diffusers 0-based index: t = k - 1 for the paper's k = 1..K.
 
-clip_sample defaults to False: targets are standardized (about N(0, 1) per component, tails beyond 3),
-so diffusers' default clamp of the predicted H^0 to [-1, 1] would cut real residuals. With clip_sample=True
-the clamp range is clip_sample_range (default 5 standard deviations).
+clip_sample defaults to True with clip_sample_range = 4: the predicted H^0 of every step is clamped to
+[-4, 4] (standard deviations; targets are standardized). Without it the squaredcos schedule at K = 20 is
+unstable: its last beta is 0.999 (alpha_bar_K ~ 6e-6), so in the first steps an eps error of 0.1 becomes
+an H^0 error of ~40 that the chain does not forget. diffusers' own range 1 would cut real residuals
+(standardized, not in [-1, 1]); 4 keeps all but the rarest tails. Set clip_sample=False for the plain eq. (10).
 
 sample(frames, n, generator, final_step) is the straightforward reference loop (scheduler.step in Python);
 the runtime uses fast_sampler(), which is tested to reproduce it.
@@ -49,8 +51,8 @@ class _DiffusionResidual(ResidualModel):
         inference: str = "ddpm",
         inference_steps: int | None = None,
         predict_samples: int = 1,
-        clip_sample: bool = False,
-        clip_sample_range: float = 5.0,
+        clip_sample: bool = True,
+        clip_sample_range: float = 4.0,
         **extra,
     ):
         K = int(num_train_timesteps)

@@ -1,0 +1,241 @@
+"""Diffusion models, fast sampler and TorchScript export."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from aermani.data.normalization import Normalizer
+from aermani.models.base import WindowSpec, build_model
+from aermani.models.diffusion import reference_loop
+from aermani.runtime.export import export_artifact, main as export_main
+
+SPEC = WindowSpec(history=10, horizon=8)
+SMALL = dict(down_dims=[16, 32], cond_dim=32, time_dim=16)
+
+
+def regime_batch(n, gen):
+    """Hidden regime m = +-1 shows only in the history (tau of past frames); the last frame is
+    regime-free, so (zeta_t, tau_{t-1}) alone cannot tell the residual's sign."""
+    m = torch.randint(0, 2, (n, 1, 1), generator=gen).float() * 2 - 1
+    frames = torch.randn(n, SPEC.history + 1, SPEC.frame_dim, generator=gen)
+    frames[:, :-1, 16:] += 1.5 * m
+    H = m + 0.3 * frames[:, -1:, :8].expand(n, SPEC.horizon, 8)
+    return frames, H
+
+
+def train(name, steps, seed=0, batch=64, lr=3e-3, **kw):
+    torch.manual_seed(seed)
+    model = build_model(name, SPEC, **{**SMALL, **kw})
+    opt = torch.optim.Adam(model.parameters(), lr)
+    gen = torch.Generator().manual_seed(seed)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # tiny tensors: one thread is faster and immune to a busy machine
+    try:
+        for _ in range(steps):
+            f, H = regime_batch(batch, gen)
+            loss = model.loss(f, H)["loss"]
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    finally:
+        torch.set_num_threads(threads)
+    return model.eval()
+
+
+@pytest.fixture(scope="module")
+def trained():
+    return {"regime_diffusion": train("regime_diffusion", 60), "diffusion": train("diffusion", 30)}
+
+
+@pytest.mark.parametrize("name", ["regime_diffusion", "diffusion"])
+def test_shapes_and_config_roundtrip(name):
+    m = build_model(name, SPEC, **SMALL).eval()
+    f = torch.randn(3, 11, 24)
+    g = torch.Generator().manual_seed(0)
+    assert m.sample(f, 4, g).shape == (4, 3, 8, 8)
+    assert m.predict(f).shape == (3, 8, 8)
+    assert m.probabilistic and m.use_ema
+    json.dumps(m.config)
+    m2 = build_model(name, SPEC, **m.config)
+    m2.load_state_dict(m.state_dict())
+    assert m2.config == m.config
+    with pytest.raises(ValueError, match="frames must have shape"):
+        m.predict(torch.randn(3, 5, 24))
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="K must be >= 1"):
+        build_model("regime_diffusion", SPEC, num_train_timesteps=0)
+    with pytest.raises(ValueError, match="embed_dim"):
+        build_model("regime_diffusion", SPEC, embed_dim=0)
+    with pytest.raises(ValueError, match=r"S=6 .*allowed S"):
+        build_model("diffusion", WindowSpec(horizon=6), down_dims=[16, 32, 64])
+    with pytest.raises(ValueError, match="inference_steps"):
+        build_model("diffusion", SPEC, inference_steps=21)
+    with pytest.raises(ValueError, match="inference must be"):
+        build_model("diffusion", SPEC, inference="euler")
+
+
+def test_loss_reaches_encoder():
+    m = build_model("regime_diffusion", SPEC, **SMALL)
+    f, H = regime_batch(16, torch.Generator().manual_seed(0))
+    m.loss(f, H)["loss"].backward()
+    enc = [p.grad for p in m.encoder.parameters()]
+    assert all(g is not None for g in enc) and sum(g.abs().sum() for g in enc) > 0
+    assert m.denoiser.out.weight.grad.abs().sum() > 0
+
+
+def _reference(model, frames, seed, final_step=0):
+    g = torch.Generator().manual_seed(seed)
+    return reference_loop(model.denoiser, model.scheduler, model.condition(frames), model.spec, g, final_step)
+
+
+def _noise_like_reference(sampler, seed):
+    """Explicit noise tensor holding exactly the draws the reference loop makes from `seed`."""
+    g = torch.Generator().manual_seed(seed)
+    return torch.stack([torch.randn(sampler.noise.shape[1:], generator=g) for _ in range(sampler.n_noise)])
+
+
+@pytest.mark.parametrize("kw", [{}, dict(inference="ddim", inference_steps=5), dict(clip_sample=False),
+                                dict(inference="ddim", inference_steps=4, clip_sample=False)])
+def test_fast_sampler_matches_reference(trained, kw):
+    m = trained["regime_diffusion"]
+    if kw:  # same weights, other sampler settings
+        m2 = build_model("regime_diffusion", SPEC, **{**m.config, **kw}).eval()
+        m2.load_state_dict(m.state_dict())
+        m = m2
+    f, _ = regime_batch(5, torch.Generator().manual_seed(3))
+    with torch.no_grad():
+        ref = _reference(m, f, 7)
+    fs = m.fast_sampler(batch=5)
+    assert fs.n_noise == (1 if kw.get("inference") == "ddim" else 20)
+    out = fs(f, noise=_noise_like_reference(fs, 7))
+    assert ref.abs().max() > 0.5  # not all zeros
+    # unclipped DDPM at K=20 amplifies eps errors of a barely trained net (see diffusion.py): compare relative
+    atol = 1e-5 * max(1.0, float(ref.abs().max()))
+    torch.testing.assert_close(out, ref, atol=atol, rtol=0)
+    out_g = fs(f, generator=torch.Generator().manual_seed(7))  # generator path: same draw order
+    torch.testing.assert_close(out_g, ref, atol=atol, rtol=0)
+
+
+def test_state_model_fast_sampler(trained):
+    m = trained["diffusion"]
+    f, _ = regime_batch(2, torch.Generator().manual_seed(3))
+    with torch.no_grad():
+        ref = _reference(m, f, 1)
+    torch.testing.assert_close(m.fast_sampler(batch=2)(f, generator=torch.Generator().manual_seed(1)), ref,
+                               atol=1e-5, rtol=0)
+
+
+def test_final_step_one_is_iterate_before_last(trained):
+    m = trained["regime_diffusion"]
+    f, _ = regime_batch(4, torch.Generator().manual_seed(5))
+    with torch.no_grad():
+        h0, h1 = _reference(m, f, 2, 0), _reference(m, f, 2, 1)
+        s1 = m.sample(f, 1, torch.Generator().manual_seed(2), final_step=1)[0]
+    assert (h0 - h1).abs().max() > 1e-4
+    torch.testing.assert_close(s1, h1)
+    fs = m.fast_sampler(batch=4, final_step=1)
+    torch.testing.assert_close(fs(f, generator=torch.Generator().manual_seed(2)), h1, atol=1e-5, rtol=0)
+    torch.testing.assert_close(fs(f, generator=torch.Generator().manual_seed(2), final_step=0), h0,
+                               atol=1e-5, rtol=0)
+
+
+def test_seeded_generator_is_deterministic(trained):
+    m = trained["regime_diffusion"]
+    f, _ = regime_batch(3, torch.Generator().manual_seed(0))
+    a = m.sample(f, 2, torch.Generator().manual_seed(11))
+    b = m.sample(f, 2, torch.Generator().manual_seed(11))
+    c = m.sample(f, 2, torch.Generator().manual_seed(12))
+    assert torch.equal(a, b) and not torch.equal(a, c)
+
+
+def test_torchscript_backend_matches_eager(trained):
+    m = trained["regime_diffusion"]
+    f, _ = regime_batch(2, torch.Generator().manual_seed(0))
+    eager, ts = m.fast_sampler(batch=2), m.fast_sampler(batch=2, backend="torchscript")
+    noise = torch.randn(eager.n_noise, 2, 8, 8)
+    torch.testing.assert_close(ts(f, noise=noise), eager(f, noise=noise), atol=1e-5, rtol=0)
+    with pytest.raises(ValueError, match="backend"):
+        m.fast_sampler(backend="onnx")
+    with pytest.raises(ValueError, match="noise must have shape"):
+        eager(f, noise=noise[:3])
+
+
+@pytest.mark.slow
+def test_regime_conditioning_beats_state_only():
+    """Needs a few thousand steps to get the K=20 chain accurate: slow (~1-2 min on a quiet 2-core CPU)."""
+    trained = {n: train(n, 3000, batch=256, lr=1e-3) for n in ("regime_diffusion", "diffusion")}
+    f, H = regime_batch(256, torch.Generator().manual_seed(99))
+    rmse = {}
+    for name, m in trained.items():
+        with torch.no_grad():
+            pred = m.sample(f, 4, torch.Generator().manual_seed(0)).mean(0)
+        rmse[name] = (pred - H).pow(2).mean().sqrt().item()
+    # state-only cannot see the sign of the residual: its error stays near 1; the regime model resolves it
+    assert rmse["regime_diffusion"] < 0.6 * rmse["diffusion"], rmse
+    assert rmse["diffusion"] > 0.7, rmse
+
+
+class _Art:
+    def __init__(self, model, normalizer, meta):
+        self.model, self.normalizer, self.spec, self.meta = model, normalizer, model.spec, meta
+
+
+def _normalizer():
+    g = torch.Generator().manual_seed(0)
+    return Normalizer(torch.randn(24, generator=g), 1 + torch.rand(24, generator=g),
+                      torch.randn(8, generator=g), 1 + torch.rand(8, generator=g))
+
+
+def test_torchscript_export_matches_package(trained, tmp_path):
+    m, norm = trained["regime_diffusion"], _normalizer()
+    out = export_artifact(_Art(m, norm, {"trained_steps": 60}), tmp_path / "m.pt")
+    frames = norm.frame_mean + norm.frame_std * regime_batch(3, torch.Generator().manual_seed(1))[0]
+    noise = torch.randn(20, 3, 8, 8, generator=torch.Generator().manual_seed(2))
+    with torch.no_grad():
+        fs = m.fast_sampler(batch=3)
+        want = {k: norm.denormalize_h(fs(norm.normalize_frames(frames), noise=noise, final_step=k)) for k in (0, 1)}
+    torch.save({"frames": frames, "noise": noise}, tmp_path / "io.pt")
+    # load and run in a fresh interpreter where importing aermani is impossible
+    code = (
+        "import sys, torch; sys.modules['aermani'] = None\n"
+        f"m = torch.jit.load({str(out)!r}); io = torch.load({str(tmp_path / 'io.pt')!r})\n"
+        "torch.save([m(io['frames'], io['noise'], k) for k in (0, 1)] + [m.n_noise], "
+        f"{str(tmp_path / 'res.pt')!r})\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+    got0, got1, n_noise = torch.load(tmp_path / "res.pt")
+    assert n_noise == 20
+    torch.testing.assert_close(got0, want[0], atol=1e-4, rtol=1e-5)
+    torch.testing.assert_close(got1, want[1], atol=1e-4, rtol=1e-5)
+
+
+def test_export_refuses_untrained_and_non_diffusion(trained, tmp_path):
+    m, norm = trained["diffusion"], _normalizer()
+    with pytest.raises(ValueError, match="untrained"):
+        export_artifact(_Art(m, norm, {"trained_steps": 0}), tmp_path / "a.pt")
+    with pytest.raises(ValueError, match="untrained"):
+        export_artifact(_Art(m, norm, {}), tmp_path / "a.pt")
+
+    class NotDiffusion(torch.nn.Module):
+        name = "mlp"
+
+    other = _Art(m, norm, {"trained_steps": 5})
+    other.model = NotDiffusion()
+    with pytest.raises(ValueError, match="diffusion models"):
+        export_artifact(other, tmp_path / "a.pt")
+
+
+def test_export_cli_on_saved_artifact(trained, tmp_path, capsys):
+    from aermani.runtime.artifact import save_artifact
+
+    m, norm = trained["regime_diffusion"], _normalizer()
+    save_artifact(tmp_path / "predictor.pt", m, norm, SPEC, {"trained_steps": 60})
+    assert export_main([str(tmp_path / "predictor.pt"), str(tmp_path / "out.pt")]) == 0
+    assert "rel err" in capsys.readouterr().out
+    save_artifact(tmp_path / "untrained.pt", m, norm, SPEC, {"trained_steps": 0})
+    assert export_main([str(tmp_path / "untrained.pt"), str(tmp_path / "x.pt")]) == 2
