@@ -69,7 +69,7 @@ def train(cfg: DictConfig) -> float | None:
 
     trainer_kwargs = {}
     if not module.model.trainable:  # closed-form fit: one pass, no optimizer steps
-        trainer_kwargs = {"max_steps": -1, "max_epochs": 1, "limit_train_batches": 1}
+        trainer_kwargs = {"max_steps": -1, "max_epochs": 1, "limit_train_batches": 1, "gradient_clip_val": None}
     trainer: L.Trainer = hydra.utils.instantiate(
         cfg.trainer, logger=_instantiate_all(cfg.get("logger")) or False,
         callbacks=_instantiate_all(cfg.get("callbacks")), default_root_dir=str(out_dir), **trainer_kwargs,
@@ -96,4 +96,15 @@ def train(cfg: DictConfig) -> float | None:
                       module.artifact()["meta"])
         write_metrics_json(out_dir / "metrics.json", metrics)
         log.info("metrics: %s", {k: round(v, 4) for k, v in metrics.items()})
+    _finish_wandb(trainer)
     return metrics.get(cfg.get("optimized_metric", "val/rmse_norm"))
+
+
+def _finish_wandb(trainer) -> None:
+    """Close the W&B run so the next job of a multirun (same process) starts its own."""
+    from lightning.pytorch.loggers import WandbLogger
+
+    if any(isinstance(lg, WandbLogger) for lg in trainer.loggers):
+        import wandb
+
+        wandb.finish()
