@@ -43,6 +43,7 @@ def main():
     ap.add_argument("--trials", type=int, default=10)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--robust", default=None, help="paper | per_row | scaled (default: the config's)")
+    ap.add_argument("--ckpt", default=None, help="residual-model checkpoint flown as the predictor (default: none)")
     ap.add_argument("--set", action="append", default=[], help="override, e.g. controller.nu=1.0")
     ap.add_argument("--out", default=str(ROOT / "experiments" / "results" / "bench_closed_loop"))
     a = ap.parse_args()
@@ -56,10 +57,10 @@ def main():
     for s in a.set:
         _set(cfg, s)
     t0 = time.perf_counter()
-    m = run_closed_loop(cfg, predictor=None, out_dir=a.out)
+    m = run_closed_loop(cfg, predictor=a.ckpt, out_dir=a.out)
     wall = time.perf_counter() - t0
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    print(f"\nASMC alone, robust={cfg['controller'].get('robust')}, {a.trials} trials/cell, {a.workers} workers, "
+    print(f"\n{'ASMC + ' + a.ckpt if a.ckpt else 'ASMC alone'}, robust={cfg['controller'].get('robust')}, {a.trials} trials/cell, {a.workers} workers, "
           f"wall {wall:.1f} s, commit {commit}")
     print(f"{'cell':<11} {'RMSE [m]':>16} {'paper':>6} {'max err':>8} {'att':>6} {'joint':>6} {'fail':>5}")
     for p in cfg["payloads_g"]:

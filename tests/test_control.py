@@ -47,10 +47,10 @@ def test_asmc_law_matches_eq10(robust):
     nominal = -c.lam * s + c.mbar * (-c.phi * (chi_dot - 0)) + H
     robust_term = nominal - tau
     if robust == "per_row":
-        assert np.allclose(robust_term, 0.1 * s / np.sqrt(s * s + 0.1))
+        assert np.allclose(robust_term, c.unit * 0.1 * s / np.sqrt(s * s + 0.1))
     else:
         base = 0.1 * s / np.sqrt(s @ s + 0.1)
-        assert np.allclose(robust_term, base * (c.mbar / 2.0 if robust == "scaled" else 1.0))
+        assert np.allclose(robust_term, c.unit * base * (c.mbar / 2.0 if robust == "scaled" else 1.0))
     # sigma_hat_dot = |s| - nu sigma_hat, explicit Euler at 1/50 s
     norm = np.abs(s) if robust == "per_row" else np.linalg.norm(s)
     assert np.allclose(c.sigma_hat, 0.1 + 0.02 * (norm - 2.0 * 0.1))

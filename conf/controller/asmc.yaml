@@ -5,9 +5,15 @@ mbar: [2.0, 2.0, 2.0, 0.02, 0.02, 0.02, 0.05, 0.05]
 sigma0: 0.1
 nu: 2.0
 varpi: 0.1
+gain_units: normalized  # normalized: Lambda, sigma0 in PX4-style normalized actuator units (1 = full scale) x full_scale;
+                        # si: Table III numbers used as-is in SI (paper-literal; measured: fails the mission)
+full_scale: [5.0, 8.27, 0.971, 1.0]  # SI per normalized unit [position N, roll/pitch N m, yaw N m, joint N m];
+                        # roll/pitch/yaw = the mixer's physical limits (2 d f_max, 2 kQ/kT f_max); position and joint
+                        # chosen by measurement (72 N / 3 N m over-stiffen: outer loop faster than the tilt loop;
+                        # arm 400 Hz loop marginal at dt Kd / J_min ~ 1.9). null: all physical (actuator_full_scale)
 robust: scaled          # paper | per_row | scaled  (measured on the mission; see README / bench_closed_loop)
 control_hz: 50.0
 attitude_rates: fd      # desired roll/pitch rates: low-pass finite difference (fd) or zero
-attitude_accels: zero   # desired roll/pitch accelerations: fd of the filtered rate, or zero
+attitude_accels: fd     # desired roll/pitch accelerations: fd of the filtered rate, or zero
 rate_filter_hz: 8.0
 max_tilt_deg: 35.0

@@ -8,6 +8,7 @@ workers: 2
 physics_hz: 400.0
 control_hz: 50.0
 data_hz: 100.0          # predictor frames (the models' training rate)
+attitude_hz: 400.0      # inner attitude loop (rows 3-5, references held; = control_hz: none)
 joint_hz: 400.0         # servo-rate arm rows (ros2_control torque mode); 50 limit-cycles (see eval/closed_loop.py)
 h_prior: auto           # auto | none | nominal  (auto: nominal for the controller alone, none with a model)
 prefill: zero           # Algorithm 1: H_hat = 0 until the buffer is full

@@ -19,6 +19,18 @@ Robust term options (``robust``):
   "scaled"  : the paper's scalar sigma_hat, with row i of the term scaled by Mbar_ii / Mbar_11, so the light
               attitude and arm rows see a robust gain in proportion to their inertia.
 The default is chosen by measurement on the mission (see conf/controller/asmc.yaml and the README).
+
+Gain units (``gain_units``). The paper flies PX4, whose moment/thrust commands are normalized (1 = full scale), so
+Table III's Lambda and sigma0 are read as normalized: "normalized" multiplies row i of Lambda and of the robust term
+by the SI value of one unit for its row group, ``full_scale`` = [position N, roll/pitch N m, yaw N m, joint N m].
+Roll/pitch/yaw use the mixer's physical limits (2 d f_max = 8.27 N m, 2 kQ/kT f_max = 0.971 N m, see
+``actuator_full_scale``); position and joint are chosen by measurement (5 N, 1 N m): the physical 72 N makes the
+position loop far faster than the tilt loop can follow (its dominant pole is -Phi = -1.1 /s whatever Lambda), and
+3 N m puts the 400 Hz arm loop at dt Kd / J_min ~ 1.9. Phi (1/s) and Mbar (defines H) stay as Table III. "si" uses
+Table III as-is in SI (paper-literal; measured: the payload's pitch moment and weight sag the stiffness-1.65 N m/rad
+pitch row and 5.25 N/m z row until the mission fails). The same controller serves every method.
+The attitude rows can also be re-evaluated between control steps (``attitude_rows``; closed_loop.attitude_hz) with
+the desired tilt, its rates, H_hat and sigma_hat held from the last control step.
 """
 
 from __future__ import annotations
@@ -30,8 +42,29 @@ import numpy as np
 from aermani.conventions import CHI_DIM, MBAR
 
 ROBUST_MODES = ("paper", "per_row", "scaled")
+GAIN_UNITS = ("normalized", "si")
 RATE_MODES = ("fd", "zero")
 _YAW = 5
+
+
+def actuator_full_scale(sim_params=None) -> np.ndarray:
+    """The vehicle's physical actuator limits per row group, [position N, roll/pitch N m, yaw N m, joint N m]:
+    max total thrust 4 f_max; the largest roll/pitch moment the X mixer makes at half thrust (two rotors at f_max,
+    two at 0, lever d = arm_length/sqrt 2): 2 d f_max; the largest yaw moment likewise 2 (kQ/kT) f_max; the servo
+    torque limit. These are what 1 means in PX4's normalized actuator-control units."""
+    from aermani.sim.params import SimParams
+
+    p = sim_params if isinstance(sim_params, SimParams) else SimParams.from_dict(sim_params)
+    fmax, d = p.vehicle.max_motor_thrust, p.vehicle.arm_length / np.sqrt(2.0)
+    return np.array([4 * fmax, 2 * d * fmax, 2 * p.vehicle.yaw_torque_coeff * fmax, p.arm.torque_limit])
+
+
+def row_units(cfg: "ASMCConfig", sim_params=None) -> np.ndarray:
+    """(8,) SI value of one normalized unit per row (ones for gain_units=si)."""
+    if cfg.gain_units == "si":
+        return np.ones(CHI_DIM)
+    g = np.asarray(cfg.full_scale, float) if cfg.full_scale is not None else actuator_full_scale(sim_params)
+    return np.array([g[0]] * 3 + [g[1]] * 2 + [g[2]] + [g[3]] * 2)
 
 
 def _wrap(a):
@@ -46,10 +79,14 @@ class ASMCConfig:
     sigma0: float = 0.1
     nu: float = 2.0
     varpi: float = 0.1
-    robust: str = "per_row"
+    robust: str = "scaled"
+    gain_units: str = "normalized"  # Lambda, sigma0 in normalized actuator units ("normalized") or SI as-is ("si")
+    # SI full scale per row group [position N, roll/pitch N m, yaw N m, joints N m] for gain_units=normalized;
+    # null: the vehicle's physical actuator limits (actuator_full_scale(SimParams)).
+    full_scale: list | None = field(default_factory=lambda: [5.0, 8.27, 0.971, 1.0])
     control_hz: float = 50.0
     attitude_rates: str = "fd"  # desired roll/pitch rate: filtered finite difference or zero
-    attitude_accels: str = "zero"  # desired roll/pitch acceleration: fd of the filtered rate, or zero
+    attitude_accels: str = "fd"  # desired roll/pitch acceleration: fd of the filtered rate, or zero
     rate_filter_hz: float = 8.0  # first-order low-pass on the finite-difference rates
     max_tilt_deg: float = 35.0  # clamp on the desired roll/pitch (keeps the attitude reference sane)
 
@@ -59,6 +96,14 @@ class ASMCConfig:
             if v.shape != (CHI_DIM,) or not np.all(np.isfinite(v)) or np.any(v <= 0):
                 raise ValueError(f"controller.{name} must be 8 positive numbers, got {getattr(self, name)}")
             setattr(self, name, v.tolist())
+        if self.gain_units not in GAIN_UNITS:
+            raise ValueError(f"controller.gain_units={self.gain_units!r}; allowed: {GAIN_UNITS}")
+        if self.full_scale is not None:
+            v = np.asarray(self.full_scale, dtype=float)
+            if v.shape != (4,) or not np.all(np.isfinite(v)) or np.any(v <= 0):
+                raise ValueError(f"controller.full_scale must be null or 4 positive numbers "
+                                 f"[position N, roll/pitch N m, yaw N m, joint N m], got {self.full_scale}")
+            self.full_scale = v.tolist()
         if self.robust not in ROBUST_MODES:
             raise ValueError(f"controller.robust={self.robust!r}; allowed: {ROBUST_MODES}")
         for name in ("attitude_rates", "attitude_accels"):
@@ -86,10 +131,12 @@ class ASMCConfig:
 class AdaptiveSlidingModeController:
     """Stateful controller; call ``command`` once per control step (dt = 1 / control_hz, ZOH outside)."""
 
-    def __init__(self, config: ASMCConfig | dict | None = None):
+    def __init__(self, config: ASMCConfig | dict | None = None, sim_params=None):
+        """sim_params: SimParams (or dict) whose actuator limits convert normalized gains (None: the defaults)."""
         self.cfg = config if isinstance(config, ASMCConfig) else ASMCConfig.from_dict(config)
         self.phi = np.asarray(self.cfg.phi)
-        self.lam = np.asarray(self.cfg.lam)
+        self.unit = row_units(self.cfg, sim_params)
+        self.lam = np.asarray(self.cfg.lam) * self.unit  # SI
         self.mbar = np.asarray(self.cfg.mbar)
         self.dt = 1.0 / self.cfg.control_hz
         self.row_scale = self.mbar / self.mbar[0]
@@ -107,6 +154,8 @@ class AdaptiveSlidingModeController:
         self._tilt_acc = np.zeros(2)
         self.last_s = np.zeros(CHI_DIM)
         self.last_chi_d = np.zeros(CHI_DIM)
+        self.last_chi_dot_d = np.zeros(CHI_DIM)
+        self.last_chi_ddot_d = np.zeros(CHI_DIM)
 
     def _tilt_reference(self, tilt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Filtered finite-difference rate and acceleration of the desired roll/pitch."""
@@ -160,26 +209,40 @@ class AdaptiveSlidingModeController:
         e_dot = chi_dot - chi_dot_d
         s = e_dot + phi * e
         tau = -lam * s + mbar * (chi_ddot_d - phi * e_dot) + h
-        tau -= self._robust(s)
+        tau -= self.unit * self._robust(s)
         self.last_s = s
         self.last_chi_d = chi_d
+        self.last_chi_dot_d = chi_dot_d
+        self.last_chi_ddot_d = chi_ddot_d
         return tau
+
+    def attitude_rows(self, chi, chi_dot, h_hat=None) -> np.ndarray:
+        """Rows 3-5 (roll, pitch, yaw) of eq. (10) alone, for an inner attitude loop between control steps: the
+        references (desired tilt from the last force, its rates, yaw) and sigma_hat are held from the last control
+        step, the state is fresh. Returns the three Euler-row torques."""
+        return self._rows(slice(3, 6), chi, chi_dot, self.last_chi_d, self.last_chi_dot_d, self.last_chi_ddot_d, h_hat)
 
     def joint_rows(self, chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d, h_hat=None) -> np.ndarray:
         """Rows 6, 7 (the arm) of eq. (10) alone, for a servo-rate joint loop between control steps: same law,
         current sigma_hat (adapted only at the control steps). Returns the two joint torques."""
-        j = slice(6, 8)
+        return self._rows(slice(6, 8), chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d, h_hat)
+
+    def _rows(self, j: slice, chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d, h_hat) -> np.ndarray:
+        """Eq. (10) on the rows j with a fresh state and sigma_hat held (inner loops between control steps)."""
         e = np.asarray(chi, float)[j] - np.asarray(chi_d, float)[j]
+        if j.start == 3:
+            e = _wrap(e)
         e_dot = np.asarray(chi_dot, float)[j] - np.asarray(chi_dot_d, float)[j]
         s = e_dot + self.phi[j] * e
-        h = np.zeros(2) if h_hat is None else np.asarray(h_hat, float)[j]
+        h = np.zeros(j.stop - j.start) if h_hat is None else np.asarray(h_hat, float)[j]
         tau = -self.lam[j] * s + self.mbar[j] * (np.asarray(chi_ddot_d, float)[j] - self.phi[j] * e_dot) + h
+        u = self.unit[j]
+        if self.cfg.robust == "per_row":
+            return tau - u * self.sigma_hat[j] * s / np.sqrt(s * s + self.cfg.varpi)
         s_full = self.last_s.copy()
         s_full[j] = s
-        if self.cfg.robust == "per_row":
-            return tau - self.sigma_hat[j] * s / np.sqrt(s * s + self.cfg.varpi)
         term = self.sigma_hat[0] * s / np.sqrt(float(s_full @ s_full) + self.cfg.varpi)
-        return tau - (term * self.row_scale[j] if self.cfg.robust == "scaled" else term)
+        return tau - u * (term * self.row_scale[j] if self.cfg.robust == "scaled" else term)
 
     def _robust(self, s: np.ndarray) -> np.ndarray:
         """Robust term (subtracted from tau) and the Euler step of the adaptive law."""

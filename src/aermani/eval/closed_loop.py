@@ -69,6 +69,7 @@ class ClosedLoopConfig:
     control_hz: float = 50.0
     data_hz: float = 100.0
     joint_hz: float = 400.0  # servo-rate loop for the arm rows between control steps (= control_hz: none)
+    attitude_hz: float = 400.0  # inner loop for the attitude rows between control steps (= control_hz: none)
     h_prior: str = "auto"
     prefill: str = "zero"  # H_hat from the predictor before its buffer is full (Algorithm 1: zero)
     initial_offset_xy_m: float = 0.05  # std of the initial horizontal offset
@@ -105,6 +106,8 @@ class ClosedLoopConfig:
         check_rate_divides(self.data_hz, self.control_hz, "data_hz", "control_hz")
         check_rate_divides(self.physics_hz, self.joint_hz, "physics_hz", "joint_hz")
         check_rate_divides(self.joint_hz, self.control_hz, "joint_hz", "control_hz")
+        check_rate_divides(self.physics_hz, self.attitude_hz, "physics_hz", "attitude_hz")
+        check_rate_divides(self.attitude_hz, self.control_hz, "attitude_hz", "control_hz")
 
     @classmethod
     def from_dict(cls, d) -> "ClosedLoopConfig":
@@ -148,7 +151,7 @@ def validate(cfg: ClosedLoopConfig):
     from aermani.sim.params import SimParams
 
     params = SimParams.from_dict(_sim_dict(cfg))
-    ASMCConfig.from_dict({**cfg.controller, "control_hz": cfg.control_hz})
+    AdaptiveSlidingModeController({**cfg.controller, "control_hz": cfg.control_hz}, params)
     rest_z = float(params.vehicle.gear_height)
     for v in cfg.speeds:
         MissionConfig.from_dict(_mission_dict(cfg, v, rest_z))
@@ -184,7 +187,7 @@ def run_trial(cfg: ClosedLoopConfig, payload_g: float, speed: float, seed: int, 
     params = SimParams.from_dict(_sim_dict(cfg))
     rest_z = float(params.vehicle.gear_height)
     mission = PickPlaceMission(_mission_dict(cfg, speed, rest_z))
-    ctrl = AdaptiveSlidingModeController({**cfg.controller, "control_hz": cfg.control_hz})
+    ctrl = AdaptiveSlidingModeController({**cfg.controller, "control_hz": cfg.control_hz}, params)
     prior_mode = cfg.h_prior if cfg.h_prior != "auto" else ("nominal" if predictor is None else "none")
     prior = NominalResidual(params) if prior_mode == "nominal" else None
     fc = cfg.failure
@@ -205,6 +208,8 @@ def run_trial(cfg: ClosedLoopConfig, payload_g: float, speed: float, seed: int, 
     n_ctrl = n_data * check_rate_divides(cfg.data_hz, cfg.control_hz, "data_hz", "control_hz")
     n_joint = check_rate_divides(cfg.physics_hz, cfg.joint_hz, "physics_hz", "joint_hz")
     joint_loop = cfg.joint_hz > cfg.control_hz
+    n_att = check_rate_divides(cfg.physics_hz, cfg.attitude_hz, "physics_hz", "attitude_hz")
+    att_loop = cfg.attitude_hz > cfg.control_hz
     n_steps = int(math.ceil(mission.duration * cfg.physics_hz))
     mass = float(payload_g) / 1000.0
     tau = np.zeros(CHI_DIM)
@@ -220,7 +225,9 @@ def run_trial(cfg: ClosedLoopConfig, payload_g: float, speed: float, seed: int, 
         for k in range(n_steps):
             t = k / cfg.physics_hz
             data_tick, ctrl_tick = k % n_data == 0, k % n_ctrl == 0
-            if data_tick or (joint_loop and k % n_joint == 0):
+            j_tick = joint_loop and k % n_joint == 0
+            a_tick = att_loop and k % n_att == 0
+            if data_tick or j_tick or a_tick:
                 chi_m, chi_dot_m = sim.measure()
             if data_tick and predictor is not None:
                 predictor.push(chi_m, chi_dot_m, tau)  # tau: the command held over the last frame interval
@@ -237,11 +244,14 @@ def run_trial(cfg: ClosedLoopConfig, payload_g: float, speed: float, seed: int, 
                 log["tau"].append(tau.copy())
                 log["h_hat"].append(h_hat.copy())
                 log["phase"].append(phase_ids[mission.phase(t)])
-            elif joint_loop and k % n_joint == 0:
-                # Servo-rate arm loop: the same law on the arm rows with a fresh encoder reading, H_hat held.
+            elif j_tick or a_tick:
+                # Inner loops: the same law on the arm / attitude rows with a fresh reading, H_hat and sigma_hat held.
                 tau = tau.copy()
-                tau[6:] = ctrl.joint_rows(chi_m, chi_dot_m, *mission.reference(t), h_hat=h_hat)
-            if ctrl_tick or (joint_loop and k % n_joint == 0):
+                if j_tick:
+                    tau[6:] = ctrl.joint_rows(chi_m, chi_dot_m, *mission.reference(t), h_hat=h_hat)
+                if a_tick:
+                    tau[3:6] = ctrl.attitude_rows(chi_m, chi_dot_m, h_hat=h_hat)
+            if ctrl_tick or j_tick or a_tick:
                 if np.all(np.isfinite(tau)):
                     sim.set_command(tau)
                 else:
