@@ -172,3 +172,82 @@ def test_learned_predictor_checkpoint_path_flies_and_counts(tmp_path):
     m = run_closed_loop(cfg, predictor=ckpt)
     assert m["closed_loop/trials"] == 1 and m["closed_loop/failures"] in (0, 1)
     assert np.isfinite(m["closed_loop/latency_ms_p50"])
+
+
+class ConstPredictor:
+    """Predictor stand-in: full after `window` frames, returns a constant H holding the point mass up."""
+
+    def __init__(self, window=11):
+        self.window, self.n, self.last_latency_s = window, 0, 0.0
+        self.frames = []
+
+    def reset(self):
+        self.n, self.frames = 0, []
+
+    def push(self, chi, chi_dot, tau_prev):
+        self.n += 1
+        self.frames.append(np.asarray(tau_prev, float).copy())
+
+    @property
+    def ready(self):
+        return self.n >= self.window
+
+    def estimate(self):
+        return np.array([0.0, 0.0, 3.0 * 9.81, 0, 0, 0, 0, 0])
+
+
+@pytest.mark.parametrize("prefill", ["zero", "nominal"])
+def test_prefill_hands_over_once_buffer_full_and_airborne(prefill):
+    """prefill=zero (Algorithm 1): the predictor's H_hat from the first control step with a full buffer, 0 before;
+    prefill=nominal: H_nom until the buffer is full AND z >= prefill_min_z, then the (2 Hz low-passed) estimate."""
+    from aermani.control.nominal import NominalResidual
+
+    cfg = ClosedLoopConfig.from_dict({"payloads_g": [300], "speeds": [1.0], "trials": 1, "joint_hz": 50.0,
+                                      "attitude_hz": 50.0, "plots": False, "prefill": prefill, "prefill_min_z": 0.8,
+                                      "h_filter_hz": 2.0, "mission": {"truncate_after": "to_A"}})
+    r = run_trial(cfg, 300, 1.0, 0, predictor=ConstPredictor(), keep_log=True,
+                  sim_factory=lambda p, sd: FakeSim(p, sd))
+    log, th = r["log"], r["t_handover"]
+    before, after = log["t"] < th - 1e-9, log["t"] >= th - 1e-9
+    assert before.any() and after.any()
+    if prefill == "zero":
+        assert th == pytest.approx(0.10, abs=1e-9)  # the 11th frame (100 Hz from t=0) is pushed at the 0.10 s step
+        assert np.all(log["h_hat"][before] == 0.0)
+    else:
+        nom = NominalResidual(SimParams())
+        z = log["chi"][:, 2]
+        assert z[after][0] >= 0.8 - 0.05 and np.all(z[before] < 0.8 + 0.05)  # measured = true in FakeSim
+        i = int(np.flatnonzero(before)[-1])
+        assert log["h_hat"][i][2] == pytest.approx(nom(log["chi"][i])[2], abs=3.0)  # gravity from H_nom
+        assert log["h_hat"][i][2] > 25.0
+    # After the hand-over H_hat is the low-passed estimate: starts at it and stays at it (constant input).
+    np.testing.assert_allclose(log["h_hat"][after][:, 2], 3.0 * 9.81, atol=1e-9)
+
+
+def test_frame_tau_mean_averages_inner_loop_commands():
+    """frame_tau=mean pushes the command averaged over the physics steps of the last frame interval (what the
+    training's 100 Hz ZOH command was); last pushes the one held at the frame. The 400 Hz joint loop varies it."""
+
+    class Wobble(FakeSim):
+        applied = []
+
+        def step(self, n=1):
+            self.applied.append(self.tau.copy())
+            super().step(n)
+            self.chi_dot[6] = 0.3 * np.sin(0.7 * self.k)  # joint-rate "noise": the joint rows change every step
+
+    for mode in ("last", "mean"):
+        cfg = ClosedLoopConfig.from_dict({"payloads_g": [300], "speeds": [1.0], "trials": 1, "joint_hz": 400.0,
+                                          "attitude_hz": 50.0, "plots": False, "frame_tau": mode,
+                                          "mission": {"truncate_after": "takeoff"}})
+        pred, Wobble.applied = ConstPredictor(), []
+        run_trial(cfg, 300, 1.0, 0, predictor=pred, sim_factory=lambda p, sd: Wobble(p, sd))
+        frames, applied = np.array(pred.frames)[1:50], np.array(Wobble.applied)
+        want = (np.array([applied[4 * j:4 * j + 4].mean(0) for j in range(49)]) if mode == "mean"
+                else applied[3:4 * 49:4])
+        np.testing.assert_allclose(frames, want, atol=1e-12)
+        assert np.ptp(applied[:200, 6]) > 0.1  # the command really varies within a frame interval
+    with pytest.raises(ValueError, match="frame_tau"):
+        ClosedLoopConfig.from_dict({"frame_tau": "median"})
+    with pytest.raises(ValueError, match="prefill"):
+        ClosedLoopConfig.from_dict({"prefill": "oracle"})

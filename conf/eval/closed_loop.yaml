@@ -11,14 +11,19 @@ data_hz: 100.0          # predictor frames (the models' training rate)
 attitude_hz: 400.0      # inner attitude loop (rows 3-5, references held; = control_hz: none)
 joint_hz: 400.0         # servo-rate arm rows (ros2_control torque mode); 50 limit-cycles (see eval/closed_loop.py)
 h_prior: auto           # auto | none | nominal  (auto: nominal for the controller alone, none with a model)
-prefill: zero           # Algorithm 1: H_hat = 0 until the buffer is full
+prefill: nominal        # zero: Algorithm 1 (H_hat = 0 until the buffer is full; measured: cannot hold the vehicle);
+                        # nominal: H_nom until the buffer is full and z >= prefill_min_z (eval/closed_loop.py)
+prefill_min_z: 0.8      # [m] the floor of the training flights
+h_filter_hz: 2.0        # low-pass on the learned H_hat (null: none); measured 0.054 m vs 0.90 m unfiltered
+frame_tau: last         # last | mean (command averaged over the frame interval; measured: not needed)
 initial_offset_xy_m: 0.05
 initial_offset_yaw_deg: 2.0
 wind: null              # null: as conf/sim says; true/false overrides sim.effects.wind
 sensor_noise: null
 plots: true
 mp_context: fork
-predictor: {}           # OnlinePredictor options: output_step, n_samples, backend
+predictor:              # OnlinePredictor options: output_step, n_samples, backend, clip_frames_std, clip_h_std
+  clip_frames_std: 4.0  # input guard: normalized frame features clipped to +-4 training std (measured: needed)
 failure:
   max_tilt_deg: 90.0
   min_height: 0.05

@@ -82,7 +82,9 @@ def closed_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
 
     cl = {k: v for k, v in _plain(cfg.eval).items() if k not in ("name", "n_samples")}
     cl.update(controller=_plain(cfg.controller), mission=_plain(cfg.mission), sim=_plain(cfg.sim),
-              predictor={k: v for k, v in _plain(cfg.predictor).items() if v is not None}, seed=int(cfg.seed))
+              # eval/closed_loop.yaml's predictor guards (clip_frames_std), overridden by the top-level options
+              predictor={**dict(cl.get("predictor") or {}),
+                         **{k: v for k, v in _plain(cfg.predictor).items() if v is not None}}, seed=int(cfg.seed))
     if ckpt:
         from aermani.runtime.artifact import load_artifact
 

@@ -4,8 +4,8 @@ Rates. Physics at ``physics_hz`` (400), the predictor fed one frame (chi_j, chi_
 1/data_hz (100 Hz, the rate the models were trained on) from the same *measured* (noisy) stream the controller
 sees, where tau_{j-1} is the command held over the last frame interval; the ASMC runs at ``control_hz`` (50)
 on every other frame, queries the predictor right after that frame was pushed, and its command is held (ZOH)
-until the next control step. Algorithm 1: H_hat = 0 until the buffer holds L+1 frames (the mission starts
-with ``mission.ground_s`` on the ground, so the buffer is full before lift-off).
+until the next control step. Algorithm 1: H_hat = 0 until the buffer holds L+1 frames (``prefill: zero``; the
+mission starts with ``mission.ground_s`` on the ground, so the buffer is full before lift-off); see the guards below.
 
 Arm rows at the servo rate (``joint_hz``, default 400). The paper's arm runs under ros2_control in torque
 mode, i.e. the joint rows of eq. (10) are closed at the servo/hardware-interface rate with fresh encoder readings
@@ -14,6 +14,27 @@ sigma_hat held. Measured why: at joint_hz = 50 (ZOH) the coupled arm (free-base 
 0.045 kg m^2 with the disc armature; Kd = Lambda + Mbar Phi = 3.06, dt Kd / J_min = 5 > 2) limit-cycles with period
 two control steps: commands of +-10 N m against the 3 N m servo limit, joint RMSE 1.1 rad over the mission. At
 400 Hz dt Kd / J_min = 0.6 and the joint RMSE in transit is 0.02 rad.
+
+Learned-predictor guards (the same for every model; conf/eval/closed_loop.yaml turns them on, measured on the
+trained MLP, outputs/zoo/baselines/mlp, 300 g 0.5 m/s seed 0):
+  ``prefill: nominal`` - the first-principles H_nom (below) supplies H_hat until the predictor's buffer is full AND the
+    measured height is >= ``prefill_min_z`` (0.8 m, the floor of the training flights, which start in hover at 1 m and
+    never touch the ground); the hand-over is latched. Algorithm 1's H_hat = 0 before the buffer is full cannot hold
+    the vehicle (no gravity in H_hat: the commanded force is ~horizontal, the desired tilt saturates at max_tilt,
+    attitude torques reach 270 N m on the ground), and those frames are far outside the training set: with
+    prefill=zero the MLP's H_hat alternates +-200 N per control step and the trial fails off_path at 1.4 s.
+  ``predictor.clip_frames_std`` (4) - every normalized frame feature clipped to +-4 training std (OnlinePredictor).
+    The ASMC's roll/pitch torques (normalized-unit gains, 400 Hz attitude loop, sensor noise) sit 15-66 training std
+    out (the 100 Hz PID of the training flights: tau_roll std 0.066 N m), and the MLP's tau_prev -> H map (dH_z/dtau_z
+    1.23, dH_x/dtau_pitch -1.1, dH_y/dtau_roll 0.8 at the mean frame) turns that into H_hat jitter. Without it every
+    variant tried failed (flip / off_path / ground_impact 1-3 s after the hand-over).
+  ``h_filter_hz`` (2) - first-order low-pass on the predictor's estimate at the control rate. The estimate feeds the
+    force, whose direction is the desired tilt, differentiated twice for the attitude rows: 4 N of H_hat jitter
+    becomes a saturating attitude command. With the frame clip alone the mission flies at 0.90 m RMSE (att 0.55 rad),
+    with the filter too at 0.054 m (att 0.03 rad); 5 Hz: 0.42 m.
+  ``frame_tau: mean`` (time average of the command applied over the last 10 ms, the training's ZOH interval, instead
+    of the inner-loop command held at the frame) was measured and not needed (0.35 vs 0.42 m with clip + 5 Hz).
+  ``predictor.clip_h_std`` (output clip to the training mean +- k std) alone does not prevent the failure (off_path).
 
 H_hat handed to the controller = h_prior(chi, chi_ddot_d) + predictor estimate. ``h_prior``: "nominal" is the
 first-principles gravity/inertia model (aermani.control.nominal), "none" is zero, "auto" (default) is
@@ -46,6 +67,8 @@ from aermani.conventions import CHI_DIM, check_rate_divides
 from aermani.eval.metrics import cell_name, table2_markdown, write_metrics_json
 
 PRIORS = ("auto", "none", "nominal")
+PREFILLS = ("zero", "nominal")
+FRAME_TAUS = ("last", "mean")
 FAILURES = ("nan", "flip", "ground_impact", "off_path", "timeout", "exception")
 
 
@@ -71,7 +94,11 @@ class ClosedLoopConfig:
     joint_hz: float = 400.0  # servo-rate loop for the arm rows between control steps (= control_hz: none)
     attitude_hz: float = 400.0  # inner loop for the attitude rows between control steps (= control_hz: none)
     h_prior: str = "auto"
-    prefill: str = "zero"  # H_hat from the predictor before its buffer is full (Algorithm 1: zero)
+    prefill: str = "zero"  # H_hat before the predictor takes over: "zero" (Algorithm 1) or "nominal" (see module doc)
+    frame_tau: str = "last"  # tau_{j-1} in the predictor's frames: the command held at the frame ("last") or the
+    # time average of the commands applied over the last frame interval ("mean"; differs when inner loops run)
+    h_filter_hz: float | None = None  # first-order low-pass on the predictor's estimate (None: none)
+    prefill_min_z: float = 0.8  # [m] prefill=nominal: the predictor takes over once the vehicle is this high
     initial_offset_xy_m: float = 0.05  # std of the initial horizontal offset
     initial_offset_yaw_deg: float = 2.0
     wind: bool | None = None  # None: as the sim config says
@@ -93,8 +120,14 @@ class ClosedLoopConfig:
             self.failure = FailureConfig(**self.failure)
         if self.h_prior not in PRIORS:
             raise ValueError(f"closed_loop.h_prior={self.h_prior!r}; allowed: {PRIORS}")
-        if self.prefill != "zero":
-            raise ValueError(f"closed_loop.prefill={self.prefill!r}; allowed: ('zero',)")
+        if self.prefill not in PREFILLS:
+            raise ValueError(f"closed_loop.prefill={self.prefill!r}; allowed: {PREFILLS}")
+        if self.frame_tau not in FRAME_TAUS:
+            raise ValueError(f"closed_loop.frame_tau={self.frame_tau!r}; allowed: {FRAME_TAUS}")
+        if self.h_filter_hz is not None and not float(self.h_filter_hz) > 0:
+            raise ValueError(f"closed_loop.h_filter_hz must be null or > 0, got {self.h_filter_hz}")
+        if not math.isfinite(float(self.prefill_min_z)):
+            raise ValueError(f"closed_loop.prefill_min_z must be a finite height [m], got {self.prefill_min_z}")
         if int(self.trials) < 1 or int(self.workers) < 1:
             raise ValueError(f"closed_loop.trials and workers must be >= 1, got {self.trials}, {self.workers}")
         if not self.payloads_g or not self.speeds:
@@ -190,6 +223,14 @@ def run_trial(cfg: ClosedLoopConfig, payload_g: float, speed: float, seed: int, 
     ctrl = AdaptiveSlidingModeController({**cfg.controller, "control_hz": cfg.control_hz}, params)
     prior_mode = cfg.h_prior if cfg.h_prior != "auto" else ("nominal" if predictor is None else "none")
     prior = NominalResidual(params) if prior_mode == "nominal" else None
+    # prefill=nominal: the first-principles H_nom stands in for the predictor until it takes over (latched).
+    stand_in = NominalResidual(params) if (predictor is not None and cfg.prefill == "nominal" and prior is None) else None
+    learned = False  # the predictor's estimate is in H_hat (from the first control step with a full buffer
+    # for prefill=zero; for prefill=nominal from the first one with a full buffer at z >= prefill_min_z)
+    t_handover = None
+    tau_sum, n_sum = np.zeros(CHI_DIM), 0  # applied command summed over the physics steps of the frame interval
+    h_learned = None  # the (filtered) predictor estimate
+    a_h = 1.0 if not cfg.h_filter_hz else 1.0 - math.exp(-2 * math.pi * float(cfg.h_filter_hz) / cfg.control_hz)
     fc = cfg.failure
     if sim_factory is None:
         from aermani.sim.vehicle import AerialManipulatorSim
@@ -230,13 +271,22 @@ def run_trial(cfg: ClosedLoopConfig, payload_g: float, speed: float, seed: int, 
             if data_tick or j_tick or a_tick:
                 chi_m, chi_dot_m = sim.measure()
             if data_tick and predictor is not None:
-                predictor.push(chi_m, chi_dot_m, tau)  # tau: the command held over the last frame interval
+                tau_frame = tau if (cfg.frame_tau == "last" or n_sum == 0) else tau_sum / n_sum
+                predictor.push(chi_m, chi_dot_m, tau_frame)  # the command over the last frame interval
+                tau_sum[:], n_sum = 0.0, 0
             if ctrl_tick:
                 chi_d, chi_dot_d, chi_ddot_d = mission.reference(t)
                 h_hat = np.zeros(CHI_DIM) if prior is None else prior(chi_m, chi_ddot_d)
-                if predictor is not None and predictor.ready:
-                    h_hat = h_hat + np.asarray(predictor.estimate(), float)
+                if not learned and predictor is not None and predictor.ready:
+                    learned = stand_in is None or chi_m[2] >= cfg.prefill_min_z
+                    t_handover = t if learned else None
+                if learned:
+                    est = np.asarray(predictor.estimate(), float)
+                    h_learned = est if h_learned is None else h_learned + a_h * (est - h_learned)
+                    h_hat = h_hat + h_learned
                     latency_ms.append(1e3 * float(predictor.last_latency_s))
+                elif stand_in is not None:
+                    h_hat = stand_in(chi_m, chi_ddot_d)  # prior is None here (h_prior none)
                 tau = ctrl.command(chi_m, chi_dot_m, chi_d, chi_dot_d, chi_ddot_d, h_hat=h_hat)
                 log["t"].append(t)
                 log["chi"].append(sim.true_state()[0])
@@ -269,6 +319,8 @@ def run_trial(cfg: ClosedLoopConfig, payload_g: float, speed: float, seed: int, 
             if mission.t_release is not None and attach_t is not None and detach_t is None and t >= mission.t_release:
                 sim.release_payload()
                 detach_t = t
+            tau_sum += tau
+            n_sum += 1
             sim.step(1)
     except Exception as exc:  # a crashing physics step is a failed trial, not a crashed evaluation
         reason, t_fail = f"exception:{type(exc).__name__}:{exc}"[:200], (k / cfg.physics_hz)
@@ -282,6 +334,7 @@ def run_trial(cfg: ClosedLoopConfig, payload_g: float, speed: float, seed: int, 
                failure=reason or "", t_fail=t_fail if t_fail is not None else float("nan"),
                t_attach=attach_t if attach_t is not None else float("nan"),
                t_detach=detach_t if detach_t is not None else float("nan"),
+               t_handover=t_handover if t_handover is not None else float("nan"),
                wall_s=time.perf_counter() - wall0, sigma_hat_final=float(np.max(ctrl.sigma_hat)),
                latency_ms=latency_ms)
     if keep_log:

@@ -42,10 +42,13 @@ class OnlinePredictor:
         n_samples: diffusion/GP: average this many samples (drawn as one batch).
         seed: seeds the sampling noise, so a closed-loop trial is reproducible.
         backend: diffusion only; "eager", "torchscript" or "compile" for the fast sampler.
+        clip_frames_std: None, or clip every normalized frame feature to +-this many training std before the model
+            sees it (an input guard: closed-loop commands can lie far outside the training distribution).
+        clip_h_std: None, or clip H_hat to the training mean +- this many std per row (an output guard).
     """
 
     def __init__(self, artifact, output_step: int | None = None, n_samples: int = 1, seed: int = 0,
-                 backend: str = "eager"):
+                 backend: str = "eager", clip_frames_std: float | None = None, clip_h_std: float | None = None):
         if not isinstance(artifact, Artifact):
             artifact = load_artifact(artifact)
         self.artifact = artifact
@@ -60,6 +63,11 @@ class OnlinePredictor:
             )
         if n_samples < 1:
             raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+        for name, v in (("clip_frames_std", clip_frames_std), ("clip_h_std", clip_h_std)):
+            if v is not None and not float(v) > 0:
+                raise ValueError(f"{name} must be None or > 0 (training std), got {v}")
+        self.clip_frames_std = None if clip_frames_std is None else float(clip_frames_std)
+        self.clip_h_std = None if clip_h_std is None else float(clip_h_std)
         self.output_step = 1 if (is_diffusion and output_step is None) else output_step
         self.n_samples = int(n_samples)
         self.generator = torch.Generator().manual_seed(int(seed))
@@ -97,6 +105,8 @@ class OnlinePredictor:
             return np.zeros(H_DIM)
         start = time.perf_counter()
         frames = self.normalizer.normalize_frames(torch.from_numpy(self._buffer)).unsqueeze(0)
+        if self.clip_frames_std is not None:
+            frames = frames.clamp(-self.clip_frames_std, self.clip_frames_std)
         if self._sampler is not None:
             batch = frames.expand(self.n_samples, -1, -1)
             H_n = self._sampler(batch, generator=self.generator, final_step=self.output_step).mean(0)
@@ -104,6 +114,8 @@ class OnlinePredictor:
             H_n = self.model.sample(frames, self.n_samples, self.generator).mean(0)[0]
         else:
             H_n = self.model.predict(frames, self.generator)[0]
+        if self.clip_h_std is not None:
+            H_n = H_n.clamp(-self.clip_h_std, self.clip_h_std)
         H_t = self.normalizer.denormalize_h(H_n[0]).numpy().astype(np.float64)
         self.last_latency_s = time.perf_counter() - start
         return H_t
