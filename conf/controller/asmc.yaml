@@ -15,5 +15,7 @@ robust: scaled          # paper | per_row | scaled  (measured on the mission; se
 control_hz: 50.0
 attitude_rates: fd      # desired roll/pitch rates: low-pass finite difference (fd) or zero
 attitude_accels: fd     # desired roll/pitch accelerations: fd of the filtered rate, or zero
-rate_filter_hz: 8.0
+rate_filter_hz: 2.0     # low-pass on the fd tilt rates. Measured, controller alone, 10 trials/cell, seeds 0-9 (bench_closed_loop):
+                        # 8 Hz fails 6/10 (300 g) and 1/10 (500 g) at 1.0 m/s, 2 Hz 0/10 and 3/10; 0.5 m/s RMSE 0.189->0.166,
+                        # 0.266->0.242 m. With the trained MLP (2 trials/cell) 8 Hz fails 500 g 1.0 m/s 2/2, 2 Hz flies all cells
 max_tilt_deg: 35.0

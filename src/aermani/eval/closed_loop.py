@@ -16,7 +16,7 @@ two control steps: commands of +-10 N m against the 3 N m servo limit, joint RMS
 400 Hz dt Kd / J_min = 0.6 and the joint RMSE in transit is 0.02 rad.
 
 Learned-predictor guards (the same for every model; conf/eval/closed_loop.yaml turns them on, measured on the
-trained MLP, outputs/zoo/baselines/mlp, 300 g 0.5 m/s seed 0):
+trained MLP, outputs/zoo/baselines/mlp, 300 g 0.5 m/s seed 0, controller rate_filter_hz 8):
   ``prefill: nominal`` - the first-principles H_nom (below) supplies H_hat until the predictor's buffer is full AND the
     measured height is >= ``prefill_min_z`` (0.8 m, the floor of the training flights, which start in hover at 1 m and
     never touch the ground); the hand-over is latched. Algorithm 1's H_hat = 0 before the buffer is full cannot hold
