@@ -83,8 +83,10 @@ def artifact_from_dict(d: dict) -> Artifact:
         raise ValueError(f"artifact format {d.get('format')!r} is not {ARTIFACT_FORMAT!r}")
     spec = WindowSpec(**d["spec"])
     model = build_model(d["model_name"], spec, **d["model_config"])
-    model.load_state_dict(d["state_dict"])
+    # eval() first: a model may refresh internal state on the train->eval switch (mlp's spectral-norm
+    # power iteration); the saved state must be what is evaluated.
     model.eval()
+    model.load_state_dict(d["state_dict"])
     return Artifact(model, Normalizer.from_dict(d["normalizer"]).eval(), spec, dict(d["meta"]))
 
 

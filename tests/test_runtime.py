@@ -1,0 +1,92 @@
+"""Artifact round trips and the online predictor (runtime/), for every model of the zoo."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from aermani.conventions import DATA_SCHEMA, FRAME_DIM, H_DIM
+from aermani.data.normalization import Normalizer
+from aermani.models.base import MODEL_REGISTRY, WindowSpec, build_model
+from aermani.runtime.artifact import load_artifact, save_artifact
+from aermani.runtime.online import OnlinePredictor, ZeroPredictor
+
+SPEC = WindowSpec()
+SMALL = {"mlp": {"hidden": [16, 16]}, "gp": {"num_inducing": 8}, "gpt2": {"n_layer": 1, "n_embd": 16, "n_head": 2},
+         "regime_diffusion": {"down_dims": [16, 32]}, "diffusion": {"down_dims": [16, 32]}}
+
+
+def _artifact(tmp_path, name):
+    torch.manual_seed(0)
+    model = build_model(name, SPEC, **SMALL.get(name, {}))
+    frames = torch.randn(64, SPEC.history + 1, FRAME_DIM)
+    H = torch.randn(64, SPEC.horizon, H_DIM)
+    model.prepare(frames, H, num_train=64)
+    if model.trainable:  # one objective evaluation, as training does (initializes lazy state, e.g. the GP's)
+        model.loss(frames, H)
+    rng = np.random.default_rng(0)
+    norm = Normalizer(rng.normal(size=FRAME_DIM), rng.uniform(0.5, 2, FRAME_DIM), rng.normal(size=H_DIM),
+                      rng.uniform(0.5, 2, H_DIM))
+    path = save_artifact(tmp_path / f"{name}.pt", model.eval(), norm, SPEC, {"schema": DATA_SCHEMA, "trained_steps": 1})
+    return model, norm, path
+
+
+@pytest.mark.parametrize("name", sorted(MODEL_REGISTRY))
+def test_artifact_round_trip_gives_identical_predictions(tmp_path, name):
+    model, norm, path = _artifact(tmp_path, name)
+    art = load_artifact(path)
+    assert art.model_name == name and art.spec == SPEC and art.meta["schema"] == DATA_SCHEMA
+    frames = torch.randn(5, SPEC.history + 1, FRAME_DIM)
+    with torch.no_grad():
+        a = model.predict(frames, torch.Generator().manual_seed(3))
+        b = art.model.predict(frames, torch.Generator().manual_seed(3))
+    assert torch.equal(a, b)
+    assert torch.equal(art.normalizer.h_std, norm.h_std)
+
+
+@pytest.mark.parametrize("name", ["mlp", "regime_diffusion"])
+def test_online_predictor_zero_until_buffer_full_then_matches_batch(tmp_path, name):
+    _, _, path = _artifact(tmp_path, name)
+    pred = OnlinePredictor(path, seed=1) if name == "mlp" else OnlinePredictor(path, seed=1, output_step=0)
+    rng = np.random.default_rng(0)
+    frames = rng.normal(size=(SPEC.history + 1, FRAME_DIM))
+    for j, f in enumerate(frames):
+        assert not pred.ready and np.all(pred.estimate() == 0)
+        pred.push(f[:8], f[8:16], f[16:])
+    assert pred.ready
+    h = pred.estimate()
+    assert h.shape == (H_DIM,) and np.all(np.isfinite(h)) and np.any(h != 0)
+    if name == "mlp":  # deterministic: equals the batch path on the same window
+        art = load_artifact(path)
+        x = art.normalizer.normalize_frames(torch.as_tensor(frames, dtype=torch.float32))[None]
+        with torch.no_grad():
+            ref = art.normalizer.denormalize_h(art.model.predict(x)[0, 0]).numpy()
+        assert np.allclose(h, ref, atol=1e-5)
+    pred.reset()
+    assert not pred.ready
+
+
+def test_online_predictor_refuses_bad_width_and_diffusion_only_options(tmp_path):
+    _, _, path = _artifact(tmp_path, "mlp")
+    pred = OnlinePredictor(path)
+    with pytest.raises(ValueError, match="expected 24"):
+        pred.push(np.zeros(8), np.zeros(8), np.zeros(7))
+    with pytest.raises(ValueError, match="diffusion-only"):
+        OnlinePredictor(path, output_step=1)
+    assert np.all(ZeroPredictor().estimate() == 0)
+
+
+def test_load_artifact_errors_name_the_file(tmp_path):
+    with pytest.raises(FileNotFoundError, match="missing.pt"):
+        load_artifact(tmp_path / "missing.pt")
+    bad = tmp_path / "corrupt.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="corrupt.pt"):
+        load_artifact(bad)
+    _, _, path = _artifact(tmp_path, "mlp")
+    art = load_artifact(path)
+    with pytest.raises(ValueError, match="history=10 does not match the data's history=5"):
+        art.check_compatible(WindowSpec(history=5), DATA_SCHEMA)
+    with pytest.raises(ValueError, match="schema"):
+        art.check_compatible(SPEC, "other-schema/9")
