@@ -1,3 +1,4 @@
+name: closed_loop
 # Closed-loop Table II protocol (aermani.eval.closed_loop.ClosedLoopConfig). The caller adds
 # controller: (conf/controller), mission: (conf/mission) and sim: (conf/sim) next to these keys.
 payloads_g: [300, 500]
