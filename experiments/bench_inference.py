@@ -1,0 +1,136 @@
+"""Latency of one control step of the diffusion residual model (the full reverse process) on CPU.
+
+    python experiments/bench_inference.py [--checkpoint predictor.pt] [--calls 1000] [--threads 2]
+
+Paths: (a) "reference": diffusers scheduler.step in a Python loop calling the denoiser's forward
+(encoder/condition once per call); (b) "fast" eager FastDiffusionSampler; (c) its "torchscript" and
+"compile" backends. For K = 20 DDPM and DDIM with 5 steps, at batch 1 and 10. Also reports the
+denoiser's FLOPs per call (torch.utils.flop_counter) and this machine's fp32 matmul rate at the same
+thread count, so the table says which fraction of the machine's limit the sampler reaches.
+Prints a table, then one JSON object per line. Weights do not change latency: an untrained default
+model is used unless --checkpoint is given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from aermani.models.base import WindowSpec, build_model
+from aermani.models.diffusion import reference_loop
+
+
+def latencies(fn, calls: int, warmup: int = 30) -> tuple[float, float]:
+    for _ in range(warmup):
+        fn()
+    ts = []
+    for _ in range(calls):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    ts.sort()
+    return 1e3 * ts[len(ts) // 2], 1e3 * ts[min(len(ts) - 1, int(0.99 * len(ts)))]
+
+
+def matmul_gflops(n: int = 512, reps: int = 200) -> float:
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    for _ in range(10):
+        a @ b
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        a @ b
+    return 2 * n**3 * reps / (time.perf_counter() - t0) / 1e9
+
+
+def denoiser_flops(model, batch: int) -> int:
+    """FLOPs of one reverse process (all steps' denoiser calls + the condition path)."""
+    f = torch.randn(batch, model.spec.history + 1, model.spec.frame_dim)
+    with FlopCounterMode(display=False) as fc, torch.no_grad():
+        cond = model.condition(f)
+        x = torch.randn(batch, model.spec.horizon, model.spec.h_dim)
+        for t in model.scheduler.timesteps:
+            model.denoiser(x, t, cond)
+    return int(fc.get_total_flops())
+
+
+def build(ckpt, **overrides):
+    if ckpt:
+        from aermani.runtime.artifact import load_artifact
+
+        art = load_artifact(ckpt)
+        m = build_model(art.model.name, art.spec, **{**art.model.config, **overrides})
+        m.load_state_dict(art.model.state_dict())
+        return m.eval()
+    return build_model("regime_diffusion", WindowSpec(), **overrides).eval()
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--checkpoint", default=None)
+    ap.add_argument("--calls", type=int, default=1000)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--backends", default="eager,torchscript,compile")
+    ap.add_argument("--ref-calls", type=int, default=300, help="calls for the slow reference path")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    rate = matmul_gflops()
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"threads={torch.get_num_threads()} fp32 512x512 matmul: {rate:.1f} GFLOP/s  load avg(1 min)={load:.2f}")
+    rows = []
+    for label, overrides in (("ddpm", {}), ("ddim", dict(inference="ddim", inference_steps=5))):
+        model = build(args.checkpoint, **overrides)
+        K = len(model.scheduler.timesteps)
+        for batch in (1, 10):
+            flops = denoiser_flops(model, batch)
+            fast = model.fast_sampler(batch=batch)
+            with FlopCounterMode(display=False) as fc:  # the dense-lowered fast path does more, simpler FLOPs
+                fast(torch.randn(batch, model.spec.history + 1, model.spec.frame_dim))
+            fast_flops = int(fc.get_total_flops())
+            frames = torch.randn(batch, model.spec.history + 1, model.spec.frame_dim)
+            g = torch.Generator().manual_seed(0)
+
+            def ref():
+                with torch.inference_mode():
+                    return reference_loop(model.denoiser, model.scheduler, model.condition(frames), model.spec, g)
+
+            paths = [("reference", ref, args.ref_calls)]
+            for be in args.backends.split(","):
+                t0 = time.perf_counter()
+                s = model.fast_sampler(batch=batch, backend=be)
+                s(frames, generator=g)  # first call: compiles where the backend does
+                setup = time.perf_counter() - t0
+                n = s.n_noise
+                noise = torch.randn(n, batch, model.spec.horizon, model.spec.h_dim)
+                err = float((s(frames, noise=noise) - fast(frames, noise=noise)).abs().max())
+                if err > 1e-4:
+                    raise RuntimeError(f"backend {be} disagrees with eager by {err}")
+                paths.append((be, (lambda s=s: s(frames, generator=g)), args.calls, setup))
+            for p in paths:
+                name, fn, calls = p[:3]
+                p50, p99 = latencies(fn, calls)
+                print(f"  measured {name} {label} B={batch}: p50 {p50:.3f} ms p99 {p99:.3f} ms", flush=True)
+                rows.append(dict(path=name, sched=label, K=K, batch=batch, p50_ms=round(p50, 4), p99_ms=round(p99, 4),
+                                 flops=flops, fast_flops=fast_flops, gflops_per_s=round(flops / (p50 * 1e-3) / 1e9, 3),
+                                 frac_of_matmul=round(flops / (p50 * 1e-3) / 1e9 / rate, 4),
+                                 setup_s=round(p[3], 2) if len(p) > 3 else None))
+    ref = {(r["sched"], r["batch"]): r["p50_ms"] for r in rows if r["path"] == "reference"}
+    b1 = {(r["sched"], r["path"]): r["p50_ms"] for r in rows if r["batch"] == 1}
+    print(f"{'path':12s} {'sched':5s} {'K':>3s} {'B':>3s} {'p50 ms':>8s} {'p99 ms':>8s} {'x ref':>6s} "
+          f"{'B10/B1':>6s} {'MFLOP':>7s} {'GFLOP/s':>8s} {'%peak':>6s} {'setup s':>7s}")
+    for r in rows:
+        speed = ref[(r["sched"], r["batch"])] / r["p50_ms"]
+        ratio = r["p50_ms"] / b1[(r["sched"], r["path"])] if r["batch"] == 10 else float("nan")
+        print(f"{r['path']:12s} {r['sched']:5s} {r['K']:3d} {r['batch']:3d} {r['p50_ms']:8.3f} {r['p99_ms']:8.3f} "
+              f"{speed:6.1f} {ratio:6.2f} {r['flops'] / 1e6:7.2f} {r['gflops_per_s']:8.2f} "
+              f"{100 * r['frac_of_matmul']:6.2f} {r['setup_s'] if r['setup_s'] is not None else '':>7}")
+    for r in rows:
+        print(json.dumps({**r, "matmul_gflops": round(rate, 2), "threads": args.threads, "load1": round(load, 2)}))
+
+
+if __name__ == "__main__":
+    main()
