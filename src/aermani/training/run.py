@@ -89,7 +89,7 @@ def train(cfg: DictConfig) -> float | None:
     metrics.update({
         "train/steps": int(trainer.global_step),
         "train/wall_s": wall_s,
-        "model/params": int(sum(p.numel() for p in module.model.parameters())),
+        "model/params": _count_params(module.model),
     })
     if trainer.is_global_zero:
         save_artifact(out_dir / "predictor.pt", module.eval_model, module.normalizer, spec,
@@ -98,6 +98,12 @@ def train(cfg: DictConfig) -> float | None:
         log.info("metrics: %s", {k: round(v, 4) for k, v in metrics.items()})
     _finish_wandb(trainer)
     return metrics.get(cfg.get("optimized_metric", "val/rmse_norm"))
+
+
+def _count_params(model) -> int:
+    """Trainable weights; for closed-form models (sysid) the fitted coefficients, which live in buffers."""
+    tensors = model.parameters() if model.trainable else model.state_dict().values()
+    return int(sum(t.numel() for t in tensors))
 
 
 def _finish_wandb(trainer) -> None:
