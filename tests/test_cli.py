@@ -69,7 +69,7 @@ def test_resume_continues_global_step(cli_root):
         ("window.history=0", "L=0"),
         ("model.config.num_train_timesteps=0", "K"),
         ("model.config.embed_dim=0", "embed_dim"),
-        ("window.horizon=6", "horizon"),
+        ("window.horizon=5", "S=5"),
         ("data.batch_size=0", "batch_size"),
     ],
 )

@@ -1,7 +1,20 @@
 # DroneDiffusion baseline: the same denoiser conditioned on (zeta_t, tau_{t-1}) only, no regime.
 name: diffusion
 config:
-  num_train_timesteps: 20
+  num_train_timesteps: 20        # K
+  beta_schedule: squaredcos_cap_v2
+  down_dims: [32, 64]            # U-Net widths; S must divide by 2**(len-1)
+  kernel_size: 3
+  groups: 8
+  cond_dim: 64
+  time_dim: 32
+  depth: 1
+  mid_blocks: 0
+  inference: ddpm                # ddpm | ddim
+  inference_steps: null          # null = K; fewer with ddim
+  predict_samples: 1             # point estimate = mean of this many samples
+  clip_sample: true
+  clip_sample_range: 4.0
 ema_decay: 0.999
 prepare_windows: 1024
 optimizer:

@@ -1,6 +1,12 @@
 # Sparse variational GP (GPyTorch), one independent output per H component, minibatch ELBO.
 name: gp
-config: {}
+config:
+  num_inducing: 256
+  kernel: matern52               # rbf | matern12 | matern32 | matern52
+  inducing_init: kmeans
+  kmeans_iters: 15
+  noise_init: 0.1
+  seed: 0
 ema_decay: 0.0
 prepare_windows: 20000
 optimizer:

@@ -1,6 +1,11 @@
 # Autoregressive GPT-2 (HF GPT2Model from a GPT2Config, no downloaded weights) over per-step tokens.
 name: gpt2
-config: {}
+config:
+  n_layer: 2
+  n_embd: 64
+  n_head: 4
+  dropout: 0.0
+  attn_implementation: sdpa
 ema_decay: 0.999
 prepare_windows: 1024
 optimizer:

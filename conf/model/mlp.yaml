@@ -1,6 +1,11 @@
 # DNN baseline (Neural-Lander style): spectral-norm bounded ReLU MLP on (zeta_t, tau_{t-1}).
 name: mlp
-config: {}
+config:
+  hidden: [256, 256, 256]
+  spectral_norm: true
+  lipschitz: 16.0               # bound on the network's Lipschitz constant
+  n_power_iterations: 1
+  refresh_iters: 100
 ema_decay: 0.999
 prepare_windows: 1024
 optimizer:
