@@ -3,12 +3,9 @@ run:
   dir: ${paths.root_dir}/outputs/${task_name}/runs/${now:%Y-%m-%d_%H-%M-%S}_${run_name}
 sweep:
   dir: ${paths.root_dir}/outputs/${task_name}/multiruns/${now:%Y-%m-%d_%H-%M-%S}
-  subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+  subdir: ${hydra.job.num}_${run_name}   # each job's overrides are in <subdir>/.hydra/overrides.yaml
 job:
   chdir: false
-  config:
-    override_dirname:
-      exclude_keys: [experiment, hydra.launcher, hparams_search, debug, logger, trainer]
 job_logging:
   handlers:
     file:
