@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from conftest import TINY_DATA, cli
+from conftest import ROOT, TINY_DATA, cli
 
 MODELS = ["regime_diffusion", "diffusion", "mlp", "gp", "gpt2", "sysid"]
 
@@ -36,16 +36,43 @@ def test_sweep_job_writes_metrics_and_predictor(zoo_sweep, model):
     assert art.model_name == model and art.spec.history == 10
 
 
+def _compose(name: str, overrides: list[str]):
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        return compose(name, overrides=overrides)
+
+
 @pytest.mark.parametrize("model", MODELS)
 def test_open_loop_eval_of_each_fast_dev_run_checkpoint(zoo_sweep, cli_root, model):
+    """evaluate.py's job in-process (the CLI itself is exercised below), on every model's fast_dev_run."""
+    from aermani.eval.cli import evaluate
+
     out = cli_root / f"eval_{model}"
-    cli("evaluate.py", "eval=open_loop", f"ckpt_path={zoo_sweep / model / 'predictor.pt'}", *TINY_DATA,
-        "eval.n_samples=4", f"hydra.run.dir={out}", "logger=csv", root=cli_root)
-    metrics = json.loads((out / "metrics.json").read_text())
+    cfg = _compose("eval", ["eval=open_loop", f"ckpt_path={zoo_sweep / model / 'predictor.pt'}", *TINY_DATA,
+                            f"data.root={cli_root}/datasets", "eval.n_samples=4", f"paths.output_dir={out}",
+                            "logger=none"])
+    metrics = evaluate(cfg)
+    assert json.loads((out / "metrics.json").read_text())["open_loop/rmse_norm"] == pytest.approx(metrics["open_loop/rmse_norm"])
     assert metrics["open_loop/rmse_norm"] > 0
     assert "| " + model in (out / "table.md").read_text()
     assert (out / "h_vs_hat.png").stat().st_size > 0
     assert ("open_loop/crps" in metrics) == (model in ("regime_diffusion", "diffusion", "gp"))
+
+
+def test_closed_loop_cli_flies_a_checkpoint_and_the_controller_alone(zoo_sweep, cli_root):
+    short = ["eval=closed_loop", "eval.trials=1", "eval.payloads_g=[300]", "eval.speeds=[1.0]", "eval.workers=1",
+             "eval.plots=false", "mission.return_and_land=false", "logger=csv"]
+    for name, ckpt in (("none", "model=none"), ("mlp", f"ckpt_path={zoo_sweep / 'mlp' / 'predictor.pt'}")):
+        out = cli_root / f"closed_{name}"
+        cli("evaluate.py", ckpt, *short, f"hydra.run.dir={out}", root=cli_root)
+        metrics = json.loads((out / "metrics.json").read_text())
+        assert metrics["closed_loop/trials"] == 1
+        assert "p300_v1.0" in (out / "table.md").read_text()
+        if name == "none":  # the controller alone flies this cell (measured 0.157 m over 10 trials)
+            assert metrics["closed_loop/failures"] == 0 and metrics["closed_loop/p300_v1.0/rmse_mean"] < 0.4
+        else:  # an untrained model may fail, but the run ends and counts it
+            assert metrics["closed_loop/p300_v1.0/failures"] in (0, 1)
 
 
 def test_resume_continues_global_step(cli_root):
@@ -65,17 +92,25 @@ def test_resume_continues_global_step(cli_root):
 @pytest.mark.parametrize(
     "override, message",
     [
-        ("model=transformerx", "regime_diffusion"),  # Hydra lists the available options
         ("window.history=0", "L=0"),
         ("model.config.num_train_timesteps=0", "K"),
         ("model.config.embed_dim=0", "embed_dim"),
         ("window.horizon=5", "S=5"),
         ("data.batch_size=0", "batch_size"),
+        ("data.source=rosbag", "rosbag"),
     ],
 )
-def test_bad_input_fails_before_any_work(cli_root, override, message):
-    root = cli_root / "bad"
-    proc = cli("train.py", override, "logger=csv", *TINY_DATA[:-1], root=root, check=False)
+def test_bad_input_fails_before_any_work(tmp_path, override, message):
+    from aermani.training.run import train
+
+    cfg = _compose("train", [override, "logger=none", f"data.root={tmp_path}/datasets",
+                             f"paths.output_dir={tmp_path}/run"])
+    with pytest.raises(ValueError, match=message):
+        train(cfg)
+    assert not (tmp_path / "datasets").exists()  # nothing was generated
+
+
+def test_unknown_model_lists_the_options(cli_root):
+    proc = cli("train.py", "model=transformerx", root=cli_root / "bad", check=False)
     assert proc.returncode != 0
-    assert message in proc.stdout + proc.stderr
-    assert not (root / "datasets").exists()  # nothing was generated
+    assert "regime_diffusion" in proc.stdout + proc.stderr and "transformerx" in proc.stdout + proc.stderr
