@@ -66,13 +66,15 @@ def open_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
 
         from aermani.eval.plots import plot_residuals
 
-        pred = scorer.predict_batch(frames)
+        # The figure needs ~1500 points: draw it on evenly spaced windows, not a second full sampling pass.
+        idx = np.arange(0, len(frames), max(1, len(frames) // 1500))
+        pred = scorer.predict_batch(frames[idx])
         lo = hi = None
         if predictor and predictor.probabilistic:
-            band = predictor.sample_batch(frames, int(cfg.eval.n_samples))
+            band = predictor.sample_batch(frames[idx], int(cfg.eval.n_samples))
             lo, hi = np.quantile(band, 0.05, axis=0), np.quantile(band, 0.95, axis=0)
-        t = np.arange(len(pred)) / float(dm.cfg["log_hz"])
-        plot_residuals(t, H[:, 0], pred, out_dir / "h_vs_hat.png", lo=lo, hi=hi,
+        t = idx / float(dm.cfg["log_hz"])
+        plot_residuals(t, H[idx, 0], pred, out_dir / "h_vs_hat.png", lo=lo, hi=hi,
                        title=f"open loop on the validation flight: {method}")
     return metrics
 
