@@ -11,12 +11,12 @@ defaults:
   - mission: pick_place
   - logger: csv
   - hydra: default
+  - model: null      # model=none: the controller alone; otherwise the model comes from ckpt_path
 
 task_name: eval
 run_name: ${eval.name}
 seed: 0
 ckpt_path: null
-model: from_ckpt   # or none
 # Used only with model=none for open-loop scoring (a checkpoint carries its own window).
 window:
   history: 10

@@ -24,7 +24,7 @@ def _plain(node) -> dict:
 
 
 def _checkpoint(cfg: DictConfig) -> str | None:
-    if str(cfg.get("model", "from_ckpt")) == "none":
+    if (cfg.get("model") or {}).get("name") == "none":
         return None
     if not cfg.get("ckpt_path"):
         raise ValueError("ckpt_path is required (a predictor.pt or .ckpt of a training run), or pass model=none")

@@ -1,0 +1,2 @@
+# evaluate.py model=none: the controller alone, no learned residual (the paper's "ASMC" row). Not trainable.
+name: none
