@@ -68,7 +68,7 @@ def test_closed_loop_cli_flies_a_checkpoint_and_the_controller_alone(zoo_sweep, 
         cli("evaluate.py", ckpt, *short, f"hydra.run.dir={out}", root=cli_root)
         metrics = json.loads((out / "metrics.json").read_text())
         assert metrics["closed_loop/trials"] == 1
-        assert "p300_v1.0" in (out / "table.md").read_text()
+        assert "300 g, 1 m/s" in (out / "table.md").read_text()
         if name == "none":  # the controller alone flies this cell (measured 0.157 m over 10 trials)
             assert metrics["closed_loop/failures"] == 0 and metrics["closed_loop/p300_v1.0/rmse_mean"] < 0.4
         else:  # an untrained model may fail, but the run ends and counts it
