@@ -96,7 +96,7 @@ class AerialManipulatorSim:
             pb.GEOM_BOX, halfExtents=[p.payload.size / 2] * 3, physicsClientId=c
         )
 
-        v, a = p.vehicle, p.arm
+        v = p.vehicle
         d = v.arm_length / math.sqrt(2.0)
         self._rotor_xy = ((d, d), (-d, d), (-d, -d), (d, -d))
         self._d = d
@@ -222,7 +222,7 @@ class AerialManipulatorSim:
         c, r = self.client, self.robot
         a, v, ae = p.arm, p.vehicle, p.aero
         l1, l2 = a.link_lengths
-        mount, jdamp = a.mount_offset, a.joint_damping
+        jdamp = a.joint_damping
         lag, d, kap = self._lag, self._d, self._kappa
         use_drag, use_dw, use_ge, use_wind = eff.drag, eff.downwash, eff.ground_effect, eff.wind
         cl0, cl1, cl2 = ae.drag_linear
