@@ -52,3 +52,16 @@ def euler_rate_matrix(roll: float, pitch: float) -> np.ndarray:
             [0.0, -sr, cr * cp],
         ]
     )
+
+
+def dataclass_from_dict(cls, d, where: str, drop: tuple = ()):
+    """Build config dataclass ``cls`` from a plain dict, refusing unknown keys with one clear error.
+    ``drop`` names keys that config files carry for Hydra only (e.g. "name")."""
+    from dataclasses import fields
+
+    d = {k: v for k, v in dict(d or {}).items() if k not in drop}
+    known = {f.name for f in fields(cls)}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise ValueError(f"unknown {where} keys {unknown}; allowed: {sorted(known)}")
+    return cls(**d)

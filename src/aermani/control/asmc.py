@@ -35,11 +35,11 @@ the desired tilt, its rates, H_hat and sigma_hat held from the last control step
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from aermani.conventions import CHI_DIM, MBAR
+from aermani.conventions import CHI_DIM, MBAR, dataclass_from_dict
 
 ROBUST_MODES = ("paper", "per_row", "scaled")
 GAIN_UNITS = ("normalized", "si")
@@ -115,14 +115,7 @@ class ASMCConfig:
 
     @classmethod
     def from_dict(cls, d: dict | None) -> "ASMCConfig":
-        d = dict(d or {})
-        d.pop("name", None)
-        d.pop("_target_", None)
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown controller keys {unknown}; allowed: {sorted(known)}")
-        return cls(**d)
+        return dataclass_from_dict(cls, d, "controller", drop=("name", "_target_"))
 
     def to_dict(self) -> dict:
         return asdict(self)

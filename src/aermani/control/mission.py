@@ -21,11 +21,11 @@ the tilt from the force); yaw is held at ``yaw_deg``.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from aermani.conventions import CHI_DIM
+from aermani.conventions import CHI_DIM, dataclass_from_dict
 
 DEG = np.pi / 180.0
 PATHS = ("lemniscate",)
@@ -155,12 +155,7 @@ class MissionConfig:
 
     @classmethod
     def from_dict(cls, d: dict | None) -> "MissionConfig":
-        d = dict(d or {})
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"unknown mission keys {unknown}; allowed: {sorted(known)}")
-        return cls(**d)
+        return dataclass_from_dict(cls, d, "mission")
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -56,14 +56,14 @@ import csv
 import math
 import multiprocessing as mp
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from aermani.control.asmc import AdaptiveSlidingModeController
 from aermani.control.mission import FLIGHT_PHASES, MissionConfig, PickPlaceMission
-from aermani.conventions import CHI_DIM, check_rate_divides
+from aermani.conventions import CHI_DIM, check_rate_divides, dataclass_from_dict
 from aermani.eval.metrics import cell_name, table2_markdown, write_metrics_json
 
 PRIORS = ("auto", "none", "nominal")
@@ -113,11 +113,7 @@ class ClosedLoopConfig:
 
     def __post_init__(self):
         if isinstance(self.failure, dict):
-            known = {f.name for f in fields(FailureConfig)}
-            bad = sorted(set(self.failure) - known)
-            if bad:
-                raise ValueError(f"unknown closed_loop.failure keys {bad}; allowed: {sorted(known)}")
-            self.failure = FailureConfig(**self.failure)
+            self.failure = dataclass_from_dict(FailureConfig, self.failure, "closed_loop.failure")
         if self.h_prior not in PRIORS:
             raise ValueError(f"closed_loop.h_prior={self.h_prior!r}; allowed: {PRIORS}")
         if self.prefill not in PREFILLS:
@@ -150,13 +146,7 @@ class ClosedLoopConfig:
             from omegaconf import OmegaConf
 
             d = OmegaConf.to_container(d, resolve=True)
-        d = dict(d or {})
-        d.pop("name", None)
-        known = {f.name for f in fields(cls)}
-        bad = sorted(set(d) - known)
-        if bad:
-            raise ValueError(f"unknown closed_loop keys {bad}; allowed: {sorted(known)}")
-        return cls(**d)
+        return dataclass_from_dict(cls, d, "closed_loop", drop=("name",))
 
 
 def _sim_dict(cfg: ClosedLoopConfig) -> dict:
