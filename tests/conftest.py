@@ -33,3 +33,15 @@ def cli(script: str, *args: str, root: Path, check: bool = True, timeout: int = 
 @pytest.fixture(scope="session")
 def cli_root(tmp_path_factory) -> Path:
     return tmp_path_factory.mktemp("aermani_cli")
+
+
+@pytest.fixture
+def one_thread():
+    """Tiny models (GPyTorch's many small ops above all) run ~10x slower under intra-op threading on a
+    busy 2-core box; restore the setting afterwards."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

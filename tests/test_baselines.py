@@ -10,14 +10,7 @@ from aermani.models.base import WindowSpec, build_model
 SPEC = WindowSpec()
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """These tiny models (GPyTorch's many small ops above all) run ~10x slower under intra-op
-    threading on a busy 2-core box; restore the setting afterwards."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def _frames(n, seed=0):

@@ -18,14 +18,7 @@ SPEC = WindowSpec()  # the defaults L=10, S=8: architectures may rely on them (e
 B = 16
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """These tiny models (GPyTorch's many small ops above all) run ~10x slower under intra-op
-    threading on a busy 2-core box; restore the setting afterwards."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 # Small but real configurations; models not listed use their defaults.
 SMALL = {
