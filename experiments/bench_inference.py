@@ -3,8 +3,8 @@
     python experiments/bench_inference.py [--checkpoint predictor.pt] [--calls 1000] [--threads 2]
 
 Paths: (a) "reference": diffusers scheduler.step in a Python loop calling the denoiser's forward
-(encoder/condition once per call); (b) "fast" eager FastDiffusionSampler; (c) its "torchscript" and
-"compile" backends. For K = 20 DDPM and DDIM with 5 steps, at batch 1 and 10. Also reports the
+(encoder/condition once per call); (b) "fast" eager FastDiffusionSampler; (c) its "torchscript",
+"compile" and "onnx" (ONNX Runtime, 1 intra-op thread; "onnx2": 2) backends. For K = 20 DDPM and DDIM with 5 steps, at batch 1 and 10. Also reports the
 denoiser's FLOPs per call (torch.utils.flop_counter) and this machine's fp32 matmul rate at the same
 thread count, so the table says which fraction of the machine's limit the sampler reaches.
 Prints a table, then one JSON object per line. Weights do not change latency: an untrained default
@@ -23,6 +23,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from aermani.models.base import WindowSpec, build_model
 from aermani.models.diffusion import reference_loop
+from aermani.runtime.fast_diffusion import FastDiffusionSampler
 
 
 def latencies(fn, calls: int, warmup: int = 30) -> tuple[float, float]:
@@ -74,7 +75,8 @@ def main(argv=None):
     ap.add_argument("--checkpoint", default=None)
     ap.add_argument("--calls", type=int, default=1000)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--backends", default="eager,torchscript,compile")
+    ap.add_argument("--backends", default="eager,torchscript,compile,onnx",
+                    help="comma list; onnx runs with 1 intra-op thread, onnx2 with 2")
     ap.add_argument("--ref-calls", type=int, default=300, help="calls for the slow reference path")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -101,7 +103,10 @@ def main(argv=None):
             paths = [("reference", ref, args.ref_calls)]
             for be in args.backends.split(","):
                 t0 = time.perf_counter()
-                s = model.fast_sampler(batch=batch, backend=be)
+                if be.startswith("onnx"):
+                    s = FastDiffusionSampler(model, batch=batch, backend="onnx", onnx_threads=int(be[4:] or 1))
+                else:
+                    s = model.fast_sampler(batch=batch, backend=be)
                 s(frames, generator=g)  # first call: compiles where the backend does
                 setup = time.perf_counter() - t0
                 n = s.n_noise

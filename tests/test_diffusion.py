@@ -160,9 +160,30 @@ def test_torchscript_backend_matches_eager(trained):
     noise = torch.randn(eager.n_noise, 2, 8, 8)
     torch.testing.assert_close(ts(f, noise=noise), eager(f, noise=noise), atol=1e-5, rtol=0)
     with pytest.raises(ValueError, match="backend"):
-        m.fast_sampler(backend="onnx")
+        m.fast_sampler(backend="tensorrt")
     with pytest.raises(ValueError, match="noise must have shape"):
         eager(f, noise=noise[:3])
+
+
+@pytest.mark.parametrize("kw", [{}, dict(inference="ddim", inference_steps=5)])
+def test_onnx_backend_matches_reference(trained, kw):
+    pytest.importorskip("onnxruntime")
+    m = trained["regime_diffusion"]
+    if kw:
+        m2 = build_model("regime_diffusion", SPEC, **{**m.config, **kw}).eval()
+        m2.load_state_dict(m.state_dict())
+        m = m2
+    f, _ = regime_batch(3, torch.Generator().manual_seed(4))
+    fs = m.fast_sampler(batch=3, backend="onnx", final_step=1)
+    # the traced graph stores each weight matrix once (duplicates merged): unmerged it is ~20x the weights
+    tensors = [t for v in vars(fs.core).values() for t in (v if isinstance(v, list) else [v]) if torch.is_tensor(t)]
+    weight_bytes = 4 * sum(t.numel() for t in tensors + list(fs.core.buffers()))
+    assert len(fs._fn.session_bytes(1)) < 1.5 * weight_bytes
+    with torch.no_grad():
+        for step in (1, 0):
+            ref = _reference(m, f, 9, step)
+            out = fs(f, noise=_noise_like_reference(fs, 9), final_step=step)
+            torch.testing.assert_close(out, ref, atol=1e-5 * max(1.0, float(ref.abs().max())), rtol=0)
 
 
 @pytest.mark.slow

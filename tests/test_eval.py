@@ -67,6 +67,9 @@ def test_bad_cell_and_mission_fail_before_flying():
         ClosedLoopConfig.from_dict({"cells": 3})
     with pytest.raises(ValueError, match="speeds"):
         ClosedLoopConfig.from_dict({"speeds": [0.0]})
+    # a reference beyond the controller's tilt limit (here 9.4 m/s^2 > g tan 35 deg) is refused, not flown
+    with pytest.raises(ValueError, match=r"speed 1.0 m/s asks 9.4 m/s\^2"):
+        validate(ClosedLoopConfig.from_dict({"speeds": [0.5, 1.0], "mission": {"ramp_fraction": 0.4}}))
 
 
 class FakeSim:

@@ -13,7 +13,8 @@ ground_s: 1.0           # on the ground first: the predictor's buffer fills befo
 takeoff_speed: 0.5
 arm_move_s: 2.0
 dwell_s: 1.0
-ramp_fraction: 0.4
+ramp_fraction: 0.2      # speed ramps per path segment; 0.2 minimizes the peak acceleration (1.0 m/s: 5.4 m/s^2;
+                        # 0.4: 9.4 m/s^2 > g tan(35 deg), the controller's tilt limit: 3/10 failures at 500 g)
 end_rest_s: 1.0
 return_and_land: true
 truncate_after: null

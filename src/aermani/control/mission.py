@@ -130,7 +130,10 @@ class MissionConfig:
     takeoff_speed: float = 0.5  # average vertical speed of takeoff and landing [m/s]
     arm_move_s: float = 2.0
     dwell_s: float = 1.0  # hover before and after each grasp/release event
-    ramp_fraction: float = 0.4  # fraction of each path segment spent in each speed ramp
+    # Fraction of each path segment spent in each speed ramp. 0.2 minimizes the peak horizontal acceleration of
+    # the lemniscate at a given average speed (1.0 m/s: 0.4 -> 9.4 m/s^2, 0.2 -> 5.4 m/s^2; longer ramps raise the
+    # cruise speed through the lobe bends, shorter ones the ramp acceleration; experiments/mission_profile.py).
+    ramp_fraction: float = 0.2
     end_rest_s: float = 1.0
     return_and_land: bool = True
     # short missions for tests: only the phases up to and including this one
@@ -259,6 +262,12 @@ class PickPlaceMission:
 
     def start_state(self) -> np.ndarray:
         return self.reference(0.0)[0]
+
+    def peak_horizontal_accel(self, dt: float = 0.005) -> tuple[float, float]:
+        """(max |a_xy| of the reference [m/s^2], the time it occurs), sampled every dt."""
+        ts = np.arange(0.0, self.duration, dt)
+        a = np.array([np.linalg.norm(self.reference(t)[2][:2]) for t in ts])
+        return float(a.max()), float(ts[a.argmax()])
 
     def path_distance(self, pos: np.ndarray) -> float:
         """Distance from pos to the nearest point of the reference polyline (failure 'off the path')."""

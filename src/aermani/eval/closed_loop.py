@@ -174,10 +174,18 @@ def validate(cfg: ClosedLoopConfig):
     from aermani.sim.params import SimParams
 
     params = SimParams.from_dict(_sim_dict(cfg))
-    AdaptiveSlidingModeController({**cfg.controller, "control_hz": cfg.control_hz}, params)
+    ctrl = AdaptiveSlidingModeController({**cfg.controller, "control_hz": cfg.control_hz}, params)
     rest_z = float(params.vehicle.gear_height)
+    # A reference that needs more tilt than the controller may command cannot be followed by any residual model.
+    a_max = params.gravity * math.tan(math.radians(ctrl.cfg.max_tilt_deg))
     for v in cfg.speeds:
-        MissionConfig.from_dict(_mission_dict(cfg, v, rest_z))
+        a_peak, t_peak = PickPlaceMission(_mission_dict(cfg, v, rest_z)).peak_horizontal_accel()
+        if a_peak > a_max:
+            raise ValueError(
+                f"mission at speed {v} m/s asks {a_peak:.1f} m/s^2 horizontal acceleration (t = {t_peak:.2f} s), more "
+                f"than the controller's tilt limit allows (g tan({ctrl.cfg.max_tilt_deg:g} deg) = {a_max:.1f} m/s^2); "
+                f"lower closed_loop.speeds or choose mission.ramp_fraction near 0.2"
+            )
     for p in cfg.payloads_g:
         if not 0 <= float(p) / 1000.0 <= params.payload.max_mass:
             raise ValueError(

@@ -15,7 +15,8 @@ What makes it fast, all exact rewrites of the reference loop (models.diffusion.r
 - Noise is drawn into a preallocated buffer (same draw order as the reference loop), or injected.
 
 backend: "eager" (Python loop over the module), "torchscript" (scripted + frozen), "compile" (torch.compile,
-inductor; slow first call on CPU). All run the same _FastCore and are checked against the reference.
+inductor; slow first call on CPU), "onnx" (the same core traced with the loop unrolled and run by ONNX Runtime,
+runtime/onnx_backend.py). All run the same _FastCore and are checked against the reference.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-BACKENDS = ("eager", "torchscript", "compile")
+BACKENDS = ("eager", "torchscript", "compile", "onnx")
 MAX_DENSE = 4096  # largest C*S for the dense lowering (a 4096^2 fp32 matrix is 64 MB)
 
 
@@ -172,7 +173,7 @@ class _FastCore(nn.Module):
         super().__init__()
         model = model.eval()
         spec, unet = model.spec, model.denoiser
-        self.S, self.h_dim, self.L1 = spec.horizon, spec.h_dim, spec.history + 1
+        self.S, self.h_dim, self.L1, self.frame_dim = spec.horizon, spec.h_dim, spec.history + 1, spec.frame_dim
         c_max = max(model.config["down_dims"]) * spec.horizon
         if c_max > MAX_DENSE:
             raise ValueError(f"fast sampler lowers convs to dense matrices: need max(down_dims)*S <= {MAX_DENSE}, "
@@ -335,7 +336,8 @@ class FastDiffusionSampler:
     draws (see .n_noise); else they are drawn from `generator` into a preallocated buffer in the reference
     loop's order, so both paths give the same numbers for the same generator state."""
 
-    def __init__(self, model, batch: int = 1, backend: str = "eager", final_step: int = 0):
+    def __init__(self, model, batch: int = 1, backend: str = "eager", final_step: int = 0,
+                 onnx_threads: int | None = None):
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
         if final_step not in (0, 1):
@@ -352,6 +354,11 @@ class FastDiffusionSampler:
             self._fn = torch.jit.optimize_for_inference(torch.jit.freeze(torch.jit.script(self.core)))
         elif backend == "compile":
             self._fn = torch.compile(self.core, dynamic=False, fullgraph=True)
+        elif backend == "onnx":
+            from aermani.runtime.onnx_backend import OnnxCore
+
+            self._fn = OnnxCore(self.core, self.batch, threads=onnx_threads)
+            self._fn.session(final_step)  # build now: the first control step must not pay for the export
         else:
             self._fn = self.core
 

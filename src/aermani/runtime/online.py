@@ -41,7 +41,7 @@ class OnlinePredictor:
             controller, 0 the fully denoised H^0. None: the model's default (1, as in Algorithm 1).
         n_samples: diffusion/GP: average this many samples (drawn as one batch).
         seed: seeds the sampling noise, so a closed-loop trial is reproducible.
-        backend: diffusion only; "eager", "torchscript" or "compile" for the fast sampler.
+        backend: diffusion only; "eager", "torchscript", "compile" or "onnx" (ONNX Runtime) for the fast sampler.
         clip_frames_std: None, or clip every normalized frame feature to +-this many training std before the model
             sees it (an input guard: closed-loop commands can lie far outside the training distribution).
         clip_h_std: None, or clip H_hat to the training mean +- this many std per row (an output guard).
@@ -72,7 +72,8 @@ class OnlinePredictor:
         self.n_samples = int(n_samples)
         self.generator = torch.Generator().manual_seed(int(seed))
         self._seed = int(seed)
-        self._sampler = self.model.fast_sampler(batch=self.n_samples, backend=backend) if is_diffusion else None
+        self._sampler = (self.model.fast_sampler(batch=self.n_samples, backend=backend, final_step=self.output_step)
+                         if is_diffusion else None)
         self._buffer = np.zeros((self.window, FRAME_DIM), dtype=np.float32)
         self._count = 0
         self.last_latency_s = 0.0
