@@ -22,7 +22,7 @@ window:
   history: 10
   horizon: 8
 # Online predictor options (DESIGN section 7). output_step: null = model default (diffusion: 1, the
-# paper's H^1); n_samples: average of n samples; backend: eager | torchscript | compile (diffusion only).
+# paper's H^1); n_samples: average of n samples; backend: eager | torchscript | compile | onnx (diffusion only; onnx needs the export extra).
 predictor:
   output_step: null
   n_samples: 1

@@ -78,14 +78,22 @@ def main(argv=None):
     ap.add_argument("--backends", default="eager,torchscript,compile,onnx",
                     help="comma list; onnx runs with 1 intra-op thread, onnx2 with 2")
     ap.add_argument("--ref-calls", type=int, default=300, help="calls for the slow reference path")
+    ap.add_argument("--config", default="{}", help='model config overrides as JSON, e.g. \'{"down_dims": [16, 32]}\' '
+                    "(architecture changes need no checkpoint: weights do not change latency)")
+    ap.add_argument("--scheds", default="ddpm,ddim", help="ddpm (K = 20) and/or ddim (5 steps)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     rate = matmul_gflops()
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"threads={torch.get_num_threads()} fp32 512x512 matmul: {rate:.1f} GFLOP/s  load avg(1 min)={load:.2f}")
     rows = []
+    extra = json.loads(args.config)
+    if args.checkpoint and extra:
+        ap.error("--config changes the architecture: use it without --checkpoint")
     for label, overrides in (("ddpm", {}), ("ddim", dict(inference="ddim", inference_steps=5))):
-        model = build(args.checkpoint, **overrides)
+        if label not in args.scheds.split(","):
+            continue
+        model = build(args.checkpoint, **extra, **overrides)
         K = len(model.scheduler.timesteps)
         for batch in (1, 10):
             flops = denoiser_flops(model, batch)
@@ -119,7 +127,7 @@ def main(argv=None):
                 name, fn, calls = p[:3]
                 p50, p99 = latencies(fn, calls)
                 print(f"  measured {name} {label} B={batch}: p50 {p50:.3f} ms p99 {p99:.3f} ms", flush=True)
-                rows.append(dict(path=name, sched=label, K=K, batch=batch, p50_ms=round(p50, 4), p99_ms=round(p99, 4),
+                rows.append(dict(path=name, sched=label, K=K, batch=batch, down_dims=list(model.config["down_dims"]), p50_ms=round(p50, 4), p99_ms=round(p99, 4),
                                  flops=flops, fast_flops=fast_flops, gflops_per_s=round(flops / (p50 * 1e-3) / 1e9, 3),
                                  frac_of_matmul=round(flops / (p50 * 1e-3) / 1e9 / rate, 4),
                                  setup_s=round(p[3], 2) if len(p) > 3 else None))
@@ -133,6 +141,11 @@ def main(argv=None):
         print(f"{r['path']:12s} {r['sched']:5s} {r['K']:3d} {r['batch']:3d} {r['p50_ms']:8.3f} {r['p99_ms']:8.3f} "
               f"{speed:6.1f} {ratio:6.2f} {r['flops'] / 1e6:7.2f} {r['gflops_per_s']:8.2f} "
               f"{100 * r['frac_of_matmul']:6.2f} {r['setup_s'] if r['setup_s'] is not None else '':>7}")
+    for sched in sorted({r["sched"] for r in rows}):
+        fast = [r for r in rows if r["sched"] == sched and r["path"] != "reference"]
+        best = {b: min((r for r in fast if r["batch"] == b), key=lambda r: r["p50_ms"]) for b in (1, 10)}
+        print(f"best {sched}: B=1 {best[1]['p50_ms']:.3f} ms ({best[1]['path']}), B=10 {best[10]['p50_ms']:.3f} ms "
+              f"({best[10]['path']}), B10/B1 {best[10]['p50_ms'] / best[1]['p50_ms']:.2f}")
     for r in rows:
         print(json.dumps({**r, "matmul_gflops": round(rate, 2), "threads": args.threads, "load1": round(load, 2)}))
 

@@ -109,3 +109,21 @@ def test_arm_rows_at_50hz_limit_cycle():
                                       "joint_hz": 50.0})
     r = run_trial(cfg, 300, 0.5, 0)
     assert r["joint_rmse"] > 0.3, r["joint_rmse"]
+
+
+def test_controller_alone_carries_500g_at_1ms_within_bounds():
+    """The hardest Table II cell with the product configs: ASMC alone (nominal prior without the payload), 500 g at
+    1.0 m/s, the mission up to the end of the carry to B. Flies without failure, attaches the payload at the grasp,
+    and stays within the stated bounds (measured, seed 0: RMSE 0.204 m, max 0.403 m, attitude 0.125 rad, joints
+    0.317 rad; with the earlier 0.4 speed ramps, whose reference exceeds the tilt limit, attitude 0.66 rad)."""
+    _sim_or_skip()
+    from aermani.eval.closed_loop import ClosedLoopConfig, run_trial
+    from conftest import product_closed_loop_config
+
+    cfg = ClosedLoopConfig.from_dict(product_closed_loop_config(plots=False, mission={"truncate_after": "carry"}))
+    r = run_trial(cfg, 500, 1.0, 0)
+    assert not r["failed"], r["failure"]
+    assert r["t_attach"] == pytest.approx(PickPlaceMission({"speed": 1.0, "start_z": 0.35}).t_grasp, abs=0.01)
+    assert np.isnan(r["t_detach"])
+    assert r["rmse"] < 0.3 and r["max_err"] < 0.6, (r["rmse"], r["max_err"])
+    assert r["att_rmse"] < 0.2 and r["joint_rmse"] < 0.4, (r["att_rmse"], r["joint_rmse"])

@@ -11,7 +11,9 @@ full_scale: [5.0, 8.27, 0.971, 1.0]  # SI per normalized unit [position N, roll/
                         # roll/pitch/yaw = the mixer's physical limits (2 d f_max, 2 kQ/kT f_max); position and joint
                         # chosen by measurement (72 N / 3 N m over-stiffen: outer loop faster than the tilt loop;
                         # arm 400 Hz loop marginal at dt Kd / J_min ~ 1.9). null: all physical (actuator_full_scale)
-robust: scaled          # paper | per_row | scaled  (measured on the mission; see README / bench_closed_loop)
+robust: paper           # paper | per_row | scaled. Measured, controller alone, 10 trials/cell (bench_closed_loop, commit aa6b0f5):
+                        # paper 0.143/0.133/0.208/0.185 m, per_row 0.161/0.147/0.234/0.206, scaled 0.166/0.152/0.242/0.213,
+                        # all 0/40 failures; so the paper's exact law is the default (with gain_units=si every variant fails 40/40)
 control_hz: 50.0
 attitude_rates: fd      # desired roll/pitch rates: low-pass finite difference (fd) or zero
 attitude_accels: fd     # desired roll/pitch accelerations: fd of the filtered rate, or zero

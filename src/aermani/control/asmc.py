@@ -79,7 +79,7 @@ class ASMCConfig:
     sigma0: float = 0.1
     nu: float = 2.0
     varpi: float = 0.1
-    robust: str = "scaled"
+    robust: str = "paper"
     gain_units: str = "normalized"  # Lambda, sigma0 in normalized actuator units ("normalized") or SI as-is ("si")
     # SI full scale per row group [position N, roll/pitch N m, yaw N m, joints N m] for gain_units=normalized;
     # null: the vehicle's physical actuator limits (actuator_full_scale(SimParams)).
