@@ -115,7 +115,7 @@ def test_controller_alone_carries_500g_at_1ms_within_bounds():
     """The hardest Table II cell with the product configs: ASMC alone (nominal prior without the payload), 500 g at
     1.0 m/s, the mission up to the end of the carry to B. Flies without failure, attaches the payload at the grasp,
     and stays within the stated bounds (measured, seed 0: RMSE 0.204 m, max 0.403 m, attitude 0.125 rad, joints
-    0.317 rad; with the earlier 0.4 speed ramps, whose reference exceeds the tilt limit, attitude 0.66 rad)."""
+    0.317 rad; with the earlier 0.4 speed ramps, whose reference exceeds the tilt limit, attitude 0.58 rad)."""
     _sim_or_skip()
     from aermani.eval.closed_loop import ClosedLoopConfig, run_trial
     from conftest import product_closed_loop_config

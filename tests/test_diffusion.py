@@ -260,3 +260,28 @@ def test_export_cli_on_saved_artifact(trained, tmp_path, capsys):
     assert "rel err" in capsys.readouterr().out
     save_artifact(tmp_path / "untrained.pt", m, norm, SPEC, {"trained_steps": 0})
     assert export_main([str(tmp_path / "untrained.pt"), str(tmp_path / "x.pt")]) == 2
+
+
+def test_onnx_export_runs_without_the_package(trained, tmp_path):
+    pytest.importorskip("onnxruntime")
+    m, norm = trained["regime_diffusion"], _normalizer()
+    out = export_artifact(_Art(m, norm, {"trained_steps": 60}), tmp_path / "m.onnx", output_step=1)
+    frames = norm.frame_mean + norm.frame_std * regime_batch(5, torch.Generator().manual_seed(1))[0]
+    noise = torch.randn(20, 5, 8, 8, generator=torch.Generator().manual_seed(2))  # another batch than traced (2)
+    with torch.no_grad():
+        want = norm.denormalize_h(m.fast_sampler(batch=5)(norm.normalize_frames(frames), noise=noise, final_step=1))
+    torch.save({"frames": frames, "noise": noise}, tmp_path / "io.pt")
+    code = (
+        "import sys, torch, onnxruntime as ort; sys.modules['aermani'] = None\n"
+        f"io = torch.load({str(tmp_path / 'io.pt')!r}); s = ort.InferenceSession({str(out)!r})\n"
+        "meta = s.get_modelmeta().custom_metadata_map\n"
+        "h = s.run(None, {'frames': io['frames'].numpy(), 'noise': io['noise'].numpy()})[0]\n"
+        f"torch.save([torch.from_numpy(h), meta], {str(tmp_path / 'res.pt')!r})\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+    got, meta = torch.load(tmp_path / "res.pt")
+    assert meta["n_noise"] == "20" and meta["output_step"] == "1" and meta["horizon"] == "8"
+    torch.testing.assert_close(got, want, atol=1e-4, rtol=1e-5)
+    with pytest.raises(ValueError, match="output_step"):
+        export_artifact(_Art(m, norm, {"trained_steps": 60}), tmp_path / "bad.onnx", output_step=2)
+    assert not (tmp_path / "bad.onnx").exists()

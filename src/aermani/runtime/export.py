@@ -1,19 +1,26 @@
-"""Export a trained diffusion residual model to one self-contained TorchScript file.
+"""Export a trained diffusion residual model to one self-contained TorchScript or ONNX file.
 
-    python -m aermani.runtime.export <checkpoint> <out.pt>      (console script: aermani-export)
+    python -m aermani.runtime.export <checkpoint> <out.pt | out.onnx> [--output-step 1]   (script: aermani-export)
 
-The file holds the encoder, the dense-lowered denoiser, the sampler constants and the normalizer, and is
+The file holds the encoder, the dense-lowered denoiser, the sampler constants and the normalizer. A ``.pt`` file is
 loaded with plain ``torch.jit.load`` (no aermani needed):
 
     m = torch.jit.load("out.pt")
     noise = torch.randn(m.n_noise, B, m.horizon, m.h_dim)      # H^K and the per-step draws
     H = m(frames, noise, 1)   # frames (B, L+1, 24) physical -> H (B, S, 8) physical; 1 = H^1, 0 = H^0
+
+A ``.onnx`` file needs only onnxruntime (e.g. on a Jetson); the output step is fixed at export, the batch is free,
+and the sizes are in the model's metadata (n_noise, horizon, history, h_dim, output_step):
+
+    s = onnxruntime.InferenceSession("out.onnx")
+    H = s.run(None, {"frames": frames, "noise": noise})[0]     # float32 numpy arrays, same shapes as above
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -50,8 +57,9 @@ class ExportedDiffusion(nn.Module):
         return self.core(f, noise, final_step) * self.h_std + self.h_mean
 
 
-def export_artifact(artifact, out) -> Path:
-    """Check the artifact, script the exported module and write it to `out`."""
+def export_artifact(artifact, out, output_step: int = 1) -> Path:
+    """Check the artifact and write the exported module to `out` (.onnx: ONNX with H^output_step, else TorchScript).
+    Written to a temporary file first: a failed export never replaces a good file."""
     name = getattr(artifact.model, "name", type(artifact.model).__name__)
     if name not in DIFFUSION_MODELS:
         raise ValueError(f"export supports the diffusion models {DIFFUSION_MODELS}, got model {name!r}")
@@ -59,41 +67,67 @@ def export_artifact(artifact, out) -> Path:
     if steps <= 0:
         raise ValueError(f"checkpoint is untrained (meta trained_steps={artifact.meta.get('trained_steps')!r}); "
                          "export a checkpoint written after training")
+    if output_step not in (0, 1):
+        raise ValueError(f"output_step must be 0 (H^0) or 1 (H^1), got {output_step}")
     meta = {"model_name": name, "model_config": artifact.model.config, "spec": artifact.spec.as_dict(),
             "trained_steps": steps}
     module = ExportedDiffusion(artifact.model.eval(), artifact.normalizer, json.dumps(meta))
-    scripted = torch.jit.script(module)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    scripted.save(str(out))
+    tmp = out.with_name(out.name + ".tmp")
+    if out.suffix == ".onnx":
+        from aermani.runtime.onnx_backend import to_onnx_bytes
+
+        spec = artifact.spec
+        frames = artifact.normalizer.frame_mean.float().expand(2, spec.history + 1, spec.frame_dim).clone()
+        noise = torch.zeros(module.n_noise, 2, spec.horizon, spec.h_dim)
+        info = dict(n_noise=module.n_noise, horizon=module.horizon, history=module.history, h_dim=module.h_dim,
+                    output_step=output_step, meta_json=module.meta_json)
+        tmp.write_bytes(to_onnx_bytes(module, output_step, frames, noise, dynamic_batch=True, metadata=info))
+    else:
+        torch.jit.script(module).save(str(tmp))
+    os.replace(tmp, out)
     return out
+
+
+def _roundtrip_error(art, out: Path, output_step: int) -> float:
+    """Max error of the saved file against the package's fast sampler, relative to max |H| (>= 1)."""
+    B = 3
+    frames = art.normalizer.frame_mean + art.normalizer.frame_std * torch.randn(B, art.spec.history + 1,
+                                                                              art.spec.frame_dim)
+    sampler = art.model.fast_sampler(batch=B)
+    noise = torch.randn(sampler.n_noise, B, art.spec.horizon, art.spec.h_dim)
+    with torch.inference_mode():
+        ref = art.normalizer.denormalize_h(sampler(art.normalizer.normalize_frames(frames), noise=noise,
+                                                   final_step=output_step))
+        if out.suffix == ".onnx":
+            import onnxruntime as ort
+
+            sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+            got = torch.from_numpy(sess.run(None, {"frames": frames.numpy(), "noise": noise.numpy()})[0])
+        else:
+            got = torch.jit.load(str(out))(frames, noise, output_step)
+    return float((got - ref).abs().max() / ref.abs().max().clamp_min(1.0))
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="aermani-export", description=__doc__.split("\n\n")[0])
     ap.add_argument("checkpoint", help="Lightning .ckpt or standalone predictor .pt written by aermani training")
-    ap.add_argument("out", help="output TorchScript file")
+    ap.add_argument("out", help="output file: .onnx for ONNX (onnxruntime), anything else for TorchScript")
+    ap.add_argument("--output-step", type=int, default=1, choices=(0, 1),
+                    help="ONNX only: 1 = H^1 (Algorithm 1, default), 0 = H^0 (TorchScript takes it per call)")
     args = ap.parse_args(argv)
     from aermani.runtime.artifact import load_artifact
 
     try:
         art = load_artifact(args.checkpoint)
-        out = export_artifact(art, args.out)
-    except (ValueError, FileNotFoundError) as e:
+        out = export_artifact(art, args.out, output_step=args.output_step)
+    except (ValueError, FileNotFoundError, ImportError) as e:
         print(f"aermani-export: error: {e}", file=sys.stderr)
         return 2
-    # round-trip check: the saved file reproduces the package's fast sampler
-    m = torch.jit.load(str(out))
-    B = 2
-    frames = art.normalizer.frame_mean + art.normalizer.frame_std * torch.randn(B, art.spec.history + 1,
-                                                                              art.spec.frame_dim)
-    noise = torch.randn(m.n_noise, B, art.spec.horizon, art.spec.h_dim)
-    with torch.inference_mode():
-        ref = art.normalizer.denormalize_h(art.model.fast_sampler(batch=B)(
-            art.normalizer.normalize_frames(frames), noise=noise))
-        got = m(frames, noise, 0)
-    err = float((got - ref).abs().max() / ref.abs().max().clamp_min(1.0))
-    print(f"exported {art.model.name} -> {out} (n_noise={m.n_noise}, steps={m.n_steps}, rel err {err:.2e})")
+    err = _roundtrip_error(art, out, args.output_step)
+    print(f"exported {art.model.name} -> {out} (steps={art.model.fast_sampler().n_steps}, "
+          f"output H^{args.output_step}, rel err {err:.2e})")
     return 0
 
 

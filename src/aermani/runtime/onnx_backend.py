@@ -47,28 +47,40 @@ def _share_constants(model) -> None:
 
 
 class _FixedStep(nn.Module):
-    def __init__(self, core, final_step: int):
+    """module(frames, noise, final_step) with final_step baked in (ONNX graphs take tensors only)."""
+
+    def __init__(self, module, final_step: int):
         super().__init__()
-        self.core, self.final_step = core, final_step
+        self.module, self.final_step = module, final_step
 
     def forward(self, frames, noise):
-        return self.core(frames, noise, self.final_step)
+        return self.module(frames, noise, self.final_step)
+
+
+def to_onnx_bytes(module, final_step: int, frames, noise, dynamic_batch: bool = False,
+                  metadata: dict | None = None) -> bytes:
+    """Trace module(frames, noise, final_step) into one ONNX graph (K-step loop unrolled, constants shared)."""
+    import onnx
+
+    axes = {"frames": {0: "batch"}, "noise": {1: "batch"}, "h": {0: "batch"}} if dynamic_batch else None
+    buf = io.BytesIO()
+    with warnings.catch_warnings(), torch.no_grad():
+        warnings.simplefilter("ignore")  # the TorchScript-based exporter is deprecated but needs no onnxscript
+        torch.onnx.export(_FixedStep(module, final_step), (frames, noise), buf, dynamo=False, opset_version=18,
+                          input_names=["frames", "noise"], output_names=["h"], dynamic_axes=axes,
+                          do_constant_folding=True)
+    model = onnx.load_from_string(buf.getvalue())
+    _share_constants(model)
+    for k, v in (metadata or {}).items():
+        model.metadata_props.add(key=str(k), value=str(v))
+    return model.SerializeToString()
 
 
 def export_core_onnx(core, batch: int, final_step: int) -> bytes:
     """Serialized ONNX model of one reverse process: inputs frames (B, L+1, F), noise (n_noise, B, S, h_dim)."""
-    import onnx
-
     frames = torch.zeros(batch, core.L1, core.frame_dim)
     noise = torch.zeros(core.n_noise, batch, core.S, core.h_dim)
-    buf = io.BytesIO()
-    with warnings.catch_warnings(), torch.no_grad():
-        warnings.simplefilter("ignore")  # the TorchScript-based exporter is deprecated but needs no onnxscript
-        torch.onnx.export(_FixedStep(core, final_step), (frames, noise), buf, dynamo=False, opset_version=18,
-                          input_names=["frames", "noise"], output_names=["h"], do_constant_folding=True)
-    model = onnx.load_from_string(buf.getvalue())
-    _share_constants(model)
-    return model.SerializeToString()
+    return to_onnx_bytes(core, final_step, frames, noise)
 
 
 class OnnxCore:
