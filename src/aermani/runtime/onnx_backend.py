@@ -2,9 +2,9 @@
 
 The dense-lowered core (runtime.fast_diffusion._FastCore) is traced once per (batch, final_step) into one ONNX
 graph with the K-step loop unrolled, so a control step is one ``InferenceSession.run`` call: no Python and no
-PyTorch dispatcher between the ~600 small kernels, which is where the eager and TorchScript paths spend their
-time at batch 1. The tracer stores a weight once per use; identical initializers are merged afterwards, so the
-graph holds each matrix once (55 MB -> ~3 MB for the default model) and stays in cache.
+PyTorch dispatcher between the ~600 small kernels. The tracer writes a weight as a new constant at every use
+(55 MB for the default model); the constants are turned into initializers and identical ones merged, so the graph
+holds each matrix once, about the size of the dense weights.
 """
 
 from __future__ import annotations
@@ -92,8 +92,8 @@ class OnnxCore:
         except ImportError as e:
             raise ImportError("backend='onnx' needs onnxruntime: pip install 'aermani[export]'") from e
         self.core, self.batch = core, int(batch)
-        # 1 thread by default: at these sizes a second thread costs more in synchronisation than it gains
-        # (experiments/bench_inference.py measures both).
+        # 1 thread by default: it leaves the other core to the controller and simulator, and a second one pays a
+        # barrier per kernel; it helps only where the weights exceed one core's L2 (bench_inference: onnx, onnx2).
         self.threads = 1 if threads is None else int(threads)
         self._sessions: dict[int, object] = {}
         self._bytes: dict[int, bytes] = {}
