@@ -4,9 +4,10 @@
 
 Paths: (a) "reference": diffusers scheduler.step in a Python loop calling the denoiser's forward
 (encoder/condition once per call); (b) "fast" eager FastDiffusionSampler; (c) its "torchscript",
-"compile" and "onnx" (ONNX Runtime, 1 intra-op thread; "onnx2": 2) backends. For K = 20 DDPM and DDIM with 5 steps, at batch 1 and 10. Also reports the
-denoiser's FLOPs per call (torch.utils.flop_counter) and this machine's fp32 matmul rate at the same
-thread count, so the table says which fraction of the machine's limit the sampler reaches.
+"compile" and "onnx" (ONNX Runtime, 1 intra-op thread; "onnx2": 2) backends. For K = 20 DDPM and DDIM
+with 5 steps, at batch 1 and 10. Also reports the denoiser's FLOPs per call (torch.utils.flop_counter)
+and this machine's fp32 matmul rate at the same thread count, so the table says which fraction of the
+machine's limit the sampler reaches; --config benchmarks another width, --scheds one schedule only.
 Prints a table, then one JSON object per line. Weights do not change latency: an untrained default
 model is used unless --checkpoint is given.
 """
@@ -127,7 +128,8 @@ def main(argv=None):
                 name, fn, calls = p[:3]
                 p50, p99 = latencies(fn, calls)
                 print(f"  measured {name} {label} B={batch}: p50 {p50:.3f} ms p99 {p99:.3f} ms", flush=True)
-                rows.append(dict(path=name, sched=label, K=K, batch=batch, down_dims=list(model.config["down_dims"]), p50_ms=round(p50, 4), p99_ms=round(p99, 4),
+                rows.append(dict(path=name, sched=label, K=K, batch=batch, down_dims=list(model.config["down_dims"]),
+                                 p50_ms=round(p50, 4), p99_ms=round(p99, 4),
                                  flops=flops, fast_flops=fast_flops, gflops_per_s=round(flops / (p50 * 1e-3) / 1e9, 3),
                                  frac_of_matmul=round(flops / (p50 * 1e-3) / 1e9 / rate, 4),
                                  setup_s=round(p[3], 2) if len(p) > 3 else None))

@@ -62,7 +62,7 @@ from pathlib import Path
 import numpy as np
 
 from aermani.control.asmc import AdaptiveSlidingModeController
-from aermani.control.mission import FLIGHT_PHASES, MissionConfig, PickPlaceMission
+from aermani.control.mission import FLIGHT_PHASES, PickPlaceMission
 from aermani.conventions import CHI_DIM, check_rate_divides, dataclass_from_dict
 from aermani.eval.metrics import cell_name, table2_markdown, write_metrics_json
 

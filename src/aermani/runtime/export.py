@@ -75,18 +75,21 @@ def export_artifact(artifact, out, output_step: int = 1) -> Path:
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(out.name + ".tmp")
-    if out.suffix == ".onnx":
-        from aermani.runtime.onnx_backend import to_onnx_bytes
+    try:
+        if out.suffix == ".onnx":
+            from aermani.runtime.onnx_backend import to_onnx_bytes
 
-        spec = artifact.spec
-        frames = artifact.normalizer.frame_mean.float().expand(2, spec.history + 1, spec.frame_dim).clone()
-        noise = torch.zeros(module.n_noise, 2, spec.horizon, spec.h_dim)
-        info = dict(n_noise=module.n_noise, horizon=module.horizon, history=module.history, h_dim=module.h_dim,
-                    output_step=output_step, meta_json=module.meta_json)
-        tmp.write_bytes(to_onnx_bytes(module, output_step, frames, noise, dynamic_batch=True, metadata=info))
-    else:
-        torch.jit.script(module).save(str(tmp))
-    os.replace(tmp, out)
+            spec = artifact.spec
+            frames = artifact.normalizer.frame_mean.float().expand(2, spec.history + 1, spec.frame_dim).clone()
+            noise = torch.zeros(module.n_noise, 2, spec.horizon, spec.h_dim)
+            info = dict(n_noise=module.n_noise, horizon=module.horizon, history=module.history, h_dim=module.h_dim,
+                        output_step=output_step, meta_json=module.meta_json)
+            tmp.write_bytes(to_onnx_bytes(module, output_step, frames, noise, dynamic_batch=True, metadata=info))
+        else:
+            torch.jit.script(module).save(str(tmp))
+        os.replace(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
     return out
 
 
@@ -126,7 +129,7 @@ def main(argv=None) -> int:
         print(f"aermani-export: error: {e}", file=sys.stderr)
         return 2
     err = _roundtrip_error(art, out, args.output_step)
-    print(f"exported {art.model.name} -> {out} (steps={art.model.fast_sampler().n_steps}, "
+    print(f"exported {art.model.name} -> {out} (steps={len(art.model.scheduler.timesteps)}, "
           f"output H^{args.output_step}, rel err {err:.2e})")
     return 0
 
