@@ -87,7 +87,8 @@ def _sim_cfg():
 
 def test_controller_alone_flies_to_A_with_servo_rate_arm():
     """ASMC alone (Table III, nominal prior, no payload yet) flies takeoff + transit to A within stated bounds;
-    the arm rows at the servo rate hold the tucked pose (measured: RMSE 0.23 m, max 0.34 m, joint 0.02 rad)."""
+    the arm rows at the servo rate hold the tucked pose (measured: RMSE 0.024 m, max 0.044 m, attitude 0.026 rad,
+    joints 0.016 rad)."""
     _sim_or_skip()
     from aermani.eval.closed_loop import ClosedLoopConfig, run_trial
 
@@ -95,8 +96,8 @@ def test_controller_alone_flies_to_A_with_servo_rate_arm():
                                       "joint_hz": 400.0})
     r = run_trial(cfg, 300, 0.5, 0)
     assert not r["failed"], r["failure"]
-    assert r["rmse"] < 0.35 and r["max_err"] < 0.6, (r["rmse"], r["max_err"])
-    assert r["att_rmse"] < 0.12 and r["joint_rmse"] < 0.06, (r["att_rmse"], r["joint_rmse"])
+    assert r["rmse"] < 0.1 and r["max_err"] < 0.15, (r["rmse"], r["max_err"])
+    assert r["att_rmse"] < 0.08 and r["joint_rmse"] < 0.04, (r["att_rmse"], r["joint_rmse"])
 
 
 def test_arm_rows_at_50hz_limit_cycle():

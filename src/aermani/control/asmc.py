@@ -87,7 +87,7 @@ class ASMCConfig:
     control_hz: float = 50.0
     attitude_rates: str = "fd"  # desired roll/pitch rate: filtered finite difference or zero
     attitude_accels: str = "fd"  # desired roll/pitch acceleration: fd of the filtered rate, or zero
-    rate_filter_hz: float = 8.0  # first-order low-pass on the finite-difference rates
+    rate_filter_hz: float = 2.0  # first-order low-pass on the finite-difference rates (= conf/controller/asmc.yaml)
     max_tilt_deg: float = 35.0  # clamp on the desired roll/pitch (keeps the attitude reference sane)
 
     def __post_init__(self):
