@@ -17,6 +17,7 @@ import numpy as np
 import yaml
 
 from aermani.control.mission import PickPlaceMission
+from aermani.sim.params import SimParams
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -27,14 +28,14 @@ def main():
     ap.add_argument("--ramps", type=float, nargs="+", default=[0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5])
     a = ap.parse_args()
     base = yaml.safe_load((ROOT / "conf" / "mission" / "pick_place.yaml").read_text())
+    sim = SimParams()
     print(f"{'ramp':>5} {'speed':>6} {'peak |a_xy| m/s^2':>18} {'phase':>7} {'tilt deg':>9} {'peak |v| m/s':>13}")
     for rf in a.ramps:
         for v in a.speeds:
-            m = PickPlaceMission({**base, "speed": v, "ramp_fraction": rf, "start_z": 0.35})
-            acc, t = m.peak_horizontal_accel()
-            ts = np.arange(0.0, m.duration, 0.005)
-            vmax = max(np.linalg.norm(m.reference(tt)[1][:2]) for tt in ts)
-            print(f"{rf:>5.2f} {v:>6.2f} {acc:>18.2f} {m.phase(t):>7} {np.degrees(np.arctan(acc / 9.81)):>9.1f} {vmax:>13.2f}")
+            m = PickPlaceMission({**base, "speed": v, "ramp_fraction": rf, "start_z": sim.vehicle.gear_height})
+            acc, t, vmax = m.horizontal_peaks()
+            tilt = np.degrees(np.arctan(acc / sim.gravity))
+            print(f"{rf:>5.2f} {v:>6.2f} {acc:>18.2f} {m.phase(t):>7} {tilt:>9.1f} {vmax:>13.2f}")
 
 
 if __name__ == "__main__":

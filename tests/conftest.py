@@ -47,17 +47,19 @@ def one_thread():
     torch.set_num_threads(n)
 
 
+def conf_yaml(name: str) -> dict:
+    """One file of conf/ as a dict, e.g. conf_yaml("sim/default.yaml")."""
+    import yaml
+
+    return yaml.safe_load((ROOT / "conf" / name).read_text()) or {}
+
+
 def product_closed_loop_config(**overrides) -> dict:
     """The closed-loop protocol exactly as `evaluate.py eval=closed_loop` composes it from conf/ (eval, controller,
     mission, sim), with top-level keys overridden and `mission` entries merged."""
-    import yaml
-
-    def load(name):
-        return yaml.safe_load((ROOT / "conf" / name).read_text()) or {}
-
-    cfg = load("eval/closed_loop.yaml")
-    cfg.update(controller=load("controller/asmc.yaml"), mission=load("mission/pick_place.yaml"),
-               sim=load("sim/default.yaml"))
+    cfg = conf_yaml("eval/closed_loop.yaml")
+    cfg.update(controller=conf_yaml("controller/asmc.yaml"), mission=conf_yaml("mission/pick_place.yaml"),
+               sim=conf_yaml("sim/default.yaml"))
     cfg["mission"].update(overrides.pop("mission", {}))
     cfg.update(overrides)
     return cfg

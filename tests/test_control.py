@@ -3,6 +3,7 @@ import pytest
 
 from aermani.control.asmc import AdaptiveSlidingModeController, ASMCConfig
 from aermani.control.mission import PickPlaceMission
+from conftest import conf_yaml, product_closed_loop_config
 
 DEG = np.pi / 180
 
@@ -78,13 +79,6 @@ def test_short_mission_payload_events_real_sim():
     assert r["n"] > 0 and np.isfinite(r["rmse"])
 
 
-def _sim_cfg():
-    import yaml
-    from pathlib import Path
-
-    return yaml.safe_load((Path(__file__).resolve().parents[1] / "conf" / "sim" / "default.yaml").read_text())
-
-
 def test_controller_alone_flies_to_A_with_servo_rate_arm():
     """ASMC alone (Table III, nominal prior, no payload yet) flies takeoff + transit to A within stated bounds;
     the arm rows at the servo rate hold the tucked pose (measured: RMSE 0.024 m, max 0.044 m, attitude 0.026 rad,
@@ -92,7 +86,7 @@ def test_controller_alone_flies_to_A_with_servo_rate_arm():
     _sim_or_skip()
     from aermani.eval.closed_loop import ClosedLoopConfig, run_trial
 
-    cfg = ClosedLoopConfig.from_dict({"mission": {"truncate_after": "to_A"}, "plots": False, "sim": _sim_cfg(),
+    cfg = ClosedLoopConfig.from_dict({"mission": {"truncate_after": "to_A"}, "plots": False, "sim": conf_yaml("sim/default.yaml"),
                                       "joint_hz": 400.0})
     r = run_trial(cfg, 300, 0.5, 0)
     assert not r["failed"], r["failure"]
@@ -106,7 +100,7 @@ def test_arm_rows_at_50hz_limit_cycle():
     _sim_or_skip()
     from aermani.eval.closed_loop import ClosedLoopConfig, run_trial
 
-    cfg = ClosedLoopConfig.from_dict({"mission": {"truncate_after": "takeoff"}, "plots": False, "sim": _sim_cfg(),
+    cfg = ClosedLoopConfig.from_dict({"mission": {"truncate_after": "takeoff"}, "plots": False, "sim": conf_yaml("sim/default.yaml"),
                                       "joint_hz": 50.0})
     r = run_trial(cfg, 300, 0.5, 0)
     assert r["joint_rmse"] > 0.3, r["joint_rmse"]
@@ -119,7 +113,6 @@ def test_controller_alone_carries_500g_at_1ms_within_bounds():
     0.317 rad; with the earlier 0.4 speed ramps, whose reference exceeds the tilt limit, attitude 0.58 rad)."""
     _sim_or_skip()
     from aermani.eval.closed_loop import ClosedLoopConfig, run_trial
-    from conftest import product_closed_loop_config
 
     cfg = ClosedLoopConfig.from_dict(product_closed_loop_config(plots=False, mission={"truncate_after": "carry"}))
     r = run_trial(cfg, 500, 1.0, 0)

@@ -263,11 +263,13 @@ class PickPlaceMission:
     def start_state(self) -> np.ndarray:
         return self.reference(0.0)[0]
 
-    def peak_horizontal_accel(self, dt: float = 0.005) -> tuple[float, float]:
-        """(max |a_xy| of the reference [m/s^2], the time it occurs), sampled every dt."""
+    def horizontal_peaks(self, dt: float = 0.005) -> tuple[float, float, float]:
+        """(max |a_xy| [m/s^2], the time it occurs, max |v_xy| [m/s]) of the reference sampled every dt."""
         ts = np.arange(0.0, self.duration, dt)
-        a = np.array([np.linalg.norm(self.reference(t)[2][:2]) for t in ts])
-        return float(a.max()), float(ts[a.argmax()])
+        refs = [self.reference(t) for t in ts]
+        a = np.array([np.linalg.norm(r[2][:2]) for r in refs])
+        v = np.array([np.linalg.norm(r[1][:2]) for r in refs])
+        return float(a.max()), float(ts[a.argmax()]), float(v.max())
 
     def path_distance(self, pos: np.ndarray) -> float:
         """Distance from pos to the nearest point of the reference polyline (failure 'off the path')."""

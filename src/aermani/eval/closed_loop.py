@@ -179,7 +179,7 @@ def validate(cfg: ClosedLoopConfig):
     # A reference that needs more tilt than the controller may command cannot be followed by any residual model.
     a_max = params.gravity * math.tan(math.radians(ctrl.cfg.max_tilt_deg))
     for v in cfg.speeds:
-        a_peak, t_peak = PickPlaceMission(_mission_dict(cfg, v, rest_z)).peak_horizontal_accel()
+        a_peak, t_peak, _ = PickPlaceMission(_mission_dict(cfg, v, rest_z)).horizontal_peaks()
         if a_peak > a_max:
             raise ValueError(
                 f"mission at speed {v} m/s asks {a_peak:.1f} m/s^2 horizontal acceleration (t = {t_peak:.2f} s), more "
