@@ -89,6 +89,18 @@ def test_resume_continues_global_step(cli_root):
     assert load_artifact(run / "checkpoints" / "last.ckpt").meta["trained_steps"] == 9
 
 
+def test_last_checkpoint_is_the_newest_even_without_improvement(cli_root):
+    """With lr = 0 (and no spectral-norm power iteration, which moves the weights even then) the validation score
+    never improves after the first check; last.ckpt must still hold the final step (Lightning's save_last on the
+    monitored callback leaves it at step 3, and a resumed run would repeat steps 4-6)."""
+    run = cli_root / "no_improvement"
+    cli("train.py", "model=mlp", "logger=csv", *TINY_DATA, f"hydra.run.dir={run}", "trainer.max_steps=6",
+        "trainer.val_check_interval=3", "trainer.limit_val_batches=1", "model.optimizer.lr=0.0",
+        "model.config.spectral_norm=false", root=cli_root)
+    assert torch.load(run / "checkpoints" / "last.ckpt", weights_only=False)["global_step"] == 6
+    assert torch.load(run / "checkpoints" / "best.ckpt", weights_only=False)["global_step"] == 3
+
+
 @pytest.mark.parametrize(
     "override, message",
     [
