@@ -4,7 +4,8 @@
 
 Paths: (a) "reference": diffusers scheduler.step in a Python loop calling the denoiser's forward
 (encoder/condition once per call); (b) "fast" eager FastDiffusionSampler; (c) its "torchscript",
-"compile" and "onnx" (ONNX Runtime, 1 intra-op thread; "onnx2": 2) backends. For K = 20 DDPM and DDIM
+"compile" and "onnx" (ONNX Runtime, 1 intra-op thread; "onnx2": 2) backends; "+taps" after a backend
+("compile+taps") runs the tap lowering (runtime/taps_core.py) instead of the dense one. For K = 20 DDPM and DDIM
 with 5 steps, at batch 1 and 10. Also reports the denoiser's FLOPs per call (torch.utils.flop_counter)
 and this machine's fp32 matmul rate at the same thread count, so the table says which fraction of the
 machine's limit the sampler reaches; --config benchmarks another width, --scheds one schedule only.
@@ -76,8 +77,8 @@ def main(argv=None):
     ap.add_argument("--checkpoint", default=None)
     ap.add_argument("--calls", type=int, default=1000)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--backends", default="eager,torchscript,compile,onnx",
-                    help="comma list; onnx runs with 1 intra-op thread, onnx2 with 2")
+    ap.add_argument("--backends", default="eager,torchscript,compile,onnx,compile+taps",
+                    help="comma list; onnx runs with 1 intra-op thread, onnx2 with 2; +taps: the tap lowering")
     ap.add_argument("--ref-calls", type=int, default=300, help="calls for the slow reference path")
     ap.add_argument("--config", default="{}", help='model config overrides as JSON, e.g. \'{"down_dims": [16, 32]}\' '
                     "(architecture changes need no checkpoint: weights do not change latency)")
@@ -112,10 +113,11 @@ def main(argv=None):
             paths = [("reference", ref, args.ref_calls)]
             for be in args.backends.split(","):
                 t0 = time.perf_counter()
+                backend, _, lowering = be.partition("+")
                 if be.startswith("onnx"):
                     s = FastDiffusionSampler(model, batch=batch, backend="onnx", onnx_threads=int(be[4:] or 1))
                 else:
-                    s = model.fast_sampler(batch=batch, backend=be)
+                    s = model.fast_sampler(batch=batch, backend=backend, lowering=lowering or "dense")
                 s(frames, generator=g)  # first call: compiles where the backend does
                 setup = time.perf_counter() - t0
                 n = s.n_noise

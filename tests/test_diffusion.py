@@ -99,9 +99,10 @@ def _noise_like_reference(sampler, seed):
     return torch.stack([torch.randn(sampler.noise.shape[1:], generator=g) for _ in range(sampler.n_noise)])
 
 
+@pytest.mark.parametrize("lowering", ["dense", "taps"])
 @pytest.mark.parametrize("kw", [{}, dict(inference="ddim", inference_steps=5), dict(clip_sample=False),
                                 dict(inference="ddim", inference_steps=4, clip_sample=False)])
-def test_fast_sampler_matches_reference(trained, kw):
+def test_fast_sampler_matches_reference(trained, kw, lowering):
     m = trained["regime_diffusion"]
     if kw:  # same weights, other sampler settings
         m2 = build_model("regime_diffusion", SPEC, **{**m.config, **kw}).eval()
@@ -110,7 +111,7 @@ def test_fast_sampler_matches_reference(trained, kw):
     f, _ = regime_batch(5, torch.Generator().manual_seed(3))
     with torch.no_grad():
         ref = _reference(m, f, 7)
-    fs = m.fast_sampler(batch=5)
+    fs = m.fast_sampler(batch=5, lowering=lowering)
     assert fs.n_noise == (1 if kw.get("inference") == "ddim" else 20)
     out = fs(f, noise=_noise_like_reference(fs, 7))
     assert ref.abs().max() > 0.5  # not all zeros
@@ -121,13 +122,27 @@ def test_fast_sampler_matches_reference(trained, kw):
     torch.testing.assert_close(out_g, ref, atol=atol, rtol=0)
 
 
-def test_state_model_fast_sampler(trained):
+@pytest.mark.parametrize("lowering", ["dense", "taps"])
+def test_state_model_fast_sampler(trained, lowering):
     m = trained["diffusion"]
     f, _ = regime_batch(2, torch.Generator().manual_seed(3))
     with torch.no_grad():
         ref = _reference(m, f, 1)
-    torch.testing.assert_close(m.fast_sampler(batch=2)(f, generator=torch.Generator().manual_seed(1)), ref,
-                               atol=1e-5, rtol=0)
+    out = m.fast_sampler(batch=2, lowering=lowering)(f, generator=torch.Generator().manual_seed(1))
+    torch.testing.assert_close(out, ref, atol=1e-5, rtol=0)
+
+
+@pytest.mark.parametrize("lowering", ["dense", "taps"])
+def test_fast_sampler_deeper_unet(lowering):
+    """Three levels, two blocks per level, a middle block, kernel 5: every resample and skip path."""
+    torch.manual_seed(0)
+    m = build_model("regime_diffusion", SPEC, down_dims=[8, 16, 32], depth=2, mid_blocks=1, kernel_size=5,
+                    cond_dim=16, time_dim=8, num_train_timesteps=6).eval()
+    f, _ = regime_batch(2, torch.Generator().manual_seed(6))
+    with torch.no_grad():
+        ref = _reference(m, f, 4)
+    fs = m.fast_sampler(batch=2, lowering=lowering)
+    torch.testing.assert_close(fs(f, noise=_noise_like_reference(fs, 4)), ref, atol=1e-5, rtol=0)
 
 
 def test_final_step_one_is_iterate_before_last(trained):
@@ -161,6 +176,10 @@ def test_torchscript_backend_matches_eager(trained):
     torch.testing.assert_close(ts(f, noise=noise), eager(f, noise=noise), atol=1e-5, rtol=0)
     with pytest.raises(ValueError, match="backend"):
         m.fast_sampler(backend="tensorrt")
+    with pytest.raises(ValueError, match="lowering must be one of"):
+        m.fast_sampler(lowering="sparse")
+    with pytest.raises(ValueError, match="lowering='taps' needs backend 'compile'"):
+        m.fast_sampler(backend="torchscript", lowering="taps")
     with pytest.raises(ValueError, match="noise must have shape"):
         eager(f, noise=noise[:3])
 
@@ -184,6 +203,18 @@ def test_onnx_backend_matches_reference(trained, kw):
             ref = _reference(m, f, 9, step)
             out = fs(f, noise=_noise_like_reference(fs, 9), final_step=step)
             torch.testing.assert_close(out, ref, atol=1e-5 * max(1.0, float(ref.abs().max())), rtol=0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("lowering", ["dense", "taps"])
+def test_compile_backend_matches_reference(trained, lowering):
+    """torch.compile of each lowering (taps: minutes of C++ compilation on a 2-core CPU) against the reference."""
+    m = trained["regime_diffusion"]
+    f, _ = regime_batch(2, torch.Generator().manual_seed(5))
+    fs = m.fast_sampler(batch=2, backend="compile", final_step=1, lowering=lowering)
+    with torch.no_grad():
+        ref = _reference(m, f, 3, 1)
+    torch.testing.assert_close(fs(f, noise=_noise_like_reference(fs, 3)), ref, atol=1e-5, rtol=0)
 
 
 @pytest.mark.slow

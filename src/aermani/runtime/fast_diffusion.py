@@ -16,7 +16,9 @@ What makes it fast, all exact rewrites of the reference loop (models.diffusion.r
 
 backend: "eager" (Python loop over the module), "torchscript" (scripted + frozen), "compile" (torch.compile,
 inductor; slow first call on CPU), "onnx" (the same core traced with the loop unrolled and run by ONNX Runtime,
-runtime/onnx_backend.py). All run the same _FastCore and are checked against the reference.
+runtime/onnx_backend.py). lowering: "dense" (this module's _FastCore, every backend) or "taps"
+(runtime/taps_core.py: convolutions as tap GEMMs; fastest under "compile", slow without inductor's fusion).
+All are checked against the reference.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import torch.nn.functional as F
 from torch import nn
 
 BACKENDS = ("eager", "torchscript", "compile", "onnx")
+LOWERINGS = ("dense", "taps")  # taps: runtime/taps_core.py, for backend "compile" (or "eager" to check it)
 MAX_DENSE = 4096  # largest C*S for the dense lowering (a 4096^2 fp32 matrix is 64 MB)
 
 
@@ -168,17 +171,16 @@ def _f32(t):
     return t.detach().to(torch.float32).contiguous()
 
 
-class _FastCore(nn.Module):
+class _CoreBase(nn.Module):
+    """What every lowering shares: scheduler constants, noise bookkeeping, the encoder and condition MLP."""
+
     def __init__(self, model):
         super().__init__()
         model = model.eval()
         spec, unet = model.spec, model.denoiser
         self.S, self.h_dim, self.L1, self.frame_dim = spec.horizon, spec.h_dim, spec.history + 1, spec.frame_dim
-        c_max = max(model.config["down_dims"]) * spec.horizon
-        if c_max > MAX_DENSE:
-            raise ValueError(f"fast sampler lowers convs to dense matrices: need max(down_dims)*S <= {MAX_DENSE}, "
-                             f"got {c_max}")
         sc = step_constants(model.scheduler)
+        self.timesteps = sc["t"]
         self.n_steps = len(sc["t"])
         self.noisy = bool(sc["noisy"])
         self.clip = float(sc["clip"])
@@ -194,7 +196,9 @@ class _FastCore(nn.Module):
         self.A = [sc["c0"][i] * sc["p"][i] + sc["c1"][i] for i in range(self.n_steps)]
         self.Bc = [sc["c0"][i] * sc["q"][i] + sc["ce"][i] for i in range(self.n_steps)]
         self.p, self.q, self.c0, self.c1, self.ce = sc["p"], sc["q"], sc["c0"], sc["c1"], sc["ce"]
+        self.need_eps = any(abs(v) > 0.0 for v in self.ce)
         self.register_buffer("sigma", torch.tensor(sc["sigma"], dtype=torch.float32))
+        self.gn_eps = float(unet.final.norm.eps)
 
         # encoder (once per control step), plain conv weights
         enc = model.encoder
@@ -212,6 +216,39 @@ class _FastCore(nn.Module):
         self.cm = [_f32(m) for m in (unet.cond_mlp[0].weight, unet.cond_mlp[0].bias,
                                       unet.cond_mlp[2].weight, unet.cond_mlp[2].bias)]
 
+    def condition_features(self, last_frame: torch.Tensor, pooled: torch.Tensor | None) -> torch.Tensor:
+        """mish(cond_mlp([last frame, r_t])) (B, cond_dim); pooled: the encoder's pooled features or None."""
+        cond = last_frame
+        if pooled is not None:
+            cond = torch.cat([cond, torch.addmm(self.enc_pb, pooled, self.enc_pw.t())], dim=1)
+        c = F.mish(torch.addmm(self.cm[1], cond, self.cm[0].t()))
+        return F.mish(torch.addmm(self.cm[3], c, self.cm[2].t()))
+
+    def encode(self, frames: torch.Tensor) -> torch.Tensor:
+        """Condition features of frames (B, L+1, F), the encoder's convs run as convs."""
+        if not self.has_encoder:
+            return self.condition_features(frames[:, -1], None)
+        h = frames.transpose(1, 2)
+        for j in range(len(self.enc_w)):
+            d = self.enc_dil[j]
+            h = F.pad(h, [(self.enc_k - 1) * d, 0])
+            h = torch.conv1d(h, self.enc_w[j], self.enc_b[j], 1, 0, d)
+            h = torch.tanh(torch.group_norm(h, self.enc_groups, self.enc_gw[j], self.enc_gb[j], self.gn_eps))
+        return self.condition_features(frames[:, -1], h.mean(-1) if self.enc_mean else h[:, :, -1])
+
+
+class _FastCore(_CoreBase):
+    """The dense lowering: every convolution one matrix on the channel-major flattened sequence."""
+
+    def __init__(self, model):
+        super().__init__(model)
+        model = model.eval()
+        spec, unet = model.spec, model.denoiser
+        c_max = max(model.config["down_dims"]) * spec.horizon
+        if c_max > MAX_DENSE:
+            raise ValueError(f"fast sampler lowers convs to dense matrices: need max(down_dims)*S <= {MAX_DENSE}, "
+                             f"got {c_max}")
+
         # dense U-Net
         blocks, plan, conv2, norms, final, out, c_last = _lower_unet(unet, spec.horizon)
         self.n_blocks = len(blocks)
@@ -225,7 +262,6 @@ class _FastCore(nn.Module):
         self.W2 = [_f32(m) for m, _ in conv2]
         self.b2 = [_f32(v) for _, v in conv2]
         self.groups = [n1.num_groups for n1, _ in norms]
-        self.gn_eps = float(norms[0][0].eps)
         rep = [b.s for b in blocks]
         self.g1w = [_f32(n1.weight.repeat_interleave(r)) for (n1, _), r in zip(norms, rep)]
         self.g1b = [_f32(n1.bias.repeat_interleave(r)) for (n1, _), r in zip(norms, rep)]
@@ -241,12 +277,11 @@ class _FastCore(nn.Module):
         self.register_buffer("b_out_k", _f32(torch.stack([b_out * self.Bc[i] for i in range(self.n_steps)])))
         self.W_q_k = [_f32(W_out * self.q[i]) for i in range(self.n_steps)]  # clip path: q_k folded in
         self.qb_k = [_f32(b_out * self.q[i]) for i in range(self.n_steps)]
-        self.need_eps = any(abs(v) > 0.0 for v in self.ce)
 
         # FiLM: k-part tabulated (scale gets its +1 here), condition part is one matmul per call
         ublocks = unet.blocks()
         with torch.no_grad():
-            ks = torch.tensor(sc["t"], dtype=torch.long)
+            ks = torch.tensor(self.timesteps, dtype=torch.long)
             t_feat = unet.time_features(ks).double()
             tab, wc = [], []
             for b, r in zip(ublocks, rep):
@@ -260,21 +295,6 @@ class _FastCore(nn.Module):
         self.film_off = [0]
         for w in self.width:
             self.film_off.append(self.film_off[-1] + 2 * w)
-
-    def encode(self, frames: torch.Tensor) -> torch.Tensor:
-        """Condition features mish(cond_mlp([last frame, r_t])) (B, cond_dim)."""
-        cond = frames[:, -1]
-        if self.has_encoder:
-            h = frames.transpose(1, 2)
-            for j in range(len(self.enc_w)):
-                d = self.enc_dil[j]
-                h = F.pad(h, [(self.enc_k - 1) * d, 0])
-                h = torch.conv1d(h, self.enc_w[j], self.enc_b[j], 1, 0, d)
-                h = torch.tanh(torch.group_norm(h, self.enc_groups, self.enc_gw[j], self.enc_gb[j], self.gn_eps))
-            h = h.mean(-1) if self.enc_mean else h[:, :, -1]
-            cond = torch.cat([cond, torch.addmm(self.enc_pb, h, self.enc_pw.t())], dim=1)
-        c = F.mish(torch.addmm(self.cm[1], cond, self.cm[0].t()))
-        return F.mish(torch.addmm(self.cm[3], c, self.cm[2].t()))
 
     def forward(self, frames: torch.Tensor, noise: torch.Tensor, final_step: int = 0) -> torch.Tensor:
         """frames (B, L+1, F) normalized; noise (n_noise, B, S, h_dim): noise[0] = H^K, noise[1:] the
@@ -337,17 +357,27 @@ class FastDiffusionSampler:
     loop's order, so both paths give the same numbers for the same generator state."""
 
     def __init__(self, model, batch: int = 1, backend: str = "eager", final_step: int = 0,
-                 onnx_threads: int | None = None):
+                 onnx_threads: int | None = None, lowering: str = "dense"):
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if lowering not in LOWERINGS:
+            raise ValueError(f"lowering must be one of {LOWERINGS}, got {lowering!r}")
+        if lowering == "taps" and backend not in ("eager", "compile"):
+            raise ValueError(f"lowering='taps' needs backend 'compile' (its speed is inductor's fusion) or 'eager', "
+                             f"got backend={backend!r}")
         if final_step not in (0, 1):
             raise ValueError(f"final_step must be 0 (H^0) or 1 (H^1), got {final_step}")
         if int(batch) < 1:
             raise ValueError(f"batch must be >= 1, got {batch}")
-        self.core = _FastCore(model).eval()
+        if lowering == "taps":
+            from aermani.runtime.taps_core import _TapsCore
+
+            self.core = _TapsCore(model).eval()
+        else:
+            self.core = _FastCore(model).eval()
         if final_step >= self.core.n_steps:
             raise ValueError(f"final_step=1 needs at least 2 inference steps, have {self.core.n_steps}")
-        self.batch, self.backend, self.final_step = int(batch), backend, final_step
+        self.batch, self.backend, self.final_step, self.lowering = int(batch), backend, final_step, lowering
         self.n_noise, self.n_steps = self.core.n_noise, self.core.n_steps
         self.noise = torch.zeros(self.n_noise, self.batch, self.core.S, self.core.h_dim)
         if backend == "torchscript":

@@ -42,13 +42,15 @@ class OnlinePredictor:
         n_samples: diffusion/GP: average this many samples (drawn as one batch).
         seed: seeds the sampling noise, so a closed-loop trial is reproducible.
         backend: diffusion only; "eager", "torchscript", "compile" or "onnx" (ONNX Runtime) for the fast sampler.
+        lowering: diffusion only; "dense" or "taps" (with backend "compile": the fastest, minutes to compile once).
         clip_frames_std: None, or clip every normalized frame feature to +-this many training std before the model
             sees it (an input guard: closed-loop commands can lie far outside the training distribution).
         clip_h_std: None, or clip H_hat to the training mean +- this many std per row (an output guard).
     """
 
     def __init__(self, artifact, output_step: int | None = None, n_samples: int = 1, seed: int = 0,
-                 backend: str = "eager", clip_frames_std: float | None = None, clip_h_std: float | None = None):
+                 backend: str = "eager", clip_frames_std: float | None = None, clip_h_std: float | None = None,
+                 lowering: str = "dense"):
         if not isinstance(artifact, Artifact):
             artifact = load_artifact(artifact)
         self.artifact = artifact
@@ -56,10 +58,10 @@ class OnlinePredictor:
         self.normalizer = artifact.normalizer
         self.window = artifact.spec.history + 1
         is_diffusion = self.model.name in DIFFUSION_MODELS
-        if not is_diffusion and (output_step is not None or backend != "eager"):
+        if not is_diffusion and (output_step is not None or backend != "eager" or lowering != "dense"):
             raise ValueError(
-                f"output_step={output_step} and backend={backend!r} are diffusion-only options; "
-                f"model {self.model.name!r} takes output_step=None and backend='eager'"
+                f"output_step={output_step}, backend={backend!r} and lowering={lowering!r} are diffusion-only "
+                f"options; model {self.model.name!r} takes output_step=None, backend='eager', lowering='dense'"
             )
         if n_samples < 1:
             raise ValueError(f"n_samples must be >= 1, got {n_samples}")
@@ -72,8 +74,8 @@ class OnlinePredictor:
         self.n_samples = int(n_samples)
         self.generator = torch.Generator().manual_seed(int(seed))
         self._seed = int(seed)
-        self._sampler = (self.model.fast_sampler(batch=self.n_samples, backend=backend, final_step=self.output_step)
-                         if is_diffusion else None)
+        self._sampler = (self.model.fast_sampler(batch=self.n_samples, backend=backend, final_step=self.output_step,
+                                                 lowering=lowering) if is_diffusion else None)
         self._buffer = np.zeros((self.window, FRAME_DIM), dtype=np.float32)
         self._count = 0
         self.last_latency_s = 0.0
