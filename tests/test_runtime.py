@@ -74,7 +74,22 @@ def test_online_predictor_refuses_bad_width_and_diffusion_only_options(tmp_path)
         pred.push(np.zeros(8), np.zeros(8), np.zeros(7))
     with pytest.raises(ValueError, match="diffusion-only"):
         OnlinePredictor(path, output_step=1)
+    with pytest.raises(ValueError, match="diffusion-only"):
+        OnlinePredictor(path, lowering="taps")
     assert np.all(ZeroPredictor().estimate() == 0)
+
+
+def test_online_predictor_lowerings_agree(tmp_path):
+    """The same seed through the dense and the tap lowering gives the same H_hat (the noise order is shared)."""
+    _, _, path = _artifact(tmp_path, "regime_diffusion")
+    preds = [OnlinePredictor(path, seed=4, lowering=low) for low in ("dense", "taps")]
+    frames = np.random.default_rng(1).normal(size=(SPEC.history + 3, FRAME_DIM))
+    for f in frames:
+        for p in preds:
+            p.push(f[:8], f[8:16], f[16:])
+        a, b = (p.estimate() for p in preds)
+        assert np.allclose(a, b, atol=1e-4 * max(1.0, float(np.abs(a).max())))
+    assert np.any(a != 0)
 
 
 def test_load_artifact_errors_name_the_file(tmp_path):

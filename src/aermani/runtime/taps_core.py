@@ -18,7 +18,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from aermani.runtime.fast_diffusion import _f32, _CoreBase
+from aermani.runtime.fast_diffusion import _CoreBase, _f32
 
 
 def conv_taps(conv: nn.Conv1d | nn.ConvTranspose1d, s_in: int):
@@ -125,22 +125,19 @@ class _TapsCore(_CoreBase):
         self.enc_taps = [c.permute(1, 2, 0).reshape(c.shape[1], -1).contiguous() for c in self.enc_w]
         # the U-Net as a plan: ("block", b) | ("push",) | ("resample", r) | ("concat",)
         self.plan: list[tuple] = []
-        s, offset, skips = self.S, 0, []
-        film_t, film_c = [], []
+        s, offset, blocks = self.S, 0, []
 
         def add_block(b):
             nonlocal offset
             self.plan.append(("block", _TapBlock(b, s, offset)))
             offset += 2 * b.c_out
-            film_t.append(b)
-            film_c.append(b.film_c.weight.double())
+            blocks.append(b)
 
         for i, level in enumerate(u.down):
             for b in level:
                 add_block(b)
             if i < len(u.downsample):
                 self.plan.append(("push",))
-                skips.append(s)
                 self.plan.append(("resample", _TapResample(u.downsample[i], s)))
                 s = self.plan[-1][1].s_out
         for b in u.mid:
@@ -169,12 +166,12 @@ class _TapsCore(_CoreBase):
         with torch.no_grad():  # FiLM per channel: timestep part tabulated (+1 on the scale), condition part a matmul
             t_feat = u.time_features(torch.tensor(self.timesteps, dtype=torch.long)).double()
             tab = []
-            for b in film_t:
+            for b in blocks:
                 ft = t_feat @ b.film_t.weight.double().T + b.film_t.bias.double()
                 ft[:, : b.c_out] += 1.0
                 tab.append(ft)
         self.film_tab = _f32(torch.cat(tab, 1))  # (n_steps, F)
-        self.film_w = _f32(torch.cat(film_c, 0).T)  # (cond_dim, F)
+        self.film_w = _f32(torch.cat([b.film_c.weight.double() for b in blocks], 0).T)  # (cond_dim, F)
 
     def encode(self, frames: torch.Tensor) -> torch.Tensor:
         """As _CoreBase.encode, each causal dilated conv as one GEMM over its taps (time-major)."""
