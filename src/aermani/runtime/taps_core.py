@@ -5,7 +5,7 @@ sequence; its matrices are 40% nonzero and 2.8 MB per denoising step, more than 
 step streams them from L3. Here activations stay position-major (B, S, C) and a convolution is
     Z = x.view(B*S_in, C_in) @ [W_0 | W_1 | ... | W_{k-1}]      (one GEMM, all taps side by side)
     y[s] = sum_j Z[in_j(s), tap j] + b                          (in_j(s) outside the input: zero)
-which does the convolution's FLOPs only (no zeros) from 0.3 MB of weights, with B*S GEMM rows instead of B.
+which does the convolution's FLOPs only (no zeros) from 0.25 MB of weights (default model), with B*S GEMM rows instead of B.
 The gather-sum is elementwise work that inductor fuses with the GroupNorm, Mish and FiLM after it; without
 that fusion (eager, TorchScript, ONNX Runtime) it is many small kernels and the dense core is faster
 (experiments/results/bench_inference.txt). Same algebra as the dense core otherwise: tabulated FiLM, scheduler
