@@ -5,11 +5,12 @@ sequence; its matrices are 40% nonzero and 2.8 MB per denoising step, more than 
 step streams them from L3. Here activations stay position-major (B, S, C) and a convolution is
     Z = x.view(B*S_in, C_in) @ [W_0 | W_1 | ... | W_{k-1}]      (one GEMM, all taps side by side)
     y[s] = sum_j Z[in_j(s), tap j] + b                          (in_j(s) outside the input: zero)
-which does the convolution's FLOPs only (no zeros) from 0.25 MB of weights (default model), with B*S GEMM rows instead of B.
-The gather-sum is elementwise work that inductor fuses with the GroupNorm, Mish and FiLM after it; without
-that fusion (eager, TorchScript, ONNX Runtime) it is many small kernels and the dense core is faster
-(experiments/results/bench_inference.txt). Same algebra as the dense core otherwise: tabulated FiLM, scheduler
-constants folded into the output 1x1 conv, the same noise order; checked against the reference loop.
+which does the convolution's FLOPs only (no zeros) from 0.25 MB of weights (default model), with B*S GEMM
+rows instead of B. The gather-sum is elementwise work that inductor fuses with the GroupNorm, Mish and FiLM
+after it; without that fusion it is many small kernels and the dense core is faster (measured at batch 1,
+default model: ONNX Runtime 5.6 vs 3.6 ms, eager 14.5 vs 5.1 ms). Same algebra as the dense core otherwise:
+tabulated FiLM, scheduler constants folded into the output 1x1 conv, the same noise order; checked against the
+reference loop.
 """
 
 from __future__ import annotations
@@ -200,7 +201,9 @@ class _TapsCore(_CoreBase):
         if self.clip == 0.0:
             zterm = zterm + self.b_out_k.view(-1, 1, 1, self.h_dim)
         zt = zterm.reshape(-1, rows, self.h_dim).unbind(0)
-        coef, w_out_k, w_q_k, b_q_k = self.coef.unbind(0), self.w_out_k.unbind(0), self.w_q_k.unbind(0), self.b_q_k.unbind(0)
+        # per-step constants as views of stacked tensors: loaded by the kernels, not baked into each step's code
+        coef, w_out_k = self.coef.unbind(0), self.w_out_k.unbind(0)
+        w_q_k, b_q_k = self.w_q_k.unbind(0), self.b_q_k.unbind(0)
         for i in range(self.n_steps - final_step):
             h, skips = x.view(bsz, self.S, self.h_dim), []
             for op in self.plan:
