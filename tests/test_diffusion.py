@@ -134,15 +134,18 @@ def test_state_model_fast_sampler(trained, lowering):
 
 @pytest.mark.parametrize("lowering", ["dense", "taps"])
 def test_fast_sampler_deeper_unet(lowering):
-    """Three levels, two blocks per level, a middle block, kernel 5: every resample and skip path."""
+    """Three levels, two blocks per level, a middle block, kernel 5: every resample and skip path. Unclipped, so
+    no output sits at the clip bound where eps errors would not show."""
     torch.manual_seed(0)
     m = build_model("regime_diffusion", SPEC, down_dims=[8, 16, 32], depth=2, mid_blocks=1, kernel_size=5,
-                    cond_dim=16, time_dim=8, num_train_timesteps=6).eval()
+                    cond_dim=16, time_dim=8, num_train_timesteps=6, clip_sample=False).eval()
     f, _ = regime_batch(2, torch.Generator().manual_seed(6))
     with torch.no_grad():
         ref = _reference(m, f, 4)
+    assert ref.std() > 0.5
     fs = m.fast_sampler(batch=2, lowering=lowering)
-    torch.testing.assert_close(fs(f, noise=_noise_like_reference(fs, 4)), ref, atol=1e-5, rtol=0)
+    atol = 1e-5 * max(1.0, float(ref.abs().max()))
+    torch.testing.assert_close(fs(f, noise=_noise_like_reference(fs, 4)), ref, atol=atol, rtol=0)
 
 
 def test_final_step_one_is_iterate_before_last(trained):
