@@ -242,7 +242,6 @@ class _FastCore(_CoreBase):
 
     def __init__(self, model):
         super().__init__(model)
-        model = model.eval()
         spec, unet = model.spec, model.denoiser
         c_max = max(model.config["down_dims"]) * spec.horizon
         if c_max > MAX_DENSE:

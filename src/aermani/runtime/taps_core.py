@@ -56,14 +56,15 @@ def tap_sum(z: torch.Tensor, index: torch.Tensor, c_out: int) -> torch.Tensor:
     return y
 
 
-def same_tap_sum(z: torch.Tensor, k: int, c_out: int) -> torch.Tensor:
-    """tap_sum for a stride-1 'same' convolution (index[j, s] = s + j - k//2) with static slices, which
-    inductor vectorizes better than an index gather."""
-    p, s = k // 2, z.shape[1]
-    zp = F.pad(z, (0, 0, p, p))
+def shifted_tap_sum(z: torch.Tensor, k: int, c_out: int, left: int | None = None, dilation: int = 1) -> torch.Tensor:
+    """tap_sum for a stride-1 convolution whose tap j reads position s + j*dilation - left, with static slices
+    (inductor vectorizes them better than an index gather). left = None: 'same' padding, k//2 * dilation."""
+    left = k // 2 * dilation if left is None else left
+    s = z.shape[1]
+    zp = F.pad(z, (0, 0, left, (k - 1) * dilation - left))
     y = zp[:, 0:s, :c_out]
     for j in range(1, k):
-        y = y + zp[:, j : j + s, j * c_out : (j + 1) * c_out]
+        y = y + zp[:, j * dilation : j * dilation + s, j * c_out : (j + 1) * c_out]
     return y
 
 
@@ -96,12 +97,12 @@ class _TapBlock:
     def __call__(self, h: torch.Tensor, film: torch.Tensor) -> torch.Tensor:
         bsz, co, o = h.shape[0], self.c_out, self.film_offset
         z = torch.mm(h.reshape(-1, h.shape[-1]), self.w1).view(bsz, self.s, -1)
-        a = same_tap_sum(z[:, :, : self.k1 * co], self.k1, co) + self.b1
+        a = shifted_tap_sum(z[:, :, : self.k1 * co], self.k1, co) + self.b1
         res = z[:, :, self.k1 * co :] + self.b_res if self.projected else h
         scale, shift = film[:, o : o + co].unsqueeze(1), film[:, o + co : o + 2 * co].unsqueeze(1)
         a = F.mish(group_norm_pm(a, self.groups, *self.n1, self.eps)) * scale + shift
         z = torch.mm(a.reshape(-1, co), self.w2).view(bsz, self.s, -1)
-        a = same_tap_sum(z, self.k2, co) + self.b2
+        a = shifted_tap_sum(z, self.k2, co) + self.b2
         return F.mish(group_norm_pm(a, self.groups, *self.n2, self.eps)) + res
 
 
@@ -183,10 +184,8 @@ class _TapsCore(_CoreBase):
         k = self.enc_k
         for j, w in enumerate(self.enc_taps):
             d, co = self.enc_dil[j], self.enc_b[j].shape[0]
-            z = F.pad(torch.mm(h.reshape(bsz * t, -1), w).view(bsz, t, k * co), (0, 0, (k - 1) * d, 0))
-            y = z[:, 0:t, 0:co]
-            for i in range(1, k):
-                y = y + z[:, i * d : i * d + t, i * co : (i + 1) * co]
+            z = torch.mm(h.reshape(bsz * t, -1), w).view(bsz, t, k * co)
+            y = shifted_tap_sum(z, k, co, left=(k - 1) * d, dilation=d)  # causal: taps read t - (k-1-j)*d
             y = torch.group_norm((y + self.enc_b[j]).transpose(1, 2), self.enc_groups, self.enc_gw[j],
                                  self.enc_gb[j], self.gn_eps)
             h = torch.tanh(y).transpose(1, 2)
@@ -217,7 +216,7 @@ class _TapsCore(_CoreBase):
                     h = torch.cat([h, skips.pop()], -1)
             c = h.shape[-1]
             zf = torch.mm(h.reshape(-1, c), self.w_final).view(bsz, h.shape[1], -1)
-            h = same_tap_sum(zf, self.k_final, c) + self.b_final
+            h = shifted_tap_sum(zf, self.k_final, c) + self.b_final
             h = F.mish(group_norm_pm(h, self.final_groups, *self.final_norm, self.gn_eps)).reshape(rows, c)
             a, p, c0, c1, ce = coef[i].unbind(0)
             if self.clip > 0.0:  # x0 = clamp(p x + q eps), eps = h W_out + b_out with q folded into W
