@@ -22,10 +22,11 @@ window:
   history: 10
   horizon: 8
 # Online predictor options (DESIGN section 7). output_step: null = model default (diffusion: 1, the
-# paper's H^1); n_samples: average of n samples; backend: eager | torchscript | compile | onnx (diffusion only; onnx needs the export extra);
-# lowering: dense | taps (taps with backend=compile is the fastest at run time but compiles for minutes once).
+# paper's H^1); n_samples: average of n samples; backend: eager | torchscript | compile | onnx | native (diffusion
+# only; onnx needs the export extra; native, the fastest, builds a C++ loop in seconds with the system compiler);
+# lowering: null (the backend's own) | dense | taps (taps with backend=compile compiles for minutes once).
 predictor:
   output_step: null
   n_samples: 1
   backend: eager
-  lowering: dense
+  lowering: null

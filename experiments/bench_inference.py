@@ -4,7 +4,8 @@
 
 Paths: (a) "reference": diffusers scheduler.step in a Python loop calling the denoiser's forward
 (encoder/condition once per call); (b) "fast" eager FastDiffusionSampler; (c) its "torchscript",
-"compile" and "onnx" (ONNX Runtime, 1 intra-op thread; "onnx2": 2) backends; "+taps" after a backend
+"compile" and "onnx" (ONNX Runtime, 1 intra-op thread; "onnx2": 2) backends and "native" (the tap lowering as
+one C++ loop, runtime/native_core.py); "+taps" after a backend
 ("compile+taps") runs the tap lowering (runtime/taps_core.py) instead of the dense one. For K = 20 DDPM and DDIM
 with 5 steps, at batch 1 and 10. Also reports the denoiser's FLOPs per call (torch.utils.flop_counter)
 and this machine's fp32 matmul rate at the same thread count, so the table says which fraction of the
@@ -77,7 +78,7 @@ def main(argv=None):
     ap.add_argument("--checkpoint", default=None)
     ap.add_argument("--calls", type=int, default=1000)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--backends", default="eager,torchscript,compile,onnx,compile+taps",
+    ap.add_argument("--backends", default="eager,torchscript,compile,onnx,compile+taps,native",
                     help="comma list; onnx runs with 1 intra-op thread, onnx2 with 2; +taps: the tap lowering")
     ap.add_argument("--ref-calls", type=int, default=300, help="calls for the slow reference path")
     ap.add_argument("--config", default="{}", help='model config overrides as JSON, e.g. \'{"down_dims": [16, 32]}\' '
@@ -117,7 +118,7 @@ def main(argv=None):
                 if be.startswith("onnx"):
                     s = FastDiffusionSampler(model, batch=batch, backend="onnx", onnx_threads=int(be[4:] or 1))
                 else:
-                    s = model.fast_sampler(batch=batch, backend=backend, lowering=lowering or "dense")
+                    s = model.fast_sampler(batch=batch, backend=backend, lowering=lowering or None)
                 s(frames, generator=g)  # first call: compiles where the backend does
                 setup = time.perf_counter() - t0
                 n = s.n_noise

@@ -1,6 +1,7 @@
 """Diffusion models, fast sampler and TorchScript export."""
 
 import json
+import shutil
 import subprocess
 import sys
 
@@ -93,16 +94,22 @@ def _reference(model, frames, seed, final_step=0):
     return reference_loop(model.denoiser, model.scheduler, model.condition(frames), model.spec, g, final_step)
 
 
+NATIVE = pytest.mark.skipif(not (shutil.which("c++") or shutil.which("g++")), reason="backend native needs a C++ compiler")
+# the fast paths checked against the reference: both lowerings in eager, and the C++ loop (with 2 threads a
+# batch of 5 runs as parts of 3 and 2, so the batch split is exercised too)
+PATHS = [dict(lowering="dense"), dict(lowering="taps"), pytest.param(dict(backend="native"), marks=NATIVE, id="native")]
+
+
 def _noise_like_reference(sampler, seed):
     """Explicit noise tensor holding exactly the draws the reference loop makes from `seed`."""
     g = torch.Generator().manual_seed(seed)
     return torch.stack([torch.randn(sampler.noise.shape[1:], generator=g) for _ in range(sampler.n_noise)])
 
 
-@pytest.mark.parametrize("lowering", ["dense", "taps"])
+@pytest.mark.parametrize("path", PATHS)
 @pytest.mark.parametrize("kw", [{}, dict(inference="ddim", inference_steps=5), dict(clip_sample=False),
                                 dict(inference="ddim", inference_steps=4, clip_sample=False)])
-def test_fast_sampler_matches_reference(trained, kw, lowering):
+def test_fast_sampler_matches_reference(trained, kw, path):
     m = trained["regime_diffusion"]
     if kw:  # same weights, other sampler settings
         m2 = build_model("regime_diffusion", SPEC, **{**m.config, **kw}).eval()
@@ -111,7 +118,7 @@ def test_fast_sampler_matches_reference(trained, kw, lowering):
     f, _ = regime_batch(5, torch.Generator().manual_seed(3))
     with torch.no_grad():
         ref = _reference(m, f, 7)
-    fs = m.fast_sampler(batch=5, lowering=lowering)
+    fs = m.fast_sampler(batch=5, **path)
     assert fs.n_noise == (1 if kw.get("inference") == "ddim" else 20)
     out = fs(f, noise=_noise_like_reference(fs, 7))
     assert ref.abs().max() > 0.5  # not all zeros
@@ -122,18 +129,18 @@ def test_fast_sampler_matches_reference(trained, kw, lowering):
     torch.testing.assert_close(out_g, ref, atol=atol, rtol=0)
 
 
-@pytest.mark.parametrize("lowering", ["dense", "taps"])
-def test_state_model_fast_sampler(trained, lowering):
+@pytest.mark.parametrize("path", PATHS)
+def test_state_model_fast_sampler(trained, path):
     m = trained["diffusion"]
     f, _ = regime_batch(2, torch.Generator().manual_seed(3))
     with torch.no_grad():
         ref = _reference(m, f, 1)
-    out = m.fast_sampler(batch=2, lowering=lowering)(f, generator=torch.Generator().manual_seed(1))
+    out = m.fast_sampler(batch=2, **path)(f, generator=torch.Generator().manual_seed(1))
     torch.testing.assert_close(out, ref, atol=1e-5, rtol=0)
 
 
-@pytest.mark.parametrize("lowering", ["dense", "taps"])
-def test_fast_sampler_deeper_unet(lowering):
+@pytest.mark.parametrize("path", PATHS)
+def test_fast_sampler_deeper_unet(path):
     """Three levels, two blocks per level, a middle block, kernel 5: every resample and skip path. Unclipped, so
     no output sits at the clip bound where eps errors would not show."""
     torch.manual_seed(0)
@@ -143,7 +150,7 @@ def test_fast_sampler_deeper_unet(lowering):
     with torch.no_grad():
         ref = _reference(m, f, 4)
     assert ref.std() > 0.5
-    fs = m.fast_sampler(batch=2, lowering=lowering)
+    fs = m.fast_sampler(batch=2, **path)
     atol = 1e-5 * max(1.0, float(ref.abs().max()))
     torch.testing.assert_close(fs(f, noise=_noise_like_reference(fs, 4)), ref, atol=atol, rtol=0)
 
@@ -183,6 +190,8 @@ def test_torchscript_backend_matches_eager(trained):
         m.fast_sampler(lowering="sparse")
     with pytest.raises(ValueError, match="lowering='taps' needs backend 'compile'"):
         m.fast_sampler(backend="torchscript", lowering="taps")
+    with pytest.raises(ValueError, match="backend='native' runs the tap lowering"):
+        m.fast_sampler(backend="native", lowering="dense")
     with pytest.raises(ValueError, match="noise must have shape"):
         eager(f, noise=noise[:3])
 

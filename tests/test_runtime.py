@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 import torch
@@ -80,15 +82,20 @@ def test_online_predictor_refuses_bad_width_and_diffusion_only_options(tmp_path)
 
 
 def test_online_predictor_lowerings_agree(tmp_path):
-    """The same seed through the dense and the tap lowering gives the same H_hat (the noise order is shared)."""
+    """The same seed through the dense lowering, the tap lowering and the C++ loop gives the same H_hat (the noise
+    order is shared)."""
     _, _, path = _artifact(tmp_path, "regime_diffusion")
-    preds = [OnlinePredictor(path, seed=4, lowering=low) for low in ("dense", "taps")]
+    paths = [dict(lowering="dense"), dict(lowering="taps")]
+    if shutil.which("c++") or shutil.which("g++"):
+        paths.append(dict(backend="native"))
+    preds = [OnlinePredictor(path, seed=4, **kw) for kw in paths]
     frames = np.random.default_rng(1).normal(size=(SPEC.history + 3, FRAME_DIM))
     for f in frames:
         for p in preds:
             p.push(f[:8], f[8:16], f[16:])
-        a, b = (p.estimate() for p in preds)
-        assert np.allclose(a, b, atol=1e-4 * max(1.0, float(np.abs(a).max())))
+        a, *others = (p.estimate() for p in preds)
+        for b in others:
+            assert np.allclose(a, b, atol=1e-4 * max(1.0, float(np.abs(a).max())))
     assert np.any(a != 0)
 
 
@@ -105,3 +112,14 @@ def test_load_artifact_errors_name_the_file(tmp_path):
         art.check_compatible(WindowSpec(history=5), DATA_SCHEMA)
     with pytest.raises(ValueError, match="schema"):
         art.check_compatible(SPEC, "other-schema/9")
+
+
+def test_native_backend_without_compiler_says_so(tmp_path, monkeypatch):
+    """No C++ compiler: one clear error before any work, naming what was looked for."""
+    import aermani.runtime.native_core as native
+
+    monkeypatch.setattr(native, "_LIB", None)
+    monkeypatch.setenv("CXX", str(tmp_path / "no-such-compiler"))
+    _, _, path = _artifact(tmp_path, "regime_diffusion")
+    with pytest.raises(RuntimeError, match=r"needs a C\+\+ compiler.*no-such-compiler"):
+        OnlinePredictor(path, backend="native")

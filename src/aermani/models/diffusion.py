@@ -138,7 +138,7 @@ class _DiffusionResidual(ResidualModel):
     def predict(self, frames, generator: torch.Generator | None = None):
         return self.sample(frames, self.config["predict_samples"], generator).mean(0)
 
-    def fast_sampler(self, batch: int = 1, backend: str = "eager", final_step: int = 0, lowering: str = "dense"):
+    def fast_sampler(self, batch: int = 1, backend: str = "eager", final_step: int = 0, lowering: str | None = None):
         from aermani.runtime.fast_diffusion import FastDiffusionSampler
 
         return FastDiffusionSampler(self, batch=batch, backend=backend, final_step=final_step, lowering=lowering)

@@ -16,8 +16,10 @@ What makes it fast, all exact rewrites of the reference loop (models.diffusion.r
 
 backend: "eager" (Python loop over the module), "torchscript" (scripted + frozen), "compile" (torch.compile,
 inductor; slow first call on CPU), "onnx" (the same core traced with the loop unrolled and run by ONNX Runtime,
-runtime/onnx_backend.py). lowering: "dense" (this module's _FastCore, every backend) or "taps"
-(runtime/taps_core.py: convolutions as tap GEMMs; fastest under "compile", slow without inductor's fusion).
+runtime/onnx_backend.py), "native" (the tap lowering run by one C++ loop, runtime/native_core.py: the fastest,
+built in seconds with the system C++ compiler). lowering: "dense" (this module's _FastCore) or "taps"
+(runtime/taps_core.py: convolutions as tap GEMMs; for "compile" and "native", slow without fusion); None: the
+backend's own (taps for native, dense otherwise).
 All are checked against the reference.
 """
 
@@ -29,8 +31,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-BACKENDS = ("eager", "torchscript", "compile", "onnx")
-LOWERINGS = ("dense", "taps")  # taps: runtime/taps_core.py, for backend "compile" (or "eager" to check it)
+BACKENDS = ("eager", "torchscript", "compile", "onnx", "native")
+LOWERINGS = ("dense", "taps")  # taps: runtime/taps_core.py, for backends "compile", "native" (or "eager" to check it)
 MAX_DENSE = 4096  # largest C*S for the dense lowering (a 4096^2 fp32 matrix is 64 MB)
 
 
@@ -356,19 +358,27 @@ class FastDiffusionSampler:
     loop's order, so both paths give the same numbers for the same generator state."""
 
     def __init__(self, model, batch: int = 1, backend: str = "eager", final_step: int = 0,
-                 onnx_threads: int | None = None, lowering: str = "dense"):
+                 onnx_threads: int | None = None, lowering: str | None = None):
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if lowering is None:
+            lowering = "taps" if backend == "native" else "dense"
         if lowering not in LOWERINGS:
-            raise ValueError(f"lowering must be one of {LOWERINGS}, got {lowering!r}")
-        if lowering == "taps" and backend not in ("eager", "compile"):
-            raise ValueError(f"lowering='taps' needs backend 'compile' (its speed is inductor's fusion) or 'eager', "
+            raise ValueError(f"lowering must be one of {LOWERINGS} or None, got {lowering!r}")
+        if backend == "native" and lowering != "taps":
+            raise ValueError(f"backend='native' runs the tap lowering: lowering must be 'taps' or None, got {lowering!r}")
+        if lowering == "taps" and backend not in ("eager", "compile", "native"):
+            raise ValueError(f"lowering='taps' needs backend 'compile' or 'native' (its speed is fusion) or 'eager', "
                              f"got backend={backend!r}")
         if final_step not in (0, 1):
             raise ValueError(f"final_step must be 0 (H^0) or 1 (H^1), got {final_step}")
         if int(batch) < 1:
             raise ValueError(f"batch must be >= 1, got {batch}")
-        if lowering == "taps":
+        if backend == "native":
+            from aermani.runtime.native_core import NativeCore
+
+            self.core = NativeCore(model, batch)
+        elif lowering == "taps":
             from aermani.runtime.taps_core import _TapsCore
 
             self.core = _TapsCore(model).eval()

@@ -41,8 +41,9 @@ class OnlinePredictor:
             controller, 0 the fully denoised H^0. None: the model's default (1, as in Algorithm 1).
         n_samples: diffusion/GP: average this many samples (drawn as one batch).
         seed: seeds the sampling noise, so a closed-loop trial is reproducible.
-        backend: diffusion only; "eager", "torchscript", "compile" or "onnx" (ONNX Runtime) for the fast sampler.
-        lowering: diffusion only; "dense" or "taps" (with backend "compile": the fastest, minutes to compile once).
+        backend: diffusion only; "eager", "torchscript", "compile", "onnx" (ONNX Runtime) or "native" (C++ loop,
+            the fastest; needs a C++ compiler) for the fast sampler.
+        lowering: diffusion only; None (the backend's own), "dense" or "taps" (with "compile": minutes to compile).
         clip_frames_std: None, or clip every normalized frame feature to +-this many training std before the model
             sees it (an input guard: closed-loop commands can lie far outside the training distribution).
         clip_h_std: None, or clip H_hat to the training mean +- this many std per row (an output guard).
@@ -50,7 +51,7 @@ class OnlinePredictor:
 
     def __init__(self, artifact, output_step: int | None = None, n_samples: int = 1, seed: int = 0,
                  backend: str = "eager", clip_frames_std: float | None = None, clip_h_std: float | None = None,
-                 lowering: str = "dense"):
+                 lowering: str | None = None):
         if not isinstance(artifact, Artifact):
             artifact = load_artifact(artifact)
         self.artifact = artifact
@@ -58,10 +59,10 @@ class OnlinePredictor:
         self.normalizer = artifact.normalizer
         self.window = artifact.spec.history + 1
         is_diffusion = self.model.name in DIFFUSION_MODELS
-        if not is_diffusion and (output_step is not None or backend != "eager" or lowering != "dense"):
+        if not is_diffusion and (output_step is not None or backend != "eager" or lowering is not None):
             raise ValueError(
                 f"output_step={output_step}, backend={backend!r} and lowering={lowering!r} are diffusion-only "
-                f"options; model {self.model.name!r} takes output_step=None, backend='eager', lowering='dense'"
+                f"options; model {self.model.name!r} takes output_step=None, backend='eager', lowering=None"
             )
         if n_samples < 1:
             raise ValueError(f"n_samples must be >= 1, got {n_samples}")

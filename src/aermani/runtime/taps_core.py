@@ -88,8 +88,8 @@ class _TapBlock:
         if self.projected:
             self.w1 = torch.cat([self.w1, _f32(b.skip.weight[:, :, 0].T)], 1)
             self.b_res = _f32(b.skip.bias)
-        self.w2, self.b2, index2 = conv_taps(b.block2.conv, s)
-        self.k2 = index2.shape[0]
+        self.w2, self.b2, self.index2 = conv_taps(b.block2.conv, s)
+        self.k2 = self.index2.shape[0]
         self.groups, self.eps = b.block1.norm.num_groups, float(b.block1.norm.eps)
         self.n1 = (_f32(b.block1.norm.weight), _f32(b.block1.norm.bias))
         self.n2 = (_f32(b.block2.norm.weight), _f32(b.block2.norm.bias))
@@ -150,8 +150,8 @@ class _TapsCore(_CoreBase):
             self.plan.append(("concat",))
             for b in level:
                 add_block(b)
-        self.w_final, self.b_final, index_f = conv_taps(u.final.conv, s)
-        self.k_final = index_f.shape[0]
+        self.w_final, self.b_final, self.index_final = conv_taps(u.final.conv, s)
+        self.k_final = self.index_final.shape[0]
         self.final_norm = (_f32(u.final.norm.weight), _f32(u.final.norm.bias))
         self.final_groups = u.final.norm.num_groups
         w_out, b_out = u.out.weight.detach().double()[:, :, 0].T, u.out.bias.detach().double()
