@@ -63,10 +63,11 @@ void norm_act(float* y, int B, int S, int C, int G, const float* gw, const float
               const float* scale, const float* shift, int film_ld, const float* res, int res_ld, const float* rb) {
   const int cg = C / G;
   const float inv_n = 1.f / ((float)S * cg);
-  std::vector<float> m(C), r(C), acc(C);
+  static thread_local std::vector<float> m, r, acc;  // grown once, then reused: no allocation per step
+  if ((int)m.size() < C) { m.resize(C); r.resize(C); acc.resize(C); }
   for (int b = 0; b < B; ++b) {
     float* yb = y + (int64_t)b * S * C;
-    std::fill(acc.begin(), acc.end(), 0.f);
+    std::fill(acc.begin(), acc.begin() + C, 0.f);
     for (int s = 0; s < S; ++s)
       for (int c = 0; c < C; ++c) acc[c] += yb[(int64_t)s * C + c];
     for (int g = 0; g < G; ++g) {
@@ -74,7 +75,7 @@ void norm_act(float* y, int B, int S, int C, int G, const float* gw, const float
       for (int c = g * cg; c < (g + 1) * cg; ++c) t += acc[c];
       for (int c = g * cg; c < (g + 1) * cg; ++c) m[c] = t * inv_n;
     }
-    std::fill(acc.begin(), acc.end(), 0.f);
+    std::fill(acc.begin(), acc.begin() + C, 0.f);
     for (int s = 0; s < S; ++s)
       for (int c = 0; c < C; ++c) {
         const float d = yb[(int64_t)s * C + c] - m[c];
