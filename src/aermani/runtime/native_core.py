@@ -13,6 +13,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -32,6 +33,15 @@ def _cache_dir() -> Path:
     return Path(root) / "aermani" / "native"
 
 
+def _cpu_identity() -> str:
+    """-march=native code runs only on the CPU it was built for: a cache shared across machines keys on it."""
+    try:
+        flags = [ln for ln in Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith(("model name", "flags"))]
+    except OSError:
+        flags = []
+    return platform.machine() + platform.processor() + "".join(sorted(set(flags)))
+
+
 def library() -> ctypes.CDLL:
     """The compiled reverse-process library, built once per source/flags/compiler and cached."""
     global _LIB
@@ -41,7 +51,8 @@ def library() -> ctypes.CDLL:
     if cxx is None or shutil.which(cxx) is None:
         raise RuntimeError(f"backend='native' needs a C++ compiler: c++ or g++ on PATH, or $CXX; got {cxx!r}")
     version = subprocess.run([cxx, "--version"], capture_output=True, text=True).stdout
-    key = hashlib.sha256(SOURCE.read_bytes() + " ".join(FLAGS).encode() + version.encode()).hexdigest()[:16]
+    key = hashlib.sha256(SOURCE.read_bytes() + " ".join(FLAGS).encode() + version.encode()
+                         + _cpu_identity().encode()).hexdigest()[:16]
     so = _cache_dir() / f"reverse-{key}.so"
     if not so.exists():
         so.parent.mkdir(parents=True, exist_ok=True)
@@ -126,8 +137,9 @@ class NativeCore:
     def __call__(self, frames: torch.Tensor, noise: torch.Tensor, final_step: int = 0) -> torch.Tensor:
         c = self.core
         threads = torch.get_num_threads()
-        if self._pool:  # torch's idle OpenMP workers would spin on the core the second part needs
-            torch.set_num_threads(1)
+        # the torch ops here are tiny; with more threads torch's idle OpenMP workers spin on the cores the
+        # C++ parts run on (measured: batch 1 0.6 ms alone, 1.0-1.1 ms next to torch work in the benchmark)
+        torch.set_num_threads(1)
         try:
             return self._run(frames, noise, final_step)
         finally:
