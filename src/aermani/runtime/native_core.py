@@ -148,7 +148,7 @@ class NativeCore:
     def _run(self, frames, noise, final_step):
         c = self.core
         film = c.film_tab.unsqueeze(1) + torch.mm(c.encode(frames), c.film_w).unsqueeze(0)  # (n, B, F)
-        x = noise[0].clone()
+        x = noise[0].to(torch.float32, memory_format=torch.contiguous_format, copy=True)  # the C++ loop writes it
         z = torch.cat([noise[1:], torch.zeros_like(noise[:1])], 0)[c.noise_index] * c.sigma.view(-1, 1, 1, 1)
         if c.clip == 0.0:
             z = z + c.b_out_k.view(-1, 1, 1, c.h_dim)
