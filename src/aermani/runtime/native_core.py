@@ -50,7 +50,7 @@ def library() -> ctypes.CDLL:
     cxx = os.environ.get("CXX") or shutil.which("c++") or shutil.which("g++")
     if cxx is None or shutil.which(cxx) is None:
         raise RuntimeError(f"backend='native' needs a C++ compiler: c++ or g++ on PATH, or $CXX; got {cxx!r}")
-    version = subprocess.run([cxx, "--version"], capture_output=True, text=True).stdout
+    version = subprocess.run([cxx, "--version"], capture_output=True, text=True, check=False).stdout
     key = hashlib.sha256(SOURCE.read_bytes() + " ".join(FLAGS).encode() + version.encode()
                          + _cpu_identity().encode()).hexdigest()[:16]
     so = _cache_dir() / f"reverse-{key}.so"
@@ -58,7 +58,8 @@ def library() -> ctypes.CDLL:
         so.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=so.parent) as tmp:  # build aside, then rename: no partial .so
             out = Path(tmp) / so.name
-            r = subprocess.run([cxx, *FLAGS, str(SOURCE), "-o", str(out)], capture_output=True, text=True)
+            r = subprocess.run([cxx, *FLAGS, str(SOURCE), "-o", str(out)], capture_output=True, text=True,
+                               check=False)
             if r.returncode != 0:
                 raise RuntimeError(f"building {SOURCE.name} with {cxx} failed:\n{r.stderr[-2000:]}")
             os.replace(out, so)
@@ -135,10 +136,9 @@ class NativeCore:
         self._plans = []
 
     def __call__(self, frames: torch.Tensor, noise: torch.Tensor, final_step: int = 0) -> torch.Tensor:
-        c = self.core
         threads = torch.get_num_threads()
         # the torch ops here are tiny; with more threads torch's idle OpenMP workers spin on the cores the
-        # C++ parts run on (measured: batch 1 0.6 ms alone, 1.0-1.1 ms next to torch work in the benchmark)
+        # C++ parts run on (measured at batch 10, two parts: 4.5 ms with 2 torch threads, 2.9 ms with 1)
         torch.set_num_threads(1)
         try:
             return self._run(frames, noise, final_step)
@@ -154,7 +154,7 @@ class NativeCore:
             z = z + c.b_out_k.view(-1, 1, 1, c.h_dim)
         parts = []
         for plan, b0, b1 in zip(self._plans, self.bounds, self.bounds[1:]):
-            args = (film[:, b0:b1].contiguous(), z[:, b0:b1].contiguous())  # kept alive until the run returns
+            args = (film[:, b0:b1].contiguous(), z[:, b0:b1].float().contiguous())  # kept alive until the run returns
             parts.append((plan, x[b0:b1], *args))
         steps = c.n_steps - final_step
 
