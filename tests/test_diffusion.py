@@ -155,6 +155,25 @@ def test_fast_sampler_deeper_unet(path):
     torch.testing.assert_close(fs(f, noise=_noise_like_reference(fs, 4)), ref, atol=atol, rtol=0)
 
 
+@NATIVE
+def test_native_batch_split_and_strided_noise(trained):
+    """Splitting the batch across threads changes nothing (samples are independent), and a strided noise tensor
+    is read by value, not by its memory layout."""
+    from aermani.runtime.native_core import NativeCore
+
+    m = trained["regime_diffusion"]
+    f, _ = regime_batch(3, torch.Generator().manual_seed(8))
+    one, three = NativeCore(m, 3, threads=1), NativeCore(m, 3, threads=3)
+    assert len(three.bounds) == 4  # one sample per part
+    noise = torch.randn(one.n_noise, 3, 8, 8)
+    with torch.inference_mode():
+        a, b = one(f, noise), three(f, noise)
+        strided = noise.transpose(2, 3).contiguous().transpose(2, 3)  # same values, other strides
+        c = one(f, strided)
+    torch.testing.assert_close(a, b, atol=0, rtol=0)
+    torch.testing.assert_close(a, c, atol=0, rtol=0)
+
+
 def test_final_step_one_is_iterate_before_last(trained):
     m = trained["regime_diffusion"]
     f, _ = regime_batch(4, torch.Generator().manual_seed(5))
