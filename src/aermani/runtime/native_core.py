@@ -81,7 +81,7 @@ class NativeCore:
 
         self.core = core = _TapsCore(model).eval()
         self.batch = int(batch)
-        eps = {core.gn_eps, float(model.denoiser.final.norm.eps)} | {op[1].eps for op in core.plan if op[0] == "block"}
+        eps = {core.gn_eps} | {op[1].eps for op in core.plan if op[0] == "block"}  # gn_eps: the final norm's
         if len(eps) != 1:
             raise ValueError(f"backend='native' needs one GroupNorm eps across the U-Net, got {sorted(eps)}")
         # samples are independent through the whole reverse process: the batch is split into one part per
@@ -117,14 +117,10 @@ class NativeCore:
         conv(core.w_final.shape[0], core.w_final.shape[0], s, core.index_final, core.w_final, core.b_final)
         self._keep.extend([*core.final_norm, core.w_out_k, core.w_q_k, core.b_q_k, core.w_out, core.b_out, core.coef])
         self._keep = [t.detach().float().contiguous() for t in self._keep]
-        self._ints = (ctypes.c_int64 * len(ints))(*ints)
         ptrs = (ctypes.c_void_p * len(self._keep))(*[t.data_ptr() for t in self._keep])
-        self._lib = library()
-        eps = eps.pop()
-        self._plans = []
-        for n in sizes:
-            self._ints[0] = n
-            self._plans.append(self._lib.aermani_plan_create(self._ints, ptrs, core.clip, eps))
+        self._lib, eps = library(), eps.pop()
+        self._plans = [self._lib.aermani_plan_create((ctypes.c_int64 * len(ints))(n, *ints[1:]), ptrs, core.clip, eps)
+                       for n in sizes]  # the plan copies the ints; the weights stay in self._keep
         self._pool = ThreadPoolExecutor(len(sizes) - 1) if len(sizes) > 1 else None
         self.n_steps, self.n_noise, self.S, self.h_dim, self.L1 = core.n_steps, core.n_noise, core.S, core.h_dim, core.L1
 
@@ -147,11 +143,8 @@ class NativeCore:
 
     def _run(self, frames, noise, final_step):
         c = self.core
-        film = c.film_tab.unsqueeze(1) + torch.mm(c.encode(frames), c.film_w).unsqueeze(0)  # (n, B, F)
+        film, z = c.film(frames), c.step_noise(noise)
         x = noise[0].to(torch.float32, memory_format=torch.contiguous_format, copy=True)  # the C++ loop writes it
-        z = torch.cat([noise[1:], torch.zeros_like(noise[:1])], 0)[c.noise_index] * c.sigma.view(-1, 1, 1, 1)
-        if c.clip == 0.0:
-            z = z + c.b_out_k.view(-1, 1, 1, c.h_dim)
         parts = []
         for plan, b0, b1 in zip(self._plans, self.bounds, self.bounds[1:]):
             args = (film[:, b0:b1].contiguous(), z[:, b0:b1].float().contiguous())  # kept alive until the run returns

@@ -191,15 +191,21 @@ class _TapsCore(_CoreBase):
             h = torch.tanh(y).transpose(1, 2)
         return self.condition_features(frames[:, -1], h.mean(1) if self.enc_mean else h[:, -1])
 
+    def film(self, frames: torch.Tensor) -> torch.Tensor:
+        """Per-step FiLM scale (+1) and shift of every block, (n_steps, B, F)."""
+        return self.film_tab.unsqueeze(1) + torch.mm(self.encode(frames), self.film_w).unsqueeze(0)
+
+    def step_noise(self, noise: torch.Tensor) -> torch.Tensor:
+        """The additive term of every step, (n_steps, B, S, h_dim): sigma_k z_k (zero where a step draws none),
+        plus B_k b_out when unclipped (the output conv's bias folded in)."""
+        z = torch.cat([noise[1:], torch.zeros_like(noise[:1])], 0)[self.noise_index] * self.sigma.view(-1, 1, 1, 1)
+        return z + self.b_out_k.view(-1, 1, 1, self.h_dim) if self.clip == 0.0 else z
+
     def forward(self, frames: torch.Tensor, noise: torch.Tensor, final_step: int = 0) -> torch.Tensor:
         bsz, rows = frames.shape[0], frames.shape[0] * self.S
-        film = (self.film_tab.unsqueeze(1) + torch.mm(self.encode(frames), self.film_w).unsqueeze(0)).unbind(0)
+        film = self.film(frames).unbind(0)
         x = noise[0].reshape(rows, self.h_dim)
-        z = torch.cat([noise[1:], torch.zeros_like(noise[:1])], 0)[self.noise_index]
-        zterm = z * self.sigma.view(-1, 1, 1, 1)
-        if self.clip == 0.0:
-            zterm = zterm + self.b_out_k.view(-1, 1, 1, self.h_dim)
-        zt = zterm.reshape(-1, rows, self.h_dim).unbind(0)
+        zt = self.step_noise(noise).reshape(-1, rows, self.h_dim).unbind(0)
         # per-step constants as views of stacked tensors: loaded by the kernels, not baked into each step's code
         coef, w_out_k = self.coef.unbind(0), self.w_out_k.unbind(0)
         w_q_k, b_q_k = self.w_q_k.unbind(0), self.b_q_k.unbind(0)

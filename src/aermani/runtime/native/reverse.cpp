@@ -136,11 +136,11 @@ struct Reader {
   const int64_t* ints; const float* const* ptrs; int i = 0, p = 0;
   int64_t next() { return ints[i++]; }
   const float* ptr() { return ptrs[p++]; }
-  Conv conv(bool with_w = true) {
+  Conv conv() {
     Conv c;
     c.c_in = next(); c.c_out = next(); c.s_in = next(); c.s_out = next(); c.k = next();
     c.index.assign(ints + i, ints + i + (int64_t)c.k * c.s_out); i += c.k * c.s_out;
-    if (with_w) { c.w = ptr(); c.b = ptr(); }
+    c.w = ptr(); c.b = ptr();
     return c;
   }
 };
@@ -190,6 +190,7 @@ void* aermani_plan_create(const int64_t* ints, const float* const* ptrs, float c
   P->z.resize(P->B * biggest);
   P->a.resize(rows * 2 * cmax); P->h.resize(rows * 2 * cmax); P->tmp.resize(rows * 2 * cmax);
   P->u.resize(rows * P->hd * 2);
+  P->skips.resize(P->ops.size());
   return P;
 }
 
@@ -201,31 +202,28 @@ void aermani_plan_run(void* p, float* x, const float* zt, const float* film, int
   const int B = P.B, hd = P.hd;
   const int64_t rows = (int64_t)B * P.S;
   std::vector<float>*h = &P.h, *a = &P.a, *t = &P.tmp;
-  int n_skip = 0;
-  if (P.skips.size() < P.ops.size()) P.skips.resize(P.ops.size());
   for (int i = 0; i < steps; ++i) {
     std::copy(x, x + rows * hd, h->data());
-    int c = hd, s = P.S;
-    n_skip = 0;
+    int c = hd, s = P.S, n_skip = 0;
     const float* fi = film + (int64_t)i * B * P.F;
     for (const Op& op : P.ops) {
       if (op.type == 0) {
         const Conv &c1 = op.conv1, &c2 = op.conv2;
         const int co = c1.c_out, ld1 = (c1.k + op.projected) * co;
         conv(c1, B, h->data(), ld1, P.z, a->data());
-        // residual: the projection's columns of z (+ its bias) or h itself
-        const float* res = op.projected ? P.z.data() + (int64_t)c1.k * co : h->data();
-        if (op.projected) {  // keep the projection: z is reused by conv2
+        // the residual stays in h: h itself, or (h consumed by conv1) the projection's columns of z, moved out
+        // before conv2 reuses z
+        if (op.projected) {
+          const float* proj = P.z.data() + (int64_t)c1.k * co;
           for (int64_t r = 0; r < (int64_t)B * s; ++r)
-            std::copy(res + r * ld1, res + r * ld1 + co, t->data() + r * co);
-        } else {
-          std::copy(h->data(), h->data() + (int64_t)B * s * c, t->data());
+            std::copy(proj + r * ld1, proj + r * ld1 + co, h->data() + r * co);
         }
         norm_act(a->data(), B, s, co, op.groups, op.g1w, op.g1b, P.eps, fi + op.film_off, fi + op.film_off + co,
                  P.F, nullptr, 0, nullptr);
-        conv(c2, B, a->data(), c2.k * co, P.z, h->data());
-        norm_act(h->data(), B, s, co, op.groups, op.g2w, op.g2b, P.eps, nullptr, nullptr, 0, t->data(), co,
+        conv(c2, B, a->data(), c2.k * co, P.z, t->data());
+        norm_act(t->data(), B, s, co, op.groups, op.g2w, op.g2b, P.eps, nullptr, nullptr, 0, h->data(), co,
                  op.b_res);
+        std::swap(h, t);
         c = co;
       } else if (op.type == 1) {
         P.skips[n_skip++].assign(h->data(), h->data() + (int64_t)B * s * c);
