@@ -145,7 +145,8 @@ def test_fast_sampler_deeper_unet(path):
     no output sits at the clip bound where eps errors would not show."""
     torch.manual_seed(0)
     m = build_model("regime_diffusion", SPEC, down_dims=[8, 16, 32], depth=2, mid_blocks=1, kernel_size=5,
-                    cond_dim=16, time_dim=8, num_train_timesteps=6, clip_sample=False).eval()
+                    cond_dim=16, time_dim=8, num_train_timesteps=6, clip_sample=False, encoder_channels=24,
+                    encoder_pool="last").eval()
     f, _ = regime_batch(2, torch.Generator().manual_seed(6))
     with torch.no_grad():
         ref = _reference(m, f, 4)
@@ -172,6 +173,33 @@ def test_native_batch_split_and_strided_noise(trained):
         c = one(f, strided)
     torch.testing.assert_close(a, b, atol=0, rtol=0)
     torch.testing.assert_close(a, c, atol=0, rtol=0)
+
+
+@NATIVE
+def test_native_rejects_wrong_shapes_before_running(trained):
+    """The C++ loop reads raw pointers: a wrong shape must be a clear error, never an out-of-bounds read."""
+    from aermani.runtime.native_core import NativeCore
+
+    nc = NativeCore(trained["regime_diffusion"], 2)
+    f, _ = regime_batch(2, torch.Generator().manual_seed(8))
+    noise = torch.randn(nc.n_noise, 2, 8, 8)
+    with pytest.raises(ValueError, match=r"frames must have shape \(2, 11, 24\).*got \(2, 11, 23\)"):
+        nc(f[..., :23], noise)
+    with pytest.raises(ValueError, match=r"noise must have shape .*got \(1, 2, 8, 8\)"):
+        nc(f, noise[:1])
+    with pytest.raises(ValueError, match="final_step must be in"):
+        nc(f, noise, nc.n_steps)
+
+
+@NATIVE
+def test_native_library_leaves_denormals_alone():
+    """Built with -ffast-math, loading the library set flush-to-zero for the whole thread, silently changing
+    every later torch result that passes through a denormal."""
+    from aermani.runtime import native_core
+
+    tiny = torch.tensor([1e-39])  # a float32 denormal
+    native_core.library()
+    assert float(tiny * 1.0) > 0.0
 
 
 def test_final_step_one_is_iterate_before_last(trained):

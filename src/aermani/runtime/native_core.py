@@ -1,11 +1,12 @@
-"""backend="native": the tap-lowered reverse process (taps_core._TapsCore) run by one C++ loop.
+"""backend="native": the tap-lowered model (taps_core._TapsCore) run by one C++ call per batch part.
 
 Under torch.compile the tap core still pays ~1.5 ms of Python wrapper per call and inductor's GroupNorm
 kernels put a group's 4-8 channels in the vector lanes, so batch 10 costs ~2.7x batch 1. native/reverse.cpp
-writes the same algebra out (register-blocked small GEMMs, tap-sum, GroupNorm, Mish, FiLM, the scheduler
-update) with no dispatch per op; the encoder, condition MLP and noise bookkeeping run once per call in torch.
-Built on first use with the system C++ compiler (seconds; plain C ABI, no torch or Python headers) into a
-cache keyed by the source and flags, loaded with ctypes.
+writes the whole call out: encoder, condition MLP and FiLM, then the K steps (each convolution an implicit GEMM
+over its taps with register tiles, GroupNorm / Mish / FiLM fused per row, the scheduler update with the step
+noise read in place), with no dispatch per op and no torch in the loop. Built on first use with the system
+C++ compiler (seconds; plain C ABI, no torch or Python headers) into a cache keyed by the source, flags,
+compiler and CPU, loaded with ctypes.
 """
 
 from __future__ import annotations
@@ -23,8 +24,9 @@ from pathlib import Path
 import torch
 
 SOURCE = Path(__file__).with_name("native") / "reverse.cpp"
-# -ffast-math lets the compiler vectorize expf (Mish); results stay within 1e-5 of the reference (tests)
-FLAGS = ["-O3", "-march=native", "-ffast-math", "-std=c++17", "-shared", "-fPIC"]
+# no -ffast-math: a shared object linked with it sets flush-to-zero for the loading thread, changing torch's
+# results too (test_native_library_leaves_denormals_alone); the loop's exp is vectorized by hand instead
+FLAGS = ["-O3", "-march=native", "-fno-math-errno", "-std=c++17", "-shared", "-fPIC"]
 _LIB = None
 
 
@@ -68,13 +70,73 @@ def library() -> ctypes.CDLL:
                                         ctypes.c_float, ctypes.c_float]
     lib.aermani_plan_create.restype = ctypes.c_void_p
     lib.aermani_plan_destroy.argtypes = [ctypes.c_void_p]
-    lib.aermani_plan_run.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int]
+    lib.aermani_plan_run.argtypes = [ctypes.c_void_p] * 3 + [ctypes.c_int64, ctypes.c_void_p, ctypes.c_int]
     _LIB = lib
     return lib
 
 
+def _causal_index(t: int, k: int, dilation: int) -> torch.Tensor:
+    """(k, t) input position of tap j at output t of a causal dilated conv: t - (k-1-j)*dilation; t = zero row."""
+    return torch.tensor([[s - (k - 1 - j) * dilation if s >= (k - 1 - j) * dilation else t for s in range(t)]
+                         for j in range(k)], dtype=torch.long)
+
+
+def _plan_layout(core, batch: int) -> tuple[list[int], list[torch.Tensor]]:
+    """The ints and weight tensors aermani_plan_create reads, in its order (see reverse.cpp)."""
+    ints = [batch, core.S, core.h_dim, core.n_steps, core.film_tab.shape[1], int(core.need_eps), core.L1,
+            core.frame_dim]
+    keep: list[torch.Tensor] = []
+
+    def conv(c_in, c_out, s_in, index, w, b):
+        ints.extend([c_in, c_out, s_in, index.shape[1], index.shape[0], *index.flatten().tolist()])
+        keep.extend([w, b])
+
+    def linear(w_t, b):  # w_t: (in, out)
+        ints.extend(w_t.shape)
+        keep.extend([w_t, b])
+
+    layers = len(core.enc_taps) if core.has_encoder else 0
+    ints.extend([layers, core.enc_groups, int(core.enc_mean)])
+    for j in range(layers):
+        d, k, w = core.enc_dil[j], core.enc_k, core.enc_taps[j]
+        conv(w.shape[0], core.enc_b[j].shape[0], core.L1, _causal_index(core.L1, k, d),
+             w, core.enc_b[j])
+        keep.extend([core.enc_gw[j], core.enc_gb[j]])
+    if layers:
+        linear(core.enc_pw.t(), core.enc_pb)
+    linear(core.cm[0].t(), core.cm[1])
+    linear(core.cm[2].t(), core.cm[3])
+    linear(core.film_w, torch.zeros(core.film_w.shape[1]))
+    keep.append(core.film_tab)
+    no_draw = core.n_noise - 1  # the taps core's index of its trailing zero row
+    ints.extend(-1 if i == no_draw else i for i in core.noise_index.tolist())
+    keep.extend([core.sigma, core.b_out_k])
+    ints.append(len(core.plan))
+    s = core.S
+    for op in core.plan:
+        kind = op[0]
+        ints.append(("block", "push", "resample", "concat").index(kind))
+        if kind == "block":
+            b = op[1]
+            ints.extend([int(b.projected), b.groups, b.film_offset])
+            conv(b.w1.shape[0], b.c_out, s, b.index1, b.w1, b.b1)
+            conv(b.c_out, b.c_out, s, b.index2, b.w2, b.b2)
+            if b.projected:
+                keep.append(b.b_res)
+            keep.extend([*b.n1, *b.n2])
+        elif kind == "resample":
+            r = op[1]
+            conv(r.w.shape[0], r.c_out, s, r.index, r.w, r.b)
+            s = r.s_out
+    ints.append(core.final_groups)
+    conv(core.w_final.shape[0], core.w_final.shape[0], s, core.index_final, core.w_final, core.b_final)
+    keep.extend([*core.final_norm, core.w_out_k, core.w_q_k, core.b_q_k, core.w_out, core.b_out, core.coef])
+    return ints, [t.detach().float().contiguous() for t in keep]
+
+
 class NativeCore:
-    """Callable like the torch cores: (frames (B, L+1, F), noise (n_noise, B, S, h_dim), final_step) -> H."""
+    """Callable like the torch cores: (frames (B, L+1, F), noise (n_noise, B, S, h_dim), final_step) -> H.
+    The whole call (encoder, condition MLP, FiLM, K steps) is one C++ run per part of the batch."""
 
     def __init__(self, model, batch: int, threads: int | None = None):
         from aermani.runtime.taps_core import _TapsCore
@@ -89,34 +151,7 @@ class NativeCore:
         threads = max(1, min(self.batch, threads or torch.get_num_threads()))
         sizes = [self.batch // threads + (i < self.batch % threads) for i in range(threads)]
         self.bounds = [sum(sizes[:i]) for i in range(threads + 1)]
-        ints, self._keep = [0, core.S, core.h_dim, core.n_steps, core.film_tab.shape[1],
-                            int(core.need_eps), len(core.plan)], []
-
-        def conv(c_in, c_out, s_in, index, w=None, b=None):
-            ints.extend([c_in, c_out, s_in, index.shape[1], index.shape[0], *index.flatten().tolist()])
-            if w is not None:
-                self._keep.extend([w, b])
-
-        s = core.S
-        for op in core.plan:
-            kind = op[0]
-            ints.append(("block", "push", "resample", "concat").index(kind))
-            if kind == "block":
-                b = op[1]
-                ints.extend([int(b.projected), b.groups, b.film_offset])
-                conv(b.w1.shape[0], b.c_out, s, b.index1, b.w1, b.b1)
-                conv(b.c_out, b.c_out, s, b.index2, b.w2, b.b2)
-                if b.projected:
-                    self._keep.append(b.b_res)
-                self._keep.extend([*b.n1, *b.n2])
-            elif kind == "resample":
-                r = op[1]
-                conv(r.w.shape[0], r.c_out, s, r.index, r.w, r.b)
-                s = r.s_out
-        ints.append(core.final_groups)
-        conv(core.w_final.shape[0], core.w_final.shape[0], s, core.index_final, core.w_final, core.b_final)
-        self._keep.extend([*core.final_norm, core.w_out_k, core.w_q_k, core.b_q_k, core.w_out, core.b_out, core.coef])
-        self._keep = [t.detach().float().contiguous() for t in self._keep]
+        ints, self._keep = _plan_layout(core, self.batch)
         ptrs = (ctypes.c_void_p * len(self._keep))(*[t.data_ptr() for t in self._keep])
         self._lib, eps = library(), eps.pop()
         self._plans = [self._lib.aermani_plan_create((ctypes.c_int64 * len(ints))(n, *ints[1:]), ptrs, core.clip, eps)
@@ -132,31 +167,28 @@ class NativeCore:
         self._plans = []
 
     def __call__(self, frames: torch.Tensor, noise: torch.Tensor, final_step: int = 0) -> torch.Tensor:
-        threads = torch.get_num_threads()
-        # the torch ops here are tiny; with more threads torch's idle OpenMP workers spin on the cores the
-        # C++ parts run on (measured at batch 10, two parts: 4.5 ms with 2 torch threads, 2.9 ms with 1)
-        torch.set_num_threads(1)
-        try:
-            return self._run(frames, noise, final_step)
-        finally:
-            torch.set_num_threads(threads)
+        # the C++ loop reads both by pointer: shapes checked here, float32 and contiguous (a copy only if not)
+        want_f, want_n = (self.batch, self.L1, self.core.frame_dim), (self.n_noise, self.batch, self.S, self.h_dim)
+        if tuple(frames.shape) != want_f:
+            raise ValueError(f"frames must have shape {want_f} (B, L+1, F), got {tuple(frames.shape)}")
+        if tuple(noise.shape) != want_n:
+            raise ValueError(f"noise must have shape {want_n} (n_noise, B, S, h_dim), got {tuple(noise.shape)}")
+        if not 0 <= final_step < self.n_steps:
+            raise ValueError(f"final_step must be in [0, {self.n_steps}), got {final_step}")
+        frames, noise = frames.float().contiguous(), noise.float().contiguous()
+        out = torch.empty(self.batch, self.S, self.h_dim)
+        row = self.S * self.h_dim  # floats per sample in one noise draw
+        frame_row = self.L1 * frames.shape[-1]
+        steps = self.n_steps - final_step
+        f0, n0, o0 = frames.data_ptr(), noise.data_ptr(), out.data_ptr()
 
-    def _run(self, frames, noise, final_step):
-        c = self.core
-        film, z = c.film(frames), c.step_noise(noise)
-        x = noise[0].to(torch.float32, memory_format=torch.contiguous_format, copy=True)  # the C++ loop writes it
-        parts = []
-        for plan, b0, b1 in zip(self._plans, self.bounds, self.bounds[1:]):
-            args = (film[:, b0:b1].contiguous(), z[:, b0:b1].float().contiguous())  # kept alive until the run returns
-            parts.append((plan, x[b0:b1], *args))
-        steps = c.n_steps - final_step
+        def run(i):
+            b = self.bounds[i]
+            self._lib.aermani_plan_run(self._plans[i], f0 + 4 * b * frame_row, n0 + 4 * b * row,
+                                       self.batch * row, o0 + 4 * b * row, steps)
 
-        def run(part):
-            plan, xp, fp, zp = part
-            self._lib.aermani_plan_run(plan, xp.data_ptr(), zp.data_ptr(), fp.data_ptr(), steps)
-
-        pending = [self._pool.submit(run, p) for p in parts[1:]] if self._pool else []
-        run(parts[0])
+        pending = [self._pool.submit(run, i) for i in range(1, len(self._plans))] if self._pool else []
+        run(0)
         for f in pending:
             f.result()
-        return x
+        return out

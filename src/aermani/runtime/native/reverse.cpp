@@ -1,239 +1,457 @@
-// The tap-lowered reverse process (runtime/taps_core.py) as one C++ loop: small GEMMs and the fused
-// tap-sum / GroupNorm / Mish / FiLM kernels written out, no framework dispatch per op. Plain C ABI, no torch
-// headers: built by runtime/native_core.py with the system C++ compiler and called through ctypes.
+// The tap-lowered reverse process (runtime/taps_core.py) as one C++ loop: each convolution an implicit GEMM
+// over its taps with the bias fused, GroupNorm / Mish / FiLM / residual fused per row, the scheduler update; no
+// framework dispatch per op and no allocation per step. Plain C ABI, no torch headers: built by
+// runtime/native_core.py with the system C++ compiler and called through ctypes.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <vector>
 
 namespace {
 
-// y (R, N) = x (R, K) @ W (K, N), all row-major. Tiles of 4 rows x 64 columns accumulate in registers
-// (16 vector accumulators); the edges fall back to a plain loop.
-void gemm(const float* __restrict x, int R, int K, const float* __restrict W, int N, float* __restrict y) {
-  constexpr int RT = 8, NT = 32;
-  const int r_main = R - R % RT, n_main = N - N % NT;
-  for (int r = 0; r < r_main; r += RT)
-    for (int n0 = 0; n0 < n_main; n0 += NT) {
-      float acc[RT][NT] = {};
-      for (int k = 0; k < K; ++k) {
-        const float* w = W + (int64_t)k * N + n0;
-#pragma GCC unroll 8
-        for (int i = 0; i < RT; ++i) {
-          const float a = x[(int64_t)(r + i) * K + k];
-          for (int j = 0; j < NT; ++j) acc[i][j] += a * w[j];
-        }
+// 16 floats: one AVX-512 register; the compiler splits it where vectors are narrower (AVX2, NEON)
+constexpr int V = 16;
+typedef float vf __attribute__((vector_size(V * 4)));
+typedef int32_t vi __attribute__((vector_size(V * 4)));
+
+inline vf load(const float* p) { vf v; std::memcpy(&v, p, sizeof v); return v; }
+inline void store(float* p, vf v) { std::memcpy(p, &v, sizeof v); }
+inline vf splat(float a) { return vf{} + a; }
+
+// e^x for x <= 20 (callers clamp above); below -87 it flushes to 0. 2^n e^r with |r| <= ln2/2, r's series to
+// the 6th power: relative error ~2e-7, well inside the sampler's 1e-5 contract
+inline vf vexp(vf x) {
+  x = x < -87.f ? splat(-87.f) : x;
+  const vi n = __builtin_convertvector(x * 1.44269504f + 126.5f, vi) - 126;  // round(x / ln2), argument > 0
+  const vf r = x - __builtin_convertvector(n, vf) * 0.693147181f;
+  vf p = splat(1.f / 720);
+  p = p * r + 1.f / 120; p = p * r + 1.f / 24; p = p * r + 1.f / 6; p = p * r + 0.5f; p = p * r + 1.f;
+  p = p * r + 1.f;
+  const vi bits = (n + 127) << 23;
+  vf scale; std::memcpy(&scale, &bits, sizeof scale);
+  return p * scale;
+}
+
+// mish(v) = v tanh(softplus(v)) = v n / (n + 2), n = e^v (e^v + 2): one exp; above 20 it is v to fp32
+inline vf mish(vf v) {
+  const vf e = vexp(v < 20.f ? v : splat(20.f)), n = e * (e + 2.f);
+  return v > 20.f ? v : v * n / (n + 2.f);
+}
+
+// tanh(v) = 1 - 2 / (e^{2v} + 1); e^{2v} saturates harmlessly at e^20 (tanh = 1 to fp32)
+inline vf vtanh(vf v) {
+  const vf e = vexp(v < 10.f ? v + v : splat(20.f));
+  return 1.f - 2.f / (e + 1.f);
+}
+
+enum Act { MISH, TANH };
+template <Act A> inline vf act(vf v) { return A == MISH ? mish(v) : vtanh(v); }
+template <Act A> inline float act1(float v);
+template <> inline float act1<MISH>(float v) {
+  const float e = std::exp(std::min(v, 20.f)), n = e * (e + 2.f);
+  return v > 20.f ? v : v * n / (n + 2.f);
+}
+template <> inline float act1<TANH>(float v) { return std::tanh(v); }
+
+void mish_inplace(float* y, int n) {  // the condition MLP's activations
+  int c = 0;
+  for (; c + V <= n; c += V) store(y + c, mish(load(y + c)));
+  for (; c < n; ++c) y[c] = act1<MISH>(y[c]);
+}
+
+// Rows of one convolution's output: y[r, n0 : n0 + NV*V] = bias + sum_j rows[r][j] (C_in) @ W_j (C_in, ld),
+// W_j = W + j*c_out. RT*NV accumulators stay in registers over all taps and input channels.
+template <int RT, int NV>
+void conv_tile(const float* const* rows, int k, int c_in, const float* W, int ldw, int c_out, int n0,
+               const float* bias, float* y, int ldy) {
+  vf acc[RT][NV];
+  for (int i = 0; i < RT; ++i)
+    for (int v = 0; v < NV; ++v) acc[i][v] = bias ? load(bias + n0 + v * V) : vf{};
+  for (int j = 0; j < k; ++j) {
+    const float* x[RT];
+    for (int i = 0; i < RT; ++i) x[i] = rows[i * k + j];
+    const float* wj = W + (int64_t)j * c_out + n0;
+    for (int q = 0; q < c_in; ++q) {
+      vf w[NV];
+      for (int v = 0; v < NV; ++v) w[v] = load(wj + (int64_t)q * ldw + v * V);
+      for (int i = 0; i < RT; ++i) {
+        const float a = x[i][q];
+        for (int v = 0; v < NV; ++v) acc[i][v] += a * w[v];
       }
-      for (int i = 0; i < RT; ++i) std::copy(acc[i], acc[i] + NT, y + (int64_t)(r + i) * N + n0);
     }
-  auto edge = [&](int r0, int r1, int n0, int n1) {
-    for (int r = r0; r < r1; ++r) {
-      float* yr = y + (int64_t)r * N;
-      std::fill(yr + n0, yr + n1, 0.f);
-      for (int k = 0; k < K; ++k) {
-        const float a = x[(int64_t)r * K + k];
-        const float* w = W + (int64_t)k * N;
-        for (int n = n0; n < n1; ++n) yr[n] += a * w[n];
+  }
+  for (int i = 0; i < RT; ++i)
+    for (int v = 0; v < NV; ++v) store(y + (int64_t)i * ldy + n0 + v * V, acc[i][v]);
+}
+
+// the same for any width (the output projection, hd columns): plain loops
+void conv_rows_generic(const float* const* rows, int R, int k, int c_in, const float* W, int ldw, int c_out,
+                       const float* bias, float* y) {
+  for (int r = 0; r < R; ++r) {
+    float* yr = y + (int64_t)r * c_out;
+    for (int n = 0; n < c_out; ++n) yr[n] = bias ? bias[n] : 0.f;
+    for (int j = 0; j < k; ++j) {
+      const float* x = rows[r * k + j];
+      for (int q = 0; q < c_in; ++q)
+        for (int n = 0; n < c_out; ++n) yr[n] += x[q] * W[(int64_t)q * ldw + j * c_out + n];
+    }
+  }
+}
+
+template <int NV, int RT>
+void conv_rows_rt(const float* const* rows, int r, int k, int c_in, const float* W, int ldw, int c_out,
+                  const float* bias, float* y) {
+  for (int n0 = 0; n0 < c_out; n0 += NV * V)
+    conv_tile<RT, NV>(rows + (int64_t)r * k, k, c_in, W, ldw, c_out, n0, bias, y + (int64_t)r * c_out, c_out);
+}
+
+// all R rows for c_out a multiple of NV*V: tiles of TR rows, then one tile of the remainder
+template <int NV, int TR>
+void conv_rows(const float* const* rows, int R, int k, int c_in, const float* W, int ldw, int c_out,
+               const float* bias, float* y) {
+  using Fn = void (*)(const float* const*, int, int, int, const float*, int, int, const float*, float*);
+  static constexpr Fn by_rt[] = {nullptr,
+                                 conv_rows_rt<NV, 1>, conv_rows_rt<NV, 2>, conv_rows_rt<NV, 3>,
+                                 conv_rows_rt<NV, 4>, conv_rows_rt<NV, 5>, conv_rows_rt<NV, 6>,
+                                 conv_rows_rt<NV, 7>, conv_rows_rt<NV, 8>, conv_rows_rt<NV, 9>,
+                                 conv_rows_rt<NV, 10>, conv_rows_rt<NV, 11>, conv_rows_rt<NV, 12>};
+  static_assert(TR <= 12, "tile rows");
+  int r = 0;
+  for (; r + TR <= R; r += TR) conv_rows_rt<NV, TR>(rows, r, k, c_in, W, ldw, c_out, bias, y);
+  if (r < R) by_rt[R - r](rows, r, k, c_in, W, ldw, c_out, bias, y);
+}
+
+struct Conv {  // one convolution's taps: W (C_in, ld) with tap j at columns j*C_out, index (k, S_out)
+  int c_in = 0, c_out = 0, s_in = 0, s_out = 0, k = 0, ld = 0;
+  const float *w = nullptr, *b = nullptr;
+  std::vector<int64_t> index;
+  std::vector<int64_t> src;  // (B*S_out, k): input row of each output row's tap, -1 = zero padding
+  void plan_rows(int B) {
+    src.resize((int64_t)B * s_out * k);
+    for (int b = 0; b < B; ++b)
+      for (int s = 0; s < s_out; ++s)
+        for (int j = 0; j < k; ++j) {
+          const int64_t i = index[(int64_t)j * s_out + s];
+          src[((int64_t)b * s_out + s) * k + j] = i >= s_in ? -1 : (int64_t)b * s_in + i;
+        }
+  }
+};
+
+// y (B*S_out, C_out) = conv(x (B*S_in, C_in)) with weights w (ld columns) and bias (or none); ptrs: scratch
+// for the row pointers (B*S_out*k), zero: a zero row (C_in)
+void conv_with(const Conv& c, const float* w, const float* bias, int B, const float* x, float* y,
+               const float** ptrs, const float* zero) {
+  const int R = B * c.s_out, k = c.k;
+  for (int64_t e = 0; e < (int64_t)R * k; ++e) ptrs[e] = c.src[e] < 0 ? zero : x + c.src[e] * c.c_in;
+  if (c.c_out % (4 * V) == 0) conv_rows<4, 6>(ptrs, R, k, c.c_in, w, c.ld, c.c_out, bias, y);
+  else if (c.c_out % (2 * V) == 0) conv_rows<2, 12>(ptrs, R, k, c.c_in, w, c.ld, c.c_out, bias, y);
+  else if (c.c_out % V == 0) conv_rows<1, 12>(ptrs, R, k, c.c_in, w, c.ld, c.c_out, bias, y);
+  else conv_rows_generic(ptrs, R, k, c.c_in, w, c.ld, c.c_out, bias, y);
+}
+
+// in place on y (B, S, C): act(GroupNorm(y)) [* scale + shift] [+ res (+ res_bias)]; stats: 3*C scratch.
+// Channels in full vectors, then a scalar tail (C % V).
+template <Act A = MISH>
+void norm_act(float* y, int B, int S, int C, int G, const float* gw, const float* gb, float eps,
+              const float* scale, const float* shift, int film_ld, const float* res, const float* rb,
+              float* stats) {
+  const int cg = C / G, cv = C - C % V;
+  const float inv_n = 1.f / ((float)S * cg);
+  float *m = stats, *r = stats + C, *t = stats + 2 * C;
+  // t[c] = sum_s y[s, c] (center == nullptr) or sum_s (y[s, c] - center[c])^2; then per group into out[c]
+  auto group_stat = [&](const float* yb, const float* center, float* out, bool variance) {
+    for (int c0 = 0; c0 < cv; c0 += V) {
+      vf acc = {};
+      if (center) {
+        const vf mv = load(center + c0);
+        for (int s = 0; s < S; ++s) { const vf d = load(yb + (int64_t)s * C + c0) - mv; acc += d * d; }
+      } else {
+        for (int s = 0; s < S; ++s) acc += load(yb + (int64_t)s * C + c0);
       }
+      store(t + c0, acc);
+    }
+    for (int c = cv; c < C; ++c) {
+      float acc = 0.f;
+      for (int s = 0; s < S; ++s) { const float d = yb[(int64_t)s * C + c] - (center ? center[c] : 0.f); acc += center ? d * d : d; }
+      t[c] = acc;
+    }
+    for (int g = 0; g < G; ++g) {
+      float sum = 0.f;
+      for (int c = g * cg; c < (g + 1) * cg; ++c) sum += t[c];
+      const float v = variance ? 1.f / std::sqrt(sum * inv_n + eps) : sum * inv_n;
+      for (int c = g * cg; c < (g + 1) * cg; ++c) out[c] = variance ? v * gw[c] : v;
     }
   };
-  if (n_main < N) edge(0, r_main, n_main, N);
-  if (r_main < R) edge(r_main, R, 0, N);
-}
-
-// y (B, S_out, C) = bias + sum_j z[b, index[j, s], j*C : (j+1)*C]; z rows have ld columns; index S_in = zero
-void tap_sum(const float* z, int B, int S_in, int ld, int k, int C, const int64_t* index, int S_out,
-             const float* bias, float* y) {
-  for (int b = 0; b < B; ++b)
-    for (int s = 0; s < S_out; ++s) {
-      float* yo = y + ((int64_t)b * S_out + s) * C;
-      std::copy(bias, bias + C, yo);
-      for (int j = 0; j < k; ++j) {
-        const int64_t i = index[(int64_t)j * S_out + s];
-        if (i >= S_in) continue;
-        const float* zi = z + ((int64_t)b * S_in + i) * ld + (int64_t)j * C;
-        for (int c = 0; c < C; ++c) yo[c] += zi[c];
-      }
-    }
-}
-
-// in place on y (B, S, C): mish(GroupNorm(y)) [* scale + shift] [+ res (+ res_bias)]; each pass a plain loop
-// over channels so the compiler vectorizes it (Mish as x n / (n + 2), n = e^x (e^x + 2): one exp)
-void norm_act(float* y, int B, int S, int C, int G, const float* gw, const float* gb, float eps,
-              const float* scale, const float* shift, int film_ld, const float* res, int res_ld, const float* rb) {
-  const int cg = C / G;
-  const float inv_n = 1.f / ((float)S * cg);
-  static thread_local std::vector<float> m, r, acc;  // grown once, then reused: no allocation per step
-  if ((int)m.size() < C) { m.resize(C); r.resize(C); acc.resize(C); }
   for (int b = 0; b < B; ++b) {
     float* yb = y + (int64_t)b * S * C;
-    std::fill(acc.begin(), acc.begin() + C, 0.f);
-    for (int s = 0; s < S; ++s)
-      for (int c = 0; c < C; ++c) acc[c] += yb[(int64_t)s * C + c];
-    for (int g = 0; g < G; ++g) {
-      float t = 0.f;
-      for (int c = g * cg; c < (g + 1) * cg; ++c) t += acc[c];
-      for (int c = g * cg; c < (g + 1) * cg; ++c) m[c] = t * inv_n;
-    }
-    std::fill(acc.begin(), acc.begin() + C, 0.f);
-    for (int s = 0; s < S; ++s)
-      for (int c = 0; c < C; ++c) {
-        const float d = yb[(int64_t)s * C + c] - m[c];
-        acc[c] += d * d;
-      }
-    for (int g = 0; g < G; ++g) {
-      float t = 0.f;
-      for (int c = g * cg; c < (g + 1) * cg; ++c) t += acc[c];
-      const float rstd = 1.f / std::sqrt(t * inv_n + eps);
-      for (int c = g * cg; c < (g + 1) * cg; ++c) r[c] = rstd * gw[c];
-    }
+    group_stat(yb, nullptr, m, false);
+    group_stat(yb, m, r, true);  // two passes, like the reference: no cancellation in the variance
     const float* sc = scale ? scale + (int64_t)b * film_ld : nullptr;
     const float* sh = shift ? shift + (int64_t)b * film_ld : nullptr;
     for (int s = 0; s < S; ++s) {
-      float* __restrict row = yb + (int64_t)s * C;
-      for (int c = 0; c < C; ++c) {
-        const float v = (row[c] - m[c]) * r[c] + gb[c];
-        const float e = std::exp(std::min(v, 20.f)), n = e * (e + 2.f);
-        row[c] = v > 20.f ? v : v * n / (n + 2.f);
+      float* row = yb + (int64_t)s * C;
+      const float* rr = res ? res + ((int64_t)b * S + s) * C : nullptr;
+      for (int c0 = 0; c0 < cv; c0 += V) {
+        vf v = act<A>((load(row + c0) - load(m + c0)) * load(r + c0) + load(gb + c0));
+        if (sc) v = v * load(sc + c0) + load(sh + c0);
+        if (rr) v += rb ? load(rr + c0) + load(rb + c0) : load(rr + c0);
+        store(row + c0, v);
       }
-      if (sc)
-        for (int c = 0; c < C; ++c) row[c] = row[c] * sc[c] + sh[c];
-      if (res) {
-        const float* rr = res + ((int64_t)b * S + s) * res_ld;
-        for (int c = 0; c < C; ++c) row[c] += rr[c];
-        if (rb)
-          for (int c = 0; c < C; ++c) row[c] += rb[c];
+      for (int c = cv; c < C; ++c) {
+        float v = act1<A>((row[c] - m[c]) * r[c] + gb[c]);
+        if (sc) v = v * sc[c] + sh[c];
+        if (rr) v += rb ? rr[c] + rb[c] : rr[c];
+        row[c] = v;
       }
     }
   }
 }
 
-struct Conv {  // taps of one convolution: W (C_in, k*C_out [+ C_out]), index (k, S_out)
-  int c_in, c_out, s_in, s_out, k;
-  const float *w, *b;
-  std::vector<int64_t> index;
-};
-
 struct Op {
   int type;  // 0 block, 1 push, 2 resample, 3 concat
-  Conv conv1, conv2;
+  Conv conv1, conv2, proj;  // proj: the block's 1x1 residual projection (columns after conv1's taps)
   int projected = 0, groups = 0, film_off = 0;
   const float *b_res = nullptr, *g1w = nullptr, *g1b = nullptr, *g2w = nullptr, *g2b = nullptr;
-};
-
-struct Plan {
-  int B, S, hd, n_steps, F, need_eps;
-  float clip, eps;
-  std::vector<Op> ops;
-  Conv final_conv;
-  int final_groups;
-  const float *fgw, *fgb, *w_out_k, *w_q_k, *b_q_k, *w_out, *b_out, *coef;
-  std::vector<float> z, a, h, tmp, u;
-  std::vector<std::vector<float>> skips;
 };
 
 struct Reader {
   const int64_t* ints; const float* const* ptrs; int i = 0, p = 0;
   int64_t next() { return ints[i++]; }
   const float* ptr() { return ptrs[p++]; }
-  Conv conv() {
+  Conv conv(int B, int extra_columns = 0) {
     Conv c;
     c.c_in = next(); c.c_out = next(); c.s_in = next(); c.s_out = next(); c.k = next();
+    c.ld = (c.k + extra_columns) * c.c_out;
     c.index.assign(ints + i, ints + i + (int64_t)c.k * c.s_out); i += c.k * c.s_out;
     c.w = ptr(); c.b = ptr();
+    c.plan_rows(B);
     return c;
   }
 };
 
-// one conv: z = x @ W (ld columns), y = tap_sum(z[:, :, :k*C_out]) + b
-void conv(const Conv& c, int B, const float* x, int ld, std::vector<float>& z, float* y) {
-  gemm(x, B * c.s_in, c.c_in, c.w, ld, z.data());
-  tap_sum(z.data(), B, c.s_in, ld, c.k, c.c_out, c.index.data(), c.s_out, c.b, y);
+// a 1x1 conv over s positions (C_in -> C_out, W with ld columns)
+Conv pointwise(int B, int s, int c_in, int c_out, const float* w, int ld, const float* b) {
+  Conv c;
+  c.c_in = c_in; c.c_out = c_out; c.s_in = c.s_out = s; c.k = 1; c.ld = ld; c.w = w; c.b = b;
+  c.index.resize(s);
+  for (int i = 0; i < s; ++i) c.index[i] = i;
+  c.plan_rows(B);
+  return c;
+}
+
+// The encoder (causal dilated convs, GroupNorm, tanh, pooled), the condition MLP and the FiLM matmul: once per call
+struct Encoder {
+  int groups = 1, mean_pool = 0;
+  std::vector<Conv> convs;  // empty: a state-only model (the condition is the last frame alone)
+  std::vector<const float*> gw, gb;
+  Conv proj, mlp1, mlp2, film;  // linear layers as 1x1 convs over one position per sample
+  const float* film_tab = nullptr;  // (n_steps, F): the timestep part of FiLM, +1 on the scales
+};
+
+struct Plan {
+  int B = 0, S = 0, hd = 0, n_steps = 0, F = 0, need_eps = 0, final_groups = 0, L1 = 0, frame_dim = 0;
+  float clip = 0.f, eps = 0.f;
+  Encoder enc;
+  std::vector<int64_t> noise_index;  // per step: which draw of noise[1:] it adds (n_noise - 1: none)
+  const float *sigma = nullptr, *b_out_k = nullptr;
+  std::vector<Op> ops;
+  Conv final_conv, head;  // head: the output 1x1 conv, its weights per step
+  const float *fgw, *fgb, *w_out_k, *w_q_k, *b_q_k, *w_out, *b_out, *coef;
+  std::vector<float> a, h, tmp, res, u, zero, stats;  // all sized at creation: no allocation while running
+  std::vector<float> e1, e2, cond_in, c1, c2, film_c, film_i;
+  std::vector<std::vector<float>> skips;
+  std::vector<size_t> pushed;  // ops whose skip buffer holds a live skip, last on top
+  std::vector<const float*> ptrs;
+};
+
+Conv linear(Reader& rd, int B) {  // ints: c_in, c_out; ptrs: W (c_in, c_out), b
+  const int c_in = rd.next(), c_out = rd.next();
+  const float* w = rd.ptr();
+  return pointwise(B, 1, c_in, c_out, w, c_out, rd.ptr());
+}
+
+// frames (B, L1, frame_dim) -> P.film_c (B, F): the condition part of every block's FiLM
+void encode(Plan& P, const float* frames) {
+  Encoder& E = P.enc;
+  const int B = P.B, L1 = P.L1, fd = P.frame_dim;
+  const float** ptrs = P.ptrs.data();
+  const float* zero = P.zero.data();
+  auto run = [&](const Conv& c, const float* in, float* out) { conv_with(c, c.w, c.b, B, in, out, ptrs, zero); };
+  float* cin = P.cond_in.data();
+  const int width = E.convs.empty() ? fd : fd + E.proj.c_out;
+  for (int b = 0; b < B; ++b)  // [last frame, r_t]
+    std::copy(frames + ((int64_t)b * L1 + L1 - 1) * fd, frames + ((int64_t)b * L1 + L1) * fd, cin + (int64_t)b * width);
+  if (!E.convs.empty()) {
+    const float* h = frames;
+    float *y = P.e1.data(), *spare = P.e2.data();
+    int c = fd;
+    for (size_t j = 0; j < E.convs.size(); ++j) {
+      run(E.convs[j], h, y);
+      c = E.convs[j].c_out;
+      norm_act<TANH>(y, B, L1, c, E.groups, E.gw[j], E.gb[j], P.eps, nullptr, nullptr, 0, nullptr, nullptr,
+                     P.stats.data());
+      h = y;
+      std::swap(y, spare);
+    }
+    float* pooled = y;  // the buffer h is not in
+    for (int b = 0; b < B; ++b) {
+      const float* hb = h + (int64_t)b * L1 * c;
+      float* pb = pooled + (int64_t)b * c;
+      if (E.mean_pool) {
+        std::fill(pb, pb + c, 0.f);
+        for (int t = 0; t < L1; ++t)
+          for (int q = 0; q < c; ++q) pb[q] += hb[(int64_t)t * c + q];
+        for (int q = 0; q < c; ++q) pb[q] /= (float)L1;
+      } else {
+        std::copy(hb + (int64_t)(L1 - 1) * c, hb + (int64_t)L1 * c, pb);
+      }
+    }
+    run(E.proj, pooled, P.c1.data());
+    for (int b = 0; b < B; ++b)
+      std::copy(P.c1.data() + (int64_t)b * E.proj.c_out, P.c1.data() + (int64_t)(b + 1) * E.proj.c_out,
+                cin + (int64_t)b * width + fd);
+  }
+  run(E.mlp1, cin, P.c1.data());
+  mish_inplace(P.c1.data(), B * E.mlp1.c_out);
+  run(E.mlp2, P.c1.data(), P.c2.data());
+  mish_inplace(P.c2.data(), B * E.mlp2.c_out);
+  run(E.film, P.c2.data(), P.film_c.data());
 }
 
 }  // namespace
 
 extern "C" {
 
+// ints / ptrs: the layout runtime/native_core.py writes (header, encoder, noise table, U-Net ops, final, head)
 void* aermani_plan_create(const int64_t* ints, const float* const* ptrs, float clip, float eps) {
   Reader rd{ints, ptrs};
   auto* P = new Plan;
-  P->B = rd.next(); P->S = rd.next(); P->hd = rd.next(); P->n_steps = rd.next(); P->F = rd.next();
-  P->need_eps = rd.next();
+  const int B = rd.next();
+  P->B = B; P->S = rd.next(); P->hd = rd.next(); P->n_steps = rd.next(); P->F = rd.next();
+  P->need_eps = rd.next(); P->L1 = rd.next(); P->frame_dim = rd.next();
   P->clip = clip; P->eps = eps;
+  int64_t cmax = std::max(P->hd, P->frame_dim), n_ptrs = 0;
+  auto sized = [&](const Conv& cv) {
+    cmax = std::max({cmax, (int64_t)cv.c_in, (int64_t)cv.c_out});
+    n_ptrs = std::max(n_ptrs, (int64_t)cv.src.size());
+  };
+  Encoder& E = P->enc;
+  const int n_layers = rd.next();
+  E.groups = rd.next(); E.mean_pool = rd.next();
+  for (int j = 0; j < n_layers; ++j) {
+    E.convs.push_back(rd.conv(B));
+    sized(E.convs.back());
+    E.gw.push_back(rd.ptr()); E.gb.push_back(rd.ptr());
+  }
+  if (n_layers) { E.proj = linear(rd, B); sized(E.proj); }
+  E.mlp1 = linear(rd, B); E.mlp2 = linear(rd, B); E.film = linear(rd, B);
+  sized(E.mlp1); sized(E.mlp2); sized(E.film);
+  E.film_tab = rd.ptr();
+  P->noise_index.assign(ints + rd.i, ints + rd.i + P->n_steps); rd.i += P->n_steps;
+  P->sigma = rd.ptr(); P->b_out_k = rd.ptr();
   const int n_ops = rd.next();
-  int64_t biggest = 0;
+  std::vector<int64_t> skip_width;
+  int s = P->S, c = P->hd;
   for (int o = 0; o < n_ops; ++o) {
     Op op; op.type = rd.next();
     if (op.type == 0) {
       op.projected = rd.next(); op.groups = rd.next(); op.film_off = rd.next();
-      op.conv1 = rd.conv(); op.conv2 = rd.conv();
-      if (op.projected) op.b_res = rd.ptr();
+      op.conv1 = rd.conv(B, op.projected); op.conv2 = rd.conv(B);
+      if (op.projected) {
+        op.b_res = rd.ptr();
+        const Conv& c1 = op.conv1;
+        op.proj = pointwise(B, s, c1.c_in, c1.c_out, c1.w + (int64_t)c1.k * c1.c_out, c1.ld, nullptr);
+      }
       op.g1w = rd.ptr(); op.g1b = rd.ptr(); op.g2w = rd.ptr(); op.g2b = rd.ptr();
-      biggest = std::max(biggest, (int64_t)op.conv1.s_in * (op.conv1.k + op.projected) * op.conv1.c_out);
-      biggest = std::max(biggest, (int64_t)op.conv2.s_in * op.conv2.k * op.conv2.c_out);
+      sized(op.conv1); sized(op.conv2);
+      c = op.conv1.c_out;
+    } else if (op.type == 1) {
+      skip_width.push_back((int64_t)s * c);
     } else if (op.type == 2) {
-      op.conv1 = rd.conv();
-      biggest = std::max(biggest, (int64_t)op.conv1.s_in * op.conv1.k * op.conv1.c_out);
+      op.conv1 = rd.conv(B);
+      sized(op.conv1);
+      c = op.conv1.c_out; s = op.conv1.s_out;
+    } else {
+      c += (int)(skip_width.back() / s);
+      skip_width.pop_back();
+      cmax = std::max(cmax, (int64_t)c);
     }
     P->ops.push_back(std::move(op));
   }
   P->final_groups = rd.next();
-  P->final_conv = rd.conv();
+  P->final_conv = rd.conv(B);
+  sized(P->final_conv);
   P->fgw = rd.ptr(); P->fgb = rd.ptr();
   P->w_out_k = rd.ptr(); P->w_q_k = rd.ptr(); P->b_q_k = rd.ptr(); P->w_out = rd.ptr(); P->b_out = rd.ptr();
   P->coef = rd.ptr();
-  biggest = std::max(biggest, (int64_t)P->final_conv.s_in * P->final_conv.k * P->final_conv.c_out);
-  int64_t cmax = P->final_conv.c_in;
-  for (auto& op : P->ops) if (op.type == 0 || op.type == 2) cmax = std::max({cmax, (int64_t)op.conv1.c_in, (int64_t)op.conv1.c_out});
-  const int64_t rows = (int64_t)P->B * P->S;
-  P->z.resize(P->B * biggest);
-  P->a.resize(rows * 2 * cmax); P->h.resize(rows * 2 * cmax); P->tmp.resize(rows * 2 * cmax);
+  P->head = pointwise(B, P->S, P->final_conv.c_out, P->hd, nullptr, P->hd, nullptr);
+  sized(P->head);
+  const int64_t rows = (int64_t)B * std::max(P->S, P->L1);
+  for (auto* buf : {&P->a, &P->h, &P->tmp, &P->res, &P->e1, &P->e2}) buf->resize(rows * cmax);
+  for (auto* buf : {&P->cond_in, &P->c1, &P->c2}) buf->resize((int64_t)B * cmax);
+  P->film_c.resize((int64_t)B * P->F); P->film_i.resize((int64_t)B * P->F);
   P->u.resize(rows * P->hd * 2);
-  P->skips.resize(P->ops.size());
+  P->zero.assign(cmax, 0.f);
+  P->stats.resize(3 * cmax);
+  P->ptrs.resize(n_ptrs);
+  P->skips.assign(P->ops.size(), {});
+  P->pushed.reserve(P->ops.size());
+  s = P->S; c = P->hd;
+  for (size_t o = 0; o < P->ops.size(); ++o) {  // each push's skip buffer, exactly its size
+    const Op& op = P->ops[o];
+    if (op.type == 0) c = op.conv1.c_out;
+    else if (op.type == 1) P->skips[o].resize((int64_t)B * s * c);
+    else if (op.type == 2) { c = op.conv1.c_out; s = op.conv1.s_out; }
+  }
   return P;
 }
 
 void aermani_plan_destroy(void* p) { delete static_cast<Plan*>(p); }
 
-// x (B*S, hd) in/out: H^K in, H^final out; zt (n_steps, B*S, hd); film (n_steps, B, F); runs `steps` steps
-void aermani_plan_run(void* p, float* x, const float* zt, const float* film, int steps) {
+// frames (B, L1, frame_dim); noise: draw d of this part at noise + d * noise_stride, each (B*S, hd);
+// x (B*S, hd) out: H after `steps` denoising steps from H^K = draw 0
+void aermani_plan_run(void* p, const float* frames, const float* noise, int64_t noise_stride, float* x, int steps) {
   Plan& P = *static_cast<Plan*>(p);
   const int B = P.B, hd = P.hd;
   const int64_t rows = (int64_t)B * P.S;
+  const float* zero = P.zero.data();
+  const float** ptrs = P.ptrs.data();
+  float* stats = P.stats.data();
+  auto conv = [&](const Conv& cv, const float* in, float* out) { conv_with(cv, cv.w, cv.b, B, in, out, ptrs, zero); };
+  encode(P, frames);
+  std::copy(noise, noise + rows * hd, x);
   std::vector<float>*h = &P.h, *a = &P.a, *t = &P.tmp;
   for (int i = 0; i < steps; ++i) {
     std::copy(x, x + rows * hd, h->data());
-    int c = hd, s = P.S, n_skip = 0;
-    const float* fi = film + (int64_t)i * B * P.F;
-    for (const Op& op : P.ops) {
+    int c = hd, s = P.S;
+    P.pushed.clear();
+    float* fi = P.film_i.data();
+    for (int b = 0; b < B; ++b)
+      for (int f = 0; f < P.F; ++f) fi[(int64_t)b * P.F + f] = P.enc.film_tab[(int64_t)i * P.F + f] + P.film_c[(int64_t)b * P.F + f];
+    for (size_t o = 0; o < P.ops.size(); ++o) {
+      const Op& op = P.ops[o];
       if (op.type == 0) {
-        const Conv &c1 = op.conv1, &c2 = op.conv2;
-        const int co = c1.c_out, ld1 = (c1.k + op.projected) * co;
-        conv(c1, B, h->data(), ld1, P.z, a->data());
-        // the residual stays in h: h itself, or (h consumed by conv1) the projection's columns of z, moved out
-        // before conv2 reuses z
-        if (op.projected) {
-          const float* proj = P.z.data() + (int64_t)c1.k * co;
-          for (int64_t r = 0; r < (int64_t)B * s; ++r)
-            std::copy(proj + r * ld1, proj + r * ld1 + co, h->data() + r * co);
-        }
+        const int co = op.conv1.c_out;
+        conv(op.conv1, h->data(), a->data());
+        const float* res = h->data();
+        if (op.projected) conv(op.proj, h->data(), (float*)(res = P.res.data()));
         norm_act(a->data(), B, s, co, op.groups, op.g1w, op.g1b, P.eps, fi + op.film_off, fi + op.film_off + co,
-                 P.F, nullptr, 0, nullptr);
-        conv(c2, B, a->data(), c2.k * co, P.z, t->data());
-        norm_act(t->data(), B, s, co, op.groups, op.g2w, op.g2b, P.eps, nullptr, nullptr, 0, h->data(), co,
-                 op.b_res);
+                 P.F, nullptr, nullptr, stats);
+        conv(op.conv2, a->data(), t->data());
+        norm_act(t->data(), B, s, co, op.groups, op.g2w, op.g2b, P.eps, nullptr, nullptr, 0, res, op.b_res, stats);
         std::swap(h, t);
         c = co;
       } else if (op.type == 1) {
-        P.skips[n_skip++].assign(h->data(), h->data() + (int64_t)B * s * c);
+        std::copy(h->data(), h->data() + (int64_t)B * s * c, P.skips[o].data());
+        P.pushed.push_back(o);
       } else if (op.type == 2) {
-        const Conv& r = op.conv1;
-        conv(r, B, h->data(), r.k * r.c_out, P.z, a->data());
+        conv(op.conv1, h->data(), a->data());
         std::swap(h, a);
-        c = r.c_out; s = r.s_out;
+        c = op.conv1.c_out; s = op.conv1.s_out;
       } else {  // concat [h, skip] along channels
-        const std::vector<float>& sk = P.skips[--n_skip];
+        const std::vector<float>& sk = P.skips[P.pushed.back()];
+        P.pushed.pop_back();
         const int c2 = (int)(sk.size() / ((int64_t)B * s));
         for (int64_t r = 0; r < (int64_t)B * s; ++r) {
           std::copy(h->data() + r * c, h->data() + (r + 1) * c, a->data() + r * (c + c2));
@@ -244,27 +462,29 @@ void aermani_plan_run(void* p, float* x, const float* zt, const float* film, int
       }
     }
     const Conv& fc = P.final_conv;
-    conv(fc, B, h->data(), fc.k * fc.c_out, P.z, a->data());
-    norm_act(a->data(), B, s, fc.c_out, P.final_groups, P.fgw, P.fgb, P.eps, nullptr, nullptr, 0, nullptr, 0, nullptr);
+    conv(fc, h->data(), a->data());
+    norm_act(a->data(), B, s, fc.c_out, P.final_groups, P.fgw, P.fgb, P.eps, nullptr, nullptr, 0, nullptr, nullptr,
+             stats);
     const float* co = P.coef + (int64_t)i * 5;  // A, p, c0, c1, ce
-    const float* z = zt + (int64_t)i * rows * hd;
+    // the step's additive noise: sigma_i times its draw (none on the last steps), + B_i b_out when unclipped
+    const int64_t draw = P.noise_index[i];
+    const float* z = draw < 0 ? nullptr : noise + (1 + draw) * noise_stride;
+    const float sg = P.sigma[i];
     float* u = P.u.data();
     const int cf = fc.c_out;
-    if (P.clip > 0.f) {
-      gemm(a->data(), rows, cf, P.w_q_k + (int64_t)i * cf * hd, hd, u);
-      if (P.need_eps) gemm(a->data(), rows, cf, P.w_out, hd, u + rows * hd);
-      const float* bq = P.b_q_k + (int64_t)i * hd;
-      for (int64_t r = 0; r < rows; ++r)
-        for (int d = 0; d < hd; ++d) {
-          const int64_t e = r * hd + d;
-          const float x0 = std::min(std::max(u[e] + bq[d] + co[1] * x[e], -P.clip), P.clip);
-          float xn = z[e] + co[3] * x[e] + co[2] * x0;
-          if (P.need_eps) xn += co[4] * (u[rows * hd + e] + P.b_out[d]);
-          x[e] = xn;
-        }
-    } else {
-      gemm(a->data(), rows, cf, P.w_out_k + (int64_t)i * cf * hd, hd, u);
-      for (int64_t e = 0; e < rows * hd; ++e) x[e] = z[e] + co[0] * x[e] + u[e];
+    if (P.clip > 0.f) {  // x0 = clip(W_q a + b_q + p x), x' = c1 x + c0 x0 [+ ce eps] + sigma z
+      conv_with(P.head, P.w_q_k + (int64_t)i * cf * hd, P.b_q_k + (int64_t)i * hd, B, a->data(), u, ptrs, zero);
+      if (P.need_eps) conv_with(P.head, P.w_out, P.b_out, B, a->data(), u + rows * hd, ptrs, zero);
+      for (int64_t e = 0; e < rows * hd; ++e) {
+        const float x0 = std::min(std::max(u[e] + co[1] * x[e], -P.clip), P.clip);
+        float xn = co[3] * x[e] + co[2] * x0;
+        if (z) xn += sg * z[e];
+        if (P.need_eps) xn += co[4] * u[rows * hd + e];
+        x[e] = xn;
+      }
+    } else {  // x' = A x + W_k a + B_k b_out + sigma z (the scheduler's constants folded into W_k, B_k)
+      conv_with(P.head, P.w_out_k + (int64_t)i * cf * hd, P.b_out_k + (int64_t)i * hd, B, a->data(), u, ptrs, zero);
+      for (int64_t e = 0; e < rows * hd; ++e) x[e] = co[0] * x[e] + u[e] + (z ? sg * z[e] : 0.f);
     }
   }
 }
