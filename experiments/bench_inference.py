@@ -151,6 +151,11 @@ def main(argv=None):
         best = {b: min((r for r in fast if r["batch"] == b), key=lambda r: r["p50_ms"]) for b in (1, 10)}
         print(f"best {sched}: B=1 {best[1]['p50_ms']:.3f} ms ({best[1]['path']}), B=10 {best[10]['p50_ms']:.3f} ms "
               f"({best[10]['path']}), B10/B1 {best[10]['p50_ms'] / best[1]['p50_ms']:.2f}")
+        # the target as a FLOP rate: batch 10 has 10x the FLOPs of batch 1, so finishing it in 2x batch 1's time
+        # takes 5x batch 1's FLOP rate; compared with the 512x512 matmul rate, this machine's practical ceiling
+        need = best[10]["flops"] / (2 * best[1]["p50_ms"] * 1e-3) / 1e9
+        print(f"  {sched}: batch 10 within 2x the best batch 1 needs {need:.0f} GFLOP/s, {100 * need / rate:.0f}% of "
+              f"the matmul rate above (best batch 10 reaches {best[10]['gflops_per_s']:.0f})")
     for r in rows:
         print(json.dumps({**r, "matmul_gflops": round(rate, 2), "threads": args.threads, "load1": round(load, 2)}))
 

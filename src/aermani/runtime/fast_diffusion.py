@@ -405,9 +405,12 @@ class FastDiffusionSampler:
         fs = self.final_step if final_step is None else final_step
         if tuple(frames.shape) != (self.batch, self.core.L1, frames.shape[-1]):
             raise ValueError(f"frames must have shape ({self.batch}, {self.core.L1}, F), got {tuple(frames.shape)}")
-        if noise is None:
-            for i in range(self.n_noise):  # same order as models.diffusion.reference_loop
-                torch.randn(self.noise.shape[1:], generator=generator, out=self.noise[i])
+        if noise is None:  # the reference loop's draws (models.diffusion.reference_loop), in its order
+            if self.noise[0].numel() % 16 == 0:  # torch fills normals in blocks of 16: one call = the draws in turn
+                torch.randn(self.noise.shape, generator=generator, out=self.noise)
+            else:
+                for i in range(self.n_noise):
+                    torch.randn(self.noise.shape[1:], generator=generator, out=self.noise[i])
             noise = self.noise
         elif tuple(noise.shape) != tuple(self.noise.shape):
             raise ValueError(f"noise must have shape {tuple(self.noise.shape)} (n_noise, B, S, h_dim), "
