@@ -47,34 +47,38 @@ inline vf vtanh(vf v) {
 
 enum Act { MISH, TANH };
 template <Act A> inline vf act(vf v) { return A == MISH ? mish(v) : vtanh(v); }
-template <Act A> inline float act1(float v);
-template <> inline float act1<MISH>(float v) {
-  const float e = std::exp(std::min(v, 20.f)), n = e * (e + 2.f);
-  return v > 20.f ? v : v * n / (n + 2.f);
-}
-template <> inline float act1<TANH>(float v) { return std::tanh(v); }
+
+// the last n < V floats of a row in and out of a vector (the other lanes read as zero and are not written)
+inline vf load_n(const float* p, int n) { vf v = {}; std::memcpy(&v, p, n * sizeof(float)); return v; }
+inline void store_n(float* p, vf v, int n) { std::memcpy(p, &v, n * sizeof(float)); }
 
 void mish_inplace(float* y, int n) {  // the condition MLP's activations
   int c = 0;
   for (; c + V <= n; c += V) store(y + c, mish(load(y + c)));
-  for (; c < n; ++c) y[c] = act1<MISH>(y[c]);
+  if (c < n) store_n(y + c, mish(load_n(y + c, n - c)), n - c);
 }
 
-// Rows of one convolution's output: y[r, n0 : n0 + NV*V] = bias + sum_j rows[r][j] (C_in) @ W_j (C_in, ld),
-// W_j = W + j*c_out. RT*NV accumulators stay in registers over all taps and input channels.
-template <int RT, int NV>
+typedef float vf8 __attribute__((vector_size(32)));  // 8 floats: a width's last 8 columns
+
+template <class T> inline T loadv(const float* p) { T v; std::memcpy(&v, p, sizeof v); return v; }
+template <class T> inline void storev(float* p, T v) { std::memcpy(p, &v, sizeof v); }
+
+// Rows of one convolution's output: y[r, n0 : n0 + NV*WT] = bias + sum_j rows[r][j] (C_in) @ W_j (C_in, ld),
+// W_j = W + j*c_out, T a vector of WT floats. RT*NV accumulators stay in registers over all taps and channels.
+template <class T, int RT, int NV>
 void conv_tile(const float* const* rows, int k, int c_in, const float* W, int ldw, int c_out, int n0,
                const float* bias, float* y, int ldy) {
-  vf acc[RT][NV];
+  constexpr int WT = sizeof(T) / sizeof(float);
+  T acc[RT][NV];
   for (int i = 0; i < RT; ++i)
-    for (int v = 0; v < NV; ++v) acc[i][v] = bias ? load(bias + n0 + v * V) : vf{};
+    for (int v = 0; v < NV; ++v) acc[i][v] = bias ? loadv<T>(bias + n0 + v * WT) : T{};
   for (int j = 0; j < k; ++j) {
     const float* x[RT];
     for (int i = 0; i < RT; ++i) x[i] = rows[i * k + j];
     const float* wj = W + (int64_t)j * c_out + n0;
     for (int q = 0; q < c_in; ++q) {
-      vf w[NV];
-      for (int v = 0; v < NV; ++v) w[v] = load(wj + (int64_t)q * ldw + v * V);
+      T w[NV];
+      for (int v = 0; v < NV; ++v) w[v] = loadv<T>(wj + (int64_t)q * ldw + v * WT);
       for (int i = 0; i < RT; ++i) {
         const float a = x[i][q];
         for (int v = 0; v < NV; ++v) acc[i][v] += a * w[v];
@@ -82,44 +86,44 @@ void conv_tile(const float* const* rows, int k, int c_in, const float* W, int ld
     }
   }
   for (int i = 0; i < RT; ++i)
-    for (int v = 0; v < NV; ++v) store(y + (int64_t)i * ldy + n0 + v * V, acc[i][v]);
+    for (int v = 0; v < NV; ++v) storev(y + (int64_t)i * ldy + n0 + v * WT, acc[i][v]);
 }
 
-// the same for any width (the output projection, hd columns): plain loops
-void conv_rows_generic(const float* const* rows, int R, int k, int c_in, const float* W, int ldw, int c_out,
-                       const float* bias, float* y) {
+// columns [n0, n1) of every row with plain loops: what is left of a width that is not a multiple of 8
+void conv_cols_generic(const float* const* rows, int R, int k, int c_in, const float* W, int ldw, int c_out,
+                       int n0, int n1, const float* bias, float* y) {
   for (int r = 0; r < R; ++r) {
     float* yr = y + (int64_t)r * c_out;
-    for (int n = 0; n < c_out; ++n) yr[n] = bias ? bias[n] : 0.f;
+    for (int n = n0; n < n1; ++n) yr[n] = bias ? bias[n] : 0.f;
     for (int j = 0; j < k; ++j) {
       const float* x = rows[r * k + j];
       for (int q = 0; q < c_in; ++q)
-        for (int n = 0; n < c_out; ++n) yr[n] += x[q] * W[(int64_t)q * ldw + j * c_out + n];
+        for (int n = n0; n < n1; ++n) yr[n] += x[q] * W[(int64_t)q * ldw + j * c_out + n];
     }
   }
 }
 
-template <int NV, int RT>
-void conv_rows_rt(const float* const* rows, int r, int k, int c_in, const float* W, int ldw, int c_out,
-                  const float* bias, float* y) {
-  for (int n0 = 0; n0 < c_out; n0 += NV * V)
-    conv_tile<RT, NV>(rows + (int64_t)r * k, k, c_in, W, ldw, c_out, n0, bias, y + (int64_t)r * c_out, c_out);
+template <class T, int NV, int RT>
+void conv_rows_rt(const float* const* rows, int r, int k, int c_in, const float* W, int ldw, int c_out, int n0,
+                  int n1, const float* bias, float* y) {
+  for (int n = n0; n < n1; n += NV * (int)(sizeof(T) / sizeof(float)))
+    conv_tile<T, RT, NV>(rows + (int64_t)r * k, k, c_in, W, ldw, c_out, n, bias, y + (int64_t)r * c_out, c_out);
 }
 
-// all R rows for c_out a multiple of NV*V: tiles of TR rows, then one tile of the remainder
-template <int NV, int TR>
-void conv_rows(const float* const* rows, int R, int k, int c_in, const float* W, int ldw, int c_out,
+// columns [n0, n1) (a multiple of the tile's width) of all R rows: tiles of TR rows, then one of the remainder
+template <class T, int NV, int TR>
+void conv_rows(const float* const* rows, int R, int k, int c_in, const float* W, int ldw, int c_out, int n0, int n1,
                const float* bias, float* y) {
-  using Fn = void (*)(const float* const*, int, int, int, const float*, int, int, const float*, float*);
+  using Fn = void (*)(const float* const*, int, int, int, const float*, int, int, int, int, const float*, float*);
   static constexpr Fn by_rt[] = {nullptr,
-                                 conv_rows_rt<NV, 1>, conv_rows_rt<NV, 2>, conv_rows_rt<NV, 3>,
-                                 conv_rows_rt<NV, 4>, conv_rows_rt<NV, 5>, conv_rows_rt<NV, 6>,
-                                 conv_rows_rt<NV, 7>, conv_rows_rt<NV, 8>, conv_rows_rt<NV, 9>,
-                                 conv_rows_rt<NV, 10>, conv_rows_rt<NV, 11>, conv_rows_rt<NV, 12>};
+                                 conv_rows_rt<T, NV, 1>, conv_rows_rt<T, NV, 2>, conv_rows_rt<T, NV, 3>,
+                                 conv_rows_rt<T, NV, 4>, conv_rows_rt<T, NV, 5>, conv_rows_rt<T, NV, 6>,
+                                 conv_rows_rt<T, NV, 7>, conv_rows_rt<T, NV, 8>, conv_rows_rt<T, NV, 9>,
+                                 conv_rows_rt<T, NV, 10>, conv_rows_rt<T, NV, 11>, conv_rows_rt<T, NV, 12>};
   static_assert(TR <= 12, "tile rows");
   int r = 0;
-  for (; r + TR <= R; r += TR) conv_rows_rt<NV, TR>(rows, r, k, c_in, W, ldw, c_out, bias, y);
-  if (r < R) by_rt[R - r](rows, r, k, c_in, W, ldw, c_out, bias, y);
+  for (; r + TR <= R; r += TR) conv_rows_rt<T, NV, TR>(rows, r, k, c_in, W, ldw, c_out, n0, n1, bias, y);
+  if (r < R) by_rt[R - r](rows, r, k, c_in, W, ldw, c_out, n0, n1, bias, y);
 }
 
 struct Conv {  // one convolution's taps: W (C_in, ld) with tap j at columns j*C_out, index (k, S_out)
@@ -144,10 +148,21 @@ void conv_with(const Conv& c, const float* w, const float* bias, int B, const fl
                const float** ptrs, const float* zero) {
   const int R = B * c.s_out, k = c.k;
   for (int64_t e = 0; e < (int64_t)R * k; ++e) ptrs[e] = c.src[e] < 0 ? zero : x + c.src[e] * c.c_in;
-  if (c.c_out % (4 * V) == 0) conv_rows<4, 6>(ptrs, R, k, c.c_in, w, c.ld, c.c_out, bias, y);
-  else if (c.c_out % (2 * V) == 0) conv_rows<2, 12>(ptrs, R, k, c.c_in, w, c.ld, c.c_out, bias, y);
-  else if (c.c_out % V == 0) conv_rows<1, 12>(ptrs, R, k, c.c_in, w, c.ld, c.c_out, bias, y);
-  else conv_rows_generic(ptrs, R, k, c.c_in, w, c.ld, c.c_out, bias, y);
+  // columns in the widest tiles that fit: 64, then 32, 16 and 8 at a time (about 24 accumulators each), the rest
+  // (a width not a multiple of 8) with plain loops
+  const int C = c.c_out, n64 = C - C % 64;
+  int n = 0;
+  auto cols = [&](auto tile, int width) {
+    if (C - n < width) return;
+    const int end = width == 64 ? n64 : n + width;
+    tile(ptrs, R, k, c.c_in, w, c.ld, C, n, end, bias, y);
+    n = end;
+  };
+  cols(conv_rows<vf, 4, 6>, 64);
+  cols(conv_rows<vf, 2, 12>, 32);
+  cols(conv_rows<vf, 1, 12>, 16);
+  cols(conv_rows<vf8, 1, 12>, 8);
+  if (n < C) conv_cols_generic(ptrs, R, k, c.c_in, w, c.ld, C, n, C, bias, y);
 }
 
 // in place on y (B, S, C): act(GroupNorm(y)) [* scale + shift] [+ res (+ res_bias)]; stats: 3*C scratch.
@@ -192,18 +207,15 @@ void norm_act(float* y, int B, int S, int C, int G, const float* gw, const float
     for (int s = 0; s < S; ++s) {
       float* row = yb + (int64_t)s * C;
       const float* rr = res ? res + ((int64_t)b * S + s) * C : nullptr;
-      for (int c0 = 0; c0 < cv; c0 += V) {
-        vf v = act<A>((load(row + c0) - load(m + c0)) * load(r + c0) + load(gb + c0));
-        if (sc) v = v * load(sc + c0) + load(sh + c0);
-        if (rr) v += rb ? load(rr + c0) + load(rb + c0) : load(rr + c0);
-        store(row + c0, v);
-      }
-      for (int c = cv; c < C; ++c) {
-        float v = act1<A>((row[c] - m[c]) * r[c] + gb[c]);
-        if (sc) v = v * sc[c] + sh[c];
-        if (rr) v += rb ? rr[c] + rb[c] : rr[c];
-        row[c] = v;
-      }
+      auto apply = [&](int c0, auto ld, auto st) {
+        vf v = act<A>((ld(row + c0) - ld(m + c0)) * ld(r + c0) + ld(gb + c0));
+        if (sc) v = v * ld(sc + c0) + ld(sh + c0);
+        if (rr) v += rb ? ld(rr + c0) + ld(rb + c0) : ld(rr + c0);
+        st(row + c0, v);
+      };
+      for (int c0 = 0; c0 < cv; c0 += V) apply(c0, load, store);
+      if (cv < C) apply(cv, [n = C - cv](const float* q) { return load_n(q, n); },
+                        [n = C - cv](float* q, vf v) { store_n(q, v, n); });
     }
   }
 }
