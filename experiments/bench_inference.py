@@ -123,8 +123,11 @@ def main(argv=None):
                 setup = time.perf_counter() - t0
                 n = s.n_noise
                 noise = torch.randn(n, batch, model.spec.horizon, model.spec.h_dim)
-                err = float((s(frames, noise=noise) - fast(frames, noise=noise)).abs().max())
-                if err > 1e-4:
+                want = fast(frames, noise=noise)
+                err = float((s(frames, noise=noise) - want).abs().max())
+                # a sanity check against a wrong backend, relative: an untrained model's 20 steps amplify fp32
+                # rounding to ~1e-5 of |H| (the tests hold every path to 1e-5 of the reference on trained models)
+                if err > 1e-4 * max(1.0, float(want.abs().max())):
                     raise RuntimeError(f"backend {be} disagrees with eager by {err}")
                 paths.append((be, (lambda s=s: s(frames, generator=g)), args.calls, setup))
             for p in paths:
