@@ -1,7 +1,8 @@
-// The tap-lowered reverse process (runtime/taps_core.py) as one C++ loop: each convolution an implicit GEMM
-// over its taps with the bias fused, GroupNorm / Mish / FiLM / residual fused per row, the scheduler update; no
-// framework dispatch per op and no allocation per step. Plain C ABI, no torch headers: built by
-// runtime/native_core.py with the system C++ compiler and called through ctypes.
+// One call of the tap-lowered model (runtime/taps_core.py) as one C++ loop: the encoder, condition MLP and FiLM
+// once, then the reverse process, each convolution an implicit GEMM over its taps with the bias fused, GroupNorm /
+// Mish / FiLM / residual fused per row, the scheduler update; no framework dispatch per op, no allocation per
+// call. Plain C ABI, no torch headers: built by runtime/native_core.py with the system C++ compiler and called
+// through ctypes.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -19,8 +20,8 @@ inline vf load(const float* p) { vf v; std::memcpy(&v, p, sizeof v); return v; }
 inline void store(float* p, vf v) { std::memcpy(p, &v, sizeof v); }
 inline vf splat(float a) { return vf{} + a; }
 
-// e^x for x <= 20 (callers clamp above); below -87 it flushes to 0. 2^n e^r with |r| <= ln2/2, r's series to
-// the 6th power: relative error ~2e-7, well inside the sampler's 1e-5 contract
+// e^x for x <= 20 (callers clamp above); below -87 it returns e^-87 (~1.6e-38, still a normal float).
+// 2^n e^r with |r| <= ln2/2, r's series to the 6th power: relative error ~2e-7, inside the sampler's 1e-5 contract
 inline vf vexp(vf x) {
   x = x < -87.f ? splat(-87.f) : x;
   const vi n = __builtin_convertvector(x * 1.44269504f + 126.5f, vi) - 126;  // round(x / ln2), argument > 0
