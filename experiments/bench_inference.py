@@ -73,6 +73,36 @@ def build(ckpt, **overrides):
     return build_model("regime_diffusion", WindowSpec(), **overrides).eval()
 
 
+def two_core_scaling(model, batch: int = 5, rounds: int = 8, seconds: float = 0.5) -> tuple[float, float]:
+    """Median ms of one single-threaded native call on `batch` samples alone, and of each of two such calls run at
+    once on two threads (how native splits batch 10): what the second core adds on this loop. Alone and together
+    alternate for `rounds` rounds, so a change in the shared host's speed hits both."""
+    import threading
+
+    from aermani.runtime.native_core import NativeCore
+
+    cores = [NativeCore(model, batch, threads=1) for _ in range(2)]
+    frames = torch.randn(batch, model.spec.history + 1, model.spec.frame_dim)
+    noise = torch.randn(cores[0].n_noise, batch, model.spec.horizon, model.spec.h_dim)
+
+    def timed(core, out):
+        end = time.perf_counter() + seconds
+        while time.perf_counter() < end:
+            t0 = time.perf_counter()
+            core(frames, noise)
+            out.append(time.perf_counter() - t0)
+
+    alone, both = [], []
+    for _ in range(rounds):
+        timed(cores[0], alone)
+        threads = [threading.Thread(target=timed, args=(c, both)) for c in cores]  # list.append is atomic
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+    return 1e3 * sorted(alone)[len(alone) // 2], 1e3 * sorted(both)[len(both) // 2]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--checkpoint", default=None)
@@ -159,6 +189,10 @@ def main(argv=None):
         need = best[10]["flops"] / (2 * best[1]["p50_ms"] * 1e-3) / 1e9
         print(f"  {sched}: batch 10 within 2x the best batch 1 needs {need:.0f} GFLOP/s, {100 * need / rate:.0f}% of "
               f"the matmul rate above (best batch 10 reaches {best[10]['gflops_per_s']:.0f})")
+    if "native" in args.backends.split(",") and args.threads >= 2:
+        alone, each = two_core_scaling(build(args.checkpoint, **extra))
+        print(f"  native, batch 5 on one thread: {alone:.3f} ms alone, {each:.3f} ms each with a second one running "
+              f"on the other thread: two cores give {2 * alone / each:.2f}x one core's throughput")
     for r in rows:
         print(json.dumps({**r, "matmul_gflops": round(rate, 2), "threads": args.threads, "load1": round(load, 2)}))
 
