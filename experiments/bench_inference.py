@@ -29,7 +29,9 @@ from aermani.models.diffusion import reference_loop
 from aermani.runtime.fast_diffusion import FastDiffusionSampler
 
 
-def latencies(fn, calls: int, warmup: int = 30) -> tuple[float, float]:
+def latencies(fn, calls: int, warmup: int = 30, pace_hz: float = 0.0) -> tuple[float, float]:
+    """p50 and p99 ms of fn(); pace_hz > 0 starts one call per period, as a control loop does (the CPU idles in
+    between, so caches and clocks are as cold as they get there), instead of back to back."""
     for _ in range(warmup):
         fn()
     ts = []
@@ -37,6 +39,8 @@ def latencies(fn, calls: int, warmup: int = 30) -> tuple[float, float]:
         t0 = time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t0)
+        if pace_hz > 0:
+            time.sleep(max(0.0, 1.0 / pace_hz - (time.perf_counter() - t0)))
     ts.sort()
     return 1e3 * ts[len(ts) // 2], 1e3 * ts[min(len(ts) - 1, int(0.99 * len(ts)))]
 
@@ -114,11 +118,14 @@ def main(argv=None):
     ap.add_argument("--config", default="{}", help='model config overrides as JSON, e.g. \'{"down_dims": [16, 32]}\' '
                     "(architecture changes need no checkpoint: weights do not change latency)")
     ap.add_argument("--scheds", default="ddpm,ddim", help="ddpm (K = 20) and/or ddim (5 steps)")
+    ap.add_argument("--pace-hz", type=float, default=0.0,
+                    help="start one call per period at this rate (50: the control loop) instead of back to back")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     rate = matmul_gflops()
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"threads={torch.get_num_threads()} fp32 512x512 matmul: {rate:.1f} GFLOP/s  load avg(1 min)={load:.2f}")
+    print(f"threads={torch.get_num_threads()} fp32 512x512 matmul: {rate:.1f} GFLOP/s  load avg(1 min)={load:.2f}"
+          + (f"  calls paced at {args.pace_hz:g} Hz" if args.pace_hz > 0 else ""))
     rows = []
     extra = json.loads(args.config)
     if args.checkpoint and extra:
@@ -162,7 +169,7 @@ def main(argv=None):
                 paths.append((be, (lambda s=s: s(frames, generator=g)), args.calls, setup))
             for p in paths:
                 name, fn, calls = p[:3]
-                p50, p99 = latencies(fn, calls)
+                p50, p99 = latencies(fn, calls, pace_hz=args.pace_hz)
                 print(f"  measured {name} {label} B={batch}: p50 {p50:.3f} ms p99 {p99:.3f} ms", flush=True)
                 rows.append(dict(path=name, sched=label, K=K, batch=batch, down_dims=list(model.config["down_dims"]),
                                  p50_ms=round(p50, 4), p99_ms=round(p99, 4),
@@ -194,7 +201,8 @@ def main(argv=None):
         print(f"  native, batch 5 on one thread: {alone:.3f} ms alone, {each:.3f} ms each with a second one running "
               f"on the other thread: two cores give {2 * alone / each:.2f}x one core's throughput")
     for r in rows:
-        print(json.dumps({**r, "matmul_gflops": round(rate, 2), "threads": args.threads, "load1": round(load, 2)}))
+        print(json.dumps({**r, "matmul_gflops": round(rate, 2), "threads": args.threads, "load1": round(load, 2),
+                          "pace_hz": args.pace_hz}))
 
 
 if __name__ == "__main__":
