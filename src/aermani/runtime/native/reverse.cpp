@@ -189,7 +189,10 @@ void norm_act(float* y, int B, int S, int C, int G, const float* gw, const float
     }
     for (int c = cv; c < C; ++c) {
       float acc = 0.f;
-      for (int s = 0; s < S; ++s) { const float d = yb[(int64_t)s * C + c] - (center ? center[c] : 0.f); acc += center ? d * d : d; }
+      for (int s = 0; s < S; ++s) {
+        const float d = yb[(int64_t)s * C + c] - (center ? center[c] : 0.f);
+        acc += center ? d * d : d;
+      }
       t[c] = acc;
     }
     for (int g = 0; g < G; ++g) {
@@ -293,8 +296,10 @@ void encode(Plan& P, const float* frames) {
   auto run = [&](const Conv& c, const float* in, float* out) { conv_with(c, c.w, c.b, B, in, out, ptrs, zero); };
   float* cin = P.cond_in.data();
   const int width = E.convs.empty() ? fd : fd + E.proj.c_out;
-  for (int b = 0; b < B; ++b)  // [last frame, r_t]
-    std::copy(frames + ((int64_t)b * L1 + L1 - 1) * fd, frames + ((int64_t)b * L1 + L1) * fd, cin + (int64_t)b * width);
+  for (int b = 0; b < B; ++b) {  // [last frame, r_t]
+    const float* last = frames + ((int64_t)b * L1 + L1 - 1) * fd;
+    std::copy(last, last + fd, cin + (int64_t)b * width);
+  }
   if (!E.convs.empty()) {
     const float* h = frames;
     float *y = P.e1.data(), *spare = P.e2.data();
@@ -424,14 +429,17 @@ void aermani_plan_destroy(void* p) { delete static_cast<Plan*>(p); }
 
 // frames (B, L1, frame_dim); noise: draw d of this part at noise + d * noise_stride, each (B*S, hd);
 // x (B*S, hd) out: H after `steps` denoising steps from H^K = draw 0
-void aermani_plan_run(void* p, const float* frames, const float* noise, int64_t noise_stride, float* x, int steps) {
+void aermani_plan_run(void* p, const float* frames, const float* noise, int64_t noise_stride, float* x,
+                      int steps) {
   Plan& P = *static_cast<Plan*>(p);
   const int B = P.B, hd = P.hd;
   const int64_t rows = (int64_t)B * P.S;
   const float* zero = P.zero.data();
   const float** ptrs = P.ptrs.data();
   float* stats = P.stats.data();
-  auto conv = [&](const Conv& cv, const float* in, float* out) { conv_with(cv, cv.w, cv.b, B, in, out, ptrs, zero); };
+  auto conv = [&](const Conv& cv, const float* in, float* out) {
+    conv_with(cv, cv.w, cv.b, B, in, out, ptrs, zero);
+  };
   encode(P, frames);
   std::copy(noise, noise + rows * hd, x);
   std::vector<float>*h = &P.h, *a = &P.a, *t = &P.tmp;
@@ -440,15 +448,19 @@ void aermani_plan_run(void* p, const float* frames, const float* noise, int64_t 
     int c = hd, s = P.S;
     P.pushed.clear();
     float* fi = P.film_i.data();
+    const float* tab = P.enc.film_tab + (int64_t)i * P.F;  // this step's FiLM: its timestep row + the condition's
     for (int b = 0; b < B; ++b)
-      for (int f = 0; f < P.F; ++f) fi[(int64_t)b * P.F + f] = P.enc.film_tab[(int64_t)i * P.F + f] + P.film_c[(int64_t)b * P.F + f];
+      for (int f = 0; f < P.F; ++f) fi[(int64_t)b * P.F + f] = tab[f] + P.film_c[(int64_t)b * P.F + f];
     for (size_t o = 0; o < P.ops.size(); ++o) {
       const Op& op = P.ops[o];
       if (op.type == 0) {
         const int co = op.conv1.c_out;
         conv(op.conv1, h->data(), a->data());
         const float* res = h->data();
-        if (op.projected) conv(op.proj, h->data(), (float*)(res = P.res.data()));
+        if (op.projected) {  // the residual through its 1x1 projection, before conv2 overwrites anything
+          conv(op.proj, h->data(), P.res.data());
+          res = P.res.data();
+        }
         norm_act(a->data(), B, s, co, op.groups, op.g1w, op.g1b, P.eps, fi + op.film_off, fi + op.film_off + co,
                  P.F, nullptr, nullptr, stats);
         conv(op.conv2, a->data(), t->data());
