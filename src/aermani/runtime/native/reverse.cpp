@@ -16,8 +16,10 @@ constexpr int V = 16;
 typedef float vf __attribute__((vector_size(V * 4)));
 typedef int32_t vi __attribute__((vector_size(V * 4)));
 
-inline vf load(const float* p) { vf v; std::memcpy(&v, p, sizeof v); return v; }
-inline void store(float* p, vf v) { std::memcpy(p, &v, sizeof v); }
+template <class T> inline T loadv(const float* p) { T v; std::memcpy(&v, p, sizeof v); return v; }
+template <class T> inline void storev(float* p, T v) { std::memcpy(p, &v, sizeof v); }
+inline vf load(const float* p) { return loadv<vf>(p); }
+inline void store(float* p, vf v) { storev(p, v); }
 inline vf splat(float a) { return vf{} + a; }
 
 // e^x for x <= 20 (callers clamp above); below -87 it returns e^-87 (~1.6e-38, still a normal float).
@@ -60,9 +62,6 @@ void mish_inplace(float* y, int n) {  // the condition MLP's activations
 }
 
 typedef float vf8 __attribute__((vector_size(32)));  // 8 floats: a width's last 8 columns
-
-template <class T> inline T loadv(const float* p) { T v; std::memcpy(&v, p, sizeof v); return v; }
-template <class T> inline void storev(float* p, T v) { std::memcpy(p, &v, sizeof v); }
 
 // Rows of one convolution's output: y[r, n0 : n0 + NV*WT] = bias + sum_j rows[r][j] (C_in) @ W_j (C_in, ld),
 // W_j = W + j*c_out, T a vector of WT floats. RT*NV accumulators stay in registers over all taps and channels.
@@ -127,12 +126,12 @@ void conv_rows(const float* const* rows, int R, int k, int c_in, const float* W,
   if (r < R) by_rt[R - r](rows, r, k, c_in, W, ldw, c_out, n0, n1, bias, y);
 }
 
-struct Conv {  // one convolution's taps: W (C_in, ld) with tap j at columns j*C_out, index (k, S_out)
+struct Conv {  // one convolution's taps: W (C_in, ld) with tap j at columns j*C_out
   int c_in = 0, c_out = 0, s_in = 0, s_out = 0, k = 0, ld = 0;
   const float *w = nullptr, *b = nullptr;
-  std::vector<int64_t> index;
   std::vector<int64_t> src;  // (B*S_out, k): input row of each output row's tap, -1 = zero padding
-  void plan_rows(int B) {
+  // index (k, S_out): the input position of tap j at output s, S_in = padding
+  void plan_rows(int B, const int64_t* index) {
     src.resize((int64_t)B * s_out * k);
     for (int b = 0; b < B; ++b)
       for (int s = 0; s < s_out; ++s)
@@ -239,9 +238,9 @@ struct Reader {
     Conv c;
     c.c_in = next(); c.c_out = next(); c.s_in = next(); c.s_out = next(); c.k = next();
     c.ld = (c.k + extra_columns) * c.c_out;
-    c.index.assign(ints + i, ints + i + (int64_t)c.k * c.s_out); i += c.k * c.s_out;
+    c.plan_rows(B, ints + i);
+    i += c.k * c.s_out;
     c.w = ptr(); c.b = ptr();
-    c.plan_rows(B);
     return c;
   }
 };
@@ -250,9 +249,9 @@ struct Reader {
 Conv pointwise(int B, int s, int c_in, int c_out, const float* w, int ld, const float* b) {
   Conv c;
   c.c_in = c_in; c.c_out = c_out; c.s_in = c.s_out = s; c.k = 1; c.ld = ld; c.w = w; c.b = b;
-  c.index.resize(s);
-  for (int i = 0; i < s; ++i) c.index[i] = i;
-  c.plan_rows(B);
+  std::vector<int64_t> identity(s);
+  for (int i = 0; i < s; ++i) identity[i] = i;
+  c.plan_rows(B, identity.data());
   return c;
 }
 
@@ -269,7 +268,7 @@ struct Plan {
   int B = 0, S = 0, hd = 0, n_steps = 0, F = 0, need_eps = 0, final_groups = 0, L1 = 0, frame_dim = 0;
   float clip = 0.f, eps = 0.f;
   Encoder enc;
-  std::vector<int64_t> noise_index;  // per step: which draw of noise[1:] it adds (n_noise - 1: none)
+  std::vector<int64_t> noise_index;  // per step: which draw of noise[1:] it adds (-1: none)
   const float *sigma = nullptr, *b_out_k = nullptr;
   std::vector<Op> ops;
   Conv final_conv, head;  // head: the output 1x1 conv, its weights per step
@@ -386,6 +385,8 @@ void* aermani_plan_create(const int64_t* ints, const float* const* ptrs, float c
       c = op.conv1.c_out;
     } else if (op.type == 1) {
       skip_width.push_back((int64_t)s * c);
+      P->skips.resize(P->ops.size() + 1);  // indexed by op: this push's buffer, exactly its size
+      P->skips[o].resize((int64_t)B * s * c);
     } else if (op.type == 2) {
       op.conv1 = rd.conv(B);
       sized(op.conv1);
@@ -413,15 +414,8 @@ void* aermani_plan_create(const int64_t* ints, const float* const* ptrs, float c
   P->zero.assign(cmax, 0.f);
   P->stats.resize(3 * cmax);
   P->ptrs.resize(n_ptrs);
-  P->skips.assign(P->ops.size(), {});
+  P->skips.resize(P->ops.size());
   P->pushed.reserve(P->ops.size());
-  s = P->S; c = P->hd;
-  for (size_t o = 0; o < P->ops.size(); ++o) {  // each push's skip buffer, exactly its size
-    const Op& op = P->ops[o];
-    if (op.type == 0) c = op.conv1.c_out;
-    else if (op.type == 1) P->skips[o].resize((int64_t)B * s * c);
-    else if (op.type == 2) { c = op.conv1.c_out; s = op.conv1.s_out; }
-  }
   return P;
 }
 
