@@ -1,4 +1,4 @@
-"""Per-model behaviour of the four baselines (mlp, gp, gpt2, sysid) beyond the shared contract."""
+"""Per-model behaviour of the baselines (mlp, gp, gpt2, sysid, linear) beyond the shared contract."""
 
 from __future__ import annotations
 
@@ -188,3 +188,51 @@ def test_sysid_library_size_and_bad_config():
     assert len(m2.feature_names()) == 1 + 24 + 300 + 10
     with pytest.raises(ValueError, match="degree"):
         build_model("sysid", SPEC, degree=5)
+
+
+# -- linear ---------------------------------------------------------------------------------
+def _linear_system(n, inputs, seed=0):
+    """Windows and a horizon that is an exact affine function of the inputs the model sees."""
+    frames = _frames(n, seed)
+    x = frames[:, -1] if inputs == "frame" else frames.flatten(1)
+    g = torch.Generator().manual_seed(seed + 100)
+    W = torch.randn(x.shape[1], SPEC.horizon * SPEC.h_dim, generator=g)
+    b = torch.randn(SPEC.horizon * SPEC.h_dim, generator=g)
+    return frames, (x @ W + b).view(n, SPEC.horizon, SPEC.h_dim), W, b
+
+
+@pytest.mark.parametrize("inputs", ["frame", "window"])
+def test_linear_fits_a_known_linear_system_exactly(inputs):
+    frames, H, W, b = _linear_system(600, inputs)
+    model = build_model("linear", SPEC, inputs=inputs, alpha=0.0)
+    model.prepare(frames, H, num_train=len(frames))
+    assert torch.allclose(model.weight.double(), W.double(), atol=1e-4)
+    assert torch.allclose(model.bias.double(), b.double(), atol=1e-4)
+    test_frames = _frames(50, seed=7)  # unseen windows under the same law
+    x = test_frames[:, -1] if inputs == "frame" else test_frames.flatten(1)
+    want = (x @ W + b).view(-1, SPEC.horizon, SPEC.h_dim)
+    assert torch.allclose(model.predict(test_frames), want, atol=1e-3)
+
+
+def test_linear_frame_model_ignores_history_and_window_model_uses_it():
+    frames, H, _, _ = _linear_system(600, "window")
+    frame_model = build_model("linear", SPEC, inputs="frame", alpha=0.0)
+    window_model = build_model("linear", SPEC, inputs="window", alpha=0.0)
+    for m in (frame_model, window_model):
+        m.prepare(frames, H, num_train=len(frames))
+    mse = {k: torch.mean((m.predict(frames) - H) ** 2).item() for k, m in (("f", frame_model), ("w", window_model))}
+    assert mse["w"] < 1e-6 < 0.5 * mse["f"]  # the law reads old frames: only the window model can fit it
+    changed = frames.clone()
+    changed[:, 0] += 1.0
+    assert torch.equal(frame_model.predict(changed), frame_model.predict(frames))
+
+
+def test_linear_ridge_shrinks_and_bad_config():
+    frames, H, W, _ = _linear_system(600, "frame")
+    model = build_model("linear", SPEC, inputs="frame", alpha=10.0)
+    model.prepare(frames, H, num_train=len(frames))
+    assert model.weight.norm() < 0.5 * W.norm()
+    with pytest.raises(ValueError, match="inputs='pixels'"):
+        build_model("linear", SPEC, inputs="pixels")
+    with pytest.raises(ValueError, match="alpha must be >= 0"):
+        build_model("linear", SPEC, alpha=-1.0)

@@ -83,6 +83,7 @@ MODEL_REGISTRY = {
     "gp": "aermani.models.gp:GPResidual",
     "gpt2": "aermani.models.gpt2:GPT2Residual",
     "sysid": "aermani.models.sysid:SysIDResidual",
+    "linear": "aermani.models.linear:LinearResidual",
 }
 
 
