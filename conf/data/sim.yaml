@@ -2,7 +2,7 @@
 # Generated on first use and cached under <root>/<hash of every generating key below + the sim parameters>.
 # Keys marked (serving) do not enter the cache key.
 source: sim
-root: outputs/datasets          # relative: from the repository root; absolute paths as given
+root: outputs/datasets          # relative: from $AERMANI_ROOT if set, else the working directory
 seed: 0
 log_hz: 100                     # samples on disk; control_hz must be a multiple
 control_hz: 100                 # PID cascade rate; physics_hz must be a multiple

@@ -1,4 +1,5 @@
-"""The data config: defaults (mirroring conf/data/sim.yaml), validation, cache key.
+"""The data config: its schema (``DataConfig``, whose defaults conf/data/sim.yaml repeats with values a test
+keeps equal), validation, cache key.
 
 Everything that changes the generated arrays enters the cache key; keys that only change how the
 data are served (NON_GENERATING) do not, so e.g. a new batch size reuses the cached dataset.
@@ -9,7 +10,10 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
+import os
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any, Dict, List, Optional, Union
 
 from aermani.conventions import DATA_SCHEMA, check_rate_divides
 from aermani.data.labels import check_derivative_cfg
@@ -17,35 +21,65 @@ from aermani.data.labels import check_derivative_cfg
 # Bump when the generator's output changes for the same config (invalidates caches).
 GENERATOR_VERSION = 2
 SOURCES = ("sim", "csv")
-NON_GENERATING = ("root", "batch_size", "num_workers", "val_fraction", "split_seed", "processes", "regenerate",
-                  "pin_memory")
+NON_GENERATING = ("root", "batch_size", "num_workers", "val_fraction", "split_seed", "processes", "regenerate")
+# Numbers keep the type they are written with (300 vs 300.0): the cache key hashes them as given.
+Num = Union[int, float]
 
-DEFAULTS = {
-    "source": "sim",
-    "root": "outputs/datasets",
-    "seed": 0,
-    "log_hz": 100,
-    "control_hz": 100,
-    "physics_hz": 400,
-    "payloads_g": [0, 200, 400],
-    "flight_s": 300.0,
-    "segment_s": 10.0,
-    "chunks_per_flight": 1,
-    "processes": 2,
-    "validation": {"payload_g": 100, "duration_s": 60.0, "trajectory": {"kind": "lemniscate"}},
-    "derivative": {"method": "savgol", "window": 21, "order": 3},
-    "events": {"enabled": True, "first_s": [3.0, 10.0], "hold_s": [5.0, 20.0]},
-    "trajectory": {"kind": "random"},
-    "pid": {},
-    "sim": None,
-    "val_fraction": 0.2,
-    "split_seed": None,
-    "batch_size": 256,
-    "num_workers": 0,
-    "regenerate": False,
-    "path": None,
-    "validation_path": None,
-}
+
+@dataclass
+class ValidationFlightConfig:
+    payload_g: Num = 100
+    duration_s: Num = 60
+    trajectory: Dict[str, Any] = field(default_factory=lambda: {"kind": "lemniscate"})
+
+
+@dataclass
+class DerivativeConfig:
+    method: str = "savgol"
+    window: int = 21
+    order: int = 3
+
+
+@dataclass
+class EventsConfig:
+    enabled: bool = True
+    first_s: List[Num] = field(default_factory=lambda: [3.0, 10.0])
+    hold_s: List[Num] = field(default_factory=lambda: [5.0, 20.0])
+
+
+def _random_trajectory() -> dict:
+    return {"kind": "random", "n_terms": 3, "freq_hz": [0.03, 0.25], "angle_freq_hz": [0.03, 0.2], "blend_s": 4.0,
+            "min_speed_bound": 1.8}
+
+
+@dataclass
+class DataConfig:
+    """One field per key of conf/data/sim.yaml (csv.yaml adds values, no keys); the comments are in the YAML."""
+
+    source: str = "sim"
+    root: str = "outputs/datasets"
+    seed: int = 0
+    log_hz: Num = 100
+    control_hz: Num = 100
+    physics_hz: Num = 400
+    payloads_g: List[Num] = field(default_factory=lambda: [0, 200, 400])
+    flight_s: Num = 300
+    segment_s: Num = 10
+    chunks_per_flight: int = 1
+    processes: int = 2
+    validation: ValidationFlightConfig = field(default_factory=ValidationFlightConfig)
+    derivative: DerivativeConfig = field(default_factory=DerivativeConfig)
+    events: EventsConfig = field(default_factory=EventsConfig)
+    trajectory: Dict[str, Any] = field(default_factory=_random_trajectory)
+    pid: Dict[str, Any] = field(default_factory=dict)
+    sim: Optional[Dict[str, Any]] = None
+    val_fraction: float = 0.2
+    split_seed: Optional[int] = None
+    batch_size: int = 256
+    num_workers: int = 0
+    regenerate: bool = False
+    path: Optional[str] = None
+    validation_path: Optional[str] = None
 
 
 def to_plain(cfg) -> dict:
@@ -63,18 +97,39 @@ def to_plain(cfg) -> dict:
 
 
 def _merge(base: dict, over: dict) -> dict:
+    """``over`` on top of ``base``, key by key; a trajectory of another kind replaces the base's kwargs whole."""
     out = copy.deepcopy(base)
     for k, v in over.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict) and out[k]:
-            out[k] = _merge(out[k], v)
+        b = out.get(k)
+        other_kind = k == "trajectory" and isinstance(v, dict) and isinstance(b, dict) and v.get("kind") != b.get("kind")
+        if isinstance(v, dict) and isinstance(b, dict) and b and not other_kind:
+            out[k] = _merge(b, v)
         else:
             out[k] = copy.deepcopy(v)
     return out
 
 
+def _check_types(c: dict) -> None:
+    """Unknown keys and values of the wrong type, as one line naming the key (the schema is DataConfig)."""
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    try:
+        OmegaConf.merge(OmegaConf.structured(DataConfig), c)
+    except OmegaConfBaseException as e:
+        key = getattr(e, "full_key", None) or "?"
+        if "not in" in str(e):
+            allowed = asdict(DataConfig())
+            for part in key.split(".")[:-1]:
+                allowed = allowed.get(part, {})
+            raise ValueError(f"unknown data key {key!r}; allowed: {', '.join(allowed)}") from None
+        raise ValueError(f"data.{key}: {str(e).splitlines()[0]}") from None
+
+
 def resolve(cfg) -> dict:
-    """Merge user cfg over DEFAULTS and validate; raises one clear ValueError on bad input."""
-    c = _merge(DEFAULTS, to_plain(cfg))
+    """Merge user cfg over DataConfig's defaults and validate; raises one clear ValueError on bad input."""
+    c = _merge(asdict(DataConfig()), to_plain(cfg))
+    _check_types(c)
     if c["source"] not in SOURCES:
         raise ValueError(f"unknown data source {c['source']!r}; allowed: {', '.join(SOURCES)}")
     check_rate_divides(float(c["control_hz"]), float(c["log_hz"]), "control_hz", "log_hz")
@@ -131,10 +186,9 @@ def project_root() -> Path | None:
 
 
 def resolve_root(root: str | Path) -> Path:
-    """Relative roots are taken from the repository root (so the cache is shared whatever the
-    working directory), or from the working directory for an installed package."""
+    """Relative roots are taken from $AERMANI_ROOT when set, else from the working directory (as the run folders:
+    conf/paths/default.yaml), never from where the package is installed."""
     root = Path(root).expanduser()
     if root.is_absolute():
         return root
-    base = project_root() or Path.cwd()
-    return base / root
+    return Path(os.environ.get("AERMANI_ROOT") or Path.cwd()) / root
