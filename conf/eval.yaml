@@ -6,6 +6,7 @@ defaults:
   - paths: default
   - sim: default
   - data: sim
+  - window: default
   - eval: open_loop
   - controller: asmc
   - mission: pick_place
@@ -17,10 +18,6 @@ task_name: eval
 run_name: ${eval.name}
 seed: 0
 ckpt_path: null
-# Used only with model=none for open-loop scoring (a checkpoint carries its own window).
-window:
-  history: 10
-  horizon: 8
 # Online predictor options (DESIGN section 7). output_step: null = model default (diffusion: 1, the
 # paper's H^1); n_samples: average of n samples; backend: eager | torchscript | compile | onnx | native (diffusion
 # only; onnx needs the export extra; native, the fastest, builds a C++ loop in seconds with the system compiler);

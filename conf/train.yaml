@@ -5,6 +5,7 @@ defaults:
   - paths: default
   - sim: default
   - data: sim
+  - window: default
   - model: regime_diffusion
   - trainer: cpu
   - logger: default
@@ -18,11 +19,6 @@ task_name: train
 run_name: ${model.name}
 seed: 0
 threads: null        # torch CPU threads (null: torch's default); 1 helps GP/GPT-2 on a busy CPU
-# The window every model sees (DESIGN section 4): L+1 frames of history, S steps of horizon.
-# Ablate with window.history=5,10,20 (L) ; window.horizon must divide by the U-Net's downsampling.
-window:
-  history: 10
-  horizon: 8
 # Resume from <run dir>/checkpoints/last.ckpt when it exists (rerun the same command, same hydra.run.dir).
 resume: true
 ckpt_path: null

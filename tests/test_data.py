@@ -299,7 +299,7 @@ def test_bad_config_errors_before_work(tmp_path, kw, match):
 
 @pytest.mark.parametrize("L, S", [(0, 8), (10, 0)])
 def test_bad_window_errors(tmp_path, L, S):
-    with pytest.raises(ValueError, match="L >= 1|S >= 1"):
+    with pytest.raises(ValueError, match=f"must be >= 1, got {'L' if L < 1 else 'S'}=0"):
         FlightDataModule(cfg(tmp_path), types.SimpleNamespace(history=L, horizon=S))
     with pytest.raises(ValueError):
         window_starts(np.zeros(50, dtype=np.int64), L, S)

@@ -58,13 +58,11 @@ class FlightDataModule(_Base):
         over = {k: v for k, v in (("batch_size", batch_size), ("val_fraction", val_fraction),
                                   ("split_seed", seed), ("num_workers", num_workers)) if v is not None}
         self.cfg = dcfg.resolve({**dcfg.to_plain(data_cfg), **over})  # all config errors raise here
-        if isinstance(spec, dict):
-            from aermani.models.base import WindowSpec
+        from aermani.models.base import WindowSpec
 
-            spec = WindowSpec(**spec)
+        if not isinstance(spec, WindowSpec):  # a dict or any object with history/horizon: WindowSpec checks it
+            spec = WindowSpec(**spec) if isinstance(spec, dict) else WindowSpec(spec.history, spec.horizon)
         L, S = int(spec.history), int(spec.horizon)
-        if L < 1 or S < 1:
-            raise ValueError(f"window needs L >= 1 and S >= 1, got L={L}, S={S}")
         self.spec, self.L, self.S = spec, L, S
         self.batch_size = int(self.cfg["batch_size"])
         self.num_workers = int(self.cfg["num_workers"])
