@@ -89,20 +89,28 @@ def test_labels_savgol_central_and_no_cross_segment_smoothing():
         differentiate(x, seg, dt, "spline")
 
 
-def test_savgol_matches_scipy_per_segment():
-    from scipy.signal import savgol_filter
-
+def test_savgol_is_the_least_squares_polynomial_slope_per_segment():
+    """Against an independent reference: at every sample, the slope of the degree-3 least-squares polynomial over
+    the 21 samples around it (the segment's first/last full window near its ends); central differences in segments
+    shorter than the window."""
     rng = np.random.default_rng(0)
-    seg = np.repeat(np.arange(6), [50, 5, 30, 21, 1, 100])
+    lengths = [50, 5, 30, 21, 1, 100]
+    seg = np.repeat(np.arange(6), lengths)
     x = rng.standard_normal((len(seg), 3))
-    got = differentiate(x, seg, 0.01, "savgol", 21, 3)
-    b = np.r_[0, np.cumsum([50, 5, 30, 21, 1, 100])]
+    dt, w, h = 0.01, 21, 10
+    got = differentiate(x, seg, dt, "savgol", w, 3)
+    b = np.r_[0, np.cumsum(lengths)]
     for s, e in zip(b[:-1], b[1:]):
-        if e - s >= 21:
-            ref = savgol_filter(x[s:e], 21, 3, deriv=1, delta=0.01, axis=0, mode="interp")
-        else:  # shorter than the window: central differences (0 for a single sample)
-            ref = np.gradient(x[s:e], 0.01, axis=0) if e - s > 1 else np.zeros((1, 3))
-        assert np.allclose(got[s:e], ref, atol=1e-9)
+        for i in range(s, e):
+            if e - s >= w:
+                lo = min(max(i - h, s), e - w)
+                coef = np.polynomial.polynomial.polyfit((np.arange(lo, lo + w) - i) * dt, x[lo:lo + w], 3)
+                ref = coef[1]  # d/dt of the fit at the sample itself
+            elif e - s > 1:
+                ref = np.gradient(x[s:e], dt, axis=0)[i - s]
+            else:
+                ref = np.zeros(3)
+            assert np.allclose(got[i], ref, atol=1e-8), (s, e, i)
 
 
 # ----------------------------------------------------------------------------------- windows --

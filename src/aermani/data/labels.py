@@ -15,14 +15,13 @@ log or a restart in a simulated one). Methods (data config ``derivative.method``
 - ``central``: central finite difference (chi_dot[j+1] - chi_dot[j-1]) / (2 dt), one-sided at the
   segment ends (numpy.gradient, edge_order=1). No smoothing: noise is amplified by ~1/(sqrt(2) dt).
 
-A segment shorter than the Savitzky-Golay window falls back to ``central`` for that segment. The
-filter is implemented with numpy (precomputed least-squares weights, vectorized over all segments);
-tests check it against scipy.signal.savgol_filter.
+A segment shorter than the Savitzky-Golay window falls back to ``central`` for that segment.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.signal import savgol_filter
 
 from aermani.conventions import MBAR
 
@@ -46,20 +45,6 @@ def segment_bounds(segment: np.ndarray) -> np.ndarray:
     return np.concatenate([[0], change, [len(segment)]])
 
 
-def _savgol_matrices(window: int, order: int) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares polynomial derivative weights over positions -h..h (h = window//2):
-    centre (window,) and left-edge (h, window) rows (the right edge is the mirrored, negated left)."""
-    h = window // 2
-    k = np.arange(-h, h + 1, dtype=np.float64)
-    A = k[:, None] ** np.arange(order + 1)  # Vandermonde (window, order+1)
-    P = np.linalg.pinv(A)  # polynomial coefficients from samples
-    kk = k[:h]
-    D = np.zeros((h, order + 1))  # d/dk of k^p at the edge positions
-    for p in range(1, order + 1):
-        D[:, p] = p * kk ** (p - 1)
-    return P[1], D @ P
-
-
 def _central(x: np.ndarray, bounds: np.ndarray, dt: float) -> np.ndarray:
     out = np.zeros_like(x)
     out[1:-1] = (x[2:] - x[:-2]) / (2 * dt)
@@ -73,10 +58,9 @@ def _central(x: np.ndarray, bounds: np.ndarray, dt: float) -> np.ndarray:
     return out
 
 
-def differentiate(x: np.ndarray, segment: np.ndarray, dt: float, method: str = "savgol", window: int = 21, order: int = 3) -> np.ndarray:
-    """Time derivative of x (N, D) along axis 0, computed independently inside each segment run.
-    Vectorized: one sliding-window product for all interiors, one gather per segment edge
-    (equivalent to scipy.signal.savgol_filter(deriv=1, mode="interp") applied per segment)."""
+def differentiate(x: np.ndarray, segment: np.ndarray, dt: float, method: str = "savgol", window: int = 21,
+                  order: int = 3) -> np.ndarray:
+    """Time derivative of x (N, D) along axis 0, computed independently inside each segment run."""
     check_derivative_cfg(method, window, order)
     if dt <= 0:
         raise ValueError(f"dt must be positive, got {dt}")
@@ -85,27 +69,10 @@ def differentiate(x: np.ndarray, segment: np.ndarray, dt: float, method: str = "
     x = x[:, None] if squeeze else x
     b = segment_bounds(segment)
     out = _central(x, b, dt)  # also the fallback for segments shorter than the window
-    if method == "savgol" and len(x) >= int(window):
-        w, h = int(window), int(window) // 2
-        centre, left = _savgol_matrices(w, int(order))
-        win = np.lib.stride_tricks.sliding_window_view(x, w, axis=0)  # (N-w+1, D, w), centred at i+h
-        inner = win @ centre / dt
-        s, e = b[:-1], b[1:]
-        ok = (e - s) >= w
-        # Interior samples of each long-enough segment (the window stays inside the segment).
-        diff = np.zeros(len(x) + 1, np.int64)
-        np.add.at(diff, s[ok] + h, 1)
-        np.add.at(diff, e[ok] - h, -1)
-        mask = np.cumsum(diff[:-1]) > 0
-        idx = np.flatnonzero(mask)
-        out[idx] = inner[idx - h]
-        if ok.any():
-            first = x[s[ok][:, None] + np.arange(w)]  # (n, w, D): the segment's first full window
-            last = x[e[ok][:, None] - w + np.arange(w)]
-            out[s[ok][:, None] + np.arange(h)] = np.einsum("hw,nwd->nhd", left, first) / dt
-            # Right edge: mirror time (k -> -k): weights reversed and negated.
-            right = -left[::-1, ::-1]
-            out[e[ok][:, None] - h + np.arange(h)] = np.einsum("hw,nwd->nhd", right, last) / dt
+    if method == "savgol":
+        for s, e in zip(b[:-1], b[1:]):
+            if e - s >= int(window):
+                out[s:e] = savgol_filter(x[s:e], int(window), int(order), deriv=1, delta=dt, axis=0, mode="interp")
     return out[:, 0] if squeeze else out
 
 
