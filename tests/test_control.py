@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from aermani.control.asmc import AdaptiveSlidingModeController, ASMCConfig
-from aermani.control.mission import PickPlaceMission
+from aermani.control.mission import PickPlaceMission, make_mission
 from conftest import conf_yaml, product_closed_loop_config
 
 DEG = np.pi / 180
@@ -121,3 +121,54 @@ def test_controller_alone_carries_500g_at_1ms_within_bounds():
     assert np.isnan(r["t_detach"])
     assert r["rmse"] < 0.3 and r["max_err"] < 0.6, (r["rmse"], r["max_err"])
     assert r["att_rmse"] < 0.2 and r["joint_rmse"] < 0.4, (r["att_rmse"], r["joint_rmse"])
+
+
+@pytest.mark.parametrize("path", ["lemniscate", "vertical_eight", "circle"])
+def test_path_families_pass_A_and_B_smoothly(path):
+    m = make_mission({"path": path, "speed": 1.0, "start_z": 0.35})
+    assert np.allclose(m.reference(m.t_grasp)[0][:3], [1, 1, 1.5]) and np.allclose(m.point_B, [-1, -1, 1.5])
+    assert np.allclose(m.reference(0.0)[0][:2], m.reference(m.duration)[0][:2])  # lands where it took off
+    ts = np.arange(0, m.duration, 0.002)
+    R = np.array([np.concatenate(m.reference(t)) for t in ts])
+    assert np.abs(np.gradient(R[:, :8], ts, axis=0) - R[:, 8:16])[3:-3].max() < 1e-2
+    assert np.abs(np.gradient(R[:, 8:16], ts, axis=0) - R[:, 16:])[3:-3].max() < 2e-2
+    carry = [(t0, dur) for name, t0, dur, *_ in m.segments if name == "carry"][0]
+    z = R[(ts > carry[0]) & (ts < sum(carry)), 2]
+    if path == "vertical_eight":
+        assert z.min() < 1.0 and z.max() > 2.0  # the lobes leave the horizontal plane
+    else:
+        assert np.allclose(z, 1.5)
+
+
+def test_release_along_the_path_in_motion():
+    full = make_mission({"speed": 1.0, "start_z": 0.35})
+    mid = make_mission({"speed": 1.0, "start_z": 0.35, "release_at": 0.5})
+    assert full.duration == pytest.approx(mid.duration) and full.t_grasp == pytest.approx(mid.t_grasp)
+    assert mid.phase(mid.t_release) == "carry" and full.phase(full.t_release) == "release"
+    assert np.linalg.norm(mid.reference(mid.t_release)[1][:3]) > 0.9  # released while flying, not hovering
+    with pytest.raises(ValueError, match="release_at"):
+        make_mission({"release_at": 0.0})
+    with pytest.raises(ValueError, match="mission.name"):
+        make_mission({"name": "juggle"})
+
+
+def test_feasibility_check_covers_other_paths():
+    from aermani.eval.closed_loop import ClosedLoopConfig, validate
+
+    validate(ClosedLoopConfig.from_dict({"speeds": [1.0], "mission": {"path": "vertical_eight"}}))
+    # the vertical figure-eight at 1.2 m/s dives faster than the 35 deg tilt limit allows
+    with pytest.raises(ValueError, match="vertical_eight at speed 1.2 m/s"):
+        validate(ClosedLoopConfig.from_dict({"speeds": [1.2], "mission": {"path": "vertical_eight"}}))
+
+
+def test_trials_differ_by_seed_and_repeat_real_sim():
+    """Each trial seed draws wind, gusts, sensor noise and the initial offset (conf/eval/closed_loop.yaml)."""
+    _sim_or_skip()
+    from aermani.eval.closed_loop import ClosedLoopConfig, run_trial
+
+    cfg = ClosedLoopConfig.from_dict(product_closed_loop_config(plots=False, mission={"truncate_after": "to_A"}))
+    assert cfg.wind and cfg.sensor_noise
+    a, b, a2 = (run_trial(cfg, 300, 1.0, s, keep_log=True) for s in (0, 1, 0))
+    assert np.array_equal(a["log"]["chi"], a2["log"]["chi"]) and a["rmse"] == a2["rmse"]
+    assert np.abs(a["log"]["chi"][:, :3] - b["log"]["chi"][:, :3]).max() > 0.01
+    assert a["wind_speed"] != b["wind_speed"]

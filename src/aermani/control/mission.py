@@ -1,22 +1,27 @@
-"""The paper's pick-and-place mission ("Experimental Scenario") as a smooth reference chi_d(t).
+"""The paper's pick-and-place mission ("Experimental Scenario") as a smooth reference chi_d(t), over a family of paths.
 
-Path: a figure-eight (lemniscate of Gerono) in the XY plane at z = altitude, its long axis on the diagonal,
-its tips at A = (1, 1) and B = (-1, -1) and its crossing at the origin:
-    u(th) = a cos th,  w(th) = a sin th cos th,   world xy = u (1,1)/sqrt2 + w (-1,1)/sqrt2,  a = |A|.
-th = pi/2 is the origin, th = 0 is A, th = -pi is B. Phases:
-  ground   : rest at the origin, arm tucked (fills the predictor's history buffer before lift-off)
-  takeoff  : straight up to the altitude (quintic)
-  to_A     : th pi/2 -> 0 (A's upper half-lobe)
+Path (``mission.path``; PATHS): a closed curve through the tips A = point_A and B = -A at the altitude, its long axis
+on A's direction, parametrised by th: th = 0 is A, th = -pi is B, th = pi/2 is where the vehicle takes off and lands.
+  lemniscate     : the paper's Gerono figure-eight in the horizontal plane, crossing at the origin:
+                   u = a cos th, w = a sin th cos th along (A/|A|, its horizontal normal), a = |A|.
+  vertical_eight : the same figure-eight in the vertical plane through A and B (lobes climb and dive by a/2).
+  circle         : the horizontal circle of radius |A| through A and B (start a quarter turn from A).
+Phases (PHASES):
+  ground   : rest below the start point, arm tucked (fills the predictor's history buffer before lift-off)
+  takeoff  : straight up to the start point (quintic)
+  to_A     : th pi/2 -> 0
   grasp    : hover at A, arm tucked -> grasp pose, payload attaches (event), arm -> release pose
-  carry    : th 0 -> -pi (A's lower half-lobe, the crossing, B's upper half-lobe), carrying the payload
-  release  : hover at B, payload detaches (event), arm -> tucked
-  return   : th -pi -> -3pi/2 (B's lower half-lobe back to the origin)
+  carry    : th 0 -> -pi, carrying the payload
+  release  : hover at B, payload detaches (event; with ``release_at`` < 1 it detached in motion during the carry,
+             at that fraction of the carry's arc length), arm -> tucked
+  return   : th -pi -> -3pi/2 (back to the start point)
   land     : straight down to the start height, then rest
 Each path segment runs at the requested average speed along its arc: the arc-length profile rises with a
 quintic velocity ramp, cruises, and falls with the mirrored ramp, so position, velocity, acceleration and
 jerk are continuous (chi_d is C2 with a continuous third derivative) and the vehicle is at rest at A and B.
 Arm moves and takeoff/landing are quintic blends. Roll/pitch references are zero (the controller derives
-the tilt from the force); yaw is held at ``yaw_deg``.
+the tilt from the force); yaw is held at ``yaw_deg``. A new mission kind is a class with PickPlaceMission's
+interface registered in MISSIONS (``mission.name``); a new path family is a _Curve registered in PATHS.
 """
 
 from __future__ import annotations
@@ -28,7 +33,6 @@ import numpy as np
 from aermani.conventions import CHI_DIM, dataclass_from_dict
 
 DEG = np.pi / 180.0
-PATHS = ("lemniscate",)
 PHASES = ("ground", "takeoff", "to_A", "grasp", "carry", "release", "return", "land")
 FLIGHT_PHASES = ("to_A", "grasp", "carry", "release", "return")  # ground contact here is a failure
 
@@ -68,31 +72,63 @@ class _ArcProfile:
         return vc * Tr * 0.5 + vc * (t - Tr), vc, 0.0
 
 
-class Lemniscate:
-    """Gerono figure-eight through A and -A, centred at the origin, at a fixed altitude."""
+class _Curve:
+    """A closed path through A (th = 0), the mirror point B = -A (th = -pi) and its start/end point (th = pi/2),
+    centred at (0, 0, altitude). A family gives its two in-plane coordinates u(th), w(th) (with th-derivatives)
+    along the long axis ex = A/|A| and its second plane axis (``vertical``: world z, else ey = ez x ex)."""
+
+    vertical = False
 
     def __init__(self, tip_xy, altitude: float):
         tip = np.asarray(tip_xy, float)
         self.a = float(np.linalg.norm(tip))
         if self.a <= 0:
             raise ValueError(f"mission.point_A must differ from the origin, got {tip_xy}")
-        self.ex = tip / self.a  # long axis
-        self.ey = np.array([-self.ex[1], self.ex[0]])
-        self.z = float(altitude)
+        ex = tip / self.a
+        self.ex = np.array([ex[0], ex[1], 0.0])
+        self.ey = np.array([0.0, 0.0, 1.0]) if self.vertical else np.array([-ex[1], ex[0], 0.0])
+        self.centre = np.array([0.0, 0.0, float(altitude)])
+
+    def _shape(self, th):
+        raise NotImplementedError
 
     def derivs(self, th):
-        """xy position and its first two derivatives with respect to th."""
-        a = self.a
-        u, du, ddu = a * np.cos(th), -a * np.sin(th), -a * np.cos(th)
-        w, dw, ddw = 0.5 * a * np.sin(2 * th), a * np.cos(2 * th), -2 * a * np.sin(2 * th)
+        """Position (3,) and its first two derivatives with respect to th (th may be an (n, 1) array)."""
+        (u, du, ddu), (w, dw, ddw) = self._shape(th)
         m = lambda x, y: x * self.ex + y * self.ey  # noqa: E731
-        return m(u, w), m(du, dw), m(ddu, ddw)
+        return self.centre + m(u, w), m(du, dw), m(ddu, ddw)
+
+
+class Lemniscate(_Curve):
+    """Gerono figure-eight in the horizontal plane: u = a cos th, w = a sin th cos th (crossing at th = pi/2)."""
+
+    def _shape(self, th):
+        a = self.a
+        return ((a * np.cos(th), -a * np.sin(th), -a * np.cos(th)),
+                (0.5 * a * np.sin(2 * th), a * np.cos(2 * th), -2 * a * np.sin(2 * th)))
+
+
+class VerticalEight(Lemniscate):
+    """The same figure-eight in the vertical plane through A and B: the lobes climb and dive by a/2."""
+
+    vertical = True
+
+
+class Circle(_Curve):
+    """Horizontal circle of radius |A| through A and B; it starts and ends at th = pi/2, a quarter turn from A."""
+
+    def _shape(self, th):
+        a = self.a
+        return (a * np.cos(th), -a * np.sin(th), -a * np.cos(th)), (a * np.sin(th), a * np.cos(th), -a * np.sin(th))
+
+
+PATHS = {"lemniscate": Lemniscate, "vertical_eight": VerticalEight, "circle": Circle}
 
 
 class PathSegment:
-    """th from th0 to th1 along the lemniscate, arc-length timed."""
+    """th from th0 to th1 along a path family's curve, arc-length timed."""
 
-    def __init__(self, curve: Lemniscate, th0: float, th1: float, speed: float, ramp_fraction: float):
+    def __init__(self, curve: _Curve, th0: float, th1: float, speed: float, ramp_fraction: float):
         self.curve = curve
         ths = np.linspace(th0, th1, 4001)
         speeds = np.linalg.norm(curve.derivs(ths[:, None])[1], axis=-1)
@@ -112,6 +148,12 @@ class PathSegment:
         # s_dot = |p'| |th_dot|  ->  th_ddot from differentiating it once more.
         thdd = self.sign * sdd / n - (dp @ ddp) / n**2 * thd**2
         return p, dp * thd, ddp * thd**2 + dp * thdd
+
+    def time_at(self, fraction: float) -> float:
+        """Time at which the segment has covered ``fraction`` of its arc length (s(t) rises monotonically)."""
+        ts = np.linspace(0.0, self.duration, 4001)
+        s = np.array([self.profile(t)[0] for t in ts])
+        return float(np.interp(fraction * self.length, s, ts))
 
 
 @dataclass
@@ -136,14 +178,20 @@ class MissionConfig:
     ramp_fraction: float = 0.2
     end_rest_s: float = 1.0
     return_and_land: bool = True
+    # Where the payload detaches: this fraction of the carry path's arc length from A. 1.0: at B during the hover
+    # (the paper); below 1 the vehicle releases it in motion and flies on to B.
+    release_at: float = 1.0
     # short missions for tests: only the phases up to and including this one
     truncate_after: str | None = None
 
     def __post_init__(self):
         if self.path not in PATHS:
-            raise ValueError(f"mission.path={self.path!r}; allowed: {PATHS}")
-        if self.name != "pick_place":
-            raise ValueError(f"mission.name={self.name!r}; allowed: ('pick_place',)")
+            raise ValueError(f"mission.path={self.path!r}; allowed: {tuple(PATHS)}")
+        if self.name not in MISSIONS:
+            raise ValueError(f"mission.name={self.name!r}; allowed: {tuple(MISSIONS)}")
+        if not 0 < float(self.release_at) <= 1:
+            raise ValueError(f"mission.release_at must be a fraction of the carry path in (0, 1], "
+                             f"got {self.release_at}")
         for k in ("speed", "altitude", "takeoff_speed", "arm_move_s", "ground_s", "dwell_s"):
             if not float(getattr(self, k)) > 0:
                 raise ValueError(f"mission.{k} must be > 0, got {getattr(self, k)}")
@@ -170,23 +218,24 @@ class PickPlaceMission:
     def __init__(self, config: MissionConfig | dict | None = None):
         c = config if isinstance(config, MissionConfig) else MissionConfig.from_dict(config)
         self.cfg = c
-        self.curve = Lemniscate(c.point_A, c.altitude)
-        self.point_A = np.array([*self.curve.derivs(0.0)[0], c.altitude])
-        self.point_B = np.array([*self.curve.derivs(-np.pi)[0], c.altitude])
+        self.curve = PATHS[c.path](c.point_A, c.altitude)
+        self.point_A = self.curve.derivs(0.0)[0]
+        self.point_B = self.curve.derivs(-np.pi)[0]
         tuck, grasp, rel = (np.asarray(x, float) * DEG for x in (c.arm_tucked_deg, c.arm_grasp_deg, c.arm_release_deg))
         self.arm_tucked = tuck
         T_z = (c.altitude - c.start_z) / c.takeoff_speed
         seg = lambda a, b: PathSegment(self.curve, a, b, c.speed, c.ramp_fraction)  # noqa: E731
-        origin_air = np.array([0.0, 0.0, c.altitude])
-        ground = np.array([0.0, 0.0, c.start_z])
+        origin_air = self.curve.derivs(np.pi / 2)[0]  # where the path starts and ends
+        ground = np.array([origin_air[0], origin_air[1], c.start_z])
         d, m = c.dwell_s, c.arm_move_s
+        carry = seg(0.0, -np.pi)
         # (phase, duration, kind, data); kinds: hold, vertical, path, arm
         plan = [
             ("ground", c.ground_s, "hold", (ground, tuck)),
             ("takeoff", T_z, "vertical", (ground, origin_air, tuck)),
             ("to_A", None, "path", (seg(np.pi / 2, 0.0), tuck)),
             ("grasp", 2 * m + 2 * d, "arm2", (self.point_A, tuck, grasp, rel, m, d)),
-            ("carry", None, "path", (seg(0.0, -np.pi), rel)),
+            ("carry", None, "path", (carry, rel)),
             ("release", m + 2 * d, "arm1", (self.point_B, rel, tuck, m, d)),
             ("return", None, "path", (seg(-np.pi, -1.5 * np.pi), tuck)),
             ("land", T_z + c.end_rest_s, "vertical", (origin_air, ground, tuck)),
@@ -205,12 +254,15 @@ class PickPlaceMission:
         self.events = []
         if "grasp" in start:
             self.events.append((start["grasp"] + m + d, "grasp"))
-        if "release" in start:
+        if c.release_at < 1 and "carry" in start:
+            self.events.append((start["carry"] + carry.time_at(c.release_at), "release"))
+        elif "release" in start:
             self.events.append((start["release"] + d, "release"))
         self.t_grasp = next((t for t, k in self.events if k == "grasp"), None)
         self.t_release = next((t for t, k in self.events if k == "release"), None)
         self._T_z = T_z
-        self.takeoff_end = start.get("takeoff", 0.0) + T_z
+        self.liftoff_t = start.get("takeoff", 0.0)  # the scores start here
+        self.takeoff_end = self.liftoff_t + T_z
         self.land_start = start.get("land", np.inf)
 
     def _segment(self, t: float):
@@ -233,8 +285,7 @@ class PickPlaceMission:
             pos, vel, acc = _blend(min(tl, self._T_z), self._T_z, data[0], data[1])
             arm = data[2].copy()
         elif kind == "path":
-            xy, dxy, ddxy = data[0](tl)
-            pos, vel, acc = np.array([*xy, self.cfg.altitude]), np.array([*dxy, 0.0]), np.array([*ddxy, 0.0])
+            pos, vel, acc = data[0](tl)
             arm = data[1].copy()
         elif kind == "arm2":  # move to grasp, dwell (event mid-dwell), move to release pose, dwell
             point, a0, a1, a2, m, d = data
@@ -271,6 +322,17 @@ class PickPlaceMission:
         v = np.array([np.linalg.norm(r[1][:2]) for r in refs])
         return float(a.max()), float(ts[a.argmax()]), float(v.max())
 
+    def required_tilt(self, gravity: float, dt: float = 0.005) -> tuple[float, float, float]:
+        """(largest tilt [deg] the reference's acceleration needs, atan(|a_xy| / (g + a_z)), the time it occurs,
+        |a_xy| [m/s^2] then). A reference that dives faster than free fall needs 180 deg."""
+        ts = np.arange(0.0, self.duration, dt)
+        acc = np.array([self.reference(t)[2][:3] for t in ts])
+        a_xy = np.linalg.norm(acc[:, :2], axis=1)
+        lift = gravity + acc[:, 2]
+        tilt = np.where(lift > 0, np.degrees(np.arctan2(a_xy, np.maximum(lift, 1e-12))), 180.0)
+        i = int(tilt.argmax())
+        return float(tilt[i]), float(ts[i]), float(a_xy[i])
+
     def path_distance(self, pos: np.ndarray) -> float:
         """Distance from pos to the nearest point of the reference polyline (failure 'off the path')."""
         if not hasattr(self, "_poly"):
@@ -279,5 +341,11 @@ class PickPlaceMission:
         return float(np.min(np.linalg.norm(self._poly - pos, axis=1)))
 
 
-def build_mission(config) -> PickPlaceMission:
-    return PickPlaceMission(config)
+def make_mission(config: MissionConfig | dict | None = None):
+    """The mission ``config.name`` names (a new mission is a class with PickPlaceMission's interface plus one line
+    in MISSIONS)."""
+    c = config if isinstance(config, MissionConfig) else MissionConfig.from_dict(config)
+    return MISSIONS[c.name](c)
+
+
+MISSIONS = {"pick_place": PickPlaceMission}

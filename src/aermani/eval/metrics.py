@@ -86,4 +86,6 @@ def table2_markdown(metrics: dict, method: str, payloads_g, speeds) -> str:
 
 
 def cell_name(payload_g: float, speed: float) -> str:
-    return f"p{payload_g:g}_v{float(speed):.1f}"
+    """'p300_v0.75', 'p500_v1.0': the speed's full value (0.75 and 0.8 stay apart), at least one decimal."""
+    v = repr(float(speed))
+    return f"p{float(payload_g):g}_v{v}"

@@ -1,0 +1,91 @@
+"""Who supplies H_hat at each control step of a closed-loop trial, and the guards on a learned predictor.
+
+H_hat handed to the controller = h_prior(chi, chi_ddot_d) + the predictor's estimate. ``h_prior``: "nominal" is the
+first-principles gravity/inertia model (aermani.control.nominal), "none" is zero, "auto" is "nominal" for the
+controller alone (no predictor: the paper's ASMC row) and "none" with a learned predictor, whose H holds gravity.
+
+Before the hand-over: ``prefill: zero`` is Algorithm 1 (H_hat = 0 until the buffer holds L+1 frames);
+``prefill: nominal`` lets H_nom stand in until the buffer is full AND the measured height is >= ``prefill_min_z``
+(the floor of the training flights); the hand-over is latched. Why nominal: H_hat = 0 cannot hold the vehicle (no
+gravity in H_hat: the desired tilt saturates, attitude torques reach 270 N m on the ground), and those frames are
+far outside the training set (measured on the trained MLP: with prefill=zero its H_hat alternates +-200 N per control
+step and the trial fails off_path at 1.4 s).
+
+After it: ``h_filter_hz`` low-passes the estimate at the control rate (first order). The estimate feeds the force,
+whose direction is the desired tilt, differentiated twice for the attitude rows, so H_hat jitter becomes a saturating
+attitude command (measured on the MLP, 300 g 0.5 m/s: 0.90 m RMSE with the frame clip alone, 0.054 m with the 2 Hz
+filter too, 0.42 m at 5 Hz). The input guard ``predictor.clip_frames_std`` lives in OnlinePredictor.
+
+The predictor's frames (``FrameFeed``): tau_{j-1} is the command held at the frame (``frame_tau: last``) or the time
+average of the commands applied over the last frame interval (``mean``; differs when inner loops run).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from aermani.conventions import CHI_DIM
+
+PRIORS = ("auto", "none", "nominal")
+PREFILLS = ("zero", "nominal")
+FRAME_TAUS = ("last", "mean")
+
+
+class HandoverPolicy:
+    """``h_hat(t, chi_m, chi_ddot_d)`` once per control step; ``t_handover`` and ``latency_ms`` afterwards."""
+
+    def __init__(self, predictor, sim_params, h_prior: str = "auto", prefill: str = "nominal",
+                 prefill_min_z: float = 0.8, h_filter_hz: float | None = 2.0, control_hz: float = 50.0):
+        from aermani.control.nominal import NominalResidual
+
+        self.predictor = predictor
+        mode = h_prior if h_prior != "auto" else ("nominal" if predictor is None else "none")
+        self.prior = NominalResidual(sim_params) if mode == "nominal" else None
+        needs_stand_in = predictor is not None and prefill == "nominal" and self.prior is None
+        self.stand_in = NominalResidual(sim_params) if needs_stand_in else None
+        self.prefill_min_z = float(prefill_min_z)
+        self.alpha = 1.0 if not h_filter_hz else 1.0 - math.exp(-2 * math.pi * float(h_filter_hz) / control_hz)
+        self.learned = False
+        self.t_handover: float | None = None
+        self.h_learned = None  # the filtered estimate
+        self.latency_ms: list = []
+
+    @classmethod
+    def from_config(cls, cfg, predictor, sim_params) -> "HandoverPolicy":
+        return cls(predictor, sim_params, cfg.h_prior, cfg.prefill, cfg.prefill_min_z, cfg.h_filter_hz, cfg.control_hz)
+
+    def h_hat(self, t: float, chi_m, chi_ddot_d) -> np.ndarray:
+        h = np.zeros(CHI_DIM) if self.prior is None else self.prior(chi_m, chi_ddot_d)
+        p = self.predictor
+        if not self.learned and p is not None and p.ready:
+            self.learned = self.stand_in is None or chi_m[2] >= self.prefill_min_z
+            self.t_handover = t if self.learned else None
+        if self.learned:
+            est = np.asarray(p.estimate(), float)
+            self.h_learned = est if self.h_learned is None else self.h_learned + self.alpha * (est - self.h_learned)
+            self.latency_ms.append(1e3 * float(p.last_latency_s))
+            return h + self.h_learned
+        if self.stand_in is not None:
+            return self.stand_in(chi_m, chi_ddot_d)  # the prior is zero here (h_prior none)
+        return h
+
+
+class FrameFeed:
+    """Pushes one predictor frame per data tick with the command over the last frame interval."""
+
+    def __init__(self, predictor, frame_tau: str = "last"):
+        self.predictor, self.mean = predictor, frame_tau == "mean"
+        self._sum, self._n = np.zeros(CHI_DIM), 0
+
+    def applied(self, tau) -> None:
+        """The command held over one physics step."""
+        self._sum += tau
+        self._n += 1
+
+    def push(self, chi_m, chi_dot_m, tau) -> None:
+        if self.predictor is None:
+            return
+        self.predictor.push(chi_m, chi_dot_m, self._sum / self._n if (self.mean and self._n) else tau)
+        self._sum[:], self._n = 0.0, 0

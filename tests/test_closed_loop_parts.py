@@ -1,0 +1,136 @@
+"""The parts of a closed-loop trial, each alone: timing plan, hand-over policy, recorder, failure checks, trial
+conditions, progress lines."""
+
+import numpy as np
+import pytest
+
+from aermani.control.mission import make_mission
+from aermani.eval.failures import FailureCheck, FailureConfig
+from aermani.eval.flight_progress import FlightProgress
+from aermani.eval.handover import FrameFeed, HandoverPolicy
+from aermani.eval.metrics import cell_name
+from aermani.eval.trial_conditions import TrialConditions
+from aermani.eval.trial_record import TrialRecorder
+from aermani.eval.trial_timing import TimingPlan
+from aermani.sim.params import SimParams
+
+
+def test_timing_plan_ticks_at_each_rate():
+    plan = TimingPlan(400, 100, 50, 400, 200, duration_s=1.0)
+    ticks = [plan.ticks(k) for k in range(plan.n_steps)]
+    assert plan.n_steps == 400
+    assert sum(t.data for t in ticks) == 100 and sum(t.control for t in ticks) == 50
+    # inner loops fill the steps between control steps, never on one
+    assert sum(t.joint for t in ticks) == 400 - 50 and sum(t.attitude for t in ticks) == 200 - 50
+    assert not any(t.control and (t.joint or t.attitude) for t in ticks)
+    assert all(t.measure for t in ticks if t.control)
+    no_inner = TimingPlan(400, 100, 50, 50, 50, duration_s=1.0)
+    assert not any(no_inner.ticks(k).command and not no_inner.ticks(k).control for k in range(400))
+    with pytest.raises(ValueError, match="control_hz"):
+        TimingPlan(400, 100, 30, 400, 400, duration_s=1.0)
+
+
+class Stub:
+    def __init__(self, ready_after=3, value=5.0):
+        self.n, self.ready_after, self.value, self.last_latency_s = 0, ready_after, value, 0.001
+        self.pushed = []
+
+    @property
+    def ready(self):
+        return self.n >= self.ready_after
+
+    def push(self, chi, chi_dot, tau):
+        self.n += 1
+        self.pushed.append(np.array(tau, float))
+
+    def estimate(self):
+        return np.full(8, self.value)
+
+
+def test_handover_latches_after_buffer_and_height_then_filters():
+    params = SimParams()
+    pred = Stub(ready_after=1, value=10.0)
+    pol = HandoverPolicy(pred, params, prefill="nominal", prefill_min_z=0.8, h_filter_hz=2.0, control_hz=50.0)
+    low, high = np.zeros(8), np.zeros(8)
+    low[2], high[2] = 0.5, 1.0
+    pred.n = 1
+    h0 = pol.h_hat(0.0, low, np.zeros(8))
+    assert not pol.learned and h0[2] > 25  # H_nom holds the weight below prefill_min_z
+    h1 = pol.h_hat(0.02, high, np.zeros(8))
+    assert pol.learned and pol.t_handover == 0.02 and np.allclose(h1, 10.0)  # filter starts at the estimate
+    pred.value = 20.0
+    h2 = pol.h_hat(0.04, low, np.zeros(8))  # latched: back below the height it stays learned
+    a = 1 - np.exp(-2 * np.pi * 2.0 / 50.0)
+    assert pol.learned and np.allclose(h2, 10.0 + a * 10.0) and len(pol.latency_ms) == 2
+    alone = HandoverPolicy(None, params)  # controller alone: the nominal prior, no hand-over
+    assert alone.h_hat(0.0, low, np.zeros(8))[2] > 25 and not alone.learned
+
+
+def test_frame_feed_last_or_mean_command():
+    for mode, want in (("last", 3.0), ("mean", 2.0)):
+        pred = Stub()
+        feed = FrameFeed(pred, mode)
+        for v in (1.0, 2.0, 3.0):
+            feed.applied(np.full(8, v))
+        feed.push(np.zeros(8), np.zeros(8), np.full(8, 3.0))
+        assert np.allclose(pred.pushed[-1], want)
+
+
+def test_recorder_scores_from_liftoff():
+    rec = TrialRecorder()
+    for i, t in enumerate(np.arange(0, 2, 0.02)):
+        chi, chi_d = np.zeros(8), np.zeros(8)
+        chi[0] = 0.3 if t >= 1.0 else 5.0  # a large error before lift-off must not count
+        rec.record(t, chi, chi_d, np.ones(8), np.zeros(8), "ground" if t < 1 else "takeoff")
+    s = rec.score(liftoff_t=1.0)
+    assert s["rmse"] == pytest.approx(0.3) and s["max_err"] == pytest.approx(0.3) and s["n"] == 50
+    assert s["effort_force"] == pytest.approx(np.sqrt(3))
+    assert set(rec.arrays()["phase"]) == {0, 1}
+    assert np.isnan(TrialRecorder().score(0.0)["rmse"])
+
+
+def test_failure_checks_each_reason():
+    mission = make_mission({"speed": 1.0, "start_z": 0.35})
+    fc = FailureCheck(FailureConfig(max_wall_s=10.0), mission, rest_z=0.35)
+    t_air = mission.t_grasp
+    hover = mission.reference(t_air)[0]
+    z = np.zeros(8)
+    assert fc.check(hover, z, t_air) is None
+    assert fc.check(np.full(8, np.nan), z, t_air) == "nan"
+    flip = hover.copy()
+    flip[3] = 2.0
+    assert fc.check(flip, z, t_air) == "flip"
+    low = hover.copy()
+    low[2] = 0.36
+    assert fc.check(low, z, t_air) == "ground_impact"
+    assert fc.check(low, z, 0.0) is None  # on the ground before takeoff is fine
+    far = hover.copy()
+    far[:3] += [3.0, 0, 0]
+    assert fc.check(far, z, t_air) == "off_path"
+    assert fc.check(hover, z, t_air, wall_s=11.0) == "timeout"
+
+
+def test_trial_conditions_differ_by_seed_and_repeat():
+    a, b, a2 = (TrialConditions.draw(s, 0.05, 2.0, 1.0, [0.25, 0.75]) for s in (0, 1, 0))
+    assert np.array_equal(a.wind_mean, a2.wind_mean) and a.gust_std == a2.gust_std
+    assert not np.allclose(a.wind_mean, b.wind_mean) and not np.allclose(a.offset_xy, b.offset_xy)
+    speeds = [np.linalg.norm(TrialConditions.draw(s, 0.05, 2.0, 1.0, [0.25, 0.75]).wind_mean) for s in range(200)]
+    assert max(speeds) <= 1.0 and np.mean(speeds) == pytest.approx(0.5, abs=0.08)
+    sim = a.apply_to_sim({"aero": {"drag_linear": [1, 1, 1]}})
+    assert sim["aero"]["wind_mean"] == a.wind_mean.tolist() and sim["aero"]["drag_linear"] == [1, 1, 1]
+
+
+def test_cell_names_keep_the_full_speed():
+    assert cell_name(300, 0.75) == "p300_v0.75" and cell_name(300, 0.8) == "p300_v0.8"
+    assert cell_name(300, 1.0) == "p300_v1.0" and cell_name(500.0, 0.5) == "p500_v0.5"
+
+
+def test_progress_prints_one_line_per_finished_cell(capsys):
+    res = lambda p, v, e: {"payload_g": p, "speed": v, "rmse": e, "failed": False, "wall_s": 1.0}  # noqa: E731
+    with FlightProgress([300], [0.5, 1.0], 2, "ASMC") as bar:
+        bar.done(res(300, 0.5, 0.1))
+        bar.done(res(300, 0.5, 0.3))
+        bar.done(res(300, 1.0, 0.2))
+    err = capsys.readouterr().err
+    assert "p300_v0.5: 2 flights, RMSE 0.200 ± 0.100 m, 0 failed" in err
+    assert "p300_v1.0:" not in err  # one of its two trials is still out
