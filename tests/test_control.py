@@ -172,3 +172,43 @@ def test_trials_differ_by_seed_and_repeat_real_sim():
     assert np.array_equal(a["log"]["chi"], a2["log"]["chi"]) and a["rmse"] == a2["rmse"]
     assert np.abs(a["log"]["chi"][:, :3] - b["log"]["chi"][:, :3]).max() > 0.01
     assert a["wind_speed"] != b["wind_speed"]
+
+
+def _hold_against_constant_disturbance(integral: bool, seconds: float = 30.0):
+    """8 decoupled double integrators M chi_ddot = tau + d held at chi_d by the ASMC at 50 Hz; returns the final
+    error. d is a payload-like 3 N pull down on z plus a 0.2 N m load on joint 1."""
+    c = AdaptiveSlidingModeController({"integral": integral})
+    M = np.array([3.0, 3.0, 3.0, 0.04, 0.04, 0.07, 0.05, 0.05])
+    d = np.zeros(8)
+    d[2], d[6] = -3.0, 0.2
+    chi, chi_dot, chi_d = np.zeros(8), np.zeros(8), np.zeros(8)
+    chi_d[2] = 1.5
+    chi[2] = 1.5
+    for _ in range(int(seconds * 50)):
+        tau = c.command(chi, chi_dot, chi_d, np.zeros(8), np.zeros(8))
+        for _ in range(8):  # physics at 400 Hz under the held command
+            chi_dot = chi_dot + (tau + d) / M / 400.0
+            chi = chi + chi_dot / 400.0
+    return chi - c.last_chi_d
+
+
+def test_integral_action_removes_constant_disturbance_error():
+    plain, integ = _hold_against_constant_disturbance(False), _hold_against_constant_disturbance(True)
+    assert abs(plain[2]) > 0.05 and abs(plain[6]) > 0.02  # Lambda s = d: a steady sag
+    assert abs(integ[2]) < 2e-3 and abs(integ[6]) < 2e-3
+    with pytest.raises(ValueError, match="controller.ki"):
+        ASMCConfig(ki=[-1.0] * 8)
+
+
+def test_asmc_integral_config_extends_asmc():
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from conftest import ROOT
+
+    with initialize_config_dir(str(ROOT / "conf"), version_base=None):
+        cfg = compose("eval", overrides=["controller=asmc_integral"])
+    c = ASMCConfig.from_dict(OmegaConf.to_container(cfg.controller))
+    base = ASMCConfig.from_dict(conf_yaml("controller/asmc.yaml"))
+    assert c.integral and not base.integral
+    assert {**c.to_dict(), "integral": False} == base.to_dict()  # same gains otherwise

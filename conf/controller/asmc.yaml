@@ -21,3 +21,6 @@ rate_filter_hz: 2.0     # low-pass on the fd tilt rates. Measured, controller al
                         # 8 Hz fails 6/10 (300 g) and 1/10 (500 g) at 1.0 m/s, 2 Hz 0/10 and 3/10; 0.5 m/s RMSE 0.189->0.166,
                         # 0.266->0.242 m. With the trained MLP (2 trials/cell) 8 Hz fails 500 g 1.0 m/s 2/2, 2 Hz flies all cells
 max_tilt_deg: 35.0
+integral: false         # integral action: tau -= Lambda Ki int(s) dt (conf/controller/asmc_integral.yaml turns it on)
+ki: [0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5, 0.5]  # [1/s] per row; 0 leaves a row without integral action
+integral_limit: 2.0     # anti-windup: |Lambda Ki int(s)| <= 2 normalized (full-scale) units per row

@@ -31,6 +31,11 @@ Table III as-is in SI (paper-literal; measured: the payload's pitch moment and w
 pitch row and 5.25 N/m z row until the mission fails). The same controller serves every method.
 The attitude rows can also be re-evaluated between control steps (``attitude_rows``; closed_loop.attitude_hz) with
 the desired tilt, its rates, H_hat and sigma_hat held from the last control step.
+
+Integral action (``integral: true``, the controller-alone baseline that also removes static bias): tau gains
+-Lambda Ki int(s) dt. Since int(s) = e + Phi int(e), a constant disturbance d is held at s = 0, e = 0 (without it
+the law settles at Lambda s = d, e = d / (Lambda Phi): ~0.11 m of z sag under 300 g). The integral is clamped per
+row to integral_limit normalized units (anti-windup) and held by the inner loops between control steps.
 """
 
 from __future__ import annotations
@@ -89,6 +94,11 @@ class ASMCConfig:
     attitude_accels: str = "fd"  # desired roll/pitch acceleration: fd of the filtered rate, or zero
     rate_filter_hz: float = 2.0  # first-order low-pass on the finite-difference rates (= conf/controller/asmc.yaml)
     max_tilt_deg: float = 35.0  # clamp on the desired roll/pitch (keeps the attitude reference sane)
+    # Integral action (the fair controller-alone baseline, conf/controller/asmc_integral.yaml): tau gains
+    # -Lambda Ki int(s) dt per row, its magnitude clamped to integral_limit normalized units (anti-windup).
+    integral: bool = False
+    ki: list = field(default_factory=lambda: [0.5] * CHI_DIM)  # [1/s], 0 leaves a row without integral action
+    integral_limit: float = 2.0
 
     def __post_init__(self):
         for name in ("phi", "lam", "mbar"):
@@ -109,7 +119,11 @@ class ASMCConfig:
         for name in ("attitude_rates", "attitude_accels"):
             if getattr(self, name) not in RATE_MODES:
                 raise ValueError(f"controller.{name}={getattr(self, name)!r}; allowed: {RATE_MODES}")
-        for name in ("sigma0", "nu", "varpi", "control_hz", "rate_filter_hz", "max_tilt_deg"):
+        ki = np.asarray(self.ki, dtype=float)
+        if ki.shape != (CHI_DIM,) or not np.all(np.isfinite(ki)) or np.any(ki < 0):
+            raise ValueError(f"controller.ki must be 8 numbers >= 0, got {self.ki}")
+        self.ki = ki.tolist()
+        for name in ("sigma0", "nu", "varpi", "control_hz", "rate_filter_hz", "max_tilt_deg", "integral_limit"):
             if not float(getattr(self, name)) > 0:
                 raise ValueError(f"controller.{name} must be > 0, got {getattr(self, name)}")
 
@@ -133,6 +147,10 @@ class AdaptiveSlidingModeController:
         self.mbar = np.asarray(self.cfg.mbar)
         self.dt = 1.0 / self.cfg.control_hz
         self.row_scale = self.mbar / self.mbar[0]
+        self.ki = np.asarray(self.cfg.ki) if self.cfg.integral else np.zeros(CHI_DIM)
+        # Clamp on int(s) so that |Lambda Ki int(s)| <= integral_limit full-scale units per row.
+        with np.errstate(divide="ignore"):
+            self._int_max = np.where(self.ki > 0, self.cfg.integral_limit * self.unit / (self.lam * self.ki), 0.0)
         # Imported here so the module loads without the attitude helper (tests may inject one).
         from aermani.control.attitude import desired_roll_pitch
 
@@ -146,6 +164,7 @@ class AdaptiveSlidingModeController:
         self._tilt_rate = np.zeros(2)
         self._tilt_acc = np.zeros(2)
         self.last_s = np.zeros(CHI_DIM)
+        self.int_s = np.zeros(CHI_DIM)  # integral of s over the control steps (integral action)
         self.last_chi_d = np.zeros(CHI_DIM)
         self.last_chi_dot_d = np.zeros(CHI_DIM)
         self.last_chi_ddot_d = np.zeros(CHI_DIM)
@@ -201,7 +220,8 @@ class AdaptiveSlidingModeController:
         e[3:6] = _wrap(e[3:6])
         e_dot = chi_dot - chi_dot_d
         s = e_dot + phi * e
-        tau = -lam * s + mbar * (chi_ddot_d - phi * e_dot) + h
+        self.int_s = np.clip(self.int_s + self.dt * s, -self._int_max, self._int_max)
+        tau = -lam * s + mbar * (chi_ddot_d - phi * e_dot) + h - lam * self.ki * self.int_s
         tau -= self.unit * self._robust(s)
         self.last_s = s
         self.last_chi_d = chi_d
@@ -229,6 +249,7 @@ class AdaptiveSlidingModeController:
         s = e_dot + self.phi[j] * e
         h = np.zeros(j.stop - j.start) if h_hat is None else np.asarray(h_hat, float)[j]
         tau = -self.lam[j] * s + self.mbar[j] * (np.asarray(chi_ddot_d, float)[j] - self.phi[j] * e_dot) + h
+        tau = tau - self.lam[j] * self.ki[j] * self.int_s[j]  # the integral held from the last control step
         u = self.unit[j]
         if self.cfg.robust == "per_row":
             return tau - u * self.sigma_hat[j] * s / np.sqrt(s * s + self.cfg.varpi)
