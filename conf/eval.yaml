@@ -19,11 +19,11 @@ run_name: ${eval.name}
 seed: 0
 ckpt_path: null
 # Online predictor options (DESIGN section 7). output_step: null = model default (diffusion: 1, the
-# paper's H^1); n_samples: average of n samples; backend: eager | torchscript | compile | onnx | native (diffusion
-# only; onnx needs the export extra; native, the fastest, builds a C++ loop in seconds with the system compiler);
+# paper's H^1); n_samples: average of n samples; backend: auto (the fastest here: native where a C++ compiler
+# builds it, else torchscript; one log line says which) | eager | torchscript | compile | onnx | native (diffusion);
 # lowering: null (the backend's own) | dense | taps (taps with backend=compile compiles for minutes once).
 predictor:
   output_step: null
   n_samples: 1
-  backend: eager
+  backend: auto
   lowering: null

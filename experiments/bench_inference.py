@@ -4,9 +4,9 @@
 
 Paths: (a) "reference": diffusers scheduler.step in a Python loop calling the denoiser's forward
 (encoder/condition once per call); (b) "fast" eager FastDiffusionSampler; (c) its "torchscript",
-"compile" and "onnx" (ONNX Runtime, 1 intra-op thread; "onnx2": 2) backends and "native" (the tap lowering as
-one C++ loop, runtime/native_core.py); "+taps" after a backend
-("compile+taps") runs the tap lowering (runtime/taps_core.py) instead of the dense one. For K = 20 DDPM and DDIM
+"compile" and "onnx" (ONNX Runtime, 1 intra-op thread; "onnx2": 2) backends, "native" (the tap lowering as
+one C++ loop, runtime/backends/native.py) and "auto" (what the predictor picks by default here); "+taps" after a
+backend ("compile+taps") runs the tap lowering (runtime/taps_core.py) instead of the dense one. For K = 20 DDPM and DDIM
 with 5 steps, at batch 1 and 10. Also reports the denoiser's FLOPs per call (torch.utils.flop_counter)
 and this machine's fp32 matmul rate at the same thread count, so the table says which fraction of the
 machine's limit the sampler reaches; --config benchmarks another width, --scheds one schedule only.
@@ -26,7 +26,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from aermani.models.base import WindowSpec, build_model
 from aermani.models.diffusion import reference_loop
-from aermani.runtime.fast_diffusion import FastDiffusionSampler
+from aermani.runtime.sampler import FastDiffusionSampler
 
 
 def latencies(fn, calls: int, warmup: int = 30, pace_hz: float = 0.0) -> tuple[float, float]:
@@ -83,7 +83,7 @@ def two_core_scaling(model, batch: int = 5, rounds: int = 8, seconds: float = 0.
     alternate for `rounds` rounds, so a change in the shared host's speed hits both."""
     import threading
 
-    from aermani.runtime.native_core import NativeCore
+    from aermani.runtime.backends.native import NativeCore
 
     cores = [NativeCore(model, batch, threads=1) for _ in range(2)]
     frames = torch.randn(batch, model.spec.history + 1, model.spec.frame_dim)
@@ -137,7 +137,7 @@ def main(argv=None):
         K = len(model.scheduler.timesteps)
         for batch in (1, 10):
             flops = denoiser_flops(model, batch)
-            fast = model.fast_sampler(batch=batch)
+            fast = FastDiffusionSampler(model, batch=batch)
             with FlopCounterMode(display=False) as fc:  # the dense-lowered fast path does more, simpler FLOPs
                 fast(torch.randn(batch, model.spec.history + 1, model.spec.frame_dim))
             fast_flops = int(fc.get_total_flops())
@@ -153,9 +153,9 @@ def main(argv=None):
                 t0 = time.perf_counter()
                 backend, _, lowering = be.partition("+")
                 if be.startswith("onnx"):
-                    s = FastDiffusionSampler(model, batch=batch, backend="onnx", onnx_threads=int(be[4:] or 1))
+                    s = FastDiffusionSampler(model, batch=batch, backend="onnx", threads=int(be[4:] or 1))
                 else:
-                    s = model.fast_sampler(batch=batch, backend=backend, lowering=lowering or None)
+                    s = FastDiffusionSampler(model, batch=batch, backend=backend, lowering=lowering or None)
                 s(frames, generator=g)  # first call: compiles where the backend does
                 setup = time.perf_counter() - t0
                 n = s.n_noise

@@ -12,6 +12,7 @@ from aermani.data.normalization import Normalizer
 from aermani.models.base import WindowSpec, build_model
 from aermani.models.diffusion import reference_loop
 from aermani.runtime.export import export_artifact, main as export_main
+from aermani.runtime.sampler import FastDiffusionSampler
 
 SPEC = WindowSpec(history=10, horizon=8)
 SMALL = dict(down_dims=[16, 32], cond_dim=32, time_dim=16)
@@ -118,7 +119,7 @@ def test_fast_sampler_matches_reference(trained, kw, path):
     f, _ = regime_batch(5, torch.Generator().manual_seed(3))
     with torch.no_grad():
         ref = _reference(m, f, 7)
-    fs = m.fast_sampler(batch=5, **path)
+    fs = FastDiffusionSampler(m, batch=5, **path)
     assert fs.n_noise == (1 if kw.get("inference") == "ddim" else 20)
     out = fs(f, noise=_noise_like_reference(fs, 7))
     assert ref.abs().max() > 0.5  # not all zeros
@@ -135,7 +136,7 @@ def test_state_model_fast_sampler(trained, path):
     f, _ = regime_batch(2, torch.Generator().manual_seed(3))
     with torch.no_grad():
         ref = _reference(m, f, 1)
-    out = m.fast_sampler(batch=2, **path)(f, generator=torch.Generator().manual_seed(1))
+    out = FastDiffusionSampler(m, batch=2, **path)(f, generator=torch.Generator().manual_seed(1))
     torch.testing.assert_close(out, ref, atol=1e-5, rtol=0)
 
 
@@ -151,7 +152,7 @@ def test_fast_sampler_deeper_unet(path):
     with torch.no_grad():
         ref = _reference(m, f, 4)
     assert ref.std() > 0.5
-    fs = m.fast_sampler(batch=2, **path)
+    fs = FastDiffusionSampler(m, batch=2, **path)
     atol = 1e-5 * max(1.0, float(ref.abs().max()))
     torch.testing.assert_close(fs(f, noise=_noise_like_reference(fs, 4)), ref, atol=atol, rtol=0)
 
@@ -160,7 +161,7 @@ def test_fast_sampler_deeper_unet(path):
 def test_native_batch_split_and_strided_noise(trained):
     """Splitting the batch across threads changes nothing (samples are independent), and a strided noise tensor
     is read by value, not by its memory layout."""
-    from aermani.runtime.native_core import NativeCore
+    from aermani.runtime.backends.native import NativeCore
 
     m = trained["regime_diffusion"]
     f, _ = regime_batch(3, torch.Generator().manual_seed(8))
@@ -178,7 +179,7 @@ def test_native_batch_split_and_strided_noise(trained):
 @NATIVE
 def test_native_rejects_wrong_shapes_before_running(trained):
     """The C++ loop reads raw pointers: a wrong shape must be a clear error, never an out-of-bounds read."""
-    from aermani.runtime.native_core import NativeCore
+    from aermani.runtime.backends.native import NativeCore
 
     nc = NativeCore(trained["regime_diffusion"], 2)
     f, _ = regime_batch(2, torch.Generator().manual_seed(8))
@@ -195,7 +196,7 @@ def test_native_rejects_wrong_shapes_before_running(trained):
 def test_native_library_leaves_denormals_alone():
     """Built with -ffast-math, loading the library set flush-to-zero for the whole thread, silently changing
     every later torch result that passes through a denormal."""
-    from aermani.runtime import native_core
+    from aermani.runtime.backends import native as native_core
 
     tiny = torch.tensor([1e-39])  # a float32 denormal
     native_core.library()
@@ -210,7 +211,7 @@ def test_final_step_one_is_iterate_before_last(trained):
         s1 = m.sample(f, 1, torch.Generator().manual_seed(2), final_step=1)[0]
     assert (h0 - h1).abs().max() > 1e-4
     torch.testing.assert_close(s1, h1)
-    fs = m.fast_sampler(batch=4, final_step=1)
+    fs = FastDiffusionSampler(m, batch=4, final_step=1)
     torch.testing.assert_close(fs(f, generator=torch.Generator().manual_seed(2)), h1, atol=1e-5, rtol=0)
     torch.testing.assert_close(fs(f, generator=torch.Generator().manual_seed(2), final_step=0), h0,
                                atol=1e-5, rtol=0)
@@ -228,17 +229,17 @@ def test_seeded_generator_is_deterministic(trained):
 def test_torchscript_backend_matches_eager(trained):
     m = trained["regime_diffusion"]
     f, _ = regime_batch(2, torch.Generator().manual_seed(0))
-    eager, ts = m.fast_sampler(batch=2), m.fast_sampler(batch=2, backend="torchscript")
+    eager, ts = FastDiffusionSampler(m, batch=2), FastDiffusionSampler(m, batch=2, backend="torchscript")
     noise = torch.randn(eager.n_noise, 2, 8, 8)
     torch.testing.assert_close(ts(f, noise=noise), eager(f, noise=noise), atol=1e-5, rtol=0)
     with pytest.raises(ValueError, match="backend"):
-        m.fast_sampler(backend="tensorrt")
+        FastDiffusionSampler(m, backend="tensorrt")
     with pytest.raises(ValueError, match="lowering must be one of"):
-        m.fast_sampler(lowering="sparse")
-    with pytest.raises(ValueError, match="lowering='taps' needs backend 'compile'"):
-        m.fast_sampler(backend="torchscript", lowering="taps")
-    with pytest.raises(ValueError, match="backend='native' runs the tap lowering"):
-        m.fast_sampler(backend="native", lowering="dense")
+        FastDiffusionSampler(m, lowering="sparse")
+    with pytest.raises(ValueError, match="lowering='taps' needs backend .*'compile'"):
+        FastDiffusionSampler(m, backend="torchscript", lowering="taps")
+    with pytest.raises(ValueError, match="backend 'native' runs 'taps'"):
+        FastDiffusionSampler(m, backend="native", lowering="dense")
     with pytest.raises(ValueError, match="noise must have shape"):
         eager(f, noise=noise[:3])
 
@@ -252,7 +253,7 @@ def test_onnx_backend_matches_reference(trained, kw):
         m2.load_state_dict(m.state_dict())
         m = m2
     f, _ = regime_batch(3, torch.Generator().manual_seed(4))
-    fs = m.fast_sampler(batch=3, backend="onnx", final_step=1)
+    fs = FastDiffusionSampler(m, batch=3, backend="onnx", final_step=1)
     # the traced graph stores each weight matrix once (duplicates merged): unmerged it is ~20x the weights
     tensors = [t for v in vars(fs.core).values() for t in (v if isinstance(v, list) else [v]) if torch.is_tensor(t)]
     weight_bytes = 4 * sum(t.numel() for t in tensors + list(fs.core.buffers()))
@@ -270,7 +271,7 @@ def test_compile_backend_matches_reference(trained, lowering):
     """torch.compile of each lowering (taps: minutes of C++ compilation on a 2-core CPU) against the reference."""
     m = trained["regime_diffusion"]
     f, _ = regime_batch(2, torch.Generator().manual_seed(5))
-    fs = m.fast_sampler(batch=2, backend="compile", final_step=1, lowering=lowering)
+    fs = FastDiffusionSampler(m, batch=2, backend="compile", final_step=1, lowering=lowering)
     with torch.no_grad():
         ref = _reference(m, f, 3, 1)
     torch.testing.assert_close(fs(f, noise=_noise_like_reference(fs, 3)), ref, atol=1e-5, rtol=0)
@@ -313,7 +314,7 @@ def test_torchscript_export_matches_package(trained, tmp_path):
     frames = norm.frame_mean + norm.frame_std * regime_batch(3, torch.Generator().manual_seed(1))[0]
     noise = torch.randn(20, 3, 8, 8, generator=torch.Generator().manual_seed(2))
     with torch.no_grad():
-        fs = m.fast_sampler(batch=3)
+        fs = FastDiffusionSampler(m, batch=3)
         want = {k: norm.denormalize_h(fs(norm.normalize_frames(frames), noise=noise, final_step=k)) for k in (0, 1)}
     torch.save({"frames": frames, "noise": noise}, tmp_path / "io.pt")
     # load and run in a fresh interpreter where importing aermani is impossible
@@ -364,7 +365,8 @@ def test_onnx_export_runs_without_the_package(trained, tmp_path):
     frames = norm.frame_mean + norm.frame_std * regime_batch(5, torch.Generator().manual_seed(1))[0]
     noise = torch.randn(20, 5, 8, 8, generator=torch.Generator().manual_seed(2))  # another batch than traced (2)
     with torch.no_grad():
-        want = norm.denormalize_h(m.fast_sampler(batch=5)(norm.normalize_frames(frames), noise=noise, final_step=1))
+        sampler = FastDiffusionSampler(m, batch=5)
+        want = norm.denormalize_h(sampler(norm.normalize_frames(frames), noise=noise, final_step=1))
     torch.save({"frames": frames, "noise": noise}, tmp_path / "io.pt")
     code = (
         "import sys, torch, onnxruntime as ort; sys.modules['aermani'] = None\n"

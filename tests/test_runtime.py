@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import ctypes
+import logging
 import shutil
 
 import numpy as np
@@ -12,7 +14,9 @@ from aermani.conventions import DATA_SCHEMA, FRAME_DIM, H_DIM
 from aermani.data.normalization import Normalizer
 from aermani.models.base import MODEL_REGISTRY, WindowSpec, build_model
 from aermani.runtime.artifact import load_artifact, save_artifact
+from aermani.runtime import backends
 from aermani.runtime.online import OnlinePredictor, ZeroPredictor
+from aermani.runtime.sampler import LOWERINGS, FastDiffusionSampler
 
 SPEC = WindowSpec()
 SMALL = {"mlp": {"hidden": [16, 16]}, "gp": {"num_inducing": 8}, "gpt2": {"n_layer": 1, "n_embd": 16, "n_head": 2},
@@ -45,6 +49,7 @@ def test_artifact_round_trip_gives_identical_predictions(tmp_path, name):
         b = art.model.predict(frames, torch.Generator().manual_seed(3))
     assert torch.equal(a, b)
     assert torch.equal(art.normalizer.h_std, norm.h_std)
+    assert art.model.is_diffusion == hasattr(art.model, "scheduler")  # the capability the runtime dispatches on
 
 
 @pytest.mark.parametrize("name", ["mlp", "regime_diffusion"])
@@ -78,6 +83,9 @@ def test_online_predictor_refuses_bad_width_and_diffusion_only_options(tmp_path)
         OnlinePredictor(path, output_step=1)
     with pytest.raises(ValueError, match="diffusion-only"):
         OnlinePredictor(path, lowering="taps")
+    with pytest.raises(ValueError, match="diffusion-only"):
+        OnlinePredictor(path, backend="native")
+    assert OnlinePredictor(path, backend="auto")._sampler is None  # the default backend: every model takes it
     assert np.all(ZeroPredictor().estimate() == 0)
 
 
@@ -85,7 +93,7 @@ def test_online_predictor_lowerings_agree(tmp_path):
     """The same seed through the dense lowering, the tap lowering and the C++ loop gives the same H_hat (the noise
     order is shared)."""
     _, _, path = _artifact(tmp_path, "regime_diffusion")
-    paths = [dict(lowering="dense"), dict(lowering="taps")]
+    paths = [dict(backend="eager", lowering="dense"), dict(backend="eager", lowering="taps")]
     if shutil.which("c++") or shutil.which("g++"):
         paths.append(dict(backend="native"))
     preds = [OnlinePredictor(path, seed=4, **kw) for kw in paths]
@@ -116,10 +124,99 @@ def test_load_artifact_errors_name_the_file(tmp_path):
 
 def test_native_backend_without_compiler_says_so(tmp_path, monkeypatch):
     """No C++ compiler: one clear error before any work, naming what was looked for."""
-    import aermani.runtime.native_core as native
+    import aermani.runtime.backends.native as native
 
     monkeypatch.setattr(native, "_LIB", None)
     monkeypatch.setenv("CXX", str(tmp_path / "no-such-compiler"))
     _, _, path = _artifact(tmp_path, "regime_diffusion")
     with pytest.raises(RuntimeError, match=r"needs a C\+\+ compiler.*no-such-compiler"):
         OnlinePredictor(path, backend="native")
+
+
+NATIVE = pytest.mark.skipif(not (shutil.which("c++") or shutil.which("g++")), reason="no C++ compiler")
+
+
+def test_every_registered_backend_is_one_backend_class():
+    for name in backends.BACKENDS:
+        cls = backends.backend_class(name)
+        assert issubclass(cls, backends.Backend) and cls.lowerings and set(cls.lowerings) <= set(LOWERINGS), name
+    assert set(backends.AUTO_ORDER) <= set(backends.BACKENDS)
+    with pytest.raises(ValueError, match="backend must be 'auto' or one of .*got 'tensorrt'"):
+        backends.resolve("tensorrt")
+
+
+def test_a_new_backend_is_one_registry_line(tmp_path, monkeypatch):
+    """The seam: a registry entry naming a Backend subclass is all the sampler needs."""
+    model, _, _ = _artifact(tmp_path, "regime_diffusion")
+    monkeypatch.setitem(backends.BACKENDS, "eager_copy", "aermani.runtime.backends.eager:EagerBackend")
+    frames = torch.randn(2, SPEC.history + 1, FRAME_DIM)
+    a = FastDiffusionSampler(model, batch=2, backend="eager_copy", lowering="taps")
+    b = FastDiffusionSampler(model, batch=2, backend="eager", lowering="taps")
+    noise = torch.randn(a.n_noise, 2, SPEC.horizon, H_DIM)
+    assert a.backend == "eager_copy" and torch.equal(a(frames, noise=noise), b(frames, noise=noise))
+
+
+@pytest.fixture
+def fresh_auto():
+    """backend='auto' decides once per process: each test here decides afresh, and leaves no answer behind."""
+    backends.auto.cache_clear()
+    yield
+    backends.auto.cache_clear()
+
+
+@NATIVE
+def test_auto_backend_is_native_where_it_builds_and_says_so(tmp_path, fresh_auto, caplog):
+    model, _, _ = _artifact(tmp_path, "regime_diffusion")
+    with caplog.at_level(logging.INFO, logger="aermani.runtime.backends"):
+        s = FastDiffusionSampler(model, batch=1, backend="auto")
+    assert (s.backend, s.lowering) == ("native", "taps")
+    assert [r.getMessage() for r in caplog.records] == ["predictor backend: native (auto)"]
+    assert FastDiffusionSampler(model, backend="auto", lowering="dense").backend == "torchscript"  # native: taps only
+
+
+def test_auto_backend_without_compiler_takes_the_next_best(tmp_path, monkeypatch, fresh_auto, caplog):
+    """No C++ compiler: auto falls back to torchscript, and the one log line says why native was skipped."""
+    from aermani.runtime.backends import native
+
+    monkeypatch.setattr(native, "_LIB", None)
+    monkeypatch.setenv("CXX", str(tmp_path / "no-such-compiler"))
+    model, _, _ = _artifact(tmp_path, "regime_diffusion")
+    with caplog.at_level(logging.INFO, logger="aermani.runtime.backends"):
+        s = FastDiffusionSampler(model, batch=1, backend="auto")
+    assert (s.backend, s.lowering) == ("torchscript", "dense")
+    (line,) = [r.getMessage() for r in caplog.records]
+    assert line.startswith("predictor backend: torchscript (auto; native unavailable: ") and "compiler" in line
+
+
+@NATIVE
+def test_native_plan_of_another_version_or_length_is_refused(tmp_path):
+    """The integer stream's layout is written in Python and read in C++: both refuse a stream that is not theirs."""
+    from aermani.runtime.backends import native
+    from aermani.runtime.taps_core import TapsCore
+
+    model, _, _ = _artifact(tmp_path, "regime_diffusion")
+    ints, keep = native.plan_ints(TapsCore(model).eval(), 1)
+    ptrs = (ctypes.c_void_p * len(keep))(*[t.data_ptr() for t in keep])
+    lib = native.library()
+    assert lib.aermani_plan_version() == native.PLAN_VERSION == ints[0] and ints[1] == len(ints)
+    lib.aermani_plan_destroy(native.create_plan(lib, ints, ptrs, 4.0, 1e-5))  # the stream as written is taken
+
+    def c_side(stream, n_ptrs=len(keep)):  # straight to C++, past the Python check
+        err = ctypes.create_string_buffer(256)
+        plan = lib.aermani_plan_create((ctypes.c_int64 * len(stream))(*stream), len(stream), ptrs, n_ptrs, 4.0, 1e-5,
+                                       err, len(err))
+        assert not plan, "C++ took a stream it should refuse"
+        return err.value.decode()
+
+    old = [native.PLAN_VERSION - 1, *ints[1:]]
+    assert "must start [version" in c_side(old)
+    with pytest.raises(ValueError, match=r"native plan must start \[version"):
+        native.create_plan(lib, old, ptrs, 4.0, 1e-5)
+    longer = [*ints, 0]
+    assert "must start [version" in c_side(longer)  # its length field says one int less
+    with pytest.raises(ValueError, match="its length"):
+        native.check_plan(longer)
+    assert "the layout read" in c_side([ints[0], len(ints) + 1, *ints[2:], 0])  # header right, one int unread
+    cut = ints[: len(ints) // 2]
+    assert "plan stream ends at" in c_side([cut[0], len(cut), *cut[2:]])  # header right, the layout runs past it
+    assert "weight pointers" in c_side(ints, n_ptrs=len(keep) - 1)

@@ -41,6 +41,7 @@ class ResidualModel(nn.Module):
 
     name: str = "base"
     probabilistic: bool = False  # True: sample() draws from a predictive distribution
+    is_diffusion: bool = False  # True: a denoiser + scheduler the runtime's fast sampler can run
     trainable: bool = True  # False: fitted in closed form by prepare(); no optimizer steps
     use_ema: bool = False  # evaluate with an exponential moving average of the weights
 

@@ -15,7 +15,7 @@ an H^0 error of ~40 that the chain does not forget. diffusers' own range 1 would
 (standardized, not in [-1, 1]); 4 keeps all but the rarest tails. Set clip_sample=False for the plain eq. (10).
 
 sample(frames, n, generator, final_step) is the straightforward reference loop (scheduler.step in Python);
-the runtime uses fast_sampler(), which is tested to reproduce it.
+the runtime's FastDiffusionSampler (aermani.runtime.sampler) is tested to reproduce it.
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ INFERENCE = ("ddpm", "ddim")
 
 class _DiffusionResidual(ResidualModel):
     probabilistic = True
+    is_diffusion = True
     use_ema = True
     uses_encoder = False
 
@@ -137,11 +138,6 @@ class _DiffusionResidual(ResidualModel):
     @torch.no_grad()
     def predict(self, frames, generator: torch.Generator | None = None):
         return self.sample(frames, self.config["predict_samples"], generator).mean(0)
-
-    def fast_sampler(self, batch: int = 1, backend: str = "eager", final_step: int = 0, lowering: str | None = None):
-        from aermani.runtime.fast_diffusion import FastDiffusionSampler
-
-        return FastDiffusionSampler(self, batch=batch, backend=backend, final_step=final_step, lowering=lowering)
 
 
 @torch.no_grad()

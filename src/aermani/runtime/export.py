@@ -27,9 +27,8 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from aermani.runtime.fast_diffusion import _FastCore
-
-DIFFUSION_MODELS = ("regime_diffusion", "diffusion")
+from aermani.runtime.dense_core import DenseCore
+from aermani.runtime.sampler import FastDiffusionSampler
 
 
 class ExportedDiffusion(nn.Module):
@@ -37,7 +36,7 @@ class ExportedDiffusion(nn.Module):
 
     def __init__(self, model, normalizer, meta_json: str = "{}"):
         super().__init__()
-        self.core = _FastCore(model).eval()
+        self.core = DenseCore(model).eval()
         for k in ("frame_mean", "frame_std", "h_mean", "h_std"):
             self.register_buffer(k, getattr(normalizer, k).detach().float().clone())
         self.n_noise = int(self.core.n_noise)
@@ -61,8 +60,8 @@ def export_artifact(artifact, out, output_step: int = 1) -> Path:
     """Check the artifact and write the exported module to `out` (.onnx: ONNX with H^output_step, else TorchScript).
     Written to a temporary file first: a failed export never replaces a good file."""
     name = getattr(artifact.model, "name", type(artifact.model).__name__)
-    if name not in DIFFUSION_MODELS:
-        raise ValueError(f"export supports the diffusion models {DIFFUSION_MODELS}, got model {name!r}")
+    if not getattr(artifact.model, "is_diffusion", False):
+        raise ValueError(f"export supports the diffusion models (is_diffusion), got model {name!r}")
     steps = int(artifact.meta.get("trained_steps", 0) or 0)
     if steps <= 0:
         raise ValueError(f"checkpoint is untrained (meta trained_steps={artifact.meta.get('trained_steps')!r}); "
@@ -77,7 +76,7 @@ def export_artifact(artifact, out, output_step: int = 1) -> Path:
     tmp = out.with_name(out.name + ".tmp")
     try:
         if out.suffix == ".onnx":
-            from aermani.runtime.onnx_backend import to_onnx_bytes
+            from aermani.runtime.backends.onnx_rt import to_onnx_bytes
 
             spec = artifact.spec
             frames = artifact.normalizer.frame_mean.float().expand(2, spec.history + 1, spec.frame_dim).clone()
@@ -98,7 +97,7 @@ def _roundtrip_error(art, out: Path, output_step: int) -> float:
     B = 3
     frames = art.normalizer.frame_mean + art.normalizer.frame_std * torch.randn(B, art.spec.history + 1,
                                                                               art.spec.frame_dim)
-    sampler = art.model.fast_sampler(batch=B)
+    sampler = FastDiffusionSampler(art.model, batch=B)
     noise = torch.randn(sampler.n_noise, B, art.spec.horizon, art.spec.h_dim)
     with torch.inference_mode():
         ref = art.normalizer.denormalize_h(sampler(art.normalizer.normalize_frames(frames), noise=noise,

@@ -14,8 +14,7 @@ import torch
 
 from aermani.conventions import CHI_DIM, FRAME_DIM, H_DIM, TAU_DIM
 from aermani.runtime.artifact import Artifact, load_artifact
-
-DIFFUSION_MODELS = ("regime_diffusion", "diffusion")
+from aermani.runtime.sampler import FastDiffusionSampler
 
 
 class ZeroPredictor:
@@ -41,8 +40,8 @@ class OnlinePredictor:
             controller, 0 the fully denoised H^0. None: the model's default (1, as in Algorithm 1).
         n_samples: diffusion/GP: average this many samples (drawn as one batch).
         seed: seeds the sampling noise, so a closed-loop trial is reproducible.
-        backend: diffusion only; "eager", "torchscript", "compile", "onnx" (ONNX Runtime) or "native" (C++ loop,
-            the fastest; needs a C++ compiler) for the fast sampler.
+        backend: diffusion only; the fast sampler's backend (runtime.backends.BACKENDS): "auto" (the fastest here:
+            native where a C++ compiler builds it), "eager", "torchscript", "compile", "onnx" or "native".
         lowering: diffusion only; None (the backend's own), "dense" or "taps" (with "compile": minutes to compile).
         clip_frames_std: None, or clip every normalized frame feature to +-this many training std before the model
             sees it (an input guard: closed-loop commands can lie far outside the training distribution).
@@ -50,7 +49,7 @@ class OnlinePredictor:
     """
 
     def __init__(self, artifact, output_step: int | None = None, n_samples: int = 1, seed: int = 0,
-                 backend: str = "eager", clip_frames_std: float | None = None, clip_h_std: float | None = None,
+                 backend: str = "auto", clip_frames_std: float | None = None, clip_h_std: float | None = None,
                  lowering: str | None = None):
         if not isinstance(artifact, Artifact):
             artifact = load_artifact(artifact)
@@ -58,11 +57,11 @@ class OnlinePredictor:
         self.model = artifact.model.eval()
         self.normalizer = artifact.normalizer
         self.window = artifact.spec.history + 1
-        is_diffusion = self.model.name in DIFFUSION_MODELS
-        if not is_diffusion and (output_step is not None or backend != "eager" or lowering is not None):
+        is_diffusion = self.model.is_diffusion
+        if not is_diffusion and (output_step is not None or backend not in ("auto", "eager") or lowering is not None):
             raise ValueError(
                 f"output_step={output_step}, backend={backend!r} and lowering={lowering!r} are diffusion-only "
-                f"options; model {self.model.name!r} takes output_step=None, backend='eager', lowering=None"
+                f"options; model {self.model.name!r} takes output_step=None, backend='auto' or 'eager', lowering=None"
             )
         if n_samples < 1:
             raise ValueError(f"n_samples must be >= 1, got {n_samples}")
@@ -75,8 +74,8 @@ class OnlinePredictor:
         self.n_samples = int(n_samples)
         self.generator = torch.Generator().manual_seed(int(seed))
         self._seed = int(seed)
-        self._sampler = (self.model.fast_sampler(batch=self.n_samples, backend=backend, final_step=self.output_step,
-                                                 lowering=lowering) if is_diffusion else None)
+        self._sampler = (FastDiffusionSampler(self.model, batch=self.n_samples, backend=backend,
+                                              final_step=self.output_step, lowering=lowering) if is_diffusion else None)
         self._buffer = np.zeros((self.window, FRAME_DIM), dtype=np.float32)
         self._count = 0
         self.last_latency_s = 0.0

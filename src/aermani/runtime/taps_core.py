@@ -1,6 +1,6 @@
 """Tap lowering of the fast sampler's core (``lowering="taps"``): the one that wins under torch.compile.
 
-The dense lowering (fast_diffusion._FastCore) turns every convolution into one matrix on the flattened
+The dense lowering (dense_core.DenseCore) turns every convolution into one matrix on the flattened
 sequence; its matrices are 40% nonzero and 2.8 MB per denoising step, more than one core's L2, so a batch-1
 step streams them from L3. Here activations stay position-major (B, S, C) and a convolution is
     Z = x.view(B*S_in, C_in) @ [W_0 | W_1 | ... | W_{k-1}]      (one GEMM, all taps side by side)
@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from aermani.runtime.fast_diffusion import _CoreBase, _f32
+from aermani.runtime.lowering import CoreBase, f32
 
 
 def conv_taps(conv: nn.Conv1d | nn.ConvTranspose1d, s_in: int):
@@ -44,7 +44,7 @@ def conv_taps(conv: nn.Conv1d | nn.ConvTranspose1d, s_in: int):
             return i if 0 <= i < s_in else s_in
     index = torch.tensor([[source(s, j) for s in range(s_out)] for j in range(k)], dtype=torch.long)
     bias = conv.bias.detach().double() if conv.bias is not None else torch.zeros(taps[0].shape[1], dtype=torch.float64)
-    return _f32(torch.cat(taps, 1)), _f32(bias), index
+    return f32(torch.cat(taps, 1)), f32(bias), index
 
 
 def tap_sum(z: torch.Tensor, index: torch.Tensor, c_out: int) -> torch.Tensor:
@@ -86,13 +86,13 @@ class _TapBlock:
         self.k1 = self.index1.shape[0]
         self.projected = not isinstance(b.skip, nn.Identity)
         if self.projected:
-            self.w1 = torch.cat([self.w1, _f32(b.skip.weight[:, :, 0].T)], 1)
-            self.b_res = _f32(b.skip.bias)
+            self.w1 = torch.cat([self.w1, f32(b.skip.weight[:, :, 0].T)], 1)
+            self.b_res = f32(b.skip.bias)
         self.w2, self.b2, self.index2 = conv_taps(b.block2.conv, s)
         self.k2 = self.index2.shape[0]
         self.groups, self.eps = b.block1.norm.num_groups, float(b.block1.norm.eps)
-        self.n1 = (_f32(b.block1.norm.weight), _f32(b.block1.norm.bias))
-        self.n2 = (_f32(b.block2.norm.weight), _f32(b.block2.norm.bias))
+        self.n1 = (f32(b.block1.norm.weight), f32(b.block1.norm.bias))
+        self.n2 = (f32(b.block2.norm.weight), f32(b.block2.norm.bias))
 
     def __call__(self, h: torch.Tensor, film: torch.Tensor) -> torch.Tensor:
         bsz, co, o = h.shape[0], self.c_out, self.film_offset
@@ -118,8 +118,8 @@ class _TapResample:
         return tap_sum(z, self.index, self.c_out) + self.b
 
 
-class _TapsCore(_CoreBase):
-    """Same interface and numbers as fast_diffusion._FastCore, position-major taps inside."""
+class TapsCore(CoreBase):
+    """Same interface and numbers as dense_core.DenseCore, position-major taps inside."""
 
     def __init__(self, model):
         super().__init__(model)
@@ -152,17 +152,17 @@ class _TapsCore(_CoreBase):
                 add_block(b)
         self.w_final, self.b_final, self.index_final = conv_taps(u.final.conv, s)
         self.k_final = self.index_final.shape[0]
-        self.final_norm = (_f32(u.final.norm.weight), _f32(u.final.norm.bias))
+        self.final_norm = (f32(u.final.norm.weight), f32(u.final.norm.bias))
         self.final_groups = u.final.norm.num_groups
         w_out, b_out = u.out.weight.detach().double()[:, :, 0].T, u.out.bias.detach().double()
         n = self.n_steps
         # x_prev = A x + zterm + h W_out B_k (no clip) or c1 x + c0 clamp(p x + q eps) [+ ce eps] + zterm
-        self.w_out = _f32(w_out)
-        self.b_out = _f32(b_out)
-        self.w_out_k = _f32(torch.stack([w_out * self.Bc[i] for i in range(n)]))
-        self.b_out_k = _f32(torch.stack([b_out * self.Bc[i] for i in range(n)]))
-        self.w_q_k = _f32(torch.stack([w_out * self.q[i] for i in range(n)]))
-        self.b_q_k = _f32(torch.stack([b_out * self.q[i] for i in range(n)]))
+        self.w_out = f32(w_out)
+        self.b_out = f32(b_out)
+        self.w_out_k = f32(torch.stack([w_out * self.Bc[i] for i in range(n)]))
+        self.b_out_k = f32(torch.stack([b_out * self.Bc[i] for i in range(n)]))
+        self.w_q_k = f32(torch.stack([w_out * self.q[i] for i in range(n)]))
+        self.b_q_k = f32(torch.stack([b_out * self.q[i] for i in range(n)]))
         self.coef = torch.tensor([[self.A[i], self.p[i], self.c0[i], self.c1[i], self.ce[i]] for i in range(n)],
                                  dtype=torch.float32)
         with torch.no_grad():  # FiLM per channel: timestep part tabulated (+1 on the scale), condition part a matmul
@@ -172,11 +172,11 @@ class _TapsCore(_CoreBase):
                 ft = t_feat @ b.film_t.weight.double().T + b.film_t.bias.double()
                 ft[:, : b.c_out] += 1.0
                 tab.append(ft)
-        self.film_tab = _f32(torch.cat(tab, 1))  # (n_steps, F)
-        self.film_w = _f32(torch.cat([b.film_c.weight.double() for b in blocks], 0).T)  # (cond_dim, F)
+        self.film_tab = f32(torch.cat(tab, 1))  # (n_steps, F)
+        self.film_w = f32(torch.cat([b.film_c.weight.double() for b in blocks], 0).T)  # (cond_dim, F)
 
     def encode(self, frames: torch.Tensor) -> torch.Tensor:
-        """As _CoreBase.encode, each causal dilated conv as one GEMM over its taps (time-major)."""
+        """As CoreBase.encode, each causal dilated conv as one GEMM over its taps (time-major)."""
         if not self.has_encoder:
             return super().encode(frames)
         bsz, t, _ = frames.shape

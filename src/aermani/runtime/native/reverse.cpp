@@ -1,12 +1,16 @@
 // One call of the tap-lowered model (runtime/taps_core.py) as one C++ loop: the encoder, condition MLP and FiLM
 // once, then the reverse process, each convolution an implicit GEMM over its taps with the bias fused, GroupNorm /
 // Mish / FiLM / residual fused per row, the scheduler update; no framework dispatch per op, no allocation per
-// call. Plain C ABI, no torch headers: built by runtime/native_core.py with the system C++ compiler and called
+// call. Plain C ABI, no torch headers: built by runtime/backends/native.py with the system C++ compiler and called
 // through ctypes.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <cstring>
+#include <memory>
+#include <stdexcept>
+#include <string>
 #include <vector>
 
 namespace {
@@ -230,14 +234,27 @@ struct Op {
   const float *b_res = nullptr, *g1w = nullptr, *g1b = nullptr, *g2w = nullptr, *g2b = nullptr;
 };
 
+// the plan stream's layout version: runtime/backends/native.py's PLAN_VERSION writes the same layout
+constexpr int64_t PLAN_VERSION = 2;
+
+// Reads the plan stream; reading past either end is an error, never an out-of-bounds read
 struct Reader {
-  const int64_t* ints; const float* const* ptrs; int i = 0, p = 0;
-  int64_t next() { return ints[i++]; }
-  const float* ptr() { return ptrs[p++]; }
+  const int64_t* ints; int64_t n_ints; const float* const* ptrs; int64_t n_ptrs; int64_t i = 0, p = 0;
+  void need(int64_t n) const {
+    if (n < 0 || i + n > n_ints)
+      throw std::runtime_error("plan stream ends at " + std::to_string(n_ints) + " ints, reading " +
+                               std::to_string(n) + " more at " + std::to_string(i));
+  }
+  int64_t next() { need(1); return ints[i++]; }
+  const float* ptr() {
+    if (p >= n_ptrs) throw std::runtime_error("plan has " + std::to_string(n_ptrs) + " weight pointers, needs more");
+    return ptrs[p++];
+  }
   Conv conv(int B, int extra_columns = 0) {
     Conv c;
     c.c_in = next(); c.c_out = next(); c.s_in = next(); c.s_out = next(); c.k = next();
     c.ld = (c.k + extra_columns) * c.c_out;
+    need((int64_t)c.k * c.s_out);
     c.plan_rows(B, ints + i);
     i += c.k * c.s_out;
     c.w = ptr(); c.b = ptr();
@@ -336,14 +353,8 @@ void encode(Plan& P, const float* frames) {
   run(E.film, P.c2.data(), P.film_c.data());
 }
 
-}  // namespace
-
-extern "C" {
-
-// ints / ptrs: the layout runtime/native_core.py writes (header, encoder, noise table, U-Net ops, final, head)
-void* aermani_plan_create(const int64_t* ints, const float* const* ptrs, float clip, float eps) {
-  Reader rd{ints, ptrs};
-  auto* P = new Plan;
+std::unique_ptr<Plan> build_plan(Reader& rd, float clip, float eps) {
+  auto P = std::make_unique<Plan>();
   const int B = rd.next();
   P->B = B; P->S = rd.next(); P->hd = rd.next(); P->n_steps = rd.next(); P->F = rd.next();
   P->need_eps = rd.next(); P->L1 = rd.next(); P->frame_dim = rd.next();
@@ -365,7 +376,8 @@ void* aermani_plan_create(const int64_t* ints, const float* const* ptrs, float c
   E.mlp1 = linear(rd, B); E.mlp2 = linear(rd, B); E.film = linear(rd, B);
   sized(E.mlp1); sized(E.mlp2); sized(E.film);
   E.film_tab = rd.ptr();
-  P->noise_index.assign(ints + rd.i, ints + rd.i + P->n_steps); rd.i += P->n_steps;
+  rd.need(P->n_steps);
+  P->noise_index.assign(rd.ints + rd.i, rd.ints + rd.i + P->n_steps); rd.i += P->n_steps;
   P->sigma = rd.ptr(); P->b_out_k = rd.ptr();
   const int n_ops = rd.next();
   std::vector<int64_t> skip_width;
@@ -417,6 +429,34 @@ void* aermani_plan_create(const int64_t* ints, const float* const* ptrs, float c
   P->skips.resize(P->ops.size());
   P->pushed.reserve(P->ops.size());
   return P;
+}
+
+}  // namespace
+
+extern "C" {
+
+int64_t aermani_plan_version() { return PLAN_VERSION; }
+
+// ints (n_ints) / ptrs (n_ptrs): the layout runtime/backends/native.py writes ([version, length], header, encoder,
+// noise table, U-Net ops, final, head). A stream of another version or length, or one not read to its end, is
+// refused: nullptr, with the reason in err (err_len bytes).
+void* aermani_plan_create(const int64_t* ints, int64_t n_ints, const float* const* ptrs, int64_t n_ptrs, float clip,
+                          float eps, char* err, int64_t err_len) {
+  try {
+    if (n_ints < 2 || ints[0] != PLAN_VERSION || ints[1] != n_ints)
+      throw std::runtime_error("plan stream must start [version " + std::to_string(PLAN_VERSION) + ", length " +
+                               std::to_string(n_ints) + "], got [" + (n_ints > 0 ? std::to_string(ints[0]) : "") +
+                               ", " + (n_ints > 1 ? std::to_string(ints[1]) : "") + "]");
+    Reader rd{ints, n_ints, ptrs, n_ptrs, 2, 0};
+    std::unique_ptr<Plan> plan = build_plan(rd, clip, eps);
+    if (rd.i != n_ints || rd.p != n_ptrs)
+      throw std::runtime_error("plan stream has " + std::to_string(n_ints) + " ints and " + std::to_string(n_ptrs) +
+                               " pointers, the layout read " + std::to_string(rd.i) + " and " + std::to_string(rd.p));
+    return plan.release();
+  } catch (const std::exception& e) {
+    if (err && err_len > 0) std::snprintf(err, (size_t)err_len, "%s", e.what());
+    return nullptr;
+  }
 }
 
 void aermani_plan_destroy(void* p) { delete static_cast<Plan*>(p); }

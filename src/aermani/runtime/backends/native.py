@@ -1,4 +1,4 @@
-"""backend="native": the tap-lowered model (taps_core._TapsCore) run by one C++ call per batch part.
+"""backend="native": the tap-lowered model (taps_core.TapsCore) run by one C++ call per batch part.
 
 Under torch.compile the tap core still pays ~1.5 ms of Python wrapper per call and inductor's GroupNorm
 kernels put a group's 4-8 channels in the vector lanes, so batch 10 costs ~2.7x batch 1. native/reverse.cpp
@@ -7,6 +7,10 @@ over its taps with register tiles, GroupNorm / Mish / FiLM fused per row, the sc
 noise read in place), with no dispatch per op and no torch in the loop. Built on first use with the system
 C++ compiler (seconds; plain C ABI, no torch or Python headers) into a cache keyed by the source, flags,
 compiler and CPU, loaded with ctypes.
+
+The plan handed to C++ is an integer stream (sizes, tap tables, the U-Net's ops) plus the weights' pointers. Its
+layout is written here (plan_ints) and read in reverse.cpp (aermani_plan_create); the stream opens with
+PLAN_VERSION and its own length, and both sides refuse a stream whose version or length is not theirs.
 """
 
 from __future__ import annotations
@@ -23,7 +27,11 @@ from pathlib import Path
 
 import torch
 
-SOURCE = Path(__file__).with_name("native") / "reverse.cpp"
+from aermani.runtime.backends.base import Backend
+from aermani.runtime.taps_core import TapsCore
+
+PLAN_VERSION = 2  # bump with every change of the stream's layout, here and in reverse.cpp
+SOURCE = Path(__file__).parents[1] / "native" / "reverse.cpp"
 # no -ffast-math: a shared object linked with it sets flush-to-zero for the loading thread, changing torch's
 # results too (test_native_library_leaves_denormals_alone); the loop's exp is vectorized by hand instead
 FLAGS = ["-O3", "-march=native", "-fno-math-errno", "-std=c++17", "-shared", "-fPIC"]
@@ -66,8 +74,12 @@ def library() -> ctypes.CDLL:
                 raise RuntimeError(f"building {SOURCE.name} with {cxx} failed:\n{r.stderr[-2000:]}")
             os.replace(out, so)
     lib = ctypes.CDLL(str(so))
-    lib.aermani_plan_create.argtypes = [ctypes.POINTER(ctypes.c_int64), ctypes.POINTER(ctypes.c_void_p),
-                                        ctypes.c_float, ctypes.c_float]
+    lib.aermani_plan_version.restype = ctypes.c_int64
+    if lib.aermani_plan_version() != PLAN_VERSION:
+        raise RuntimeError(f"{so} reads plan version {lib.aermani_plan_version()}, this package writes {PLAN_VERSION}")
+    lib.aermani_plan_create.argtypes = [ctypes.POINTER(ctypes.c_int64), ctypes.c_int64,
+                                        ctypes.POINTER(ctypes.c_void_p), ctypes.c_int64, ctypes.c_float,
+                                        ctypes.c_float, ctypes.c_char_p, ctypes.c_int64]
     lib.aermani_plan_create.restype = ctypes.c_void_p
     lib.aermani_plan_destroy.argtypes = [ctypes.c_void_p]
     lib.aermani_plan_run.argtypes = [ctypes.c_void_p] * 3 + [ctypes.c_int64, ctypes.c_void_p, ctypes.c_int]
@@ -81,9 +93,10 @@ def _causal_index(t: int, k: int, dilation: int) -> torch.Tensor:
                          for j in range(k)], dtype=torch.long)
 
 
-def _plan_layout(core, batch: int) -> tuple[list[int], list[torch.Tensor]]:
-    """The ints and weight tensors aermani_plan_create reads, in its order (see reverse.cpp)."""
-    ints = [batch, core.S, core.h_dim, core.n_steps, core.film_tab.shape[1], int(core.need_eps), core.L1,
+def plan_ints(core, batch: int) -> tuple[list[int], list[torch.Tensor]]:
+    """The ints and weight tensors aermani_plan_create reads, in its order (see reverse.cpp): [PLAN_VERSION,
+    length, batch, ...]."""
+    ints = [PLAN_VERSION, 0, batch, core.S, core.h_dim, core.n_steps, core.film_tab.shape[1], int(core.need_eps), core.L1,
             core.frame_dim]
     keep: list[torch.Tensor] = []
 
@@ -131,7 +144,26 @@ def _plan_layout(core, batch: int) -> tuple[list[int], list[torch.Tensor]]:
     ints.append(core.final_groups)
     conv(core.w_final.shape[0], core.w_final.shape[0], s, core.index_final, core.w_final, core.b_final)
     keep.extend([*core.final_norm, core.w_out_k, core.w_q_k, core.b_q_k, core.w_out, core.b_out, core.coef])
+    ints[1] = len(ints)
     return ints, [t.detach().float().contiguous() for t in keep]
+
+
+def check_plan(ints: list[int]) -> None:
+    """The Python side of the stream's guard (reverse.cpp checks the same before reading on)."""
+    if len(ints) < 2 or ints[0] != PLAN_VERSION or ints[1] != len(ints):
+        head = ints[:2]
+        raise ValueError(f"native plan must start [version {PLAN_VERSION}, its length {len(ints)}], got {head}")
+
+
+def create_plan(lib, ints: list[int], ptrs, clip: float, eps: float) -> int:
+    """One C++ plan; the library copies the ints (the weights behind ptrs must outlive the plan)."""
+    check_plan(ints)
+    err = ctypes.create_string_buffer(512)
+    plan = lib.aermani_plan_create((ctypes.c_int64 * len(ints))(*ints), len(ints), ptrs, len(ptrs), clip, eps,
+                                   err, len(err))
+    if not plan:
+        raise ValueError(f"native plan refused: {err.value.decode()}")
+    return plan
 
 
 class NativeCore:
@@ -139,9 +171,8 @@ class NativeCore:
     The whole call (encoder, condition MLP, FiLM, K steps) is one C++ run per part of the batch."""
 
     def __init__(self, model, batch: int, threads: int | None = None):
-        from aermani.runtime.taps_core import _TapsCore
-
-        self.core = core = _TapsCore(model).eval()
+        """model: a diffusion model or its TapsCore."""
+        self.core = core = model if isinstance(model, TapsCore) else TapsCore(model).eval()
         self.batch = int(batch)
         eps = {core.gn_eps} | {op[1].eps for op in core.plan if op[0] == "block"}  # gn_eps: the final norm's
         if len(eps) != 1:
@@ -151,11 +182,12 @@ class NativeCore:
         threads = max(1, min(self.batch, threads or torch.get_num_threads()))
         sizes = [self.batch // threads + (i < self.batch % threads) for i in range(threads)]
         self.bounds = [sum(sizes[:i]) for i in range(threads + 1)]
-        ints, self._keep = _plan_layout(core, self.batch)
+        ints, self._keep = plan_ints(core, self.batch)
         ptrs = (ctypes.c_void_p * len(self._keep))(*[t.data_ptr() for t in self._keep])
-        self._lib, eps = library(), eps.pop()
-        self._plans = [self._lib.aermani_plan_create((ctypes.c_int64 * len(ints))(n, *ints[1:]), ptrs, core.clip, eps)
-                       for n in sizes]  # the plan copies the ints; the weights stay in self._keep
+        self._lib, eps, self._plans = library(), eps.pop(), []
+        for n in sizes:
+            ints[2] = n  # the part's batch
+            self._plans.append(create_plan(self._lib, ints, ptrs, core.clip, eps))
         self._pool = ThreadPoolExecutor(len(sizes) - 1) if len(sizes) > 1 else None
         self.n_steps, self.n_noise, self.S, self.h_dim, self.L1 = core.n_steps, core.n_noise, core.S, core.h_dim, core.L1
 
@@ -192,3 +224,19 @@ class NativeCore:
         for f in pending:
             f.result()
         return out
+
+
+class NativeBackend(Backend):
+    lowerings = ("taps",)
+
+    @classmethod
+    def unavailable(cls) -> str | None:
+        try:
+            library()
+        except RuntimeError as e:
+            return str(e).splitlines()[0]
+        return None
+
+    @classmethod
+    def build(cls, core, batch: int, final_step: int, threads: int | None):
+        return NativeCore(core, batch, threads=threads)

@@ -1,6 +1,6 @@
 """ONNX Runtime backend of the fast diffusion sampler (``backend="onnx"``).
 
-The dense-lowered core (runtime.fast_diffusion._FastCore) is traced once per (batch, final_step) into one ONNX
+The dense-lowered core (runtime.dense_core.DenseCore) is traced once per (batch, final_step) into one ONNX
 graph with the K-step loop unrolled, so a control step is one ``InferenceSession.run`` call: no Python and no
 PyTorch dispatcher between the ~600 small kernels. The tracer writes a weight as a new constant at every use
 (55 MB for the default model); the constants are turned into initializers and identical ones merged, so the graph
@@ -15,6 +15,8 @@ import warnings
 import numpy as np
 import torch
 from torch import nn
+
+from aermani.runtime.backends.base import Backend
 
 
 def _share_constants(model) -> None:
@@ -84,7 +86,7 @@ def export_core_onnx(core, batch: int, final_step: int) -> bytes:
 
 
 class OnnxCore:
-    """Callable like _FastCore: (frames, noise, final_step) -> H (torch tensors), run by ONNX Runtime."""
+    """Callable like DenseCore: (frames, noise, final_step) -> H (torch tensors), run by ONNX Runtime."""
 
     def __init__(self, core, batch: int, threads: int | None = None):
         try:
@@ -119,3 +121,22 @@ class OnnxCore:
         feeds = {"frames": np.ascontiguousarray(frames.detach().numpy(), dtype=np.float32),
                  "noise": np.ascontiguousarray(noise.detach().numpy(), dtype=np.float32)}
         return torch.from_numpy(self.session(int(final_step)).run(None, feeds)[0])
+
+
+class OnnxBackend(Backend):
+    lowerings = ("dense",)
+
+    @classmethod
+    def unavailable(cls) -> str | None:
+        try:
+            import onnx  # noqa: F401
+            import onnxruntime  # noqa: F401
+        except ImportError as e:
+            return f"needs onnx and onnxruntime (pip install 'aermani[export]'): {e}"
+        return None
+
+    @classmethod
+    def build(cls, core, batch: int, final_step: int, threads: int | None):
+        run = OnnxCore(core, batch, threads=threads)
+        run.session(final_step)  # built now: the first control step must not pay for the export
+        return run
