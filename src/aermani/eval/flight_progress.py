@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 from aermani.eval.metrics import cell_name
@@ -24,7 +26,8 @@ class FlightProgress:
 
             self._progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                                       TextColumn("flights"), TimeElapsedColumn(), TextColumn("ETA"),
-                                      TimeRemainingColumn(), console=Console(stderr=True), transient=False)
+                                      TimeRemainingColumn(), console=Console(stderr=True), transient=False,
+                                      disable=not sys.stderr.isatty())  # a log file gets the cell lines only
             self._progress.start()
             self._task = self._progress.add_task(f"closed loop, {self.method}", total=len(self.cells) * self.trials)
         return self

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-PHASE_NAMES = ("ground", "takeoff", "to_A", "grasp", "carry", "release", "return", "land")
+from aermani.control.mission import PHASES as PHASE_NAMES  # the recorder logs a phase as its index here
+
 _COLORS = ("0.6", "tab:gray", "tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
 
 
