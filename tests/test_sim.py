@@ -247,8 +247,8 @@ def test_end_effector_matches_pybullet(sim):
 
 def test_effects_switch_by_name_and_act():
     # ground effect: gain > 1 near the floor, -> 1 far from it
-    assert aero.ground_effect_gain(0.2, 0.178, 0.5) > 1.05
-    assert aero.ground_effect_gain(5.0, 0.178, 0.5) == pytest.approx(1.0, abs=1e-3)
+    assert aero.ground_effect_gain(0.2 / 0.178, 0.5) > 1.05
+    assert aero.ground_effect_gain(5.0 / 0.178, 0.5) == pytest.approx(1.0, abs=1e-3)
     # downwash: a hanging arm sees none, an arm reaching under the front rotors most
     dw = aero.Downwash(((0.23, 0.23), (-0.23, 0.23), (-0.23, -0.23), (0.23, -0.23)), 0.178, 0.4, 1.0)
     th = (7.4,) * 4

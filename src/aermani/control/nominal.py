@@ -13,16 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from aermani.control.attitude import rotation_zyx
 from aermani.conventions import CHI_DIM, MBAR
-
-
-def _rot_zyx(roll, pitch, yaw):
-    cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])
 
 
 class NominalResidual:
@@ -44,7 +36,7 @@ class NominalResidual:
 
     def _arm_height(self, roll, pitch, a1, a2) -> float:
         """sum m_i z_i of the arm point masses relative to the base COM (world z)."""
-        R = _rot_zyx(roll, pitch, 0.0)
+        R = rotation_zyx(roll, pitch, 0.0)
         total = 0.0
         for m, d1, d2 in self._points:
             # Joint rotation about body +y; alpha = 0 hangs straight down, positive swings to body -x.

@@ -1,7 +1,7 @@
 """Unmodelled aerodynamic effects, plain-float math (called every physics step).
 
 - body drag, linear + quadratic in airspeed, body axes;
-- ground effect: Cheeseman-Bennett thrust gain 1 / (1 - (R / 4h)^2), height clamped at min_ratio * R;
+- ground effect: Cheeseman-Bennett thrust gain 1 / (1 - (R / 4h)^2) per rotor, h clamped at min_ratio * R;
 - rotor downwash on the arm: each link collects a downward force proportional to rotor thrust, to the length of link
   seen from above (|sin| of its angle to the vertical) and to a Gaussian footprint of each rotor wake;
 - wind: constant mean plus an Ornstein-Uhlenbeck gust per world axis (seeded).
@@ -24,12 +24,11 @@ def body_drag(vb, lin, quad):
     )
 
 
-def ground_effect_gain(height: float, rotor_radius: float, min_ratio: float) -> float:
-    ratio = height / rotor_radius
+def ground_effect_gain(ratio: float, min_ratio: float) -> float:
+    """Thrust gain of a rotor at height ratio h / R above the ground, the ratio clamped at min_ratio."""
     if ratio < min_ratio:
         ratio = min_ratio
-    k = 0.25 / ratio
-    return 1.0 / (1.0 - k * k)
+    return 1.0 / (1.0 - 0.0625 / (ratio * ratio))
 
 
 class Downwash:

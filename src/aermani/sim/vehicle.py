@@ -225,15 +225,14 @@ class AerialManipulatorSim:
         jdamp = a.joint_damping
         lag, d, kap = self._lag, self._d, self._kappa
         use_drag, use_dw, use_ge, use_wind = eff.drag, eff.downwash, eff.ground_effect, eff.wind
-        cl0, cl1, cl2 = ae.drag_linear
-        cq0, cq1, cq2 = ae.drag_quadratic
+        drag_lin, drag_quad, body_drag = ae.drag_linear, ae.drag_quadratic, aero.body_drag
+        ge_gain = aero.ground_effect_gain
         wm0, wm1, wm2 = ae.wind_mean
         rh, inv_rr, ge_min = v.rotor_height, 1.0 / v.rotor_radius, ae.ground_effect_min_ratio
         dw_geom = self._downwash.geometry
         gusts, gust = self._gusts.step, self._gusts.g
         queue = self._queue
         f = self._f
-        sqrt = math.sqrt
         link_frame, torque_mode = pb.LINK_FRAME, pb.TORQUE_CONTROL
         apply_force, apply_torque = pb.applyExternalForce, pb.applyExternalTorque
         set_motors, step_sim = pb.setJointMotorControlArray, pb.stepSimulation
@@ -270,16 +269,10 @@ class AerialManipulatorSim:
                     # Cheeseman-Bennett per rotor: gain = 1 / (1 - (R / 4h)^2), h clamped at ge_min * R
                     hz = pos[2] + r22 * rh
                     ax, ay = r20 * d, r21 * d
-                    h0 = (hz + ax + ay) * inv_rr
-                    h1 = (hz - ax + ay) * inv_rr
-                    h2 = (hz - ax - ay) * inv_rr
-                    h3 = (hz + ax - ay) * inv_rr
-                    h0 = ge_min if h0 < ge_min else h0
-                    h1 = ge_min if h1 < ge_min else h1
-                    h2 = ge_min if h2 < ge_min else h2
-                    h3 = ge_min if h3 < ge_min else h3
-                    g0, g1, g2, g3 = (1.0 / (1.0 - 0.0625 / (h0 * h0)), 1.0 / (1.0 - 0.0625 / (h1 * h1)),
-                                      1.0 / (1.0 - 0.0625 / (h2 * h2)), 1.0 / (1.0 - 0.0625 / (h3 * h3)))
+                    g0 = ge_gain((hz + ax + ay) * inv_rr, ge_min)
+                    g1 = ge_gain((hz - ax + ay) * inv_rr, ge_min)
+                    g2 = ge_gain((hz - ax - ay) * inv_rr, ge_min)
+                    g3 = ge_gain((hz + ax - ay) * inv_rr, ge_min)
                 ax_ = ay_ = az_ = 0.0
                 if use_drag:
                     wx, wy, wz = lin
@@ -289,13 +282,9 @@ class AerialManipulatorSim:
                         wx, wy, wz = wx - wm0 - gx, wy - wm1 - gy, wz - wm2 - gz
                     r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)
                     r10, r11, r12 = 2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)
-                    vb0 = r00 * wx + r10 * wy + r20 * wz  # R^T v_air
-                    vb1 = r01 * wx + r11 * wy + r21 * wz
-                    vb2 = r02 * wx + r12 * wy + r22 * wz
-                    sp = sqrt(vb0 * vb0 + vb1 * vb1 + vb2 * vb2)
-                    ax_ = -(cl0 + cq0 * sp) * vb0
-                    ay_ = -(cl1 + cq1 * sp) * vb1
-                    az_ = -(cl2 + cq2 * sp) * vb2
+                    vb = (r00 * wx + r10 * wy + r20 * wz, r01 * wx + r11 * wy + r21 * wz,
+                          r02 * wx + r12 * wy + r22 * wz)  # R^T v_air
+                    ax_, ay_, az_ = body_drag(vb, drag_lin, drag_quad)
                 dwg = dw_geom(q[0], q[1], l1, l2) if use_dw else None
                 cache = self._aero = (g0, g1, g2, g3, ax_, ay_, az_, -jdamp * qd[0], -jdamp * qd[1], dwg)
             g0, g1, g2, g3, fx, fy, dz, dj1, dj2, dwg = cache
