@@ -37,7 +37,8 @@ def step_constants(scheduler) -> dict:
         p, q = 1.0 / ab.sqrt(), -(1.0 - ab).sqrt() / ab.sqrt()
         if isinstance(scheduler, DDPMScheduler):
             if scheduler.config.variance_type != "fixed_small":
-                raise ValueError(f"only variance_type='fixed_small' is supported, got {scheduler.config.variance_type!r}")
+                raise ValueError("only variance_type='fixed_small' is supported, "
+                                 f"got {scheduler.config.variance_type!r}")
             alpha, beta = ab / ab_prev, 1.0 - ab / ab_prev
             c0, c1, ce = ab_prev.sqrt() * beta / (1.0 - ab), alpha.sqrt() * (1.0 - ab_prev) / (1.0 - ab), 0.0
             var = ((1.0 - ab_prev) / (1.0 - ab) * beta).clamp_min(1e-20)

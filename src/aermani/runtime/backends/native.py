@@ -96,8 +96,8 @@ def _causal_index(t: int, k: int, dilation: int) -> torch.Tensor:
 def plan_ints(core, batch: int) -> tuple[list[int], list[torch.Tensor]]:
     """The ints and weight tensors aermani_plan_create reads, in its order (see reverse.cpp): [PLAN_VERSION,
     length, batch, ...]."""
-    ints = [PLAN_VERSION, 0, batch, core.S, core.h_dim, core.n_steps, core.film_tab.shape[1], int(core.need_eps), core.L1,
-            core.frame_dim]
+    ints = [PLAN_VERSION, 0, batch, core.S, core.h_dim, core.n_steps, core.film_tab.shape[1], int(core.need_eps),
+            core.L1, core.frame_dim]
     keep: list[torch.Tensor] = []
 
     def conv(c_in, c_out, s_in, index, w, b):
@@ -189,7 +189,8 @@ class NativeCore:
             ints[2] = n  # the part's batch
             self._plans.append(create_plan(self._lib, ints, ptrs, core.clip, eps))
         self._pool = ThreadPoolExecutor(len(sizes) - 1) if len(sizes) > 1 else None
-        self.n_steps, self.n_noise, self.S, self.h_dim, self.L1 = core.n_steps, core.n_noise, core.S, core.h_dim, core.L1
+        self.n_steps, self.n_noise, self.L1 = core.n_steps, core.n_noise, core.L1
+        self.S, self.h_dim = core.S, core.h_dim
 
     def __del__(self):
         if getattr(self, "_pool", None):
