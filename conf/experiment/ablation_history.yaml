@@ -1,7 +1,9 @@
 # @package _global_
 # History length L of the regime encoder: python train.py -m experiment=ablation_history
+# Trains only; the whole study (zero point, evaluations, tables, figures): experiments/study/run.py (docs/study.md)
 task_name: ablation_history
 hydra:
   sweeper:
     params:
-      window.history: 2,5,10,20
+      seed: 0,1,2                # >= 3 seeds: the study's error bars are the spread over them
+      window.history: 1,5,10,20

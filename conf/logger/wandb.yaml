@@ -6,4 +6,5 @@ wandb:
   save_dir: ${paths.output_dir}
   offline: true
   log_model: false
-  group: ${task_name}
+  group: ${task_name}            # a study: logger.wandb.group=<study> (experiments/study/run.py sets it)
+  job_type: ${oc.select:eval.name,train}   # train, or the evaluation (open_loop / closed_loop); the study says eval

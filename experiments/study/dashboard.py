@@ -1,0 +1,115 @@
+"""One dashboard page of a study as a PNG, drawn locally from its runs' logs (no W&B account needed).
+
+    python experiments/study/dashboard.py outputs/study/<study> [--out experiments/results/dashboard_<study>.png]
+
+Top: learning curves (train/loss and val/rmse_norm against step) of every run, one colour per setting, read from
+the CSV logger's csv/metrics.csv, or from the TensorBoard event files under tensorboard/ where a run has no CSV.
+Bottom: the final scores per setting (mean +- std over seeds) from the runs' metrics.json (readout.PLOTTED).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from plan import STUDIES, parse_folder  # noqa: E402
+from readout import PLOTTED, collect, matching, order, stats  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+CURVES = ("train/loss", "val/rmse_norm")
+
+
+def csv_curves(path: Path) -> dict[str, list[tuple[int, float]]]:
+    """{metric: [(step, value)]} from a Lightning CSVLogger file (rows hold only the metrics logged at that step)."""
+    out: dict[str, list] = {}
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            for k in CURVES:
+                if row.get(k) not in (None, ""):
+                    out.setdefault(k, []).append((int(row["step"]), float(row[k])))
+    return out
+
+
+def tensorboard_curves(folder: Path) -> dict[str, list[tuple[int, float]]]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out: dict[str, list] = {}
+    for events in sorted(folder.rglob("events.out.tfevents.*")):
+        acc = EventAccumulator(str(events))
+        acc.Reload()
+        for k in CURVES:
+            if k in acc.Tags().get("scalars", []):
+                out.setdefault(k, []).extend((e.step, e.value) for e in acc.Scalars(k))
+    return out
+
+
+def run_curves(run: Path) -> dict[str, list[tuple[int, float]]]:
+    if (run / "csv" / "metrics.csv").is_file():
+        return csv_curves(run / "csv" / "metrics.csv")
+    return tensorboard_curves(run / "tensorboard") if (run / "tensorboard").is_dir() else {}
+
+
+def render(study_dir: Path, out: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    study = study_dir.name
+    runs = collect(study_dir)
+    settings = order(runs, study)
+    colors = {s: plt.cm.tab10(i % 10) for i, s in enumerate(settings)}
+    keys = matching({k for seeds in runs.values() for m in seeds.values() for k in m}, PLOTTED)
+    st = stats(runs, keys)
+    ncol = max(len(CURVES), len(keys), 1)
+    fig, axs = plt.subplots(2, ncol, figsize=(3.8 * ncol, 7), squeeze=False)
+    for folder in sorted(study_dir.iterdir()):
+        parsed = parse_folder(folder.name)
+        if parsed is None or parsed[0] not in colors:
+            continue
+        curves = run_curves(folder)
+        for ax, k in zip(axs[0], CURVES):
+            if curves.get(k):
+                steps, vals = zip(*sorted(curves[k]))
+                ax.plot(steps, vals, color=colors[parsed[0]], lw=1, alpha=0.8,
+                        label=parsed[0] if parsed[2] == min(runs[parsed[0]]) else None)
+    for ax, k in zip(axs[0], CURVES):
+        ax.set_title(k, fontsize=9), ax.set_xlabel("step"), ax.set_yscale("log")
+    axs[0][0].legend(fontsize=7)
+    for ax, k in zip(axs[1], keys):
+        have = [s for s in settings if st[s][k][2] > 0]
+        ax.bar(range(len(have)), [st[s][k][0] for s in have], yerr=[st[s][k][1] for s in have], capsize=3,
+               color=[colors[s] for s in have])
+        ax.set_xticks(range(len(have)), have, rotation=45, fontsize=7)
+        ax.set_title(k, fontsize=8)
+    for ax in [*axs[0][len(CURVES):], *axs[1][len(keys):]]:
+        ax.axis("off")
+    n = sum(len(s) for s in runs.values())
+    fig.suptitle(f"dashboard: group {study} ({STUDIES[study].label}), {n} runs, {len(settings)} settings; "
+                 "bars: mean ± std over seeds", fontsize=10)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    tmp.replace(out)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("study_dir", type=Path)
+    ap.add_argument("--out", type=Path, default=None)
+    a = ap.parse_args(argv)
+    if a.study_dir.name not in STUDIES or not a.study_dir.is_dir():
+        raise SystemExit(f"{a.study_dir}: expected a study folder named one of {sorted(STUDIES)}")
+    out = a.out or ROOT / "experiments" / "results" / f"dashboard_{a.study_dir.name}.png"
+    print(render(a.study_dir, out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

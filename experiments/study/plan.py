@@ -1,0 +1,102 @@
+"""What the study trains: the ablated quantities, their values, the zero point, and where each run lives.
+
+A setting is one point of a curve: ``L10`` (window.history=10), ``K20`` (num_train_timesteps=20), ``E32``
+(embed_dim=32), ``no_encoder`` (the unconditioned ``diffusion`` model at the paper's L and K, the zero point of
+every curve) or ``asmc`` (no model: the controller alone, flown closed loop only). Every regime run passes all three quantities explicitly, so two settings with the same numbers are the
+same training job: the paper's point (L=10, K=20, E=32) appears in all three studies and the zero point in each, and
+is trained once, in the first study of STUDIES' order that has it; the other studies' folders link to that run.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+PAPER = {"L": 10, "K": 20, "E": 32}  # the paper's choice (Implementation section)
+ZERO = "no_encoder"
+ASMC = "asmc"
+
+
+@dataclass(frozen=True)
+class Study:
+    name: str
+    symbol: str          # setting prefix and the PAPER key
+    label: str           # x-axis label
+    values: tuple
+
+
+STUDIES = {
+    "history": Study("history", "L", "history length L [frames]", (1, 5, 10, 20)),
+    "steps": Study("steps", "K", "diffusion steps K", (5, 10, 20, 50)),
+    "embed": Study("embed", "E", "regime embedding size", (8, 16, 32, 64)),
+}
+
+
+@dataclass(frozen=True)
+class Run:
+    study: str
+    setting: str         # "L10", "K20", "E32" or ZERO
+    seed: int
+    model: str
+    L: int
+    K: int
+    E: int | None        # None: the model has no encoder
+
+    @property
+    def name(self) -> str:
+        return f"{self.setting}_s{self.seed}"
+
+    @property
+    def identity(self) -> tuple:
+        return self.model, self.L, self.K, self.E, self.seed
+
+    def folder(self, root: Path) -> Path:
+        return Path(root) / self.study / self.name
+
+    def train_overrides(self) -> list[str]:
+        out = [f"model={self.model}", f"seed={self.seed}", f"window.history={self.L}",
+               f"model.config.num_train_timesteps={self.K}"]
+        return out + ([f"model.config.embed_dim={self.E}"] if self.E is not None else [])
+
+
+def setting_runs(study: Study, seed: int) -> list[Run]:
+    runs = []
+    for v in study.values:
+        q = {**PAPER, study.symbol: int(v)}
+        runs.append(Run(study.name, f"{study.symbol}{v}", seed, "regime_diffusion", q["L"], q["K"], q["E"]))
+    runs.append(Run(study.name, ZERO, seed, "diffusion", PAPER["L"], PAPER["K"], None))
+    # the controller alone (model=none): Table II's floor, flown with the same trial seeds
+    runs.append(Run(study.name, ASMC, seed, "none", 0, 0, None))
+    return runs
+
+
+def plan(studies: list[str], seeds: list[int]) -> list[Run]:
+    """Every run of the chosen studies, settings outer, seeds inner, in STUDIES' order."""
+    return [r for s in STUDIES.values() if s.name in studies for seed in seeds for r in setting_runs(s, seed)]
+
+
+def canonical(run: Run) -> Run:
+    """The run that trains this one's job: its first occurrence over all studies (fixed order, whatever is run now),
+    so a later `--study steps` finds what `--study history` already trained."""
+    for r in plan(list(STUDIES), [run.seed]):
+        if r.identity == run.identity:
+            return r
+    return run
+
+
+_SETTING = re.compile(r"^(?P<setting>[A-Za-z_]+?(?P<value>\d+)?)_s(?P<seed>\d+)$")
+
+
+def parse_folder(name: str) -> tuple[str, int | None, int] | None:
+    """'L10_s2' -> ('L10', 10, 2); 'no_encoder_s0' -> ('no_encoder', None, 0); anything else -> None."""
+    m = _SETTING.match(name)
+    if not m:
+        return None
+    value = m.group("value")
+    return m.group("setting"), (int(value) if value is not None else None), int(m.group("seed"))
+
+
+def check_choice(name: str, value, allowed) -> None:
+    if value not in allowed:
+        raise SystemExit(f"{name}={value!r} is not allowed; choose one of {sorted(allowed)}")

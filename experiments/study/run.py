@@ -1,0 +1,210 @@
+"""Run an ablation study through the command line only: train every setting with every seed, then evaluate each run
+open loop (Table I) and closed loop on one Table II cell, and for the K study time the reverse process.
+
+    python experiments/study/run.py --study history|steps|embed|all [--steps 3000] [--seeds 0 1 2] [--trials 10]
+        [--root outputs/study] [--dry-run] [--override KEY=VALUE ...] [--train-override ...] [--eval-override ...]
+
+Each run lives in <root>/<study>/<setting>_s<seed>/ (train.py's run folder; open_loop/, closed_loop/ and bench/
+below it). Rerunning the same command skips what is done and resumes what is not: training is done when the run's
+metrics.json reports at least --steps steps (an interrupted one resumes from checkpoints/last.ckpt), an evaluation
+when its metrics.json is newer than predictor.pt (and, closed loop, has --trials trials). Settings shared between
+studies are trained once (plan.py) and linked. A failed step is reported and the rest goes on; the exit status
+is 1 if anything failed. W&B runs (offline) are grouped by study, job_type train or eval, tagged with every study
+that uses them; `wandb sync <run>/wandb/offline-run-*` uploads them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from plan import ASMC, STUDIES, Run, canonical, check_choice, plan  # noqa: E402
+from provenance import git_commit, write_json  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+CELL = ("eval.payloads_g=[500]", "eval.speeds=[1.0]")  # Table II's hardest cell: 500 g at 1.0 m/s
+BENCH = "experiments/bench_inference.py"
+
+
+def _metrics(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return {}
+
+
+def _tags(run: Run) -> str:
+    """Every study whose plan holds this run's job (W&B tags: a shared run shows on each study's dashboard)."""
+    users = [s for s in STUDIES if any(r.identity == run.identity for r in plan([s], [run.seed]))]
+    return "[" + ",".join(users) + "]"
+
+
+def _wandb(run: Run, job_type: str, name: str, commit: str) -> list[str]:
+    # ++: add or replace, so the commands keep working if the configs grow these keys
+    return ["logger=default", f"logger.wandb.group={run.study}", f"logger.wandb.job_type={job_type}",
+            f"run_name={name}", f"++logger.wandb.tags={_tags(run)}", f"++git_commit={commit}"]
+
+
+class Steps:
+    """The commands of one canonical run, each with the test that says it is already done."""
+
+    def __init__(self, run: Run, args, commit: str):
+        self.run, self.args, self.commit = run, args, commit
+        self.dir = run.folder(args.root)
+
+    def train(self) -> list[str]:
+        a = self.args
+        return [sys.executable, "train.py", *self.run.train_overrides(), f"trainer.max_steps={a.steps}",
+                f"trainer.val_check_interval={min(500, a.steps)}", f"task_name=study_{self.run.study}",
+                f"hydra.run.dir={self.dir}", *_wandb(self.run, "train", self.run.name, self.commit),
+                *a.override, *a.train_override]
+
+    def evaluate(self, kind: str) -> list[str]:
+        a, r = self.args, self.run
+        model = ["model=none"] if r.model == "none" else [f"ckpt_path={self.dir / 'predictor.pt'}"]
+        cell = [*CELL, f"eval.trials={a.trials}"] if kind == "closed_loop" else []
+        return [sys.executable, "evaluate.py", f"eval={kind}", *model, f"seed={r.seed}", *cell,
+                f"task_name=study_{r.study}", f"hydra.run.dir={self.dir / kind}",
+                *_wandb(r, "eval", f"{r.name}_{kind}", self.commit), *a.override, *a.eval_override]
+
+    def bench(self) -> list[str]:
+        a = self.args
+        return [sys.executable, BENCH, "--checkpoint", str(self.dir / "predictor.pt"), "--backends", a.bench_backends,
+                "--calls", str(a.bench_calls), "--ref-calls", str(max(10, a.bench_calls // 4)), "--threads", "1"]
+
+    def _evaluated(self, kind: str) -> bool:
+        out = self.dir / kind / "metrics.json"
+        if not out.is_file():
+            return False
+        if self.run.model != "none" and out.stat().st_mtime < (self.dir / "predictor.pt").stat().st_mtime:
+            return False  # trained further since
+        m = _metrics(out)
+        return kind != "closed_loop" or m.get("closed_loop/trials") == self.args.trials
+
+    def _trained(self) -> bool:
+        return (self.dir / "predictor.pt").is_file() and _metrics(self.dir / "metrics.json").get(
+            "train/steps", -1) >= self.args.steps
+
+    def steps(self, timed: bool) -> list[tuple[str, list[str], callable]]:
+        """(label, command, done) in order; a later step runs only when the earlier ones succeeded."""
+        out = []
+        if self.run.model != "none":
+            out.append(("train", self.train(), self._trained))
+            out.append(("open_loop", self.evaluate("open_loop"), lambda: self._evaluated("open_loop")))
+        out.append(("closed_loop", self.evaluate("closed_loop"), lambda: self._evaluated("closed_loop")))
+        if timed and self.run.model != "none":
+            out.append(("bench", self.bench(), lambda: (self.dir / "bench" / "latency.jsonl").is_file()))
+        return out
+
+
+def _link(run: Run, target: Run, root: Path, dry: bool) -> str:
+    here, there = run.folder(root), target.folder(root)
+    rel = os.path.relpath(there, here.parent)
+    if not dry and not here.exists():
+        here.parent.mkdir(parents=True, exist_ok=True)
+        here.symlink_to(rel, target_is_directory=True)
+    return f"[link] {here} -> {rel}"
+
+
+def _execute(label: str, cmd: list[str], folder: Path) -> bool:
+    """Run one step with its output in <folder>/<label>.log; the bench's JSON lines become bench/latency.jsonl."""
+    folder.mkdir(parents=True, exist_ok=True)
+    log = folder / f"{label}.log"
+    env = {**os.environ, "WANDB_MODE": os.environ.get("WANDB_MODE", "offline"), "WANDB_SILENT": "true"}
+    t0 = time.perf_counter()
+    with open(log, "w") as f:
+        proc = subprocess.run(cmd, cwd=ROOT, env=env, stdout=f, stderr=subprocess.STDOUT, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode == 0 and label == "bench":
+        lines = [ln for ln in log.read_text().splitlines() if ln.startswith("{")]
+        write_json_lines(folder / "bench" / "latency.jsonl", lines)
+    status = "ok" if proc.returncode == 0 else f"FAILED ({proc.returncode}), see {log}"
+    print(f"  {label:11s} {wall:7.1f} s  {status}", flush=True)
+    if proc.returncode:
+        print("    " + "\n    ".join(log.read_text().splitlines()[-8:]), flush=True)
+    return proc.returncode == 0
+
+
+def write_json_lines(path: Path, lines: list[str]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text("".join(ln + "\n" for ln in lines))
+    os.replace(tmp, path)
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--study", required=True, help=f"one of {sorted(STUDIES)} or all")
+    ap.add_argument("--steps", type=int, default=3000, help="training steps per run (the paper: 50000)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--trials", type=int, default=10, help="closed-loop trials on the 500 g, 1.0 m/s cell")
+    ap.add_argument("--root", type=Path, default=Path("outputs/study"))
+    ap.add_argument("--dry-run", action="store_true", help="print the planned commands and exit")
+    ap.add_argument("--override", nargs="*", default=[], help="Hydra overrides for train.py and evaluate.py")
+    ap.add_argument("--train-override", nargs="*", default=[], help="Hydra overrides for train.py only")
+    ap.add_argument("--eval-override", nargs="*", default=[], help="Hydra overrides for evaluate.py only")
+    ap.add_argument("--bench-backends", default="eager", help="bench_inference.py --backends for the K study")
+    ap.add_argument("--bench-calls", type=int, default=200)
+    args = ap.parse_args(argv)
+    check_choice("--study", args.study, {*STUDIES, "all"})
+    for name in ("steps", "trials", "bench_calls"):
+        if getattr(args, name) < 1:
+            raise SystemExit(f"--{name.replace('_', '-')}={getattr(args, name)} must be >= 1")
+    if len(set(args.seeds)) != len(args.seeds) or min(args.seeds) < 0:
+        raise SystemExit(f"--seeds {args.seeds}: give distinct seeds >= 0")
+    args.root = args.root if args.root.is_absolute() else ROOT / args.root
+    return args
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    studies = list(STUDIES) if args.study == "all" else [args.study]
+    commit = git_commit(ROOT)
+    runs = plan(studies, args.seeds)
+    jobs = {}  # canonical identity -> (canonical run, timed)
+    for r in runs:
+        c = canonical(r)
+        timed = jobs.get(c.identity, (c, False))[1] or r.study == "steps"
+        jobs[c.identity] = (c, timed)
+    t_start = time.time()
+    if not args.dry_run:
+        for s in studies:
+            write_json(args.root / s / "study.json", {
+                "command": shlex.join(["python", "experiments/study/run.py", *(sys.argv[1:] if argv is None else argv)]),
+                "commit": commit, "steps": args.steps, "seeds": args.seeds, "trials": args.trials,
+                "started_unix": t_start})
+    failed = []
+    for c, timed in jobs.values():
+        print(f"{c.folder(args.root)}", flush=True)
+        for label, cmd, done in Steps(c, args, commit).steps(timed):
+            if args.dry_run:
+                print(f"  [{label}] {shlex.join(cmd)}")
+                continue
+            if done():
+                print(f"  {label:11s} done, skipped", flush=True)
+                continue
+            if not _execute(label, cmd, c.folder(args.root)):
+                failed.append(f"{c.folder(args.root)} {label}")
+                break
+    for r in runs:
+        c = canonical(r)
+        if c != r:
+            print(_link(r, c, args.root, args.dry_run))
+    print(f"{len(jobs)} runs ({len(runs)} planned, {len(runs) - len(jobs)} shared), "
+          f"{time.time() - t_start:.0f} s" + (f", {len(failed)} failed: {failed}" if failed else ""))
+    if not args.dry_run:
+        for s in studies:
+            meta = json.loads((args.root / s / "study.json").read_text())
+            write_json(args.root / s / "study.json", {**meta, "wall_s": time.time() - t_start, "failed": failed})
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

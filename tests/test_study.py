@@ -1,0 +1,182 @@
+"""The ablation study's tooling (experiments/study): the runner's plan, the aggregator's statistics, the figures."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT, TINY_DATA, cli
+
+STUDY = ROOT / "experiments" / "study"
+
+
+def _script(name: str, *args: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "WANDB_MODE": "offline", "WANDB_SILENT": "true", "OMP_NUM_THREADS": "1"}
+    return subprocess.run([sys.executable, str(STUDY / f"{name}.py"), *args], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=600)
+
+
+def _module(name: str):
+    """A study script as a module, under its own name (the scripts import their siblings by plain name)."""
+    if str(STUDY) not in sys.path:
+        sys.path.insert(0, str(STUDY))
+    return importlib.import_module(name)
+
+
+def test_dry_run_plans_every_setting_and_seed_with_the_zero_point(tmp_path):
+    proc = _script("run", "--study", "history", "--seeds", "0", "1", "--steps", "50", "--trials", "2",
+                   "--root", str(tmp_path), "--dry-run")
+    assert proc.returncode == 0, proc.stderr
+    train = [ln for ln in proc.stdout.splitlines() if "[train]" in ln]
+    assert len(train) == (4 + 1) * 2  # L in {1, 5, 10, 20} and no encoder, two seeds
+    for L in (1, 5, 10, 20):
+        for seed in (0, 1):
+            assert sum(f"window.history={L} " in ln and f"seed={seed} " in ln and "model=regime_diffusion" in ln
+                       for ln in train) == 1
+    zero = [ln for ln in train if "model=diffusion " in ln]
+    assert len(zero) == 2 and all("embed_dim" not in ln for ln in zero)
+    assert all("trainer.max_steps=50 " in ln and "logger.wandb.group=history" in ln for ln in train)
+    closed = [ln for ln in proc.stdout.splitlines() if "[closed_loop]" in ln]
+    assert len(closed) == 6 * 2  # every model run plus the controller alone
+    assert sum("model=none" in ln for ln in closed) == 2
+    assert all("eval.payloads_g=[500]" in ln and "eval.trials=2" in ln for ln in closed)
+    assert not (tmp_path / "history").exists()  # a dry run writes nothing
+
+
+def test_all_studies_train_shared_settings_once(tmp_path):
+    proc = _script("run", "--study", "all", "--seeds", "0", "--root", str(tmp_path), "--dry-run")
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout
+    # per seed: L 1/5/10/20 + zero, K 5/10/50 (K20 = L10), E 8/16/64 (E32 = L10)
+    assert len(re.findall(r"\[train\]", out)) == 11
+    assert f"{tmp_path}/steps/K20_s0 -> ../history/L10_s0" in out
+    assert f"{tmp_path}/embed/no_encoder_s0 -> ../history/no_encoder_s0" in out
+    # the K study times every K (and the zero point), whichever study's folder trained it
+    benches = re.findall(r"\[bench\].*--checkpoint (\S+)/predictor.pt", out)
+    assert sorted(Path(b).name for b in benches) == ["K10_s0", "K50_s0", "K5_s0", "L10_s0", "no_encoder_s0"]
+
+
+@pytest.mark.parametrize("args, word", [(["--study", "size"], "size"), (["--study", "steps", "--steps", "0"], "0"),
+                                        (["--study", "steps", "--seeds", "1", "1"], "[1, 1]")])
+def test_runner_refuses_bad_values_in_one_line(args, word):
+    proc = _script("run", *args, "--dry-run")
+    assert proc.returncode != 0
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and word in lines[0]
+
+
+def test_finished_steps_are_skipped_and_stale_ones_redone(tmp_path):
+    run = _module("run")
+    plan = _module("plan")
+    args = run.parse_args(["--study", "history", "--steps", "50", "--trials", "3", "--root", str(tmp_path)])
+    r = plan.plan(["history"], [0])[0]
+    steps = {label: done for label, _, done in run.Steps(r, args, "abc").steps(timed=False)}
+    folder = r.folder(tmp_path)
+    assert not steps["train"]()
+    folder.mkdir(parents=True)
+    (folder / "predictor.pt").write_bytes(b"x")
+    (folder / "metrics.json").write_text(json.dumps({"train/steps": 20}))
+    assert not steps["train"]()  # trained less than asked: resume
+    (folder / "metrics.json").write_text(json.dumps({"train/steps": 50}))
+    assert steps["train"]()
+    (folder / "closed_loop").mkdir()
+    (folder / "closed_loop" / "metrics.json").write_text(json.dumps({"closed_loop/trials": 1}))
+    assert not steps["closed_loop"]()  # fewer trials than asked
+    (folder / "closed_loop" / "metrics.json").write_text(json.dumps({"closed_loop/trials": 3}))
+    assert steps["closed_loop"]()
+    later = time.time() + 10
+    os.utime(folder / "predictor.pt", (later, later))
+    assert not steps["closed_loop"]()  # trained further since it was evaluated
+
+
+def _fake_run(root: Path, name: str, open_loop: dict, closed: dict | None = None, steps: int = 50):
+    folder = root / name
+    (folder / "open_loop").mkdir(parents=True)
+    (folder / "metrics.json").write_text(json.dumps({"train/steps": steps, "train/wall_s": 10.0}))
+    (folder / "open_loop" / "metrics.json").write_text(json.dumps(open_loop))
+    if closed:
+        (folder / "closed_loop").mkdir()
+        (folder / "closed_loop" / "metrics.json").write_text(json.dumps(closed))
+    return folder
+
+
+def test_aggregator_mean_and_std_over_seeds(tmp_path):
+    study = tmp_path / "history"
+    _fake_run(study, "L5_s0", {"open_loop/rmse_norm": 1.0, "open_loop/rmse_norm/H1": 9.0,
+                               "open_loop_events/grasp/rmse_norm": 2.0},
+              {"closed_loop/p500_v1.0/rmse_mean": 0.2, "closed_loop/wall_s": 5.0})
+    _fake_run(study, "L5_s1", {"open_loop/rmse_norm": 3.0, "open_loop_events/grasp/rmse_norm": 4.0},
+              {"closed_loop/p500_v1.0/rmse_mean": 0.4, "closed_loop/wall_s": 5.0})
+    _fake_run(study, "no_encoder_s0", {"open_loop/rmse_norm": 5.0})
+    out = tmp_path / "results"
+    proc = _script("aggregate", str(study), "--out-dir", str(out))
+    assert proc.returncode == 0, proc.stderr
+    md = (out / "study_history.md").read_text()
+    row = next(ln for ln in md.splitlines() if ln.startswith("| L5 |"))
+    # sample std (ddof 1) of {1, 3} is sqrt(2); of {2, 4} too; of {0.2, 0.4} sqrt(0.02)
+    assert "2.000 ± 1.414 (2)" in row and "3.000 ± 1.414 (2)" in row and "0.300 ± 0.141 (2)" in row
+    assert "| no_encoder | 5.000 ± 0.000 (1) |" in md
+    assert "`open_loop_events/grasp/rmse_norm`" in md and "rmse_norm/H1" not in md  # prefix match, no components
+    assert "wall time: 40 s" in md  # 3 trainings of 10 s, 2 closed loops of 5 s and "budget: 50 training steps" in md
+    assert "does not beat the no-encoder" not in md.split("open_loop/rmse_norm`: best")[1].split("\n")[0]
+    assert (out / "study_history.png").stat().st_size > 1000
+
+
+def test_aggregator_refuses_a_folder_that_is_not_a_study(tmp_path):
+    (tmp_path / "sizes").mkdir()
+    proc = _script("aggregate", str(tmp_path / "sizes"))
+    assert proc.returncode != 0 and "sizes" in proc.stderr and "history" in proc.stderr
+
+
+def test_dashboard_renders_learning_curves_from_csv_logs(tmp_path):
+    study = tmp_path / "embed"
+    for seed, loss in ((0, 1.0), (1, 2.0)):
+        folder = _fake_run(study, f"E8_s{seed}", {"open_loop/rmse_norm": loss})
+        (folder / "csv").mkdir()
+        (folder / "csv" / "metrics.csv").write_text(
+            "epoch,step,train/loss,val/rmse_norm\n0,24,%f,\n0,49,%f,\n0,49,,%f\n" % (loss, loss / 2, loss))
+    dash = _module("dashboard")
+    assert dash.csv_curves(study / "E8_s1" / "csv" / "metrics.csv") == {
+        "train/loss": [(24, 2.0), (49, 1.0)], "val/rmse_norm": [(49, 2.0)]}
+    png = dash.render(study, tmp_path / "dash.png")
+    assert png.stat().st_size > 1000
+
+
+def test_embedding_response_time_of_a_step_change():
+    figures = _module("figures")
+    t = figures.np.arange(0, 10, 0.01)
+    r = figures.np.where(t[:, None] >= 5.0 + 0.3, 1.0, 0.0) * figures.np.ones((1, 4))
+    r = r + 0.01 * figures.np.random.default_rng(0).standard_normal(r.shape)
+    out = figures.response(t, r, 5.0)
+    assert abs(out["t50_s"] - 0.3) < 0.02 and abs(out["t90_s"] - 0.3) < 0.02
+    assert out["shift_over_spread"] > 50
+
+
+@pytest.mark.slow
+def test_figures_on_a_tiny_trained_checkpoint(tmp_path):
+    """t-SNE, PCA and r_t figures from real (fast_dev_run) checkpoints on the suite's tiny data (~1 min)."""
+    runs = {}
+    for model in ("regime_diffusion", "diffusion"):
+        runs[model] = tmp_path / model
+        cli("train.py", f"model={model}", "debug=fdr", *TINY_DATA, f"hydra.run.dir={runs[model]}", root=tmp_path)
+    out = tmp_path / "figs"  # the runs' .hydra/config.yaml name their dataset by its absolute data.root
+    proc = _script("figures", "all", "--regime", str(runs["regime_diffusion"] / "predictor.pt"),
+                   "--plain", str(runs["diffusion"] / "predictor.pt"), "--samples", "300", "--out-dir", str(out))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for name in ("fig2_tsne", "fig4_pca", "embedding_rt"):
+        assert (out / f"{name}.png").stat().st_size > 1000
+        assert "commit" in (out / f"{name}.md").read_text()
+    pca = json.loads((out / "fig4_pca.json").read_text())
+    assert set(pca) == {"with regime", "without regime"} and all(v["rmse_norm"] > 0 for v in pca.values())
+    emb = json.loads((out / "embedding_rt.json").read_text())
+    assert isinstance(emb["flight"], int)
+    proc = _script("figures", "embedding", "--regime", str(runs["diffusion"] / "predictor.pt"), "--out-dir", str(out))
+    assert proc.returncode != 0 and "no encoder" in proc.stderr
