@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
+import yaml
 
 from conftest import ROOT, TINY_DATA, cli
 
@@ -34,6 +35,10 @@ def test_sweep_job_writes_metrics_and_predictor(zoo_sweep, model):
 
     art = load_artifact(job / "predictor.pt")
     assert art.model_name == model and art.spec.history == 10
+
+
+def conf_model(name: str) -> dict:
+    return yaml.safe_load((ROOT / "conf" / "model" / f"{name}.yaml").read_text())
 
 
 def _compose(name: str, overrides: list[str]):
@@ -126,3 +131,59 @@ def test_unknown_model_lists_the_options(cli_root):
     proc = cli("train.py", "model=transformerx", root=cli_root / "bad", check=False)
     assert proc.returncode != 0
     assert "regime_diffusion" in proc.stdout + proc.stderr and "transformerx" in proc.stdout + proc.stderr
+
+
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory) -> Path:
+    """The package as a user gets it: a wheel built from this checkout, installed into a folder of its own."""
+    import subprocess
+    import sys
+
+    import shutil
+
+    tmp = tmp_path_factory.mktemp("wheel")
+    src = tmp / "checkout"  # a copy: setuptools writes build/ into the tree it builds
+    for name in ("src", "conf"):
+        shutil.copytree(ROOT / name, src / name, symlinks=True, ignore=shutil.ignore_patterns("__pycache__"))
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, src / name)
+    subprocess.run([sys.executable, "-m", "pip", "wheel", str(src), "--no-deps", "--no-build-isolation", "-q",
+                    "-w", str(tmp / "dist")], check=True, capture_output=True, timeout=300)
+    wheel = next((tmp / "dist").glob("aermani-*.whl"))
+    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-index", "-q", "--target",
+                    str(tmp / "site"), str(wheel)], check=True, capture_output=True, timeout=300)
+    return tmp / "site"
+
+
+def _installed_run(site: Path, command: str, *args: str, cwd: Path):
+    import os
+    import subprocess
+
+    env = {**os.environ, "PYTHONPATH": str(site), "AERMANI_ROOT": str(cwd), "HYDRA_FULL_ERROR": "0"}
+    return subprocess.run([str(site / "bin" / command), *args], cwd=cwd, env=env, capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_installed_wheel_composes_train_and_eval_from_its_own_configs(installed, tmp_path):
+    (tmp_path / "mine" / "model").mkdir(parents=True)
+    (tmp_path / "mine" / "model" / "tiny_mlp.yaml").write_text("defaults:\n  - mlp\n  - _self_\nname: tiny_mlp\n")
+    train = _installed_run(installed, "aermani-train", "--config-dir", str(tmp_path / "mine"), "model=tiny_mlp",
+                           "window.history=4", "--cfg", "job", cwd=tmp_path)
+    assert train.returncode == 0, train.stderr
+    cfg = yaml.safe_load(train.stdout)
+    assert cfg["model"]["name"] == "tiny_mlp" and cfg["model"]["config"] == conf_model("mlp")["config"]
+    assert cfg["window"] == {"history": 4, "horizon": 8} and cfg["data"]["source"] == "sim"
+    ev = _installed_run(installed, "aermani-eval", "model=none", "eval=closed_loop", "--cfg", "job", cwd=tmp_path)
+    assert ev.returncode == 0, ev.stderr
+    assert yaml.safe_load(ev.stdout)["eval"]["name"] == "closed_loop"
+    where = _installed_run(installed, "aermani-train", "--info", "searchpath", cwd=tmp_path)
+    assert str(installed / "aermani" / "conf") in where.stdout and str(ROOT / "conf") not in where.stdout
+
+
+@pytest.mark.parametrize("experiment", ["ablation_embed", "ablation_history", "ablation_steps"])
+def test_a_sweep_experiment_refuses_a_single_run(cli_root, experiment):
+    proc = cli("train.py", f"experiment={experiment}", root=cli_root / "refused", check=False)
+    assert proc.returncode == 2
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert lines[-1].startswith("error: this config sweeps ") and lines[-1].endswith("with -m")
+    assert not (cli_root / "refused" / "datasets").exists()  # refused before any data was generated

@@ -18,4 +18,4 @@ latest_checkpoint:
   save_top_k: 1
   enable_version_counter: false
 progress_bar:
-  _target_: lightning.pytorch.callbacks.RichProgressBar
+  _target_: aermani.training.progress_bar.StepProgressBar   # steps and ETA of the whole run

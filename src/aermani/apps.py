@@ -1,0 +1,72 @@
+"""The commands ``aermani-train`` and ``aermani-eval`` (the checkout's train.py and evaluate.py run the same).
+
+The configs are package data (aermani/conf; in a checkout a link to the top-level conf/), so an installed wheel
+trains and evaluates from any folder; ``--config-dir DIR`` adds a user's own config groups, ``--cfg job`` prints the
+composed config without running.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig
+
+os.environ.setdefault("WANDB_MODE", "offline")  # no account or network needed; `wandb sync` uploads later
+CONF_DIR = Path(__file__).resolve().parent / "conf"
+
+
+def refuse_single_run_of_sweep() -> None:
+    """An experiment that declares a sweep (experiment=ablation_*, hparams_search=...) ran its defaults once when
+    started without -m; stop with one line instead."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    hc = HydraConfig.get()
+    params = (hc.sweeper.get("params") or {}) if "sweeper" in hc else {}
+    if hc.mode == RunMode.RUN and params:
+        swept = ", ".join(f"{k}: {v}" for k, v in params.items())
+        print(f"error: this config sweeps {swept}; run it as a multirun with -m", file=sys.stderr)
+        sys.exit(2)
+
+
+def _outputs(out_dir: Path, metric: str | None) -> dict:
+    rows = {"run folder": out_dir}
+    for name in ("metrics.json", "predictor.pt", "table.md", "checkpoints/last.ckpt", "h_vs_hat.png"):
+        if (out_dir / name).exists():
+            rows[name] = out_dir / name
+    if metric and (out_dir / "metrics.json").is_file():
+        value = json.loads((out_dir / "metrics.json").read_text()).get(metric)
+        if value is not None:
+            rows[metric] = f"{value:.4f}" if isinstance(value, float) else value
+    return rows
+
+
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="train")
+def train_main(cfg: DictConfig):
+    from aermani import console
+    from aermani.errors import report
+    from aermani.training.run import train
+
+    console.setup()
+    refuse_single_run_of_sweep()
+    result = report(train, cfg)  # a UserError: one stderr line, exit status 2
+    console.summary(f"train {cfg.model.name}", _outputs(Path(cfg.paths.output_dir), cfg.get("optimized_metric")))
+    return result
+
+
+@hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="eval")
+def eval_main(cfg: DictConfig):
+    from aermani import console
+    from aermani.errors import report
+    from aermani.eval.checks import check_evaluation
+    from aermani.eval.cli import evaluate
+
+    console.setup()
+    refuse_single_run_of_sweep()
+    report(check_evaluation, cfg)  # every refusal that needs no flight and no scoring, before any work
+    report(evaluate, cfg)
+    console.summary(f"eval {cfg.eval.name}", _outputs(Path(cfg.paths.output_dir), f"{cfg.eval.name}/rmse_norm"))
