@@ -29,12 +29,14 @@ A flight that leaves the flyable envelope (NaN, z < 0.05 m, tilt > 80 deg) raise
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import time
 
 import numpy as np
 
 from aermani.conventions import CHI_DIM, MBAR
 from aermani.data.labels import differentiate, residual_labels
+from aermani.orphans import exit_with_parent
 
 FAMILY = {"random": 0, "lemniscate": 1, "hover": 2}
 DEG = np.pi / 180.0
@@ -165,7 +167,8 @@ def run_jobs(jobs: list[dict], c: dict) -> list[tuple[dict, float]]:
         return [_run((j, c)) for j in jobs]
     # Longest jobs first so the pool finishes together; results are put back in job order.
     order = sorted(range(len(jobs)), key=lambda i: -jobs[i]["duration_s"])
-    with mp.get_context("spawn").Pool(procs) as pool:
+    # Workers end with this process: a killed generation leaves no flights running on (aermani.orphans).
+    with mp.get_context("spawn").Pool(procs, initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
         res = pool.map(_run, [(jobs[i], c) for i in order], chunksize=1)
     out = [None] * len(jobs)
     for i, r in zip(order, res):

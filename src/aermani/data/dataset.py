@@ -48,10 +48,12 @@ against the schema and meta, finiteness, and zip CRCs; errors name the file and 
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import shutil
 import subprocess
+import tempfile
 import time
 import uuid
 import zipfile
@@ -62,6 +64,8 @@ import numpy as np
 
 from aermani.conventions import CHI_DIM, DATA_SCHEMA, H_DIM, MBAR, TAU_DIM
 from aermani.data import config as dcfg
+from aermani.errors import UserError
+from aermani.files import naming_full_disk
 
 SPLITS = ("train", "validation")
 # field -> (trailing shape, dtype kind) ; kind: "f" float64, "i" int64, "b" bool
@@ -96,7 +100,7 @@ SCHEMA_FIELDS = {**REQUIRED, **OPTIONAL}
 _DTYPES = {"f": np.float64, "i": np.int64, "b": np.bool_}
 
 
-class DatasetError(ValueError):
+class DatasetError(UserError):
     """A dataset file is missing, truncated, or violates the schema."""
 
 
@@ -253,15 +257,17 @@ def write_dataset(path, train: dict, validation: dict, meta: dict, overwrite: bo
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.parent / f".tmp-{path.name}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
     tmp.mkdir()
+    kept = f"the dataset at {path} is {'unchanged' if path.exists() else 'not written'}"
     try:
         meta = dict(meta)
         meta["arrays"], meta["files"] = {}, {}
         for split, arrays in (("train", train), ("validation", validation)):
             arrays = coerce(arrays, f"{split}.npz")
             verify_arrays(arrays, f"{split}.npz")
-            meta["files"][f"{split}.npz"] = _write_npz(tmp / f"{split}.npz", arrays)
+            with naming_full_disk(path / f"{split}.npz", kept):
+                meta["files"][f"{split}.npz"] = _write_npz(tmp / f"{split}.npz", arrays)
             meta["arrays"][split] = {k: {"shape": list(a.shape), "dtype": str(a.dtype)} for k, a in arrays.items()}
-        with open(tmp / "meta.json", "w") as f:
+        with naming_full_disk(path / "meta.json", kept), open(tmp / "meta.json", "w") as f:
             json.dump(meta, f, indent=1, sort_keys=True, default=_json_default)
             f.flush()
             os.fsync(f.fileno())
@@ -312,7 +318,8 @@ def load_dataset(path) -> FlightDataset:
 
 
 def dataset_path(data_cfg) -> Path:
-    c = dcfg.resolve(data_cfg)
+    """Where load_or_generate caches this config's simulated dataset."""
+    c = _with_sim_params(dcfg.resolve(data_cfg))
     return dcfg.resolve_root(c["root"]) / dcfg.cache_key(c)
 
 
@@ -331,7 +338,9 @@ def load_or_generate(data_cfg, generator=None, verbose: bool = False) -> FlightD
     c = _with_sim_params(c)
     path = dcfg.resolve_root(c["root"]) / dcfg.cache_key(c)
     if path.exists() and not c["regenerate"]:
-        return load_dataset(path)
+        return load_cached(path)
+    check_payloads(c)
+    check_writable(path.parent)
     _remove_stale_tmp(path)
     t0 = time.perf_counter()
     train, validation, info = generator(c)
@@ -345,6 +354,55 @@ def load_or_generate(data_cfg, generator=None, verbose: bool = False) -> FlightD
     if verbose:
         print(f"dataset written to {path} in {meta['generation_wall_s']:.1f} s")
     return load_dataset(path)
+
+
+def load_cached(path) -> FlightDataset:
+    """load_dataset for the cache: a damaged entry says how to rebuild it."""
+    try:
+        return load_dataset(path)
+    except DatasetError as e:
+        raise DatasetError(f"{e}; the cached dataset is damaged: rerun with data.regenerate=true to rebuild it") from None
+
+
+def check_writable(folder: Path) -> None:
+    """Refuse, before any flight is simulated, a dataset folder this process cannot create files in (probed by
+    creating one: permission bits say nothing for root or on a read-only mount)."""
+    folder = Path(folder)
+    probe_at = next((p for p in (folder, *folder.parents) if p.exists()), None)
+    try:
+        if probe_at is None or not probe_at.is_dir():
+            raise NotADirectoryError(errno.ENOTDIR, os.strerror(errno.ENOTDIR), str(probe_at))
+        os.rmdir(tempfile.mkdtemp(prefix=".write-probe-", dir=probe_at))
+    except OSError as e:
+        raise UserError(f"data.root={folder}: cannot write a dataset there ({e.strerror or e}: {probe_at}); "
+                        "choose a writable data.root") from None
+
+
+def check_before_work(data_cfg) -> None:
+    """Everything about the data that can be refused without simulating or training: the config, the cached
+    dataset (verified in full), the CSV logs, or where a new dataset would be written."""
+    c = dcfg.resolve(data_cfg)
+    if c["source"] == "csv":
+        from aermani.data.logs import load_csv_dataset
+
+        load_csv_dataset(c)
+        return
+    c = _with_sim_params(c)
+    path = dcfg.resolve_root(c["root"]) / dcfg.cache_key(c)
+    if path.exists() and not c["regenerate"]:
+        load_cached(path)
+    else:
+        check_payloads(c)
+        check_writable(path.parent)
+
+
+def check_payloads(c: dict) -> None:
+    """Payload conditions the simulated gripper can carry (sim.payload.max_mass), refused before any flight."""
+    top = float(((c.get("sim") or {}).get("payload") or {}).get("max_mass", float("inf")))
+    for key, masses in (("payloads_g", c["payloads_g"]), ("validation.payload_g", [c["validation"]["payload_g"]])):
+        for m in masses:
+            if float(m) / 1000.0 > top:
+                raise UserError(f"data.{key} holds {m:g} g; allowed 0..{top * 1000:g} g (sim.payload.max_mass)")
 
 
 def _remove_stale_tmp(path: Path) -> None:

@@ -21,7 +21,6 @@ A segment shorter than the Savitzky-Golay window falls back to ``central`` for t
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from aermani.conventions import MBAR
 
@@ -70,6 +69,8 @@ def differentiate(x: np.ndarray, segment: np.ndarray, dt: float, method: str = "
     b = segment_bounds(segment)
     out = _central(x, b, dt)  # also the fallback for segments shorter than the window
     if method == "savgol":
+        from scipy.signal import savgol_filter  # here: scipy.signal takes seconds to import, config checks need none
+
         for s, e in zip(b[:-1], b[1:]):
             if e - s >= int(window):
                 out[s:e] = savgol_filter(x[s:e], int(window), int(order), deriv=1, delta=dt, axis=0, mode="interp")

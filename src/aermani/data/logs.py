@@ -72,8 +72,28 @@ def read_csv(path) -> dict[str, np.ndarray]:
     cols = {h: data[:, i] for i, h in enumerate(header)}
     for c in REQUIRED_COLS:
         if not np.isfinite(cols[c]).all():
-            raise ValueError(f"{path}: column {c!r} holds non-finite values")
+            i = int(np.flatnonzero(~np.isfinite(cols[c]))[0])
+            raise ValueError(f"{path}: column {c!r} holds {cols[c][i]} at {_where(path, i)}; every value of the "
+                             "required columns must be finite")
     return cols
+
+
+def _where(path: Path, row: int) -> str:
+    """'data row r (line n)' of the file, both 1-based: the row as read, the line to open in an editor."""
+    return f"data row {row + 1} (line {_data_line(path, row)})"
+
+
+def _data_line(path: Path, row: int) -> int:
+    """1-based line number of data row `row` (0-based), skipping what np.loadtxt skips: the header and any line
+    that is blank or only a '#' comment."""
+    seen = -1  # the header is the first such line
+    with open(path) as f:
+        for n, line in enumerate(f, 1):
+            if line.split("#", 1)[0].strip():
+                if seen == row:
+                    return n
+                seen += 1
+    return -1
 
 
 def _header_line(path: Path) -> int:
@@ -91,7 +111,9 @@ def flight_from_csv(path, c: dict, flight: int, segment_start: int) -> dict:
     dt = 1.0 / float(c["log_hz"])
     steps = np.diff(t)
     if n > 1 and (steps <= 0).any():
-        raise ValueError(f"{path}: column 't' must be strictly increasing")
+        i = int(np.flatnonzero(steps <= 0)[0]) + 1
+        raise ValueError(f"{path}: column 't' must be strictly increasing, but t={t[i]!r} at {_where(path, i)} "
+                         f"follows t={t[i - 1]!r}")
     if n > 1 and abs(np.median(steps) - dt) > 0.05 * dt:
         raise ValueError(f"{path}: median time step {np.median(steps):.5f} s does not match log_hz={c['log_hz']} "
                          f"({dt:.5f} s); resample the log or set data.log_hz")

@@ -79,14 +79,20 @@ def open_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
     return metrics
 
 
-def closed_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
-    from aermani.eval.closed_loop import run_closed_loop
-
+def closed_loop_config(cfg: DictConfig) -> dict:
+    """The closed-loop runner's config (ClosedLoopConfig fields) from the composed eval config."""
     cl = {k: v for k, v in _plain(cfg.eval).items() if k not in ("name", "n_samples")}
     cl.update(controller=_plain(cfg.controller), mission=_plain(cfg.mission), sim=_plain(cfg.sim),
               # eval/closed_loop.yaml's predictor guards (clip_frames_std), overridden by the top-level options
               predictor={**dict(cl.get("predictor") or {}),
                          **{k: v for k, v in _plain(cfg.predictor).items() if v is not None}}, seed=int(cfg.seed))
+    return cl
+
+
+def closed_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
+    from aermani.eval.closed_loop import run_closed_loop
+
+    cl = closed_loop_config(cfg)
     if ckpt:
         from aermani.runtime.artifact import load_artifact
 

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from aermani.files import atomic_write
 
 
 def rmse(pred, target, axis=0) -> np.ndarray:
@@ -57,10 +57,8 @@ def write_metrics_json(path, metrics: dict, merge: bool = True) -> Path:
         except (OSError, json.JSONDecodeError):
             out = {}
     out.update({str(k): _clean(v) for k, v in metrics.items()})
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".metrics.", suffix=".json")
-    with os.fdopen(fd, "w") as f:
-        json.dump(out, f, indent=1, sort_keys=True)
-    os.replace(tmp, path)
+    with atomic_write(path) as tmp:
+        tmp.write_text(json.dumps(out, indent=1, sort_keys=True))
     return path
 
 

@@ -10,18 +10,24 @@ An artifact is a plain dict (tensors, lists, numbers, strings):
     meta        data schema, trained_steps, package version, ...
 It is stored standalone (``predictor.pt`` in every run folder) and inside every Lightning checkpoint under
 the key ``"aermani"``, so ``load_artifact`` accepts either file.
+
+Loading runs no code from the file: ``torch.load(weights_only=True)`` unpickles only tensors and plain containers
+(dict, list, tuple, str, numbers), which is all either file holds; anything else is refused before it is built.
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
+import pickle
+import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 
 from aermani.data.normalization import Normalizer
+from aermani.errors import MissingFileError, UserError
+from aermani.files import atomic_write
 from aermani.models.base import ResidualModel, WindowSpec, build_model
 
 ARTIFACT_FORMAT = "aermani-predictor/1"
@@ -42,13 +48,13 @@ class Artifact:
     def check_compatible(self, spec: WindowSpec | None = None, schema: str | None = None) -> None:
         """Refuse data whose window shape or schema differs from what the model was trained on."""
         if schema is not None and self.meta.get("schema") != schema:
-            raise ValueError(f"checkpoint data schema {self.meta.get('schema')!r} does not match the data's {schema!r}")
+            raise UserError(f"checkpoint data schema {self.meta.get('schema')!r} does not match the data's {schema!r}")
         if spec is None:
             return
         for field in ("history", "horizon", "frame_dim", "h_dim"):
             mine, theirs = getattr(self.spec, field), getattr(spec, field)
             if mine != theirs:
-                raise ValueError(f"checkpoint {field}={mine} does not match the data's {field}={theirs}")
+                raise UserError(f"checkpoint {field}={mine} does not match the data's {field}={theirs}")
 
 
 def artifact_dict(model: ResidualModel, normalizer: Normalizer, spec: WindowSpec, meta: dict) -> dict:
@@ -64,23 +70,19 @@ def artifact_dict(model: ResidualModel, normalizer: Normalizer, spec: WindowSpec
 
 
 def save_artifact(path, model: ResidualModel, normalizer: Normalizer, spec: WindowSpec, meta: dict) -> Path:
-    """Write atomically: a crash mid-write never leaves a partial file where a good one was."""
+    """Write atomically: a crash or a full disk mid-write never leaves a partial file where a good one was."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_write(path) as tmp:
         torch.save(artifact_dict(model, normalizer, spec, meta), tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path
 
 
 def artifact_from_dict(d: dict) -> Artifact:
     if d.get("format") != ARTIFACT_FORMAT:
-        raise ValueError(f"artifact format {d.get('format')!r} is not {ARTIFACT_FORMAT!r}")
+        raise UserError(f"artifact format {d.get('format')!r} is not {ARTIFACT_FORMAT!r}")
+    missing = [k for k in ("model_name", "model_config", "spec", "normalizer", "state_dict", "meta") if k not in d]
+    if missing:
+        raise UserError(f"artifact ({ARTIFACT_FORMAT}) lacks the field(s) {missing}: not written by aermani")
     spec = WindowSpec(**d["spec"])
     model = build_model(d["model_name"], spec, **d["model_config"])
     # eval() first: a model may refresh internal state on the train->eval switch (mlp's spectral-norm
@@ -90,19 +92,42 @@ def artifact_from_dict(d: dict) -> Artifact:
     return Artifact(model, Normalizer.from_dict(d["normalizer"]).eval(), spec, dict(d["meta"]))
 
 
-def load_artifact(path) -> Artifact:
-    """Load a standalone artifact or a Lightning checkpoint written by aermani's training."""
+def read_checkpoint(path) -> dict:
+    """The raw dict of a standalone artifact or a Lightning checkpoint, unpickled without running any code from
+    the file; refuses (UserError) a missing, corrupt or foreign file, and one that would run code."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {path}")
+        raise MissingFileError(f"checkpoint {path} does not exist (pass the predictor.pt or a .ckpt of a run)")
     try:
-        # Lightning checkpoints carry optimizer and loop state besides our plain artifact dict.
-        raw = torch.load(path, map_location="cpu", weights_only=False)
+        with warnings.catch_warnings():  # e.g. "pickle protocol 4": noise on stderr, the checks below decide
+            warnings.simplefilter("ignore")
+            raw = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:  # a global outside the tensor allowlist: loading it would run code
+        found = re.search(r"Unsupported global: GLOBAL (\S+)", str(exc))
+        what = f"it calls {found.group(1)}" if found else "it holds a non-tensor object"
+        raise UserError(f"checkpoint {path} refused: loading it would run code ({what}); an aermani checkpoint "
+                        "holds only tensors and plain containers, and nothing was executed") from None
     except Exception as exc:  # corrupt, truncated or not a torch file
-        raise ValueError(f"checkpoint {path} is not readable ({type(exc).__name__}: {exc})") from None
+        raise UserError(f"checkpoint {path} is not a readable torch file: truncated, corrupt or another format "
+                        f"({type(exc).__name__}: {_first_line(exc)})") from None
     if not isinstance(raw, dict):
-        raise ValueError(f"checkpoint {path} holds a {type(raw).__name__}, not an aermani artifact")
+        raise UserError(f"checkpoint {path} holds a {type(raw).__name__}, not an aermani artifact")
+    return raw
+
+
+def artifact_entry(raw: dict, path) -> dict:
+    """The artifact dict inside a checkpoint dict (a Lightning checkpoint keeps it under CHECKPOINT_KEY)."""
     d = raw.get(CHECKPOINT_KEY, raw)
     if not isinstance(d, dict) or "format" not in d:
-        raise ValueError(f"checkpoint {path} has no aermani artifact (key {CHECKPOINT_KEY!r})")
-    return artifact_from_dict(d)
+        raise UserError(f"checkpoint {path} has no aermani artifact (key {CHECKPOINT_KEY!r})")
+    return d
+
+
+def load_artifact(path) -> Artifact:
+    """Load a standalone artifact or a Lightning checkpoint written by aermani's training."""
+    return artifact_from_dict(artifact_entry(read_checkpoint(path), path))
+
+
+def _first_line(exc: BaseException) -> str:
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return lines[0][:200] if lines else type(exc).__name__

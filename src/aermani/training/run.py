@@ -1,4 +1,9 @@
-"""Compose and run one training job from a Hydra config (called by the root ``train.py``)."""
+"""Compose and run one training job from a Hydra config (called by the root ``train.py``).
+
+``check_run`` refuses everything it can before any work: the config, the model it builds, the checkpoint to resume
+from, the data (a cached dataset is verified, CSV logs read, the dataset folder probed for writing). It needs neither
+Lightning nor the simulator, so a refusal takes about two seconds; only then do the Trainer and the loggers start.
+"""
 
 from __future__ import annotations
 
@@ -7,14 +12,9 @@ import time
 from pathlib import Path
 
 import hydra
-import lightning as L
-import torch
 from omegaconf import DictConfig, OmegaConf
 
-from aermani.eval.metrics import write_metrics_json
-from aermani.models.base import WindowSpec
-from aermani.runtime.artifact import save_artifact
-from aermani.training.module import ResidualLitModule
+from aermani.errors import UserError, user_input
 
 log = logging.getLogger(__name__)
 
@@ -26,20 +26,31 @@ def _instantiate_all(node) -> list:
     return [hydra.utils.instantiate(c) for c in node.values() if c is not None and "_target_" in c]
 
 
-def _resume_path(cfg: DictConfig, out_dir: Path) -> str | None:
-    if cfg.get("ckpt_path"):
-        path = Path(cfg.ckpt_path)
-        if not path.is_file():
-            raise FileNotFoundError(f"ckpt_path={cfg.ckpt_path} does not exist")
-        return str(path)
-    last = out_dir / "checkpoints" / "last.ckpt"
-    if cfg.get("resume", True) and last.is_file():
-        log.info("resuming from %s", last)
-        return str(last)
-    return None
+def check_run(cfg: DictConfig):
+    """Refuse a run that cannot succeed (UserError, one line at the entry point) before anything is generated,
+    trained or logged. Returns (WindowSpec, checkpoint to resume from or None)."""
+    from aermani.data.dataset import check_before_work
+    from aermani.models.base import MODEL_REGISTRY, WindowSpec, build_model
+    from aermani.training.resume import check_resume, resume_path
+
+    name = (cfg.get("model") or {}).get("name")
+    if name == "none" or "config" not in (cfg.get("model") or {}):
+        raise UserError(f"model={name} has nothing to train (model=none is the controller alone: fly it with "
+                        f"`python evaluate.py model=none eval=closed_loop`); train one of {sorted(MODEL_REGISTRY)}")
+    with user_input():
+        spec = WindowSpec(history=int(cfg.window.history), horizon=int(cfg.window.horizon))
+        model = build_model(name, spec, **OmegaConf.to_container(cfg.model.config, resolve=True))
+    ckpt = resume_path(cfg, Path(cfg.paths.output_dir))
+    if ckpt:
+        check_resume(ckpt, cfg, model)
+    with user_input():
+        check_before_work(OmegaConf.to_container(cfg.data, resolve=True))
+    return spec, ckpt
 
 
-def build_module(cfg: DictConfig, spec: WindowSpec) -> ResidualLitModule:
+def build_module(cfg: DictConfig, spec):
+    from aermani.training.module import ResidualLitModule
+
     model_cfg = cfg.model
     return ResidualLitModule(
         model_name=model_cfg.name,
@@ -55,13 +66,18 @@ def build_module(cfg: DictConfig, spec: WindowSpec) -> ResidualLitModule:
 
 def train(cfg: DictConfig) -> float | None:
     """Train, checkpoint, and write ``metrics.json`` plus ``predictor.pt`` into the run folder."""
+    spec, ckpt = check_run(cfg)
+    import lightning as L
+    import torch
+
     from aermani.data.datamodule import FlightDataModule
+    from aermani.eval.metrics import write_metrics_json
+    from aermani.runtime.artifact import save_artifact
 
     out_dir = Path(cfg.paths.output_dir)
-    # Everything that can be wrong with the config fails here, before any data is generated.
-    spec = WindowSpec(history=cfg.window.history, horizon=cfg.window.horizon)
-    module = build_module(cfg, spec)
-    datamodule = FlightDataModule(OmegaConf.to_container(cfg.data, resolve=True), spec)
+    with user_input():  # the checks above cover the model; these add the training options (optimizer, EMA)
+        module = build_module(cfg, spec)
+        datamodule = FlightDataModule(OmegaConf.to_container(cfg.data, resolve=True), spec)
     L.seed_everything(cfg.seed, workers=True)
     if cfg.get("threads"):
         torch.set_num_threads(int(cfg.threads))
@@ -69,7 +85,7 @@ def train(cfg: DictConfig) -> float | None:
     trainer_kwargs = {}
     if not module.model.trainable:  # closed-form fit: one pass, no optimizer steps
         trainer_kwargs = {"max_steps": -1, "max_epochs": 1, "limit_train_batches": 1, "gradient_clip_val": None}
-    trainer: L.Trainer = hydra.utils.instantiate(
+    trainer = hydra.utils.instantiate(
         cfg.trainer, logger=_instantiate_all(cfg.get("logger")) or False,
         callbacks=_instantiate_all(cfg.get("callbacks")), default_root_dir=str(out_dir), **trainer_kwargs,
     )
@@ -77,7 +93,8 @@ def train(cfg: DictConfig) -> float | None:
         lg.log_hyperparams(OmegaConf.to_container(cfg, resolve=True))
 
     start = time.perf_counter()
-    trainer.fit(module, datamodule=datamodule, ckpt_path=_resume_path(cfg, out_dir))
+    # weights_only: Lightning's own load of the (already checked) checkpoint runs no code from it either.
+    trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt, weights_only=True)
     wall_s = time.perf_counter() - start
     if trainer.interrupted:
         log.warning("training interrupted; rerun the same command to resume from last.ckpt")

@@ -1,0 +1,37 @@
+"""The refusals of an evaluation that need no flight and no scoring, run before ``eval.cli.evaluate``.
+
+The checkpoint is opened weights-only (a crafted file is refused without running anything), the closed-loop
+protocol is validated (trials, payload masses, speeds the controller can fly), the data (open loop) checked as
+training checks it. Every refusal is a UserError, reported on one line by the entry point.
+"""
+
+from __future__ import annotations
+
+from omegaconf import DictConfig, OmegaConf
+
+from aermani.errors import user_input
+
+
+def check_evaluation(cfg: DictConfig) -> None:
+    from aermani.conventions import DATA_SCHEMA
+    from aermani.eval import cli
+    from aermani.runtime.artifact import load_artifact
+
+    with user_input():
+        if cfg.eval.name not in cli.EVALS:
+            raise ValueError(f"eval={cfg.eval.name!r}; choose one of {cli.EVALS}")
+        ckpt = cli._checkpoint(cfg)
+        art = load_artifact(ckpt) if ckpt else None
+        if cfg.eval.name == "closed_loop":
+            from aermani.eval.closed_loop import ClosedLoopConfig, validate
+
+            validate(ClosedLoopConfig.from_dict(cli.closed_loop_config(cfg)))
+            return
+        from aermani.data.dataset import check_before_work
+        from aermani.models.base import WindowSpec
+
+        if art is not None:
+            art.check_compatible(None, DATA_SCHEMA)
+        else:
+            WindowSpec(history=int(cfg.window.history), horizon=int(cfg.window.horizon))
+        check_before_work(OmegaConf.to_container(cfg.data, resolve=True))

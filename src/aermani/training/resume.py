@@ -1,0 +1,70 @@
+"""Which checkpoint a training run resumes from, and the refusal of one that belongs to another run.
+
+A checkpoint is opened weights-only (runtime.artifact.read_checkpoint) and compared with the run's config before
+Lightning sees it: a crafted file never reaches Lightning's own loader, and a run is never continued with another
+window, model or data schema (which would write a predictor labelled with the new config, half trained on the old).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from aermani.conventions import DATA_SCHEMA
+from aermani.errors import MissingFileError, UserError
+from aermani.runtime.artifact import artifact_entry, read_checkpoint
+
+log = logging.getLogger(__name__)
+
+
+def resume_path(cfg, out_dir: Path) -> str | None:
+    """ckpt_path when given, else the run folder's checkpoints/last.ckpt when it exists and resume is on."""
+    if cfg.get("ckpt_path"):
+        path = Path(cfg.ckpt_path)
+        if not path.is_file():
+            raise MissingFileError(f"ckpt_path={cfg.ckpt_path} does not exist (a .ckpt of a training run, "
+                                   "or ckpt_path=null to start fresh)")
+        return str(path)
+    last = Path(out_dir) / "checkpoints" / "last.ckpt"
+    if cfg.get("resume", True) and last.is_file():
+        return str(last)
+    return None
+
+
+def _plain(v):
+    """Tuples and lists compare equal (a checkpoint may hold either for the same config value)."""
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    return v
+
+
+def differences(art: dict, history: int, horizon: int, model_name: str, model_config: dict) -> list[str]:
+    """'key: checkpoint value vs this run's value' for every setting that must match to continue training."""
+    spec, meta = art.get("spec", {}), art.get("meta", {})
+    pairs = [("window.history", spec.get("history"), history), ("window.horizon", spec.get("horizon"), horizon),
+             ("model.name", art.get("model_name"), model_name), ("data schema", meta.get("schema"), DATA_SCHEMA)]
+    if art.get("model_name") == model_name:  # another model's config differs everywhere; its name says enough
+        stored = art.get("model_config", {})
+        for k in sorted(set(stored) | set(model_config)):
+            pairs.append((f"model.config.{k}", stored.get(k), model_config.get(k)))
+    return [f"{k}={_plain(a)!r} in the checkpoint, {_plain(b)!r} in this run" for k, a, b in pairs
+            if _plain(a) != _plain(b)]
+
+
+def check_resume(path: str, cfg, model) -> None:
+    """Refuse (UserError) a checkpoint that is not a Lightning checkpoint of an aermani run, or whose window, model
+    or data schema differs from this run's; `model` is the model this config builds (for its full config)."""
+    raw = read_checkpoint(path)
+    if not all(k in raw for k in ("state_dict", "loops", "global_step")):
+        raise UserError(f"cannot resume from {path}: not a Lightning checkpoint (a predictor.pt holds no training "
+                        "state); pass a checkpoints/*.ckpt of a training run")
+    diff = differences(artifact_entry(raw, path), int(cfg.window.history), int(cfg.window.horizon),
+                       str(cfg.model.name), dict(model.config))
+    if diff:
+        fresh = ("pass the ckpt_path of a run with these settings, or ckpt_path=null to start fresh"
+                 if cfg.get("ckpt_path") else
+                 "start fresh in another folder (hydra.run.dir=...) or here with resume=false")
+        raise UserError(f"cannot resume from {path}: {'; '.join(diff)}; {fresh}")
+    log.info("resuming from %s (step %d)", path, int(raw["global_step"]))
