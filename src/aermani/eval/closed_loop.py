@@ -306,7 +306,8 @@ def run_closed_loop(cfg, predictor=None, out_dir=None, method: str | None = None
 
     cfg = ClosedLoopConfig.from_dict(cfg)
     validate(cfg)
-    method = method or ("ASMC" if predictor is None else "ASMC + H_hat")
+    controller = "ASMC + integral" if cfg.controller.get("integral") else "ASMC"
+    method = method or (controller if predictor is None else f"{controller} + H_hat")
     jobs = _jobs(cfg, bool(cfg.plots and out_dir is not None))
     wall0 = time.perf_counter()
     workers = min(int(cfg.workers), len(jobs))
