@@ -16,6 +16,19 @@ validation:                     # open-loop validation flight: lemniscate, paylo
   payload_g: 100
   duration_s: 60
   trajectory: {kind: lemniscate}
+  benchmark:                    # extra open-loop flights (data/benchmark.py), cached apart: not in the key above
+    events:                     # the training family (trajectory: null = the trajectory section below), PID,
+      duration_s: 120           # grasps and releases of masses not in payloads_g, attached in turn
+      payloads_g: [100, 300]
+      first_s: [3.0, 6.0]       # first grasp, then toggle every hold_s (uniform ranges)
+      hold_s: [5.0, 10.0]
+      trajectory: null
+    shift:                      # the lemniscate above with its payload, flown by the closed loop's ASMC, not the PID
+      duration_s: 60
+      payload_g: null           # null = validation.payload_g
+      trajectory: null          # null = validation.trajectory
+      prior: nominal            # ASMC's H_hat: nominal (first-principles prior, the controller-alone row) | zero
+      controller: {}            # ASMCConfig overrides (control/asmc.py); control_hz = the data control_hz
 derivative:                     # chi_ddot for H = tau - MBAR chi_ddot, per segment (labels.py)
   method: savgol                # savgol | central
   window: 21                    # 0.21 s at 100 Hz; see labels.py for the measured label noise

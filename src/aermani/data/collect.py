@@ -82,7 +82,6 @@ def _jobs(c: dict) -> list[dict]:
 
 def fly(job: dict, c: dict) -> dict:
     """Run one (sub-)flight; returns per-sample arrays (no labels/segments yet)."""
-    from aermani.control.pid import PIDCascade
     from aermani.control.trajectories import build_trajectory
     from aermani.sim.params import SimParams
     from aermani.sim.vehicle import AerialManipulatorSim
@@ -103,8 +102,7 @@ def fly(job: dict, c: dict) -> dict:
     try:
         chi0, _, _ = traj(0.0)
         sim.reset(chi0)
-        pid = PIDCascade(**c["pid"])
-        pid.reset()
+        controller, inner = _controller(job, c, params, dt_c)
         if job["attach_all"] and job["payload_kg"] > 0:
             sim.attach_payload(job["payload_kg"])
         events, e = list(job["events"]), 0
@@ -112,15 +110,17 @@ def fly(job: dict, c: dict) -> dict:
         for i in range(n_ctrl):
             t = i * dt_c
             while e < len(events) and events[e][0] <= t + 1e-9:
-                if job["payload_kg"] > 0:  # 0 g condition: schedule kept, nothing attached
+                # An event may name its own mass (benchmark flights); else the flight's condition.
+                mass = float(events[e][2]) if len(events[e]) > 2 else job["payload_kg"]
+                if mass > 0:  # 0 g condition: schedule kept, nothing attached
                     if events[e][1] == "attach":
-                        sim.attach_payload(job["payload_kg"])
+                        sim.attach_payload(mass)
                     else:
                         sim.release_payload()
                 e += 1
             chi, chi_dot = sim.measure()
             chi_d, chi_dot_d, chi_ddot_d = ref[0][i], ref[1][i], ref[2][i]
-            tau = np.asarray(pid.command(chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d, dt_c), dtype=np.float64)
+            tau = np.asarray(controller(chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d), dtype=np.float64)
             if i % k_log == 0:
                 j = i // k_log
                 ct, cdt = sim.true_state()
@@ -134,14 +134,66 @@ def fly(job: dict, c: dict) -> dict:
                 log["attached"][j] = sim.payload_attached
                 log["motor_thrusts"][j] = sim.motor_thrusts
                 log["ee_pos"][j] = sim.end_effector_position()
-            sim.set_command(tau)
-            sim.step(n_sub)
+            if inner is None:
+                sim.set_command(tau)
+                sim.step(n_sub)
+            else:  # the ASMC's attitude and joint rows at the physics rate; the label takes the mean command
+                applied = _fly_inner(sim, inner, tau, n_sub, (chi_d, chi_dot_d, chi_ddot_d))
+                if i % k_log == 0:
+                    log["tau"][i // k_log] = applied
     finally:
         sim.close()
     _check_envelope(log["chi_true"], job, job["duration_s"])
     log["condition_mass"] = np.full(n_log, job["payload_kg"])
     log["trajectory_family"] = np.full(n_log, FAMILY.get(job["traj_kind"], -1), dtype=np.int64)
     return log
+
+
+def _controller(job: dict, c: dict, params, dt_c: float):
+    """(command, inner) for the flight. command(chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d) -> tau once per control
+    step. The data-collection PID cascade holds it until the next step (inner None). Job controller "asmc"
+    (benchmark flights only) is the closed loop's adaptive sliding-mode controller at the data control rate with
+    H_hat = the nominal first-principles prior (job prior "nominal") or 0 ("zero"), and, as in the closed loop,
+    its attitude and joint rows re-evaluated at every physics step by inner(chi, chi_dot, reference, tau) -> tau
+    (eq. (10) at 100 Hz alone limit-cycles the arm and attitude rows, commands far outside any training flight)."""
+    if job.get("controller", "pid") == "pid":
+        from aermani.control.pid import PIDCascade
+
+        pid = PIDCascade(**c["pid"])
+        pid.reset()
+        return (lambda *ref_state: pid.command(*ref_state, dt_c)), None
+    from aermani.control.asmc import AdaptiveSlidingModeController
+    from aermani.control.nominal import NominalResidual
+
+    asmc = AdaptiveSlidingModeController({**job.get("asmc", {}), "control_hz": float(c["control_hz"])}, params)
+    prior = NominalResidual(params) if job.get("prior", "nominal") == "nominal" else None
+    h_hat = [None]
+
+    def command(chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d):
+        h_hat[0] = None if prior is None else prior(chi, chi_ddot_d)
+        return asmc.command(chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d, h_hat=h_hat[0])
+
+    def inner(chi, chi_dot, reference, tau):
+        tau = tau.copy()
+        tau[3:6] = asmc.attitude_rows(chi, chi_dot, h_hat=h_hat[0])
+        tau[6:] = asmc.joint_rows(chi, chi_dot, *reference, h_hat=h_hat[0])
+        return tau
+
+    return command, inner
+
+
+def _fly_inner(sim, inner, tau: np.ndarray, n_sub: int, reference) -> np.ndarray:
+    """n_sub physics steps, the inner rows refreshed from a fresh measurement before each but the first (the
+    control step's own command). Returns the mean applied command over the interval."""
+    total = np.zeros_like(tau)
+    for s in range(n_sub):
+        if s:
+            chi, chi_dot = sim.measure()
+            tau = inner(chi, chi_dot, reference, tau)
+        sim.set_command(tau)
+        sim.step(1)
+        total += tau
+    return total / n_sub
 
 
 def _check_envelope(chi_true: np.ndarray, job: dict, t: float) -> None:

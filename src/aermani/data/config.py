@@ -27,10 +27,37 @@ Num = Union[int, float]
 
 
 @dataclass
+class BenchmarkEventsFlight:
+    duration_s: Num = 120
+    payloads_g: List[Num] = field(default_factory=lambda: [100, 300])
+    first_s: List[Num] = field(default_factory=lambda: [3.0, 6.0])
+    hold_s: List[Num] = field(default_factory=lambda: [5.0, 10.0])
+    trajectory: Optional[Dict[str, Any]] = None
+
+
+@dataclass
+class BenchmarkShiftFlight:
+    duration_s: Num = 60
+    payload_g: Optional[Num] = None
+    trajectory: Optional[Dict[str, Any]] = None
+    prior: str = "nominal"
+    controller: Dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class BenchmarkFlights:
+    """data/benchmark.py; not part of the training set's cache key (generating_part)."""
+
+    events: BenchmarkEventsFlight = field(default_factory=BenchmarkEventsFlight)
+    shift: BenchmarkShiftFlight = field(default_factory=BenchmarkShiftFlight)
+
+
+@dataclass
 class ValidationFlightConfig:
     payload_g: Num = 100
     duration_s: Num = 60
     trajectory: Dict[str, Any] = field(default_factory=lambda: {"kind": "lemniscate"})
+    benchmark: BenchmarkFlights = field(default_factory=BenchmarkFlights)
 
 
 @dataclass
@@ -80,6 +107,8 @@ class DataConfig:
     regenerate: bool = False
     path: Optional[str] = None
     validation_path: Optional[str] = None
+    # Set by data/benchmark.py only: the resolved benchmark flights whose own cache this config keys.
+    benchmark_flights: Optional[Dict[str, Any]] = None
 
 
 def to_plain(cfg) -> dict:
@@ -167,7 +196,13 @@ def resolve(cfg) -> dict:
 
 
 def generating_part(c: dict) -> dict:
-    return {k: v for k, v in c.items() if k not in NON_GENERATING}
+    out = {k: v for k, v in c.items() if k not in NON_GENERATING}
+    # The benchmark flights are cached on their own (data/benchmark.py): the training set keeps its key.
+    if isinstance(out.get("validation"), dict):
+        out["validation"] = {k: v for k, v in out["validation"].items() if k != "benchmark"}
+    if out.get("benchmark_flights") is None:
+        out.pop("benchmark_flights", None)
+    return out
 
 
 def cache_key(c: dict) -> str:

@@ -1,8 +1,9 @@
-"""Generate (or find in the cache) the flight dataset of a data config, without Hydra.
+"""Generate (or find in the cache) the flight dataset that ``train.py`` would use, composed by Hydra from the same
+config and overrides.
 
     python -m aermani.data.generate                                  # conf/data/sim.yaml + conf/sim/default.yaml
-    aermani-generate flight_s=60 payloads_g=[0,400] seed=3           # dotted key=value overrides (YAML values)
-    aermani-generate --config my_data.yaml --sim-config my_sim.yaml --root /scratch/datasets --force
+    aermani-generate data.flight_s=60 data.payloads_g=[0,400] data.seed=3 sim.effects.wind=true
+    aermani-generate --config-dir my_conf data=my_data --root /scratch/datasets --force
 
 Prints the dataset directory, its cache key, sample counts and the generation time.
 """
@@ -14,60 +15,40 @@ import sys
 import time
 from pathlib import Path
 
-import yaml
-
 from aermani.data import config as dcfg
 
 
-def _default(rel: str) -> Path | None:
-    root = dcfg.project_root()
-    p = (root / rel) if root else None
-    return p if p is not None and p.is_file() else None
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"  # package data (in a checkout: the link to conf/)
 
 
-def _set(d: dict, dotted: str, value) -> None:
-    keys = dotted.split(".")
-    for k in keys[:-1]:
-        if not isinstance(d.get(k), dict):
-            d[k] = {}
-        d = d[k]
-    d[keys[-1]] = value
+def build_cfg(overrides: list[str], config_dir: str | None = None) -> dict:
+    """The resolved ``data`` node of train.py's config under these Hydra overrides; ``config_dir`` adds a folder of
+    the user's own config groups to the search path (as ``--config-dir`` does for train.py)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
 
-
-def build_cfg(config: str | None, sim_config: str | None, overrides: list[str]) -> dict:
-    path = Path(config) if config else _default("conf/data/sim.yaml")
-    cfg = {}
-    if path is not None:
-        if not path.is_file():
-            raise ValueError(f"data config {path} does not exist")
-        cfg = yaml.safe_load(path.read_text()) or {}
-        cfg.pop("defaults", None)
-    for o in overrides:
-        if "=" not in o:
-            raise ValueError(f"override {o!r} must look like key=value (dotted keys allowed)")
-        k, v = o.split("=", 1)
-        _set(cfg, k.strip(), yaml.safe_load(v))
-    sim = cfg.get("sim")
-    if sim is None or (isinstance(sim, str) and sim.startswith("${")):  # null or the Hydra interpolation ${sim}
-        sp = Path(sim_config) if sim_config else _default("conf/sim/default.yaml")
-        if sp is not None:
-            if not sp.is_file():
-                raise ValueError(f"sim config {sp} does not exist")
-            cfg["sim"] = yaml.safe_load(sp.read_text()) or {}
-    return cfg
+    if config_dir is not None and not Path(config_dir).is_dir():
+        raise ValueError(f"--config-dir {config_dir} is not a folder")
+    extra = [f"hydra.searchpath=[file://{Path(config_dir).resolve()}]"] if config_dir else []
+    try:
+        with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
+            cfg = compose("train", overrides=[*overrides, *extra])
+        return OmegaConf.to_container(cfg.data, resolve=True)
+    except (HydraException, OmegaConfBaseException) as e:
+        raise ValueError(str(e).strip().splitlines()[0]) from None
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="aermani-generate", description=__doc__.split("\n")[0])
-    ap.add_argument("overrides", nargs="*", help="dotted key=value overrides of the data config")
-    ap.add_argument("--config", help="data config YAML (default: conf/data/sim.yaml of the checkout)")
-    ap.add_argument("--sim-config", help="sim parameters YAML when the data config has sim: null "
-                                         "(default: conf/sim/default.yaml)")
+    ap.add_argument("overrides", nargs="*", help="Hydra overrides of train.py's config, e.g. data.flight_s=60")
+    ap.add_argument("--config-dir", help="a folder of your own config groups (e.g. data/my_data.yaml)")
     ap.add_argument("--root", help="dataset root (overrides the config's root)")
     ap.add_argument("--force", action="store_true", help="regenerate and atomically replace a cached dataset")
     args = ap.parse_args(argv)
     try:
-        cfg = build_cfg(args.config, args.sim_config, args.overrides)
+        cfg = build_cfg(args.overrides, args.config_dir)
         if args.root:
             cfg["root"] = args.root
         if args.force:
@@ -77,6 +58,11 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         ds = load_or_generate(cfg)
         wall = time.perf_counter() - t0
+        bench = None
+        if dcfg.resolve(cfg)["source"] == "sim":  # the events and controller-shift flights (data/benchmark.py)
+            from aermani.data import benchmark
+
+            bench = benchmark.load_or_generate(cfg)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -88,6 +74,9 @@ def main(argv: list[str] | None = None) -> int:
           f"{len(set(ds.train['flight'].tolist()))} flights")
     print(f"validation {len(ds.validation['t'])} samples")
     print(f"time      {wall:.1f} s" + (f" (generated in {gen:.1f} s)" if gen and wall > 0.5 * gen else " (cached)"))
+    if bench is not None:
+        print(f"benchmark {bench['path']}: events {len(bench['events']['t'])} samples, "
+              f"shift {len(bench['shift']['t'])} samples")
     return 0
 
 

@@ -1,7 +1,8 @@
 """Compose and run one evaluation from a Hydra config (called by the root ``evaluate.py``).
 
-eval=open_loop   : Table I row on the validation flight (normalized and physical RMSE per H component,
-                   CRPS and 90% coverage for probabilistic models), H vs H_hat figure.
+eval=open_loop   : Table I row on the validation flight (normalized and physical RMSE per H component, the
+                   mean of eval.point_samples draws for probabilistic models and one draw beside it, diffusion at H^0
+                   and H^1, CRPS and 90% coverage), the events and controller-shift flights, H vs H_hat figure.
 eval=closed_loop : Table II row, the pick-and-place mission under the adaptive controller.
 model=none       : the controller alone (H_hat from the controller's prior only, no learned model).
 """
@@ -31,13 +32,30 @@ def _checkpoint(cfg: DictConfig) -> str | None:
     return str(cfg.ckpt_path)
 
 
-def _table1(metrics: dict, method: str) -> str:
-    from aermani.conventions import H_NAMES
+def _table1(metrics: dict, method: str, point_samples: int) -> str:
+    from aermani.eval.open_loop import TABLE1_HEADERS, table1_rows
 
-    rows = [[method] + [f"{metrics[f'open_loop/rmse_norm/{h}']:.3f}" for h in H_NAMES]
-            + [f"{metrics['open_loop/rmse_norm']:.3f}"]]
-    rows.append([f"{method} [phys]"] + [f"{metrics[f'open_loop/rmse/{h}']:.3f}" for h in H_NAMES] + [""])
-    return markdown_table(["method", *H_NAMES, "mean"], rows)
+    note = (f"Normalized RMSE of H_t. Probabilistic models: point estimate = mean of {point_samples} samples "
+            "(eval.point_samples); '1 sample' scores one draw. events: the grasp/release flight (after events: "
+            "windows within eval.event_window_s of an event); ctrl shift: the lemniscate flown by the ASMC.\n\n")
+    return note + markdown_table(TABLE1_HEADERS, table1_rows(metrics, method))
+
+
+def _benchmark_metrics(cfg: DictConfig, scorer, h_std, spec, score_kw: dict) -> dict:
+    """The events and controller-shift flights (data/benchmark.py), scored like the validation flight."""
+    from aermani.data import benchmark
+    from aermani.eval.open_loop import run_open_loop
+
+    if not cfg.eval.get("benchmark", True) or (cfg.data.get("source") or "sim") != "sim":
+        log.info("benchmark flights skipped (eval.benchmark=false or a non-simulated data source)")
+        return {}
+    flights = benchmark.windows(_plain(cfg.data), int(spec.history), int(spec.horizon),
+                                float(cfg.eval.get("event_window_s", 2.0)))
+    ev_frames, ev_H, ev_mask = flights["events"]
+    out = run_open_loop(scorer, ev_frames, ev_H, h_std, prefix="open_loop_events",
+                        subsets={"open_loop_events_post": ev_mask}, **score_kw)
+    out.update(run_open_loop(scorer, *flights["shift"], h_std, prefix="open_loop_shift", **score_kw))
+    return out
 
 
 def open_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
@@ -51,6 +69,12 @@ def open_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
         from aermani.models.base import WindowSpec
 
         spec = WindowSpec(history=cfg.window.history, horizon=cfg.window.horizon)
+    point_samples = int(cfg.eval.get("point_samples", 16))
+    if point_samples < 1:
+        raise ValueError(f"eval.point_samples must be >= 1, got {point_samples}")
+    window_s = float(cfg.eval.get("event_window_s", 2.0))
+    if not window_s > 0:
+        raise ValueError(f"eval.event_window_s must be > 0 s, got {window_s}")
     dm = FlightDataModule(_plain(cfg.data), spec)
     if predictor:
         predictor.artifact.check_compatible(spec, dm.schema)
@@ -58,9 +82,12 @@ def open_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
     dm.setup()
     h_std = predictor.h_std if predictor else dm.normalizer.h_std.numpy()
     scorer = predictor if predictor else ZeroBatchPredictor()
-    metrics = run_open_loop(scorer, frames, H, h_std, n_samples=int(cfg.eval.n_samples))
+    score_kw = dict(n_samples=int(cfg.eval.n_samples), point_samples=point_samples,
+                    batch_size=int(cfg.eval.get("batch_size", 2048)))
+    metrics = run_open_loop(scorer, frames, H, h_std, **score_kw)
+    metrics.update(_benchmark_metrics(cfg, scorer, h_std, spec, score_kw))
     method = predictor.artifact.model_name if predictor else "none"
-    (out_dir / "table.md").write_text(_table1(metrics, method) + "\n")
+    (out_dir / "table.md").write_text(_table1(metrics, method, point_samples) + "\n")
     if cfg.eval.get("plots", True):
         import numpy as np
 
@@ -68,11 +95,13 @@ def open_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
 
         # The figure needs ~1500 points: draw it on evenly spaced windows, not a second full sampling pass.
         idx = np.arange(0, len(frames), max(1, len(frames) // 1500))
-        pred = scorer.predict_batch(frames[idx])
         lo = hi = None
         if predictor and predictor.probabilistic:
-            band = predictor.sample_batch(frames[idx], int(cfg.eval.n_samples))
+            band = predictor.sample_batch(frames[idx], max(int(cfg.eval.n_samples), point_samples))
+            pred = band[:point_samples].mean(0)  # the scored point estimate
             lo, hi = np.quantile(band, 0.05, axis=0), np.quantile(band, 0.95, axis=0)
+        else:
+            pred = scorer.predict_batch(frames[idx])
         t = idx / float(dm.cfg["log_hz"])
         plot_residuals(t, H[idx, 0], pred, out_dir / "h_vs_hat.png", lo=lo, hi=hi,
                        title=f"open loop on the validation flight: {method}")

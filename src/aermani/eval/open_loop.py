@@ -3,8 +3,18 @@
 The predictor sees physical frames (N, L+1, 24) and returns H_hat_t (N, 8) physical (the first element of its
 horizon, the one handed to the controller). RMSE is reported in physical units and normalized by h_std, the
 *training-set* standard deviation of H stored in the checkpoint's Normalizer, so the eight components can be
-averaged. Probabilistic predictors (with ``sample_batch(frames, n) -> (n, N, 8)``) also get the sample CRPS
-(normalized units, mean over components) and the coverage of the 5-95 % sample interval.
+averaged.
+
+Point estimates. A deterministic predictor is scored on ``predict_batch``. A probabilistic one (with
+``sample_batch(frames, n) -> (n, N, 8)``) is scored on the mean of its first ``point_samples`` draws (one draw's
+error carries the sampler's spread: about sqrt 2 times the mean's for a calibrated sampler), and the first draw
+alone is scored as ``rmse_norm_1sample``; it also gets the sample CRPS (normalized units, mean over components)
+and the coverage of the 5-95 % sample interval over ``n_samples`` draws. One set of max(n_samples, point_samples)
+draws serves all of these. A predictor with ``sample_steps(frames, n) -> {step: (n, N, 8)}`` (diffusion: H^0 and
+H^1) is scored per step: step 0 under ``prefix``, step k under ``{prefix}_step{k}``.
+
+Subsets: ``subsets={name: boolean mask over the windows}`` scores the same predictions on those windows again under
+the prefix ``name`` (e.g. the windows just after a payload event), without drawing again.
 Predictions are made in batches of ``batch_size`` windows.
 """
 
@@ -30,13 +40,58 @@ def _batched(fn, frames, batch_size, axis):
     return np.concatenate(outs, axis=axis)
 
 
-def run_open_loop(predictor, frames, H, h_std, n_samples: int = 32, batch_size: int = 2048,
-                  prefix: str = "open_loop") -> dict:
-    """Score ``predictor`` (``.predict_batch(frames) -> (N, 8)``, optional ``.sample_batch(frames, n)``).
+def _batched_steps(fn, frames, batch_size) -> dict:
+    parts = [fn(frames[i:i + batch_size]) for i in range(0, len(frames), batch_size)]
+    return {k: np.concatenate([np.asarray(p[k], float) for p in parts], axis=1) for k in parts[0]}
+
+
+def is_probabilistic(predictor) -> bool:
+    return hasattr(predictor, "sample_batch") and bool(getattr(predictor, "probabilistic", True))
+
+
+def draw(predictor, frames, n: int, batch_size: int) -> dict:
+    """{step: (n, N, 8)} physical draws; step 0 only unless the predictor has ``sample_steps``."""
+    if hasattr(predictor, "sample_steps"):
+        return _batched_steps(lambda f: predictor.sample_steps(f, n), frames, batch_size)
+    return {0: _batched(lambda f: predictor.sample_batch(f, n), frames, batch_size, axis=1)}
+
+
+def _rmse_keys(out: dict, prefix: str, key: str, pred, y, std, physical: bool) -> None:
+    r_phys = rmse(pred, y, axis=0)
+    r_norm = r_phys / std
+    out[f"{prefix}/{key}"] = float(np.mean(r_norm))
+    for i, name in enumerate(H_NAMES):
+        out[f"{prefix}/{key}/{name}"] = float(r_norm[i])
+        if physical:
+            out[f"{prefix}/rmse/{name}"] = float(r_phys[i])
+
+
+def score(prefix: str, y, std, point, single=None, samples=None) -> dict:
+    """Flat metrics of one set of predictions: point (N, 8), optionally the single draw (N, 8) and the draws
+    (n, N, 8) for CRPS and coverage. A deterministic predictor's single draw is its point estimate."""
+    out = {f"{prefix}/n_windows": int(len(y))}
+    _rmse_keys(out, prefix, "rmse_norm", point, y, std, physical=True)
+    _rmse_keys(out, prefix, "rmse_norm_1sample", point if single is None else single, y, std, physical=False)
+    if samples is not None:
+        c = crps_samples(samples / std, y / std)
+        cov = coverage(samples, y, 0.05, 0.95)
+        out[f"{prefix}/crps"] = float(np.mean(c))
+        out[f"{prefix}/coverage90"] = float(np.mean(cov))
+        for i, name in enumerate(H_NAMES):
+            out[f"{prefix}/crps/{name}"] = float(c[i])
+            out[f"{prefix}/coverage90/{name}"] = float(cov[i])
+    return out
+
+
+def run_open_loop(predictor, frames, H, h_std, n_samples: int = 32, point_samples: int = 16, batch_size: int = 2048,
+                  prefix: str = "open_loop", subsets: dict | None = None) -> dict:
+    """Score ``predictor`` (``.predict_batch(frames) -> (N, 8)``, optional ``.sample_batch(frames, n)``,
+    optional ``.sample_steps(frames, n)``) as the module docstring says.
 
     frames: (N, L+1, 24) physical; H: (N, 8) or (N, S, 8) physical; h_std: (8,) training-set std of H.
     Returns flat metrics: {prefix}/rmse_norm, {prefix}/rmse_norm/H1..H8, {prefix}/rmse/H1..H8,
-    and {prefix}/crps, {prefix}/coverage90 (and per component) for probabilistic predictors."""
+    {prefix}/rmse_norm_1sample (and per component), {prefix}/n_windows, and {prefix}/crps, {prefix}/coverage90
+    (and per component), {prefix}/point_samples for probabilistic predictors."""
     frames = np.asarray(frames)
     y = _target(H)
     if frames.ndim != 3 or len(frames) != len(y):
@@ -46,26 +101,38 @@ def run_open_loop(predictor, frames, H, h_std, n_samples: int = 32, batch_size: 
     std = np.asarray(h_std, float).reshape(-1)
     if std.shape != (H_DIM,) or np.any(~np.isfinite(std)) or np.any(std <= 0):
         raise ValueError(f"h_std must be 8 positive numbers, got {h_std}")
-    pred = _batched(predictor.predict_batch, frames, batch_size, axis=0)
-    if pred.shape != y.shape:
-        raise ValueError(f"predict_batch returned {pred.shape}, expected {y.shape}")
-    r_phys = rmse(pred, y, axis=0)
-    r_norm = r_phys / std
-    out = {f"{prefix}/rmse_norm": float(np.mean(r_norm)), f"{prefix}/n_windows": int(len(y))}
-    for i, name in enumerate(H_NAMES):
-        out[f"{prefix}/rmse_norm/{name}"] = float(r_norm[i])
-        out[f"{prefix}/rmse/{name}"] = float(r_phys[i])
-    if hasattr(predictor, "sample_batch") and getattr(predictor, "probabilistic", True):
-        samples = _batched(lambda f: predictor.sample_batch(f, n_samples), frames, batch_size, axis=1)
-        if samples.shape != (n_samples, *y.shape):
-            raise ValueError(f"sample_batch returned {samples.shape}, expected {(n_samples, *y.shape)}")
-        c = crps_samples(samples / std, y / std)
-        cov = coverage(samples, y, 0.05, 0.95)
-        out[f"{prefix}/crps"] = float(np.mean(c))
-        out[f"{prefix}/coverage90"] = float(np.mean(cov))
-        for i, name in enumerate(H_NAMES):
-            out[f"{prefix}/crps/{name}"] = float(c[i])
-            out[f"{prefix}/coverage90/{name}"] = float(cov[i])
+    for name, v in (("n_samples", n_samples), ("point_samples", point_samples)):
+        if int(v) < 1:
+            raise ValueError(f"{name} must be >= 1, got {v}")
+    masks = {}
+    for name, m in (subsets or {}).items():
+        m = np.asarray(m, bool)
+        if m.shape != (len(y),):
+            raise ValueError(f"subset {name!r} mask has shape {m.shape}, expected ({len(y)},)")
+        masks[name] = m
+    if is_probabilistic(predictor):
+        n_draw = max(int(n_samples), int(point_samples))
+        draws = draw(predictor, frames, n_draw, batch_size)
+        per_step = {}
+        for step, s in draws.items():
+            if s.shape != (n_draw, *y.shape):
+                raise ValueError(f"draws of step {step} have shape {s.shape}, expected {(n_draw, *y.shape)}")
+            per_step[step] = (s[:int(point_samples)].mean(0), s[0], s[:int(n_samples)])
+    else:
+        pred = _batched(predictor.predict_batch, frames, batch_size, axis=0)
+        if pred.shape != y.shape:
+            raise ValueError(f"predict_batch returned {pred.shape}, expected {y.shape}")
+        per_step = {0: (pred, None, None)}
+    out = {}
+    for name, m in {prefix: np.ones(len(y), bool), **masks}.items():
+        if not m.any():
+            continue
+        for step, (point, single, samples) in per_step.items():
+            p = name if step == 0 else f"{name}_step{step}"
+            out.update(score(p, y[m], std, point[m], None if single is None else single[m],
+                             None if samples is None else samples[:, m]))
+            if samples is not None:
+                out[f"{p}/point_samples"] = int(point_samples)
     return out
 
 
@@ -91,3 +158,24 @@ class ZeroBatchPredictor:
 
     def predict_batch(self, frames):
         return np.zeros((len(frames), H_DIM))
+
+
+TABLE1_HEADERS = ["method", *H_NAMES, "mean", "1 sample", "events", "after events", "ctrl shift", "CRPS", "cov90"]
+
+
+def table1_rows(metrics: dict, method: str) -> list[list[str]]:
+    """Table I rows of one run's metrics: the point estimate per component and its mean, the single-sample mean,
+    the events flight (all windows, and those just after an event), the controller-shift flight, CRPS and coverage.
+    A run scored at H^1 too (diffusion) gets a second row; the closed loop flies H^1 unless told otherwise."""
+    has_h1 = "open_loop_step1/rmse_norm" in metrics
+    rows = []
+    for step, label in (("", f"{method} H^0" if has_h1 else method), ("_step1", f"{method} H^1 (closed loop)")):
+        if f"open_loop{step}/rmse_norm" not in metrics:
+            continue
+        get = lambda key: metrics.get(key)  # noqa: E731
+        cells = [get(f"open_loop{step}/rmse_norm/{h}") for h in H_NAMES]
+        cells += [get(f"open_loop{step}/rmse_norm"), get(f"open_loop{step}/rmse_norm_1sample")]
+        cells += [get(f"{p}{step}/rmse_norm") for p in ("open_loop_events", "open_loop_events_post", "open_loop_shift")]
+        cells += [get(f"open_loop{step}/crps"), get(f"open_loop{step}/coverage90")]
+        rows.append([label] + ["n/a" if v is None else f"{v:.3f}" for v in cells])
+    return rows

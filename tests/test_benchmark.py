@@ -1,0 +1,171 @@
+"""Issue 12's benchmark: fair point estimates, H^0/H^1 from one chain, the benchmark flights and their event windows."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from aermani.data import benchmark
+from aermani.data import config as dcfg
+from aermani.eval.open_loop import run_open_loop
+
+pytestmark = pytest.mark.usefixtures("one_thread")
+
+
+# -- point estimate -------------------------------------------------------------------------
+class NoisySampler:
+    """Draws truth + N(0, 1): one draw scores RMSE ~1, the mean of n ~1/sqrt(n). predict_batch is one draw, so a
+    scorer that used it (single-sample scoring) would report ~1."""
+
+    probabilistic = True
+
+    def __init__(self, y):
+        self.y, self.rng = y, np.random.default_rng(0)
+
+    def predict_batch(self, frames):
+        return self.sample_batch(frames, 1)[0]
+
+    def sample_batch(self, frames, n):
+        return self.y[None, : len(frames)] + self.rng.normal(size=(n, len(frames), 8))
+
+
+def test_point_estimate_is_the_mean_of_point_samples_draws():
+    rng = np.random.default_rng(1)
+    y = rng.normal(size=(4000, 8))
+    frames = np.zeros((4000, 11, 24))
+    m = run_open_loop(NoisySampler(y), frames, y, np.ones(8), n_samples=8, point_samples=16, batch_size=4000)
+    assert m["open_loop/rmse_norm"] == pytest.approx(0.25, rel=0.05)  # 1 / sqrt(16)
+    assert m["open_loop/rmse_norm_1sample"] == pytest.approx(1.0, rel=0.05)
+    assert m["open_loop/point_samples"] == 16
+    m4 = run_open_loop(NoisySampler(y), frames, y, np.ones(8), n_samples=8, point_samples=4, batch_size=4000)
+    assert m4["open_loop/rmse_norm"] == pytest.approx(0.5, rel=0.05)
+
+
+def test_subsets_rescore_the_same_predictions_and_steps_get_their_prefix():
+    y = np.random.default_rng(2).normal(size=(100, 8))
+    mask = np.arange(100) < 30
+
+    class TwoSteps:
+        probabilistic = True
+
+        def predict_batch(self, frames):
+            raise AssertionError("a probabilistic predictor is scored on its draws")
+
+        def sample_steps(self, frames, n):
+            err = np.where(np.arange(len(frames))[None, :, None] < 30, 2.0, 0.0)  # only the subset is wrong
+            return {0: np.repeat(y[None] + err, n, 0), 1: np.repeat(y[None], n, 0)}
+
+        sample_batch = None
+
+    m = run_open_loop(TwoSteps(), np.zeros((100, 11, 24)), y, np.ones(8), n_samples=2, point_samples=2,
+                      subsets={"sub": mask})
+    assert m["open_loop/rmse_norm"] == pytest.approx(2.0 * np.sqrt(0.3))
+    assert m["sub/rmse_norm"] == pytest.approx(2.0) and m["sub/n_windows"] == 30
+    assert m["open_loop_step1/rmse_norm"] == 0.0 and m["sub_step1/rmse_norm"] == 0.0
+    with pytest.raises(ValueError, match="point_samples must be >= 1"):
+        run_open_loop(TwoSteps(), np.zeros((100, 11, 24)), y, np.ones(8), point_samples=0)
+
+
+def test_diffusion_h0_and_h1_come_from_one_chain(tmp_path):
+    from aermani.conventions import DATA_SCHEMA, FRAME_DIM, H_DIM
+    from aermani.data.normalization import Normalizer
+    from aermani.models.base import WindowSpec, build_model
+    from aermani.runtime.artifact import save_artifact
+    from aermani.runtime.batch import BatchPredictor
+
+    spec = WindowSpec()
+    torch.manual_seed(0)
+    model = build_model("diffusion", spec, down_dims=[16, 32], num_train_timesteps=5).eval()
+    rng = np.random.default_rng(0)
+    norm = Normalizer(rng.normal(size=FRAME_DIM), rng.uniform(0.5, 2, FRAME_DIM), rng.normal(size=H_DIM),
+                      rng.uniform(0.5, 2, H_DIM))
+    path = save_artifact(tmp_path / "d.pt", model, norm, spec, {"schema": DATA_SCHEMA, "trained_steps": 1})
+    bp = BatchPredictor(path, seed=3, chunk=7)
+    frames = rng.normal(size=(10, spec.history + 1, FRAME_DIM))
+    steps = bp.sample_steps(frames, 3)
+    assert bp.steps == (0, 1) and steps[0].shape == steps[1].shape == (3, 10, 8)
+    assert np.allclose(steps[0], bp.sample_batch(frames, 3), atol=1e-5)  # H^0 = the full chain, same noise
+    x = norm.normalize_frames(torch.as_tensor(frames, dtype=torch.float32))
+    g = torch.Generator().manual_seed(3)
+    with torch.no_grad():
+        h1 = torch.cat([bp.model.sample(x[i:i + 7], 3, g, final_step=1) for i in range(0, 10, 7)], dim=1)
+    assert np.allclose(steps[1], norm.denormalize_h(h1[:, :, 0]).double().numpy(), atol=1e-5)
+    assert not np.allclose(steps[0], steps[1])
+
+
+# -- benchmark flights ----------------------------------------------------------------------
+def _arrays(mass_by_sample, flight=None, hz=100.0):
+    n = len(mass_by_sample)
+    return {"t": np.arange(n) / hz, "payload_mass": np.asarray(mass_by_sample, float),
+            "flight": np.zeros(n, np.int64) if flight is None else np.asarray(flight)}
+
+
+def test_event_windows_are_the_two_seconds_after_each_grasp_and_release():
+    mass = np.zeros(1000)
+    mass[100:400] = 0.1  # grasp at sample 100 (1.00 s), release at 400
+    mass[700:] = 0.3  # grasp at 700
+    a = _arrays(mass)
+    assert benchmark.event_indices(a).tolist() == [100, 400, 700]
+    ends = np.arange(11, 992)
+    got = ends[benchmark.event_window_mask(a, ends, 2.0)]
+    want = np.r_[100:300, 400:600, 700:900]
+    assert got.tolist() == want.tolist()
+    assert not benchmark.event_window_mask(_arrays(np.zeros(50)), np.arange(50), 2.0).any()
+    # a change of mass between two flights is not an event
+    two = _arrays(np.r_[np.zeros(50), np.full(50, 0.1)], flight=np.r_[np.zeros(50), np.ones(50)].astype(np.int64))
+    assert benchmark.event_indices(two).size == 0
+    with pytest.raises(ValueError, match="event window must be > 0"):
+        benchmark.event_window_mask(a, ends, 0.0)
+
+
+def _sim_cfg(**over):
+    from aermani.data.generate import build_cfg
+
+    return build_cfg([f"data.{k}={v}" for k, v in over.items()])
+
+
+def test_benchmark_flights_keep_the_training_key_and_have_their_own():
+    base = _sim_cfg()
+    key = dcfg.cache_key(dcfg.resolve(base))
+    changed = _sim_cfg(**{"validation.benchmark.events.duration_s": 30})
+    assert dcfg.cache_key(dcfg.resolve(changed)) == key  # the training set does not depend on them
+    without = {k: v for k, v in base.items()}
+    without["validation"] = {k: v for k, v in base["validation"].items() if k != "benchmark"}
+    assert dcfg.cache_key(dcfg.resolve(without)) == key
+    b0, b1 = dcfg.cache_key(benchmark.resolve(base)), dcfg.cache_key(benchmark.resolve(changed))
+    assert len({key, b0, b1}) == 3
+
+
+def test_benchmark_jobs_unseen_masses_in_turn_and_an_asmc_shift_flight():
+    c = benchmark.resolve(_sim_cfg())
+    ev, sh = benchmark.jobs(c)
+    masses = {e[2] for e in ev["events"]}
+    assert masses == {0.1, 0.3} and not masses & {m / 1000 for m in c["payloads_g"]}
+    assert [e[1] for e in ev["events"][:4]] == ["attach", "release", "attach", "release"]
+    assert ev["events"][0][2] == ev["events"][1][2] != ev["events"][2][2]
+    assert ev["traj_kind"] == "random" and ev.get("controller", "pid") == "pid"
+    assert sh["controller"] == "asmc" and sh["traj_kind"] == "lemniscate" and sh["payload_kg"] == 0.1
+    with pytest.raises(ValueError, match="shift.prior='pid'"):
+        benchmark.resolve(_sim_cfg(**{"validation.benchmark.shift.prior": "pid"}))
+    with pytest.raises(ValueError, match="payloads_g must list masses > 0 g"):
+        benchmark.resolve(_sim_cfg(**{"validation.benchmark.events.payloads_g": "[0]"}))
+
+
+def test_short_benchmark_flights_fly_their_events_and_the_asmc(tmp_path):
+    over = {"validation.benchmark.events.duration_s": 6, "validation.benchmark.events.first_s": "[1.0, 1.0]",
+            "validation.benchmark.events.hold_s": "[2.0, 2.0]", "validation.benchmark.shift.duration_s": 4,
+            "segment_s": 2, "root": str(tmp_path), "processes": 1}
+    flights = benchmark.load_or_generate(_sim_cfg(**over))
+    ev = flights["events"]
+    idx = benchmark.event_indices(ev)
+    assert np.allclose(ev["t"][idx], [1.0, 3.0, 5.0])
+    assert ev["payload_mass"][idx].tolist() == [0.1, 0.0, 0.3]
+    sh = flights["shift"]
+    assert np.all(sh["payload_mass"] == 0.1) and np.abs(sh["chi_true"][:, 2] - sh["chi_d"][:, 2]).max() < 0.3
+    meta = json.loads((flights["path"] / "meta.json").read_text())
+    assert [f["controller"] for f in meta["flights"]] == ["pid", "asmc"]
+    again = benchmark.load_or_generate(_sim_cfg(**over))  # cached: the same arrays, not flown again
+    assert again["path"] == flights["path"] and np.array_equal(again["events"]["H"], ev["H"])
