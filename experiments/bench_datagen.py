@@ -1,7 +1,7 @@
 """Time the default dataset generation: 3 x 5 min training flights + the 60 s validation flight.
 
     python experiments/bench_datagen.py                       # conf/data/sim.yaml defaults, 2 processes
-    python experiments/bench_datagen.py processes=1 chunks_per_flight=2
+    python experiments/bench_datagen.py data.processes=1 data.chunks_per_flight=2   # Hydra overrides of train.py
 
 Generates into a temporary root (never the cache), prints a table and one JSON object per line:
 {"bench": "datagen", "wall_s": ..., "flight_s": ..., "samples": ..., ...}
@@ -20,7 +20,7 @@ from aermani.data.generate import build_cfg
 
 
 def main(argv: list[str]) -> int:
-    cfg = build_cfg(None, None, argv)
+    cfg = build_cfg(argv)
     with tempfile.TemporaryDirectory(prefix="aermani-bench-") as root:
         cfg["root"] = root
         t0 = time.perf_counter()

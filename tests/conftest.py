@@ -54,12 +54,20 @@ def conf_yaml(name: str) -> dict:
     return yaml.safe_load((ROOT / "conf" / name).read_text()) or {}
 
 
-def product_closed_loop_config(**overrides) -> dict:
-    """The closed-loop protocol exactly as `evaluate.py eval=closed_loop` composes it from conf/ (eval, controller,
-    mission, sim), with top-level keys overridden and `mission` entries merged."""
-    cfg = conf_yaml("eval/closed_loop.yaml")
-    cfg.update(controller=conf_yaml("controller/asmc.yaml"), mission=conf_yaml("mission/pick_place.yaml"),
-               sim=conf_yaml("sim/default.yaml"))
-    cfg["mission"].update(overrides.pop("mission", {}))
-    cfg.update(overrides)
+def compose_config(name: str, overrides: list[str] = ()):
+    """A primary config of conf/ ("train", "eval") composed by Hydra with these overrides, as the commands do."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        return compose(name, overrides=list(overrides))
+
+
+def product_closed_loop_config(*overrides: str, **fields) -> dict:
+    """The closed-loop protocol exactly as `evaluate.py eval=closed_loop <overrides>` composes it (eval, controller,
+    mission, sim); ``fields`` then replace top-level entries, a ``mission`` dict updating the mission's."""
+    from aermani.eval.cli import closed_loop_config
+
+    cfg = closed_loop_config(compose_config("eval", ["eval=closed_loop", "model=none", *overrides]))
+    cfg["mission"].update(fields.pop("mission", {}))
+    cfg.update(fields)
     return cfg

@@ -9,7 +9,7 @@ import pytest
 import torch
 import yaml
 
-from conftest import ROOT, TINY_DATA, cli
+from conftest import ROOT, TINY_DATA, cli, compose_config
 
 MODELS = ["regime_diffusion", "diffusion", "mlp", "gp", "gpt2", "sysid"]
 
@@ -41,20 +41,13 @@ def conf_model(name: str) -> dict:
     return yaml.safe_load((ROOT / "conf" / "model" / f"{name}.yaml").read_text())
 
 
-def _compose(name: str, overrides: list[str]):
-    from hydra import compose, initialize_config_dir
-
-    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-        return compose(name, overrides=overrides)
-
-
 @pytest.mark.parametrize("model", MODELS)
 def test_open_loop_eval_of_each_fast_dev_run_checkpoint(zoo_sweep, cli_root, model):
     """evaluate.py's job in-process (the CLI itself is exercised below), on every model's fast_dev_run."""
     from aermani.eval.cli import evaluate
 
     out = cli_root / f"eval_{model}"
-    cfg = _compose("eval", ["eval=open_loop", f"ckpt_path={zoo_sweep / model / 'predictor.pt'}", *TINY_DATA,
+    cfg = compose_config("eval", ["eval=open_loop", f"ckpt_path={zoo_sweep / model / 'predictor.pt'}", *TINY_DATA,
                             f"data.root={cli_root}/datasets", "eval.n_samples=4", f"paths.output_dir={out}",
                             "logger=none"])
     metrics = evaluate(cfg)
@@ -120,7 +113,7 @@ def test_last_checkpoint_is_the_newest_even_without_improvement(cli_root):
 def test_bad_input_fails_before_any_work(tmp_path, override, message):
     from aermani.training.run import train
 
-    cfg = _compose("train", [override, "logger=none", f"data.root={tmp_path}/datasets",
+    cfg = compose_config("train", [override, "logger=none", f"data.root={tmp_path}/datasets",
                              f"paths.output_dir={tmp_path}/run"])
     with pytest.raises(ValueError, match=message):
         train(cfg)

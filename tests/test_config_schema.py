@@ -10,7 +10,10 @@ import pytest
 
 from aermani.control.asmc import ASMCConfig
 from aermani.control.mission import MissionConfig
+from aermani.data.config import DataConfig
 from aermani.eval.closed_loop import ClosedLoopConfig
+from aermani.models.base import WindowSpec
+from aermani.sim.params import SimParams
 from conftest import ROOT, conf_yaml
 
 # (conf file, dataclass, YAML keys that are Hydra's only, dataclass fields the caller fills from other groups)
@@ -18,6 +21,11 @@ SCHEMAS = [
     ("eval/closed_loop.yaml", ClosedLoopConfig, {"name"}, {"controller", "mission", "sim"}),
     ("controller/asmc.yaml", ASMCConfig, set(), set()),
     ("mission/pick_place.yaml", MissionConfig, set(), set()),
+    # data.sim is the sim group (${sim}); path, validation_path are data/csv.yaml's; benchmark_flights is written by
+    # data/benchmark.py, never configured
+    ("data/sim.yaml", DataConfig, {"sim"}, {"sim", "path", "validation_path", "benchmark_flights"}),
+    ("sim/default.yaml", SimParams, set(), set()),
+    ("window/default.yaml", WindowSpec, set(), {"frame_dim", "h_dim"}),  # fixed by the data schema
 ]
 
 
@@ -32,8 +40,15 @@ def dataclass_defaults(cls) -> dict:
             v = f.default_factory()
         else:
             continue
-        out[f.name] = dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v
+        out[f.name] = _as_yaml(dataclasses.asdict(v) if dataclasses.is_dataclass(v) else v)
     return out
+
+
+def _as_yaml(v):
+    """Tuples as the lists YAML writes."""
+    if isinstance(v, dict):
+        return {k: _as_yaml(x) for k, x in v.items()}
+    return [_as_yaml(x) for x in v] if isinstance(v, (list, tuple)) else v
 
 
 def yaml_vs_dataclass(yaml_dict: dict, cls, hydra_only=(), filled_elsewhere=()) -> list[str]:

@@ -363,13 +363,16 @@ def test_generate_and_plot_cli(tmp_path, capsys):
     pytest.importorskip("aermani.sim.vehicle")
     from aermani.data import generate, plot
 
-    args = ["flight_s=4", "payloads_g=[200]", "segment_s=2", "validation.duration_s=2", "processes=1",
-            "--root", str(tmp_path)]
+    args = ["data.flight_s=4", "data.payloads_g=[200]", "data.segment_s=2", "data.validation.duration_s=2",
+            "data.processes=1", "--root", str(tmp_path)]
     assert generate.main(args) == 0
     out = capsys.readouterr().out
     path = out.split()[1]
     assert "400 samples" in out and (tmp_path / path.split("/")[-1] / "meta.json").is_file()
     assert plot.main([path, "--out", str(tmp_path / "f.png")]) == 0
     assert (tmp_path / "f.png").stat().st_size > 10_000
-    assert generate.main(["physics_hz=250", "--root", str(tmp_path)]) == 2
+    assert generate.main(["data.physics_hz=250", "--root", str(tmp_path)]) == 2
     assert "physics_hz" in capsys.readouterr().err
+    assert generate.main(["data.flihgt_s=4", "--root", str(tmp_path)]) == 2  # Hydra's own check, one line
+    err = capsys.readouterr().err
+    assert "flihgt_s" in err and len(err.strip().splitlines()) == 1

@@ -81,7 +81,7 @@ def _random_trajectory() -> dict:
 
 @dataclass
 class DataConfig:
-    """One field per key of conf/data/sim.yaml (csv.yaml adds values, no keys); the comments are in the YAML."""
+    """One field per key of conf/data/sim.yaml, plus csv.yaml's path and validation_path; comments in the YAML."""
 
     source: str = "sim"
     root: str = "outputs/datasets"

@@ -1,7 +1,7 @@
 """Draw one flight of a dataset to a PNG: 3-D path, joint angles, payload timeline, the 8 H components.
 
     python -m aermani.data.plot outputs/datasets/<key> --split train --flight 2 --out flight2.png
-    python -m aermani.data.plot --generate flight_s=60       # the dataset of conf/data/sim.yaml + overrides
+    python -m aermani.data.plot --generate data.flight_s=60  # train.py's dataset under these Hydra overrides
     python -m aermani.data.plot logs/flight0.csv             # a real-vehicle CSV log (logs.py schema)
 """
 
@@ -73,8 +73,8 @@ def select_flight(arrays: dict, flight: int) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="aermani-plot-flight", description="Plot one flight to a PNG.")
     ap.add_argument("source", nargs="?", help="dataset directory or a CSV log")
-    ap.add_argument("--generate", nargs="*", metavar="KEY=VALUE",
-                    help="use (generate if needed) the dataset of conf/data/sim.yaml with these overrides")
+    ap.add_argument("--generate", nargs="*", metavar="OVERRIDE",
+                    help="use (generate if needed) train.py's dataset under these Hydra overrides (data.flight_s=60)")
     ap.add_argument("--split", default="train", choices=["train", "validation"])
     ap.add_argument("--flight", type=int, default=0)
     ap.add_argument("--out", default=None, help="PNG path (default: <source>/<split>_flight<k>.png)")
@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
             from aermani.data.dataset import load_or_generate
             from aermani.data.generate import build_cfg
 
-            ds = load_or_generate(build_cfg(None, None, args.generate))
+            ds = load_or_generate(build_cfg(args.generate))
             arrays, where = getattr(ds, args.split), ds.path
         elif args.source and Path(args.source).suffix == ".csv":
             from aermani.data.logs import load_csv_dataset
