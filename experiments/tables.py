@@ -3,22 +3,30 @@
     python experiments/tables.py --open outputs/zoo/open_loop --closed outputs/zoo/closed_loop \
         --out experiments/results/zoo_tables.md
 
-Each of --open/--closed is a folder holding one sub-folder per method (its name is the row label), each with the
-metrics.json that evaluate.py wrote. Prints the Markdown tables (with the paper's rows for reference) and
-writes them to --out.
+Each of --open/--closed is a folder holding one sub-folder per method (its name is the row label, e.g. mlp,
+linear_frame, linear_window), each with the metrics.json that evaluate.py wrote. Table I has, per model, the point
+estimate per component and its mean (probabilistic models: the mean of eval.point_samples draws), the single-draw
+mean, the events flight (all windows and those just after a grasp or release), the controller-shift flight, CRPS
+and coverage; diffusion models get an H^0 and an H^1 row, H^1 being what the closed loop flies by default. Table II
+takes its cells from the metrics' keys. Prints the Markdown tables (with the paper's rows for reference) and writes
+them to --out.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 from pathlib import Path
 
-H = [f"H{i}" for i in range(1, 9)]
-CELLS = ["p300_v0.5", "p300_v1.0", "p500_v0.5", "p500_v1.0"]
-ORDER = ["none", "sysid", "mlp", "gp", "gpt2", "diffusion", "regime_diffusion"]
-LABEL = {"none": "ASMC (controller alone)", "sysid": "SysID", "mlp": "DNN", "gp": "GP", "gpt2": "GPT-2",
-         "diffusion": "Diffusion", "regime_diffusion": "Proposed (regime diffusion)"}
+from aermani.eval.open_loop import TABLE1_HEADERS, table1_rows
+
+ORDER = ["none", "asmc_integral", "linear_frame", "linear_window", "linear", "sysid", "mlp", "gp", "gpt2", "diffusion",
+         "regime_diffusion"]
+LABEL = {"none": "ASMC (controller alone)", "asmc_integral": "ASMC + integral (controller alone)",
+         "linear_frame": "Linear (frame)", "linear_window": "Linear (window)", "linear": "Linear", "sysid": "SysID",
+         "mlp": "DNN", "gp": "GP", "gpt2": "GPT-2", "diffusion": "Diffusion",
+         "regime_diffusion": "Proposed (regime diffusion)"}
 PAPER_T1 = {"sysid": [0.125, 0.133, 0.179, 0.175, 0.178, 0.182, 0.190, 0.198],
             "mlp": [0.081, 0.082, 0.087, 0.118, 0.131, 0.149, 0.107, 0.112],
             "gp": [0.076, 0.075, 0.077, 0.109, 0.124, 0.132, 0.101, 0.110],
@@ -39,33 +47,48 @@ def _f(v, fmt="{:.3f}") -> str:
     return "n/a" if v is None else fmt.format(v)
 
 
+def _md(headers, rows) -> str:
+    return "\n".join(["| " + " | ".join(headers) + " |", "|---" * len(headers) + "|"]
+                      + ["| " + " | ".join(r) + " |" for r in rows])
+
+
 def table1(folder: Path) -> str:
-    lines = ["| method | " + " | ".join(H) + " | mean | CRPS | cov90 |", "|---" * 12 + "|"]
+    rows, n = [], set()
     for name, m in _runs(folder).items():
-        vals = [_f(m.get(f"open_loop/rmse_norm/{h}")) for h in H]
-        lines.append(f"| {LABEL.get(name, name)} | " + " | ".join(vals) +
-                     f" | **{_f(m.get('open_loop/rmse_norm'))}** | {_f(m.get('open_loop/crps'))} | "
-                     f"{_f(m.get('open_loop/coverage90'), '{:.2f}')} |")
+        rows += table1_rows(m, "H_hat = 0" if name == "none" else LABEL.get(name, name))
+        n.update(v for k, v in m.items() if k.endswith("/point_samples"))
         if name in PAPER_T1:
-            lines.append(f"| _paper: {LABEL[name]}_ | " + " | ".join(f"_{v:.3f}_" for v in PAPER_T1[name]) +
-                         " | | | |")
-    return "\n".join(lines)
+            paper = PAPER_T1[name]
+            rows.append([f"_paper: {LABEL[name]}_"] + [f"_{v:.3f}_" for v in paper] + [f"_{sum(paper) / 8:.3f}_"]
+                        + [""] * (len(TABLE1_HEADERS) - 10))
+    note = (f"Point estimate of probabilistic models: mean of {', '.join(str(int(v)) for v in sorted(n)) or 'n/a'} "
+            "samples; '1 sample': one draw. Diffusion: H^0 and H^1 rows; the closed loop flies H^1 by default.\n\n")
+    return note + _md(TABLE1_HEADERS, rows)
+
+
+def _cells(runs: dict) -> list[str]:
+    """closed_loop/<cell>/rmse_mean cells of all runs, ordered by payload then speed."""
+    cells = {k.split("/")[1] for m in runs.values() for k in m if re.fullmatch(r"closed_loop/p[^/]+/rmse_mean", k)}
+    num = lambda c: tuple(float(x) for x in re.findall(r"[\d.]+", c)[:2])  # noqa: E731
+    return sorted(cells, key=num)
 
 
 def table2(folder: Path) -> str:
-    lines = ["| method | " + " | ".join(CELLS) + " | failures | latency p50/p99 [ms] |", "|---" * 7 + "|"]
-    for name, m in _runs(folder).items():
-        cells = []
-        for c in CELLS:
+    runs = _runs(folder)
+    cells = _cells(runs)
+    rows = []
+    for name, m in runs.items():
+        row = [LABEL.get(name, name)]
+        for c in cells:
             mean, std = m.get(f"closed_loop/{c}/rmse_mean"), m.get(f"closed_loop/{c}/rmse_std")
             fails = m.get(f"closed_loop/{c}/failures", 0)
-            cells.append(f"{_f(mean)} ± {_f(std)}" + (f" ({fails} failed)" if fails else ""))
-        lat = f"{_f(m.get('closed_loop/latency_ms_p50'), '{:.2f}')}/{_f(m.get('closed_loop/latency_ms_p99'), '{:.2f}')}"
-        lines.append(f"| {LABEL.get(name, name)} | " + " | ".join(cells) +
-                     f" | {m.get('closed_loop/failures', 'n/a')}/{m.get('closed_loop/trials', 'n/a')} | {lat} |")
-        if name in PAPER_T2:
-            lines.append(f"| _paper: {LABEL[name]}_ | " + " | ".join(f"_{v:.3f}_" for v in PAPER_T2[name]) + " | | |")
-    return "\n".join(lines)
+            row.append(f"{_f(mean)} ± {_f(std)}" + (f" ({fails} failed)" if fails else ""))
+        lat = [_f(m.get(f"closed_loop/latency_ms_{q}"), "{:.2f}") for q in ("p50", "p99")]
+        row += [f"{m.get('closed_loop/failures', 'n/a')}/{m.get('closed_loop/trials', 'n/a')}", "/".join(lat)]
+        rows.append(row)
+        if name in PAPER_T2 and len(cells) == len(PAPER_T2[name]):
+            rows.append([f"_paper: {LABEL[name]}_"] + [f"_{v:.3f}_" for v in PAPER_T2[name]] + ["", ""])
+    return _md(["method", *cells, "failures", "latency p50/p99 [ms]"], rows)
 
 
 def main() -> None:
