@@ -34,6 +34,7 @@ import time
 
 import numpy as np
 
+from aermani import console
 from aermani.conventions import CHI_DIM, MBAR
 from aermani.data.labels import differentiate, residual_labels
 from aermani.orphans import exit_with_parent
@@ -215,17 +216,27 @@ def _run(args):
 
 def run_jobs(jobs: list[dict], c: dict) -> list[tuple[dict, float]]:
     procs = min(int(c["processes"]), len(jobs))
-    if procs <= 1:
-        return [_run((j, c)) for j in jobs]
     # Longest jobs first so the pool finishes together; results are put back in job order.
     order = sorted(range(len(jobs)), key=lambda i: -jobs[i]["duration_s"])
-    # Workers end with this process: a killed generation leaves no flights running on (aermani.orphans).
-    with mp.get_context("spawn").Pool(procs, initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
-        res = pool.map(_run, [(jobs[i], c) for i in order], chunksize=1)
     out = [None] * len(jobs)
-    for i, r in zip(order, res):
-        out[i] = r
+    # The bar counts simulated seconds, so its ETA weighs a 5-minute flight as five 1-minute ones.
+    with console.progress(sum(float(j["duration_s"]) for j in jobs), "flights", "sim s") as advance:
+        if procs <= 1:
+            for i in range(len(jobs)):
+                out[i] = _run((jobs[i], c))
+                advance(float(jobs[i]["duration_s"]))
+            return out
+        # Workers end with this process: a killed generation leaves no flights running on (aermani.orphans).
+        with mp.get_context("spawn").Pool(procs, initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
+            for i, r in pool.imap_unordered(_run_at, [(i, jobs[i], c) for i in order], chunksize=1):
+                out[i] = r
+                advance(float(jobs[i]["duration_s"]))
     return out
+
+
+def _run_at(args):
+    i, job, c = args
+    return i, _run((job, c))
 
 
 def add_labels(log: dict, c: dict, segment_start: int) -> dict:
