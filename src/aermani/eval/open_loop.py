@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from aermani import console
 from aermani.conventions import H_DIM, H_NAMES
 from aermani.eval.metrics import coverage, crps_samples, rmse
 
@@ -35,13 +36,22 @@ def _target(H) -> np.ndarray:
     return H
 
 
+def _batches(frames, batch_size):
+    """Slices of ``frames`` under a progress bar: a diffusion model's sampling passes take minutes."""
+    starts = range(0, len(frames), batch_size)
+    with console.progress(len(starts), "open-loop scoring", "batches") as advance:
+        for i in starts:
+            yield frames[i:i + batch_size]
+            advance()
+
+
 def _batched(fn, frames, batch_size, axis):
-    outs = [np.asarray(fn(frames[i:i + batch_size]), float) for i in range(0, len(frames), batch_size)]
+    outs = [np.asarray(fn(f), float) for f in _batches(frames, batch_size)]
     return np.concatenate(outs, axis=axis)
 
 
 def _batched_steps(fn, frames, batch_size) -> dict:
-    parts = [fn(frames[i:i + batch_size]) for i in range(0, len(frames), batch_size)]
+    parts = [fn(f) for f in _batches(frames, batch_size)]
     return {k: np.concatenate([np.asarray(p[k], float) for p in parts], axis=1) for k in parts[0]}
 
 
