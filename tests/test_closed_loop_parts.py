@@ -118,6 +118,8 @@ def test_trial_conditions_differ_by_seed_and_repeat():
     assert max(speeds) <= 1.0 and np.mean(speeds) == pytest.approx(0.5, abs=0.08)
     sim = a.apply_to_sim({"aero": {"drag_linear": [1, 1, 1]}})
     assert sim["aero"]["wind_mean"] == a.wind_mean.tolist() and sim["aero"]["drag_linear"] == [1, 1, 1]
+    steady = a.apply_to_sim({"aero": {"wind_mean": [1.0, 0.0, 0.5]}})["aero"]
+    assert np.allclose(steady["wind_mean"], a.wind_mean + [1.0, 0.0, 0.5]) and steady["gust_std"] == a.gust_std
 
 
 def test_cell_names_keep_the_full_speed():

@@ -22,7 +22,7 @@ frame_tau: last         # last | mean (command averaged over the frame interval;
 initial_offset_xy_m: 0.05    # start offset x, y ~ N(0, 0.05^2) m each
 initial_offset_yaw_deg: 2.0  # start yaw ~ N(0, 2^2) deg
 wind: true              # wind on (null: as conf/sim says): mean + Ornstein-Uhlenbeck gusts (sim.aero time constant)
-wind_mean_max_ms: 1.0   # mean wind horizontal, heading ~ U(0, 360) deg, speed ~ U(0, 1.0) m/s
+wind_mean_max_ms: 1.0   # mean wind horizontal, heading ~ U(0, 360) deg, speed ~ U(0, 1.0) m/s, + sim.aero.wind_mean
 gust_std_ms: [0.25, 0.75]  # gust std per axis ~ U(0.25, 0.75) m/s; the gust path is the sim's seeded draw
 sensor_noise: true      # sensor noise on (null: as conf/sim says), the sim's seeded draw with conf/sim's std
 plots: true
