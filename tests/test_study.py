@@ -48,6 +48,8 @@ def test_dry_run_plans_every_setting_and_seed_with_the_zero_point(tmp_path):
     assert len(closed) == 6 * 2  # every model run plus the controller alone
     assert sum("model=none" in ln for ln in closed) == 2
     assert all("eval.payloads_g=[500]" in ln and "eval.trials=2" in ln for ln in closed)
+    evals = [ln for ln in proc.stdout.splitlines() if "[closed_loop]" in ln or "[open_loop]" in ln]
+    assert all("logger.wandb.job_type=eval" in ln and "++logger.wandb.config={git_commit:" in ln for ln in evals)
     assert not (tmp_path / "history").exists()  # a dry run writes nothing
 
 
@@ -180,3 +182,15 @@ def test_figures_on_a_tiny_trained_checkpoint(tmp_path):
     assert isinstance(emb["flight"], int)
     proc = _script("figures", "embedding", "--regime", str(runs["diffusion"] / "predictor.pt"), "--out-dir", str(out))
     assert proc.returncode != 0 and "no encoder" in proc.stderr
+
+
+def test_metric_globs_pick_renamed_scores_but_not_components_or_h1_variants():
+    readout = _module("readout")
+    keys = ["open_loop/rmse_norm", "open_loop/rmse_norm/H1", "open_loop_events_post/rmse_norm",
+            "open_loop_events_step1/rmse_norm", "open_loop_step1/rmse_norm", "open_loop_shift/rmse_norm",
+            "closed_loop/p500_v1.0/rmse_mean", "closed_loop/p300_v0.5/rmse_mean"]
+    assert readout.matching(keys, readout.PLOTTED) == [
+        "open_loop/rmse_norm", "open_loop_events_post/rmse_norm", "open_loop_shift/rmse_norm",
+        "closed_loop/p500_v1.0/rmse_mean"]
+    assert readout.matching(keys, readout.TABLE_ONLY) == ["open_loop_step1/rmse_norm"]
+    assert readout.mean_std([1.0, None, float("nan"), 3.0]) == (2.0, 2 ** 0.5, 2)

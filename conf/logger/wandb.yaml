@@ -1,6 +1,7 @@
 # Weights & Biases, offline by default (no account needed): `wandb sync <run dir>/wandb/offline-run-*` uploads.
 wandb:
   _target_: lightning.pytorch.loggers.WandbLogger
+  _convert_: all                 # plain dicts/lists: wandb.init cannot read an OmegaConf `config:` or `tags:`
   project: aermani
   name: ${run_name}
   save_dir: ${paths.output_dir}

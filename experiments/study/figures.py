@@ -252,7 +252,7 @@ def fig_embedding(regime: Path, out: Path) -> tuple[Path, dict]:
     for i, ax in enumerate(axs[:2]):
         sc = ax.scatter(t, z[:, i], s=2, c=payload, cmap="viridis")
         ax.set_ylabel(f"r_t PC{i + 1}")
-    fig.colorbar(sc, ax=axs[:2].tolist(), label="payload [g]")
+    fig.colorbar(sc, ax=axs.tolist(), label="payload [g]")  # all three rows, so their time axes stay aligned
     axs[2].plot(t, payload, "k", lw=1)
     axs[2].set_ylabel("payload [g]"), axs[2].set_xlabel("t [s]")
     for te, kind in events:

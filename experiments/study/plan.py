@@ -2,9 +2,10 @@
 
 A setting is one point of a curve: ``L10`` (window.history=10), ``K20`` (num_train_timesteps=20), ``E32``
 (embed_dim=32), ``no_encoder`` (the unconditioned ``diffusion`` model at the paper's L and K, the zero point of
-every curve) or ``asmc`` (no model: the controller alone, flown closed loop only). Every regime run passes all three quantities explicitly, so two settings with the same numbers are the
-same training job: the paper's point (L=10, K=20, E=32) appears in all three studies and the zero point in each, and
-is trained once, in the first study of STUDIES' order that has it; the other studies' folders link to that run.
+every curve) or ``asmc`` (no model: the controller alone, flown closed loop only). Every regime run passes all three
+quantities explicitly, so two settings with the same numbers are the same training job: the paper's point (L=10,
+K=20, E=32) appears in all three studies and the zero point in each, and is trained once, in the first study of
+STUDIES' order that has it; the other studies' folders link to that run.
 """
 
 from __future__ import annotations

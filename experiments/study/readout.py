@@ -10,6 +10,7 @@ prefix are picked up without a code change. The plotted ones, one panel each for
     closed_loop/p500_v1.0/rmse_mean     Table II cell: 500 g at 1.0 m/s, mean tracking RMSE over the trials [m]
 
 The table also shows the keys of TABLE_ONLY. Per-component keys (…/H1) never match: the globs end at the score.
+A wildcard does not pick the diffusion H^1 variants (`*_step1/...`): they are named explicitly where shown.
 """
 
 from __future__ import annotations
@@ -23,8 +24,9 @@ from plan import ASMC, STUDIES, ZERO, parse_folder
 
 PLOTTED = ("open_loop/rmse_norm", "open_loop/crps", "open_loop_events*/rmse_norm", "open_loop_shift*/rmse_norm",
            "closed_loop/p500_v1.0/rmse_mean")
-TABLE_ONLY = ("open_loop*/coverage90", "open_loop_events*/crps", "closed_loop/p500_v1.0/failures", "val/rmse_norm",
+TABLE_ONLY = ("open_loop/coverage90", "open_loop_step1/rmse_norm", "open_loop_events*/crps", "closed_loop/p500_v1.0/failures", "val/rmse_norm",
               "train/wall_s")
+NOT_BY_WILDCARD = "*_step[0-9]*"
 EVALS = ("open_loop", "closed_loop")  # sub-folders of a run that hold an evaluation's metrics.json
 
 
@@ -60,12 +62,17 @@ def order(settings, study: str) -> list[str]:
     return [k for k in known if k in settings] + sorted(set(settings) - set(known))
 
 
+def _matches(key: str, glob: str) -> bool:
+    return fnmatchcase(key, glob) and ("*" not in glob or not fnmatchcase(key, NOT_BY_WILDCARD))
+
+
 def matching(keys, globs) -> list[str]:
-    return sorted({k for k in keys for g in globs if fnmatchcase(k, g)}, key=lambda k: (_glob_index(k, globs), k))
+    """The keys any glob matches, in the globs' order."""
+    return sorted({k for k in keys for g in globs if _matches(k, g)}, key=lambda k: (_glob_index(k, globs), k))
 
 
 def _glob_index(key: str, globs) -> int:
-    return next(i for i, g in enumerate(globs) if fnmatchcase(key, g))
+    return next(i for i, g in enumerate(globs) if _matches(key, g))
 
 
 def mean_std(values) -> tuple[float, float, int]:

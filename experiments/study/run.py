@@ -70,9 +70,12 @@ class Steps:
         a, r = self.args, self.run
         model = ["model=none"] if r.model == "none" else [f"ckpt_path={self.dir / 'predictor.pt'}"]
         cell = [*CELL, f"eval.trials={a.trials}"] if kind == "closed_loop" else []
+        # evaluate.py logs metrics only: the W&B run's config says what was evaluated
+        wb_config = (f"++logger.wandb.config={{git_commit:{self.commit},study:{r.study},setting:{r.setting},"
+                     f"seed:{r.seed},model:{r.model},eval:{kind},trials:{a.trials if cell else 0}}}")
         return [sys.executable, "evaluate.py", f"eval={kind}", *model, f"seed={r.seed}", *cell,
                 f"task_name=study_{r.study}", f"hydra.run.dir={self.dir / kind}",
-                *_wandb(r, "eval", f"{r.name}_{kind}", self.commit), *a.override, *a.eval_override]
+                *_wandb(r, "eval", f"{r.name}_{kind}", self.commit), wb_config, *a.override, *a.eval_override]
 
     def bench(self) -> list[str]:
         a = self.args
@@ -174,10 +177,11 @@ def main(argv=None) -> int:
         timed = jobs.get(c.identity, (c, False))[1] or r.study == "steps"
         jobs[c.identity] = (c, timed)
     t_start = time.time()
+    command = shlex.join(["python", "experiments/study/run.py", *(sys.argv[1:] if argv is None else argv)])
     if not args.dry_run:
         for s in studies:
             write_json(args.root / s / "study.json", {
-                "command": shlex.join(["python", "experiments/study/run.py", *(sys.argv[1:] if argv is None else argv)]),
+                "command": command,
                 "commit": commit, "steps": args.steps, "seeds": args.seeds, "trials": args.trials,
                 "started_unix": t_start})
     failed = []
