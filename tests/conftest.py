@@ -17,6 +17,8 @@ TINY_DATA = [
     "data.validation.duration_s=8",
     "data.segment_s=4",
     "data.batch_size=32",
+    "data.validation.benchmark.events.duration_s=12",  # the open-loop benchmark flights, as short
+    "data.validation.benchmark.shift.duration_s=8",
 ]
 
 

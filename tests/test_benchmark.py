@@ -169,3 +169,19 @@ def test_short_benchmark_flights_fly_their_events_and_the_asmc(tmp_path):
     assert [f["controller"] for f in meta["flights"]] == ["pid", "asmc"]
     again = benchmark.load_or_generate(_sim_cfg(**over))  # cached: the same arrays, not flown again
     assert again["path"] == flights["path"] and np.array_equal(again["events"]["H"], ev["H"])
+
+
+def test_table1_rows_give_diffusion_an_h1_row_and_mark_missing_scores():
+    from aermani.eval.open_loop import TABLE1_HEADERS, table1_rows
+
+    y = np.random.default_rng(3).normal(size=(50, 8))
+    m = run_open_loop(NoisySampler(y), np.zeros((50, 11, 24)), y, np.ones(8), n_samples=4, point_samples=4)
+    m.update({f"open_loop_step1/{k.split('/', 1)[1]}": v for k, v in m.items() if k.startswith("open_loop/")})
+    rows = table1_rows(m, "diffusion")
+    assert [r[0] for r in rows] == ["diffusion H^0", "diffusion H^1 (closed loop)"]
+    assert all(len(r) == len(TABLE1_HEADERS) for r in rows)
+    col = TABLE1_HEADERS.index
+    assert rows[0][col("mean")] == f"{m['open_loop/rmse_norm']:.3f}"
+    assert rows[0][col("1 sample")] == f"{m['open_loop/rmse_norm_1sample']:.3f}"
+    assert rows[0][col("events")] == rows[0][col("ctrl shift")] == "n/a"  # no benchmark flights scored
+    assert [r[0] for r in table1_rows({"open_loop/rmse_norm": 0.5}, "mlp")] == ["mlp"]

@@ -51,6 +51,9 @@ def _benchmark_metrics(cfg: DictConfig, scorer, h_std, spec, score_kw: dict) -> 
         return {}
     flights = benchmark.windows(_plain(cfg.data), int(spec.history), int(spec.horizon),
                                 float(cfg.eval.get("event_window_s", 2.0)))
+    # Their CRPS and coverage use the point estimate's draws only: three times the windows of the validation
+    # flight, so no extra draws beyond the point estimate's.
+    score_kw = {**score_kw, "n_samples": min(score_kw["n_samples"], score_kw["point_samples"])}
     ev_frames, ev_H, ev_mask = flights["events"]
     out = run_open_loop(scorer, ev_frames, ev_H, h_std, prefix="open_loop_events",
                         subsets={"open_loop_events_post": ev_mask}, **score_kw)
