@@ -15,10 +15,15 @@ config:
   predict_samples: 1             # point estimate = mean of this many samples
   clip_sample: true
   clip_sample_range: 4.0
+  train_path: fast               # fast | reference: the same loss and gradients; fast = models/fast_ops layers
 ema_decay: 0.999
 prepare_windows: 1024
+val_windows: 2048                # validation scores this many held-out windows, evenly spaced (null: all)
+val_samples: 16                  # validation point estimate = mean of this many draws (1 draw also logged)
+val_backend: auto                # fast-sampler backend for the validation draws (runtime.backends)
 optimizer:
   _target_: torch.optim.Adam
   _partial_: true
   lr: 2.0e-4
+  foreach: true                  # one multi-tensor update instead of a Python loop over the weights (same math)
 scheduler: null

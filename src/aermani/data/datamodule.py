@@ -51,6 +51,16 @@ class WindowBatches(Dataset):
                 "H": torch.from_numpy(self.H[t[:, None] + self.h_off])}
 
 
+def evenly_spaced(ends: np.ndarray, n: int | None) -> np.ndarray:
+    """n windows spread evenly over all of `ends` (every segment and payload represented), all if n is None
+    or at least len(ends). The same n gives the same windows at every validation."""
+    if n is None or int(n) >= len(ends):
+        return ends
+    if int(n) < 1:
+        raise ValueError(f"val_windows must be >= 1 or null (all), got {n}")
+    return ends[np.linspace(0, len(ends) - 1, int(n)).round().astype(np.int64)]
+
+
 class FlightDataModule(_Base):
     def __init__(self, data_cfg, spec, batch_size: int | None = None, val_fraction: float | None = None,
                  seed: int | None = None, num_workers: int | None = None, generator=None):
@@ -70,6 +80,7 @@ class FlightDataModule(_Base):
         self.split_seed = int(self.cfg["seed"] if seed_ is None else seed_)
         self._generator = generator
         self._ready = False
+        self.val_windows: int | None = None  # validation scores this many held-out windows (None: all)
         self.schema = DATA_SCHEMA
         self.normalizer: Normalizer | None = None
         self.dataset = None
@@ -131,7 +142,7 @@ class FlightDataModule(_Base):
     def val_dataloader(self) -> DataLoader:
         self.setup()
         ends = self.val_ends if len(self.val_ends) else self.train_ends[: self.batch_size]
-        return self._loader(ends, shuffle=False)
+        return self._loader(evenly_spaced(ends, self.val_windows), shuffle=False)
 
     # -- extras ------------------------------------------------------------------------------
     @property

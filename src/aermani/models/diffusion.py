@@ -29,6 +29,7 @@ from aermani.models.encoder import TCNEncoder
 from aermani.models.unet import ConditionalUNet1D
 
 INFERENCE = ("ddpm", "ddim")
+TRAIN_PATHS = ("fast", "reference")  # fast: the loss through models/fast_ops (same function, ~2x on CPU)
 
 
 class _DiffusionResidual(ResidualModel):
@@ -54,6 +55,7 @@ class _DiffusionResidual(ResidualModel):
         predict_samples: int = 1,
         clip_sample: bool = True,
         clip_sample_range: float = 4.0,
+        train_path: str = "fast",
         **extra,
     ):
         K = int(num_train_timesteps)
@@ -66,12 +68,14 @@ class _DiffusionResidual(ResidualModel):
             raise ValueError(f"inference_steps must be in [1, K={K}], got {inference_steps}")
         if int(predict_samples) < 1:
             raise ValueError(f"predict_samples must be >= 1, got {predict_samples}")
+        if train_path not in TRAIN_PATHS:
+            raise ValueError(f"train_path must be one of {TRAIN_PATHS}, got {train_path!r}")
         config = dict(
             num_train_timesteps=K, beta_schedule=beta_schedule, down_dims=[int(d) for d in down_dims],
             kernel_size=int(kernel_size), groups=int(groups), cond_dim=int(cond_dim), time_dim=int(time_dim),
             depth=int(depth), mid_blocks=int(mid_blocks), inference=inference, inference_steps=steps,
             predict_samples=int(predict_samples), clip_sample=bool(clip_sample),
-            clip_sample_range=float(clip_sample_range), **extra,
+            clip_sample_range=float(clip_sample_range), train_path=train_path, **extra,
         )
         super().__init__(spec, **config)
         sched_kw = dict(
@@ -99,13 +103,13 @@ class _DiffusionResidual(ResidualModel):
         return None
 
     # -- conditioning -----------------------------------------------------------------------
-    def condition(self, frames: torch.Tensor) -> torch.Tensor:
+    def condition(self, frames: torch.Tensor, fast: bool = False) -> torch.Tensor:
         """(B, L+1, F) -> (B, cond_in): (zeta_t, tau_{t-1}) = the last frame, plus r_t where used."""
         self._check_frames(frames)
         now = frames[:, -1]
         if self.encoder is None:
             return now
-        return torch.cat([now, self.encoder(frames)], dim=-1)
+        return torch.cat([now, self.encoder(frames, fast=fast)], dim=-1)
 
     def _check_frames(self, frames):
         want = (self.spec.history + 1, self.spec.frame_dim)
@@ -113,13 +117,19 @@ class _DiffusionResidual(ResidualModel):
             raise ValueError(f"frames must have shape (B, {want[0]}, {want[1]}), got {tuple(frames.shape)}")
 
     # -- training ---------------------------------------------------------------------------
-    def loss(self, frames: torch.Tensor, H: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Eq. (9): E ||eps - eps_theta(H^k, k | c)||^2, gradients through denoiser and encoder."""
-        cond = self.condition(frames)
+    def loss(self, frames: torch.Tensor, H: torch.Tensor, path: str | None = None) -> dict[str, torch.Tensor]:
+        """Eq. (9): E ||eps - eps_theta(H^k, k | c)||^2, gradients through denoiser and encoder.
+        path: "fast" or "reference" (default: config train_path); both compute the same function."""
+        path = path or self.config["train_path"]
+        if path not in TRAIN_PATHS:
+            raise ValueError(f"loss path must be one of {TRAIN_PATHS}, got {path!r}")
+        fast = path == "fast"
+        cond = self.condition(frames, fast=fast)
         eps = torch.randn_like(H)
         t = torch.randint(0, self.config["num_train_timesteps"], (H.shape[0],), device=H.device)
         noisy = self.train_scheduler.add_noise(H, eps, t)
-        return {"loss": F.mse_loss(self.denoiser(noisy, t, cond), eps)}
+        eps_hat = self.denoiser.forward_fast(noisy, t, cond) if fast else self.denoiser(noisy, t, cond)
+        return {"loss": F.mse_loss(eps_hat, eps)}
 
     # -- inference --------------------------------------------------------------------------
     def sample(self, frames, n: int = 1, generator: torch.Generator | None = None, final_step: int = 0):

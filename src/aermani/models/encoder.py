@@ -16,6 +16,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from aermani.conventions import FRAME_DIM
+from aermani.models import fast_ops
 
 POOLS = ("mean", "last")
 
@@ -51,11 +52,13 @@ class TCNEncoder(nn.Module):
         self.norms = nn.ModuleList(norms)
         self.proj = nn.Linear(channels, embed_dim)
 
-    def forward(self, frames: torch.Tensor) -> torch.Tensor:
-        """frames (B, L+1, frame_dim) normalized -> r_t (B, embed_dim)."""
+    def forward(self, frames: torch.Tensor, fast: bool = False) -> torch.Tensor:
+        """frames (B, L+1, frame_dim) normalized -> r_t (B, embed_dim). fast: the convolutions in their
+        models/fast_ops form (same weights, same function; quicker to train on CPU)."""
         h = frames.transpose(1, 2)
         for conv, norm, d in zip(self.convs, self.norms, self.dilations):
-            h = F.pad(h, ((self.kernel_size - 1) * d, 0))  # causal
-            h = torch.tanh(norm(conv(h)))
+            pad = (self.kernel_size - 1) * d  # causal: left only
+            h = fast_ops.conv1d(h, conv, pad, 0) if fast else conv(F.pad(h, (pad, 0)))
+            h = torch.tanh(norm(h))
         h = h.mean(-1) if self.pool == "mean" else h[..., -1]
         return self.proj(h)

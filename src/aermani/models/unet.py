@@ -22,6 +22,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from aermani.models import fast_ops
+
 
 def sinusoidal_embedding(k: torch.Tensor, dim: int) -> torch.Tensor:
     """Fixed sinusoidal features of the (float) diffusion step k (B,) -> (B, dim)."""
@@ -39,6 +41,11 @@ class ConvGNMish(nn.Module):
 
     def forward(self, x):
         return F.mish(self.norm(self.conv(x)))
+
+    def forward_fast(self, x):
+        pad = self.conv.padding[0]
+        h = fast_ops.conv1d(x, self.conv, pad, pad)
+        return fast_ops.mish(F.group_norm(h, self.norm.num_groups, self.norm.weight, self.norm.bias, self.norm.eps))
 
 
 class FiLMResBlock(nn.Module):
@@ -60,6 +67,12 @@ class FiLMResBlock(nn.Module):
         scale, shift = self.film(t_feat, c_feat)
         h = self.block1(x) * scale + shift
         return self.block2(h) + self.skip(x)
+
+    def forward_fast(self, x, t_feat, c_feat):
+        scale, shift = self.film(t_feat, c_feat)
+        h = self.block1.forward_fast(x) * scale + shift
+        skip = x if isinstance(self.skip, nn.Identity) else fast_ops.pointwise(x, self.skip)
+        return self.block2.forward_fast(h) + skip
 
 
 class ConditionalUNet1D(nn.Module):
@@ -133,6 +146,13 @@ class ConditionalUNet1D(nn.Module):
 
     def forward(self, x: torch.Tensor, k, cond: torch.Tensor) -> torch.Tensor:
         """x (B, S, h_dim), k int or (B,) diffusion step (0-based, diffusers convention), cond (B, cond_in)."""
+        return self._run(x, k, cond, fast=False)
+
+    def forward_fast(self, x: torch.Tensor, k, cond: torch.Tensor) -> torch.Tensor:
+        """forward() with every layer in its models/fast_ops form: same weights, same function."""
+        return self._run(x, k, cond, fast=True)
+
+    def _run(self, x, k, cond, fast: bool):
         B = x.shape[0]
         k = torch.as_tensor(k, device=x.device).reshape(-1).expand(B)
         t_feat, c_feat = self.time_features(k), self.cond_features(cond)
@@ -140,14 +160,16 @@ class ConditionalUNet1D(nn.Module):
         skips = []
         for i, level in enumerate(self.down):
             for b in level:
-                h = b(h, t_feat, c_feat)
+                h = b.forward_fast(h, t_feat, c_feat) if fast else b(h, t_feat, c_feat)
             if i < len(self.downsample):
                 skips.append(h)
-                h = self.downsample[i](h)
+                h = fast_ops.conv1d(h, self.downsample[i], 1, 1) if fast else self.downsample[i](h)
         for b in self.mid:
-            h = b(h, t_feat, c_feat)
+            h = b.forward_fast(h, t_feat, c_feat) if fast else b(h, t_feat, c_feat)
         for up, level in zip(self.upsample, self.up):
-            h = torch.cat([up(h), skips.pop()], dim=1)
+            h = torch.cat([fast_ops.conv_transpose1d_x2(h, up) if fast else up(h), skips.pop()], dim=1)
             for b in level:
-                h = b(h, t_feat, c_feat)
+                h = b.forward_fast(h, t_feat, c_feat) if fast else b(h, t_feat, c_feat)
+        if fast:
+            return F.linear(self.final.forward_fast(h).transpose(1, 2), self.out.weight[..., 0], self.out.bias)
         return self.out(self.final(h)).transpose(1, 2)

@@ -2,6 +2,12 @@
 
 The module owns what every model shares: the optimizer (passed half-built by Hydra), EMA weights,
 validation metrics, and the artifact written into every checkpoint.
+
+Validation scores `val_windows` held-out windows spread evenly over all of them (the same ones at every check).
+The point estimate of a probabilistic model is the mean of `val_samples` draws, as Table I scores it; one draw's
+score is logged beside it (val/rmse_norm_1sample). Diffusion models draw through the runtime's fast sampler
+(`val_backend`), which reproduces the reference reverse process for the same generator. The squared-error sums
+are torchmetrics states reduced by sum, so under DDP every rank logs the score over all ranks' windows.
 """
 
 from __future__ import annotations
@@ -10,15 +16,37 @@ import copy
 
 import lightning as L
 import torch
+from torchmetrics import Metric
 
 from aermani.conventions import H_NAMES
 from aermani.models.base import WindowSpec, build_model
 from aermani.runtime.artifact import CHECKPOINT_KEY, artifact_dict
 
 
+class SquaredErrorSum(Metric):
+    """Per-component sum of squared errors and the window count, summed over batches and DDP ranks."""
+
+    full_state_update = False
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.add_state("sq", default=torch.zeros(dim, dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("n", default=torch.zeros((), dtype=torch.float64), dist_reduce_fx="sum")
+
+    def update(self, err: torch.Tensor) -> None:
+        err = err.double()
+        self.sq += (err**2).sum(0)
+        self.n += err.shape[0]
+
+    def compute(self) -> torch.Tensor:
+        """Per-component RMSE."""
+        return (self.sq / self.n.clamp_min(1)).sqrt()
+
+
 class ResidualLitModule(L.LightningModule):
     def __init__(self, model_name: str, model_config: dict, spec: dict, optimizer=None, scheduler=None,
-                 ema_decay: float = 0.999, prepare_windows: int = 20000, val_seed: int = 0):
+                 ema_decay: float = 0.999, prepare_windows: int = 20000, val_seed: int = 0,
+                 val_windows: int | None = 2048, val_samples: int = 16, val_backend: str = "auto"):
         super().__init__()
         self.save_hyperparameters(ignore=["optimizer", "scheduler"])
         self.spec = WindowSpec(**spec)
@@ -27,14 +55,19 @@ class ResidualLitModule(L.LightningModule):
         self.scheduler_factory = scheduler
         if not 0.0 <= ema_decay < 1.0:
             raise ValueError(f"ema_decay must be in [0, 1), got {ema_decay}")
+        if val_windows is not None and int(val_windows) < 1:
+            raise ValueError(f"val_windows must be >= 1 or null (all held-out windows), got {val_windows}")
+        if int(val_samples) < 1:
+            raise ValueError(f"val_samples must be >= 1, got {val_samples}")
         self.ema = None
         if self.model.use_ema:
             self.ema = copy.deepcopy(self.model).requires_grad_(False).eval()
         self.normalizer = None  # set in setup() from the datamodule (training statistics)
         self.register_buffer("prepared", torch.zeros((), dtype=torch.bool))
         self.automatic_optimization = self.model.trainable
-        self._val_sq = None
-        self._val_n = 0
+        self.val_err = SquaredErrorSum(len(H_NAMES))
+        self.val_err_1 = SquaredErrorSum(len(H_NAMES))
+        self._samplers = {}  # batch -> fast sampler of this validation's EMA weights
         self._val_losses = []
 
     # -- wiring ------------------------------------------------------------------------------
@@ -43,6 +76,7 @@ class ResidualLitModule(L.LightningModule):
         if self.normalizer is None:
             self.normalizer = copy.deepcopy(dm.normalizer)
         self.data_schema = dm.schema
+        dm.val_windows = self.hparams.val_windows
 
     def on_fit_start(self) -> None:
         # Closed-form fits and GP inducing points need data once; a resumed run is already prepared.
@@ -91,8 +125,9 @@ class ResidualLitModule(L.LightningModule):
 
     # -- validation --------------------------------------------------------------------------
     def on_validation_epoch_start(self) -> None:
-        self._val_sq = torch.zeros(len(H_NAMES), device=self.device, dtype=torch.float64)
-        self._val_n = 0
+        self.val_err.reset()
+        self.val_err_1.reset()
+        self._samplers = {}
         self._val_losses = []
 
     def validation_step(self, batch, batch_idx):
@@ -100,26 +135,43 @@ class ResidualLitModule(L.LightningModule):
         # Fixed noise per batch: validation numbers of stochastic models are reproducible.
         generator = torch.Generator(device=frames.device).manual_seed(self.hparams.val_seed + batch_idx)
         model = self.eval_model
-        H_hat = model.predict(frames, generator)
-        err = (H_hat[:, 0] - H[:, 0]).double()
-        self._val_sq += (err**2).sum(0)
-        self._val_n += err.shape[0]
+        draws = self.draws(frames, generator)  # (n, B, S, h_dim)
+        self.val_err.update(draws.mean(0)[:, 0] - H[:, 0])
+        self.val_err_1.update(draws[0, :, 0] - H[:, 0])
         if self.model.trainable:
             self._val_losses.append(model.loss(frames, H)["loss"].detach())
 
+    def draws(self, frames: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        """The validation draws (n, B, S, h_dim) of the eval model: val_samples of a probabilistic model, the
+        same numbers as model.sample(frames, n, generator); a deterministic model's prediction once."""
+        model = self.eval_model
+        if not model.probabilistic:
+            return model.predict(frames, generator).unsqueeze(0)
+        n, B = int(self.hparams.val_samples), frames.shape[0]
+        if not getattr(model, "is_diffusion", False) or frames.device.type != "cpu":
+            return model.sample(frames, n, generator)
+        if B not in self._samplers:
+            from aermani.runtime.sampler import FastDiffusionSampler
+
+            self._samplers[B] = FastDiffusionSampler(model, batch=n * B, backend=self.hparams.val_backend)
+        out = self._samplers[B](frames.repeat(n, 1, 1), generator=generator)
+        return out.view(n, B, *out.shape[1:])
+
     def on_validation_epoch_end(self) -> None:
-        if self._val_n == 0:
+        rmse_norm = self.val_err.compute()  # synced: the sums over every rank's windows (every rank calls it)
+        if int(self.val_err.n) == 0:
             return
-        rmse_norm = (self._val_sq / self._val_n).sqrt()
+        rmse_1 = self.val_err_1.compute()
         rmse = rmse_norm * self.normalizer.h_std.to(rmse_norm)
-        metrics = {"val/rmse_norm": rmse_norm.mean()}
+        metrics = {"val/rmse_norm_1sample": rmse_1.mean()}
         for i, name in enumerate(H_NAMES):
             metrics[f"val/rmse_norm/{name}"] = rmse_norm[i]
             metrics[f"val/rmse/{name}"] = rmse[i]
         if self._val_losses:
             metrics["val/loss"] = torch.stack(self._val_losses).mean()
-        self.log("val/rmse_norm", metrics.pop("val/rmse_norm").float(), prog_bar=True)
-        self.log_dict({k: v.float() for k, v in metrics.items()}, prog_bar=False)
+        self.log("val/rmse_norm", rmse_norm.mean().float(), prog_bar=True, sync_dist=True)  # equal on all ranks
+        self.log_dict({k: v.float() for k, v in metrics.items()}, prog_bar=False, sync_dist=True)
+        self._samplers = {}
 
     # -- checkpoint --------------------------------------------------------------------------
     def artifact(self) -> dict:

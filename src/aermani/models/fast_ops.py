@@ -1,0 +1,91 @@
+"""Training-speed forms of the few layers the diffusion models are made of, exact in float32 tolerance.
+
+Over the short sequences here (S = 8 horizon steps, L+1 = 11 frames) oneDNN's Conv1d is slow, above all its
+backward, and F.mish is a scalar loop on CPU. These rewrites take the same parameters, so gradients land on the
+modules' own weights and checkpoints do not change:
+
+- A Conv1d is one matrix product: the k shifted (strided, dilated) copies of the input, side by side along
+  the channel axis, times the weight laid out tap-major (im2col without unfold, whose backward is slow).
+  Activations stay channel-major (B, C, T) between layers, so GroupNorm and the pointwise ops run on
+  contiguous memory; the convolution reads them through a transposed view.
+- The kernel-4 stride-2 ConvTranspose1d (the U-Net's upsampler) is one product too: output step 2m takes
+  taps (3, 1) of inputs (m-1, m), step 2m+1 taps (2, 0) of inputs (m, m+1).
+- Mish is x * n / (n + 2) with n = e (e + 2), e = exp(x): the same function as x * tanh(softplus(x)), built
+  from vectorized exp and arithmetic, with its derivative written out for the backward pass.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+class _Im2Col(torch.autograd.Function):
+    """Channel-major x (B, C, T) -> (B, T', k*C): the k zero-padded, shifted (strided, dilated) copies of the
+    sequence side by side, tap-major. The backward adds the k gradient slices into one zeroed buffer (the
+    generic slice/cat backward zero-fills a full buffer per tap)."""
+
+    @staticmethod
+    def forward(ctx, x, k: int, pad_left: int, pad_right: int, stride: int, dilation: int):
+        xt = F.pad(x.transpose(1, 2), (0, 0, pad_left, pad_right))
+        t_out = (xt.shape[1] - dilation * (k - 1) - 1) // stride + 1
+        last = (t_out - 1) * stride + 1
+        ctx.geom = (x.shape, k, pad_left, stride, dilation, last)
+        return torch.cat([xt[:, j * dilation : j * dilation + last : stride] for j in range(k)], dim=-1)
+
+    @staticmethod
+    def backward(ctx, grad):
+        (B, C, T), k, pad_left, stride, dilation, last = ctx.geom
+        gx = grad.new_zeros(B, (k - 1) * dilation + last + pad_left + T, C)
+        for j in range(k):
+            gx[:, j * dilation : j * dilation + last : stride] += grad[..., j * C : (j + 1) * C]
+        return gx[:, pad_left : pad_left + T].transpose(1, 2), None, None, None, None, None
+
+
+def conv1d(x: torch.Tensor, conv: nn.Conv1d, pad_left: int, pad_right: int) -> torch.Tensor:
+    """conv(x) for channel-major x (B, C, T) with explicit (left, right) zero padding -> (B, C_out, T')."""
+    (stride,), (dilation,), k = conv.stride, conv.dilation, conv.kernel_size[0]
+    cols = _Im2Col.apply(x, k, pad_left, pad_right, stride, dilation)
+    w = conv.weight.permute(0, 2, 1).reshape(conv.out_channels, -1)  # tap-major, matching cols
+    return F.linear(cols, w, conv.bias).transpose(1, 2)
+
+
+def conv_transpose1d_x2(x: torch.Tensor, up: nn.ConvTranspose1d) -> torch.Tensor:
+    """ConvTranspose1d(kernel 4, stride 2, padding 1) of channel-major x (B, C, T) -> (B, C_out, 2T)."""
+    if up.kernel_size != (4,) or up.stride != (2,) or up.padding != (1,) or up.output_padding != (0,):
+        raise ValueError(f"conv_transpose1d_x2 needs kernel 4, stride 2, padding 1, got {up}")
+    w = up.weight  # (C_in, C_out, 4)
+    zero = torch.zeros_like(w[..., 0])
+    even = torch.stack([w[..., 3], w[..., 1], zero], dim=-1)  # taps on inputs (m-1, m, m+1)
+    odd = torch.stack([zero, w[..., 2], w[..., 0]], dim=-1)
+    w3 = torch.cat([even, odd], dim=1).permute(1, 2, 0).reshape(2 * up.out_channels, -1)
+    cols = _Im2Col.apply(x, 3, 1, 1, 1, 1)
+    y = F.linear(cols, w3, torch.cat([up.bias, up.bias]))  # (B, T, 2 C_out): [even | odd]
+    return y.reshape(x.shape[0], 2 * x.shape[-1], up.out_channels).transpose(1, 2)
+
+
+def pointwise(x: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:
+    """A 1x1 Conv1d of channel-major x (B, C, T) as one matrix product -> (B, C_out, T)."""
+    return F.linear(x.transpose(1, 2), conv.weight[..., 0], conv.bias).transpose(1, 2)
+
+
+class _Mish(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x):
+        e = torch.exp(x.clamp(max=20.0))  # above 20, n / (n + 2) is 1 in float32
+        n = e * (e + 2.0)
+        d = n + 2.0
+        ctx.save_for_backward(x, e, d)
+        return x * n / d
+
+    @staticmethod
+    def backward(ctx, grad):
+        x, e, d = ctx.saved_tensors
+        # d/dx [x n / d] = n / d + x * dn/dx * 2 / d^2 with n / d = 1 - 2 / d and dn/dx = 2 e (e + 1)
+        r = d.reciprocal()
+        return grad * ((1.0 - 2.0 * r) + 4.0 * x * e * (e + 1.0) * r * r)
+
+
+def mish(x: torch.Tensor) -> torch.Tensor:
+    return _Mish.apply(x)

@@ -1,0 +1,128 @@
+"""The fast training path (models/fast_ops) against the reference layers, and the validation score: a fixed
+evenly spaced subset, the mean of N draws as the point estimate, synced across DDP ranks."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from aermani.conventions import H_NAMES
+from aermani.data.datamodule import evenly_spaced
+from aermani.models import fast_ops
+from aermani.models.base import WindowSpec, build_model
+from aermani.training.module import ResidualLitModule
+
+from conftest import ROOT
+
+SPEC = WindowSpec(history=10, horizon=8)
+SMALL = dict(down_dims=[16, 32], cond_dim=32, time_dim=16)
+
+
+def _grads(model, frames, H, path):
+    torch.manual_seed(7)  # the same eps and diffusion steps on both paths
+    loss = model.loss(frames, H, path)["loss"]
+    return loss, torch.autograd.grad(loss, list(model.parameters()))
+
+
+@pytest.mark.parametrize("name, kw", [
+    ("regime_diffusion", {}),
+    ("diffusion", {}),
+    ("regime_diffusion", dict(down_dims=[16, 32, 32], depth=2, mid_blocks=1, kernel_size=5, encoder_pool="last")),
+])
+def test_fast_path_has_the_reference_loss_and_gradients(name, kw, one_thread):
+    torch.manual_seed(0)
+    model = build_model(name, SPEC, **{**SMALL, **kw}).train()
+    frames, H = 2 * torch.randn(64, 11, 24), 2 * torch.randn(64, 8, 8)
+    loss_ref, g_ref = _grads(model, frames, H, "reference")
+    loss_fast, g_fast = _grads(model, frames, H, "fast")
+    torch.testing.assert_close(loss_fast, loss_ref, rtol=1e-5, atol=1e-6)
+    for (pname, _), a, b in zip(model.named_parameters(), g_fast, g_ref):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5 * float(b.abs().max()), msg=pname)
+    assert model.config["train_path"] == "fast"  # the default
+
+
+@pytest.mark.parametrize("k, stride, dilation, pad", [(3, 1, 1, (1, 1)), (3, 2, 1, (1, 1)), (3, 1, 2, (4, 0)),
+                                                      (5, 1, 1, (2, 2)), (1, 1, 1, (0, 0))])
+def test_conv_as_one_matmul_matches_conv1d(k, stride, dilation, pad):
+    torch.manual_seed(1)
+    conv = nn.Conv1d(6, 10, k, stride=stride, dilation=dilation).double()
+    x = torch.randn(4, 6, 11, dtype=torch.float64, requires_grad=True)
+    want = conv(nn.functional.pad(x, pad))
+    got = fast_ops.conv1d(x, conv, *pad)
+    torch.testing.assert_close(got, want)
+    g = torch.randn_like(want)
+    torch.testing.assert_close(torch.autograd.grad(got, [x, conv.weight], g),
+                               torch.autograd.grad(want, [x, conv.weight], g))
+
+
+def test_upsampler_and_mish_match_torch():
+    torch.manual_seed(2)
+    up = nn.ConvTranspose1d(6, 5, 4, stride=2, padding=1).double()
+    x = torch.randn(3, 6, 4, dtype=torch.float64)
+    torch.testing.assert_close(fast_ops.conv_transpose1d_x2(x, up), up(x))
+    with pytest.raises(ValueError, match="kernel 4, stride 2, padding 1"):
+        fast_ops.conv_transpose1d_x2(x, nn.ConvTranspose1d(6, 5, 3, stride=2, padding=1).double())
+    z = torch.cat([torch.linspace(-60, 60, 2001), torch.randn(500) * 3]).double().requires_grad_(True)
+    torch.testing.assert_close(fast_ops.mish(z), nn.functional.mish(z))
+    torch.testing.assert_close(torch.autograd.grad(fast_ops.mish(z).sum(), z)[0],
+                               torch.autograd.grad(nn.functional.mish(z).sum(), z)[0])
+
+
+def test_bad_train_path_is_refused():
+    with pytest.raises(ValueError, match="train_path must be one of"):
+        build_model("regime_diffusion", SPEC, train_path="quick")
+    with pytest.raises(ValueError, match="loss path must be one of"):
+        build_model("diffusion", SPEC).loss(torch.zeros(2, 11, 24), torch.zeros(2, 8, 8), path="quick")
+
+
+def test_validation_subset_is_evenly_spaced_and_fixed():
+    ends = np.arange(100, 1100)
+    pick = evenly_spaced(ends, 50)
+    assert len(pick) == 50 and len(np.unique(pick)) == 50
+    assert pick[0] == ends[0] and pick[-1] == ends[-1]
+    assert np.ptp(np.diff(pick)) <= 1  # even gaps over the whole range, not the first 50
+    np.testing.assert_array_equal(evenly_spaced(ends, 50), pick)
+    assert evenly_spaced(ends, None) is ends and evenly_spaced(ends, 5000) is ends
+    with pytest.raises(ValueError, match="val_windows must be >= 1"):
+        evenly_spaced(ends, 0)
+
+
+def test_validation_scores_the_mean_of_n_draws(one_thread):
+    n = 8
+    module = ResidualLitModule("regime_diffusion", SMALL, SPEC.as_dict(), val_samples=n, val_backend="eager")
+    frames, H = torch.randn(32, 11, 24), torch.randn(32, 8, 8)
+    module.on_validation_epoch_start()
+    module.validation_step({"frames": frames, "H": H}, batch_idx=3)
+    draws = module.ema.sample(frames, n, torch.Generator().manual_seed(3))  # val_seed 0 + batch 3
+    want = (draws.mean(0)[:, 0] - H[:, 0]).double().pow(2).mean(0).sqrt()
+    single = (draws[0, :, 0] - H[:, 0]).double().pow(2).mean(0).sqrt()
+    torch.testing.assert_close(module.val_err.compute(), want, rtol=1e-4, atol=1e-6)
+    torch.testing.assert_close(module.val_err_1.compute(), single, rtol=1e-4, atol=1e-6)
+    assert float(single.mean()) > 1.1 * float(want.mean())  # one draw would score worse: the test can fail
+    assert module.val_err.compute().shape == (len(H_NAMES),)
+
+
+def test_validation_settings_are_checked():
+    with pytest.raises(ValueError, match="val_samples must be >= 1"):
+        ResidualLitModule("diffusion", SMALL, SPEC.as_dict(), val_samples=0)
+    with pytest.raises(ValueError, match="val_windows must be >= 1 or null"):
+        ResidualLitModule("diffusion", SMALL, SPEC.as_dict(), val_windows=0)
+
+
+@pytest.mark.slow
+def test_ddp_ranks_log_the_same_synced_validation_score(tmp_path):
+    env = {**os.environ, "WANDB_MODE": "offline", "OMP_NUM_THREADS": "1", "AERMANI_ROOT": str(tmp_path)}
+    proc = subprocess.run([sys.executable, str(ROOT / "tests" / "ddp_val_sync.py"), str(tmp_path),
+                           str(tmp_path / "datasets")], cwd=ROOT, env=env, capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    r0, r1 = (json.loads((tmp_path / f"rank{r}.json").read_text()) for r in (0, 1))
+    assert r0["world"] == r1["world"] == 2
+    assert r0["val/rmse_norm"] == pytest.approx(r1["val/rmse_norm"], abs=1e-6)
+    assert r0["local_n"] > 0 and r1["local_n"] > 0  # each rank scored its own share of the windows
+    assert r0["local_rmse_norm"] != pytest.approx(r1["local_rmse_norm"], abs=1e-6)
