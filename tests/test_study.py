@@ -194,3 +194,21 @@ def test_metric_globs_pick_renamed_scores_but_not_components_or_h1_variants():
         "closed_loop/p500_v1.0/rmse_mean"]
     assert readout.matching(keys, readout.TABLE_ONLY) == ["open_loop_step1/rmse_norm"]
     assert readout.mean_std([1.0, None, float("nan"), 3.0]) == (2.0, 2 ** 0.5, 2)
+
+
+def test_steps_page_reports_latency_per_k_over_seeds(tmp_path):
+    study = tmp_path / "steps"
+    for seed, (ms, ddim) in enumerate(((10.0, 3.0), (14.0, 5.0))):
+        folder = _fake_run(study, f"K20_s{seed}", {"open_loop/rmse_norm": 1.0 + seed})
+        (folder / "bench").mkdir()
+        rows = [{"path": "eager", "sched": "ddpm", "batch": 1, "p50_ms": ms},
+                {"path": "eager", "sched": "ddim", "batch": 1, "p50_ms": ddim},
+                {"path": "eager", "sched": "ddpm", "batch": 10, "p50_ms": 99.0},
+                {"path": "reference", "sched": "ddpm", "batch": 1, "p50_ms": 99.0}]
+        (folder / "bench" / "latency.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    out = tmp_path / "results"
+    proc = _script("aggregate", str(study), "--out-dir", str(out))
+    assert proc.returncode == 0, proc.stderr
+    md = (out / "study_steps.md").read_text()
+    assert "| K20 | 12.000 ± 2.828 (2) | 4.000 ± 1.414 (2) | 1.500 ± 0.707 (2) |" in md
+    assert (out / "study_steps_cost.png").stat().st_size > 1000

@@ -93,8 +93,12 @@ def figure(st: dict, study: str, keys: list[str], path: Path) -> Path:
     the paper's value dotted."""
     plt = _plt()
     s = STUDIES[study]
-    fig, axs = plt.subplots(1, len(keys), figsize=(3.6 * len(keys), 3.2), squeeze=False)
-    for ax, key in zip(axs[0], keys):
+    ncol = min(3, max(1, len(keys)))
+    nrow = max(1, math.ceil(len(keys) / ncol))
+    fig, axs = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.3 * nrow), squeeze=False)
+    for ax in axs.ravel()[len(keys):]:
+        ax.axis("off")
+    for ax, key in zip(axs.ravel(), keys):
         pts = [(v, st[f"{s.symbol}{v}"][key]) for v in s.values if f"{s.symbol}{v}" in st]
         pts = [(v, m) for v, m in pts if m[2] > 0]
         if pts:
@@ -225,7 +229,8 @@ def main(argv=None) -> int:
                      "(ddof 1) over seeds (number of seeds)",
                      "the paper has no ablation numbers; its rows below are Table I's mean and Table II's "
                      "500 g, 1.0 m/s cell, for scale"]),
-             table(st, settings, keys), f"\n![{study}]({png.name})\n", "## Verdicts\n",
+             "## Plotted scores\n", table(st, settings, plotted), f"\n![{study}]({png.name})\n",
+             "## Other scores\n", table(st, settings, [k for k in keys if k not in plotted]), "## Verdicts\n",
              *[f"- {verdict(st, study, k)}" for k in plotted], ""]
     pngs = [png]
     if study == "steps":
