@@ -24,7 +24,8 @@ from plan import ASMC, STUDIES, ZERO, parse_folder
 
 PLOTTED = ("open_loop/rmse_norm", "open_loop/crps", "open_loop_events*/rmse_norm", "open_loop_shift*/rmse_norm",
            "closed_loop/p500_v1.0/rmse_mean")
-TABLE_ONLY = ("open_loop/coverage90", "open_loop_step1/rmse_norm", "open_loop_events*/crps", "closed_loop/p500_v1.0/failures", "val/rmse_norm",
+TABLE_ONLY = ("open_loop/coverage90", "open_loop_step1/rmse_norm", "open_loop_events*/crps",
+              "closed_loop/p500_v1.0/failures", "val/rmse_norm",
               "train/wall_s")
 NOT_BY_WILDCARD = "*_step[0-9]*"
 EVALS = ("open_loop", "closed_loop")  # sub-folders of a run that hold an evaluation's metrics.json
