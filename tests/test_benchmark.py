@@ -185,3 +185,20 @@ def test_table1_rows_give_diffusion_an_h1_row_and_mark_missing_scores():
     assert rows[0][col("1 sample")] == f"{m['open_loop/rmse_norm_1sample']:.3f}"
     assert rows[0][col("events")] == rows[0][col("ctrl shift")] == "n/a"  # no benchmark flights scored
     assert [r[0] for r in table1_rows({"open_loop/rmse_norm": 0.5}, "mlp")] == ["mlp"]
+
+
+@pytest.mark.slow
+def test_linear_window_model_trains_and_scores_through_the_cli(tmp_path):
+    from conftest import TINY_DATA, cli
+
+    run = tmp_path / "linear_window"
+    cli("train.py", "model=linear", "model.config.inputs=window", *TINY_DATA, f"hydra.run.dir={run}", root=tmp_path)
+    out = tmp_path / "open"
+    cli("evaluate.py", "eval=open_loop", f"ckpt_path={run / 'predictor.pt'}", *TINY_DATA, "logger=none",
+        f"hydra.run.dir={out}", root=tmp_path)
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["open_loop/rmse_norm"] == m["open_loop/rmse_norm_1sample"] > 0  # deterministic: one draw = the point
+    for prefix in ("open_loop_events", "open_loop_events_post", "open_loop_shift"):
+        assert m[f"{prefix}/rmse_norm"] > 0 and m[f"{prefix}/n_windows"] > 0
+    assert m["open_loop_events_post/n_windows"] < m["open_loop_events/n_windows"]
+    assert "open_loop_step1/rmse_norm" not in m and "| linear |" in (out / "table.md").read_text()
