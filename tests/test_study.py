@@ -50,6 +50,10 @@ def test_dry_run_plans_every_setting_and_seed_with_the_zero_point(tmp_path):
     assert all("eval.payloads_g=[500]" in ln and "eval.trials=2" in ln for ln in closed)
     evals = [ln for ln in proc.stdout.splitlines() if "[closed_loop]" in ln or "[open_loop]" in ln]
     assert all("logger.wandb.job_type=eval" in ln and "++logger.wandb.config={git_commit:" in ln for ln in evals)
+    figures = next(ln for ln in proc.stdout.splitlines() if ln.startswith("[figures]"))
+    assert f"--regime {tmp_path}/history/L10_s0/predictor.pt" in figures
+    assert f"--plain {tmp_path}/history/no_encoder_s0/predictor.pt" in figures and "asmc_s0/closed_loop" in figures
+    assert sum(ln.startswith(("[aggregate_history]", "[dashboard_history]")) for ln in proc.stdout.splitlines()) == 2
     assert not (tmp_path / "history").exists()  # a dry run writes nothing
 
 

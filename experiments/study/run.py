@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from plan import ASMC, STUDIES, Run, canonical, check_choice, plan  # noqa: E402
+from plan import ASMC, PAPER, STUDIES, ZERO, Run, canonical, check_choice, plan  # noqa: E402
 from provenance import git_commit, write_json  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -142,6 +142,26 @@ def write_json_lines(path: Path, lines: list[str]) -> None:
     os.replace(tmp, path)
 
 
+def report(args, studies: list[str]) -> list[tuple[str, list[str]]]:
+    """The pages after the runs: each study's table and figure, its dashboard PNG, and the paper's figures from the
+    first seed's paper-point run, no-encoder run and controller-alone flight."""
+    here, out = Path(__file__).resolve().parent, args.results_dir
+    cmds = []
+    for s in studies:
+        cmds.append((f"aggregate_{s}", [sys.executable, str(here / "aggregate.py"), str(args.root / s), "--out-dir",
+                                        str(out), "--latency-path", args.bench_backends.split(",")[0]]))
+        cmds.append((f"dashboard_{s}", [sys.executable, str(here / "dashboard.py"), str(args.root / s), "--out",
+                                        str(out / f"dashboard_{s}.png")]))
+    first = {r.setting: canonical(r).folder(args.root) for r in plan(studies[:1], args.seeds[:1])}
+    paper_point = {f"{symbol}{value}" for symbol, value in PAPER.items()}
+    paper = next(folder for setting, folder in first.items() if setting in paper_point)
+    cmds.append(("figures", [sys.executable, str(here / "figures.py"), "all", "--regime", str(paper / "predictor.pt"),
+                             "--plain", str(first[ZERO] / "predictor.pt"), "--closed-loop", str(paper / "closed_loop"),
+                             str(first[ASMC] / "closed_loop"), "--labels", "regime diffusion", "ASMC alone",
+                             "--out-dir", str(out / "figures")]))
+    return cmds
+
+
 def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--study", required=True, help=f"one of {sorted(STUDIES)} or all")
@@ -155,6 +175,9 @@ def parse_args(argv=None):
     ap.add_argument("--eval-override", nargs="*", default=[], help="Hydra overrides for evaluate.py only")
     ap.add_argument("--bench-backends", default="eager", help="bench_inference.py --backends for the K study")
     ap.add_argument("--bench-calls", type=int, default=200)
+    ap.add_argument("--results-dir", type=Path, default=Path("experiments/results"),
+                    help="where the pages go (aggregate.py, dashboard.py, figures.py)")
+    ap.add_argument("--no-report", dest="report", action="store_false", help="runs only, no pages")
     args = ap.parse_args(argv)
     check_choice("--study", args.study, {*STUDIES, "all"})
     for name in ("steps", "trials", "bench_calls"):
@@ -163,6 +186,7 @@ def parse_args(argv=None):
     if len(set(args.seeds)) != len(args.seeds) or min(args.seeds) < 0:
         raise SystemExit(f"--seeds {args.seeds}: give distinct seeds >= 0")
     args.root = args.root if args.root.is_absolute() else ROOT / args.root
+    args.results_dir = args.results_dir if args.results_dir.is_absolute() else ROOT / args.results_dir
     return args
 
 
@@ -201,6 +225,12 @@ def main(argv=None) -> int:
         c = canonical(r)
         if c != r:
             print(_link(r, c, args.root, args.dry_run))
+    if args.report:
+        for label, cmd in report(args, studies):
+            if args.dry_run:
+                print(f"[{label}] {shlex.join(cmd)}")
+            elif not _execute(label, cmd, args.root):
+                failed.append(label)
     print(f"{len(jobs)} runs ({len(runs)} planned, {len(runs) - len(jobs)} shared), "
           f"{time.time() - t_start:.0f} s" + (f", {len(failed)} failed: {failed}" if failed else ""))
     if not args.dry_run:
