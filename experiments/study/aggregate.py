@@ -20,7 +20,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from plan import ASMC, PAPER, STUDIES, ZERO, parse_folder  # noqa: E402
-from provenance import header, write_text  # noqa: E402
+from provenance import header, pyplot, save_figure, write_text  # noqa: E402
 from readout import PLOTTED, TABLE_ONLY, collect, load_run, matching, mean_std, order, stats  # noqa: E402
 from tables import PAPER_T1, PAPER_T2  # noqa: E402
 
@@ -79,19 +79,10 @@ def verdict(st: dict, study: str, key: str) -> str:
     return "; ".join(out) + "."
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def figure(st: dict, study: str, keys: list[str], path: Path) -> Path:
     """One panel per metric: the study's curve with error bars, the zero point (and the controller alone) as bands,
     the paper's value dotted."""
-    plt = _plt()
+    plt = pyplot()
     s = STUDIES[study]
     ncol = min(3, max(1, len(keys)))
     nrow = max(1, math.ceil(len(keys) / ncol))
@@ -118,10 +109,7 @@ def figure(st: dict, study: str, keys: list[str], path: Path) -> Path:
     axs[0][0].legend(fontsize=7)
     fig.suptitle(f"{study} study: mean ± std over seeds", fontsize=9)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def latencies(study_dir: Path, path_name: str) -> dict[str, dict[str, tuple]]:
@@ -145,7 +133,7 @@ def cost_section(st: dict, lat: dict, settings: list[str], path_name: str, png: 
             rows.append(f"| {s} | {_cell(lat[s].get('ddpm', (math.nan, math.nan, 0)))} | "
                         f"{_cell(lat[s].get('ddim', (math.nan, math.nan, 0)))} | "
                         f"{_cell(st.get(s, {}).get('open_loop/rmse_norm', (math.nan, math.nan, 0)))} |")
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.6))
     for s in settings:
         acc = st.get(s, {}).get("open_loop/rmse_norm")
@@ -162,8 +150,7 @@ def cost_section(st: dict, lat: dict, settings: list[str], path_name: str, png: 
     ax.set_ylabel("open_loop/rmse_norm")
     ax.set_title("accuracy against cost (DDPM with K steps)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
+    save_figure(fig, png)
     return ("## Latency per K\n\n`experiments/bench_inference.py --checkpoint <run>/predictor.pt` (one thread, "
             f"batch 1, path `{path_name}`), mean ± std over seeds. DDIM-5 is the same checkpoint sampled with 5 "
             "DDIM steps; its accuracy is not scored (evaluate.py has no sampler override).\n\n"

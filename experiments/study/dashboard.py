@@ -16,6 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from plan import STUDIES, parse_folder  # noqa: E402
+from provenance import pyplot, save_figure  # noqa: E402
 from readout import PLOTTED, collect, matching, order, stats  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -53,11 +54,7 @@ def run_curves(run: Path) -> dict[str, list[tuple[int, float]]]:
 
 
 def render(study_dir: Path, out: Path) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     study = study_dir.name
     runs = collect(study_dir)
     settings = order(runs, study)
@@ -91,12 +88,7 @@ def render(study_dir: Path, out: Path) -> Path:
     fig.suptitle(f"dashboard: group {study} ({STUDIES[study].label}), {n} runs, {len(settings)} settings; "
                  "bars: mean ± std over seeds", fontsize=10)
     fig.tight_layout()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    tmp.replace(out)
-    return out
+    return save_figure(fig, out, dpi=100)
 
 
 def main(argv=None) -> int:

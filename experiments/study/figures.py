@@ -24,22 +24,13 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from provenance import header, write_json, write_text  # noqa: E402
+from provenance import header, pyplot, save_figure, write_json, write_text  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 # dataset.py's label codes (OPTIONAL fields)
 LABELS = {"arm_pose_class": ("arm configuration", ("tucked", "forward", "back")),
           "speed_class": ("speed", ("< 0.5 m/s", "0.5-1.0 m/s", "> 1.0 m/s")),
           "trajectory_family": ("trajectory family", ("random sinusoids", "lemniscate", "hover"))}
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _ckpt(path: Path) -> Path:
@@ -85,13 +76,6 @@ def pca(x: np.ndarray, k: int = 2):
     return mu, vt[:k]
 
 
-def _save(fig, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    _plt().close(fig)
-    return path
-
-
 def _color_panel(fig, ax, xy, values, field: str):
     if field in LABELS:
         title, names = LABELS[field]
@@ -120,7 +104,7 @@ def fig_tsne(run: Path, out: Path, n: int, seed: int) -> tuple[Path, dict]:
     pick = np.sort(np.random.default_rng(seed).choice(len(H), size=min(n, len(H)), replace=False))
     Hn = (H[pick] - H.mean(0)) / H.std(0).clip(1e-9)
     xy = TSNE(2, perplexity=min(30.0, (len(pick) - 1) / 3), init="pca", random_state=seed).fit_transform(Hn)
-    plt = _plt()
+    plt = pyplot()
     fig, axs = plt.subplots(2, 2, figsize=(9, 8))
     for ax, f in zip(axs.ravel(), ["arm_pose_class", "payload_mass", "trajectory_family", "speed_class"]):
         if f in lab:
@@ -128,7 +112,7 @@ def fig_tsne(run: Path, out: Path, n: int, seed: int) -> tuple[Path, dict]:
         else:
             ax.set_title(f"{f}: not recorded in this dataset", fontsize=9)
     fig.suptitle(f"t-SNE of measured H ({len(pick)} of {len(H)} samples, standardized)", fontsize=10)
-    return _save(fig, out / "fig2_tsne.png"), {"samples": int(len(pick))}
+    return save_figure(fig, out / "fig2_tsne.png"), {"samples": int(len(pick))}
 
 
 def fig_pca(regime: Path, plain: Path, out: Path, seed: int) -> tuple[Path, dict]:
@@ -149,7 +133,7 @@ def fig_pca(regime: Path, plain: Path, out: Path, seed: int) -> tuple[Path, dict
     std = deep.normalizer.h_std.double().numpy()
     mu, comp = pca(H / std)
     proj = lambda x: (x / std - mu) @ comp.T  # noqa: E731
-    plt = _plt()
+    plt = pyplot()
     fig, axs = plt.subplots(2, 3, figsize=(13, 7.5))
     payload = 1000 * tr["payload_mass"][ends]
     lim = None
@@ -177,12 +161,12 @@ def fig_pca(regime: Path, plain: Path, out: Path, seed: int) -> tuple[Path, dict
         axs[1, 2].plot(np.sort(e), np.linspace(0, 1, len(e)), label=k)
     axs[1, 2].set_xlabel("per-window RMSE"), axs[1, 2].set_ylabel("fraction of windows")
     fig.suptitle(f"PCA of H on {len(H)} held-out windows (axes fitted on the truth)", fontsize=10)
-    return _save(fig, out / "fig4_pca.png"), summary
+    return save_figure(fig, out / "fig4_pca.png"), summary
 
 
 def fig_mission(dirs: list[Path], labels: list[str], out: Path) -> tuple[Path, dict]:
     """The closed-loop evaluation saves one flown path and one error plot per cell; side by side per method."""
-    plt = _plt()
+    plt = pyplot()
     found = []
     for d in dirs:
         paths = sorted((Path(d) / "plots").glob("*_path.png"))
@@ -200,7 +184,7 @@ def fig_mission(dirs: list[Path], labels: list[str], out: Path) -> tuple[Path, d
             axs[i, j].imshow(plt.imread(img)) if img.is_file() else None
             axs[i, j].axis("off")
         axs[0, j].set_title(f"{label}: {cell}" + (f", RMSE {rmse:.3f} m" if rmse is not None else ""), fontsize=10)
-    return _save(fig, out / "fig3_mission.png"), summary
+    return save_figure(fig, out / "fig3_mission.png"), summary
 
 
 def _event_times(t: np.ndarray, payload: np.ndarray) -> list[tuple[float, str]]:
@@ -247,7 +231,7 @@ def fig_embedding(regime: Path, out: Path) -> tuple[Path, dict]:
     z = (r - mu) @ comp.T
     events = _event_times(t, payload)
     resp = [x for x in (response(t, r, te) for te, _ in events) if x is not None]
-    plt = _plt()
+    plt = pyplot()
     fig, axs = plt.subplots(3, 1, figsize=(10, 8), sharex=True, gridspec_kw={"height_ratios": [2, 2, 1]})
     for i, ax in enumerate(axs[:2]):
         sc = ax.scatter(t, z[:, i], s=2, c=payload, cmap="viridis")
@@ -261,7 +245,7 @@ def fig_embedding(regime: Path, out: Path) -> tuple[Path, dict]:
     t50 = [x["t50_s"] for x in resp if x["t50_s"] is not None]
     speed = f"median t50 {np.median(t50):.2f} s over {len(t50)} events" if t50 else "no event with 2 s either side"
     axs[0].set_title(f"regime embedding r_t ({r.shape[1]}-D, PCA) over training flight {flight}: {speed}", fontsize=9)
-    return _save(fig, out / "embedding_rt.png"), {"flight": flight, "events": resp}
+    return save_figure(fig, out / "embedding_rt.png"), {"flight": flight, "events": resp}
 
 
 def _budget(*ckpts) -> str:

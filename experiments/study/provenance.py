@@ -55,6 +55,27 @@ def write_text(path: Path, text: str) -> Path:
     return path
 
 
+def pyplot():
+    """matplotlib.pyplot on the file-only Agg backend (no display on the machines this runs on)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig, path: Path, dpi: int = 110) -> Path:
+    """Write a PNG atomically (temporary file, then rename) and close the figure."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+    pyplot().close(fig)
+    os.replace(tmp, path)
+    return path
+
+
 def header(title: str, command: str, commit: str, wall_s: float | None, budget: str, extra: list[str] = ()) -> str:
     """The Markdown header: what was run, at which commit, on what, for how long, at which budget."""
     wall = "n/a" if wall_s is None else f"{wall_s:.0f} s ({wall_s / 3600:.2f} h)"
