@@ -51,3 +51,13 @@ def test_training_bar_counts_the_run_steps_when_training_by_steps():
     assert bar.total_train_batches == 3000 and bar._get_train_description(0).strip() == "Steps"
     bar._trainer.max_steps = -1  # closed-form fits run one epoch: the epoch bar
     assert bar.total_train_batches == 12 and bar._get_train_description(0).startswith("Epoch 0")
+
+
+def test_progress_counts_and_stays_silent_off_a_terminal(capsys):
+    done = []
+    with console.progress(3, "flights", "sim s") as advance:
+        for _ in range(3):
+            advance()
+            done.append(1)
+    out = capsys.readouterr()
+    assert len(done) == 3 and out.out == "" and out.err == ""

@@ -70,14 +70,15 @@ def _add_filter(handler: logging.Handler) -> None:
 
 @contextlib.contextmanager
 def progress(total: int, description: str, unit: str = "") -> Iterator:
-    """A rich bar with done/total, elapsed time and ETA; yields ``advance(n=1)``. On a non-terminal stream (a log
-    file, CI) it stays silent, so captured output holds no bar frames."""
+    """A rich bar on stderr (stdout stays for results: tables, JSON lines) with done/total, elapsed time and ETA;
+    yields ``advance(n=1)``. Off a terminal (a log file, CI) it stays silent, so captured output holds no frames."""
+    from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \
         TimeRemainingColumn
 
     columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn(unit),
                TimeElapsedColumn(), TextColumn("eta"), TimeRemainingColumn())
-    with Progress(*columns, disable=not sys.stderr.isatty(), transient=False) as bar:
+    with Progress(*columns, console=Console(stderr=True), disable=not sys.stderr.isatty()) as bar:
         task = bar.add_task(description, total=total)
         yield lambda n=1: bar.advance(task, n)
 
