@@ -216,3 +216,38 @@ def test_steps_page_reports_latency_per_k_over_seeds(tmp_path):
     md = (out / "study_steps.md").read_text()
     assert "| K20 | 12.000 ± 2.828 (2) | 4.000 ± 1.414 (2) | 1.500 ± 0.707 (2) |" in md
     assert (out / "study_steps_cost.png").stat().st_size > 1000
+
+
+def test_runner_executes_each_step_once_in_parallel_then_links(tmp_path, monkeypatch):
+    """The orchestration with the commands replaced: every canonical run's steps once, resumable, shared runs linked."""
+    run = _module("run")
+    calls = []
+
+    def fake(label, cmd, folder, name=""):
+        calls.append((name, label))
+        if name == "K50_s1" and label == "open_loop":
+            return False  # one failure: that run stops there, writing nothing
+        out = folder if label == "train" else folder / label
+        out.mkdir(parents=True, exist_ok=True)
+        if label == "train":
+            (folder / "predictor.pt").write_bytes(b"x")
+            (folder / "metrics.json").write_text(json.dumps({"train/steps": 5}))
+        elif label == "bench":
+            (folder / "bench" / "latency.jsonl").write_text("{}\n")
+        else:
+            (out / "metrics.json").write_text(json.dumps({"closed_loop/trials": 1}))
+        return True
+
+    monkeypatch.setattr(run, "_execute", fake)
+    argv = ["--study", "steps", "--seeds", "0", "1", "--steps", "5", "--trials", "1", "--root", str(tmp_path),
+            "--jobs", "2", "--no-report"]
+    assert run.main(argv) == 1
+    assert ("K50_s1", "closed_loop") not in calls and ("K50_s1", "open_loop") in calls
+    assert sorted(c for c in calls if c[0] == "K5_s0") == [("K5_s0", s) for s in
+                                                            ("bench", "closed_loop", "open_loop", "train")]
+    assert len(calls) == len(set(calls))
+    assert (tmp_path / "steps" / "K20_s0").resolve() == (tmp_path / "history" / "L10_s0").resolve()
+    calls.clear()
+    monkeypatch.setattr(run, "_execute", lambda label, cmd, folder, name="": calls.append((name, label)) or True)
+    run.main(argv)
+    assert calls == [("K50_s1", "open_loop"), ("K50_s1", "closed_loop"), ("K50_s1", "bench")]  # only what was left

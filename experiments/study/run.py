@@ -3,6 +3,7 @@ open loop (Table I) and closed loop on one Table II cell, and for the K study ti
 
     python experiments/study/run.py --study history|steps|embed|all [--steps 3000] [--seeds 0 1 2] [--trials 10]
         [--root outputs/study] [--dry-run] [--override KEY=VALUE ...] [--train-override ...] [--eval-override ...]
+        [--open-loop-override ...] [--closed-loop-override ...] [--jobs 1] [--results-dir experiments/results]
 
 Each run lives in <root>/<study>/<setting>_s<seed>/ (train.py's run folder; open_loop/, closed_loop/ and bench/
 below it). Rerunning the same command skips what is done and resumes what is not: training is done when the run's
@@ -22,6 +23,7 @@ import shlex
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -75,7 +77,8 @@ class Steps:
                      f"seed:{r.seed},model:{r.model},eval:{kind},trials:{a.trials if cell else 0}}}")
         return [sys.executable, "evaluate.py", f"eval={kind}", *model, f"seed={r.seed}", *cell,
                 f"task_name=study_{r.study}", f"hydra.run.dir={self.dir / kind}",
-                *_wandb(r, "eval", f"{r.name}_{kind}", self.commit), wb_config, *a.override, *a.eval_override]
+                *_wandb(r, "eval", f"{r.name}_{kind}", self.commit), wb_config, *a.override, *a.eval_override,
+                *(a.open_loop_override if kind == "open_loop" else a.closed_loop_override)]
 
     def bench(self) -> list[str]:
         a = self.args
@@ -107,6 +110,18 @@ class Steps:
         return out
 
 
+def _run_steps(steps: Steps, timed: bool) -> list[str]:
+    """One run's steps in order, skipping the done ones; stops at the first failure, which it returns."""
+    folder = steps.dir
+    print(f"{folder}", flush=True)
+    for label, cmd, done in steps.steps(timed):
+        if done():
+            print(f"  {steps.run.name} {label:11s} done, skipped", flush=True)
+        elif not _execute(label, cmd, folder, steps.run.name):
+            return [f"{folder} {label}"]
+    return []
+
+
 def _link(run: Run, target: Run, root: Path, dry: bool) -> str:
     here, there = run.folder(root), target.folder(root)
     rel = os.path.relpath(there, here.parent)
@@ -116,7 +131,7 @@ def _link(run: Run, target: Run, root: Path, dry: bool) -> str:
     return f"[link] {here} -> {rel}"
 
 
-def _execute(label: str, cmd: list[str], folder: Path) -> bool:
+def _execute(label: str, cmd: list[str], folder: Path, name: str = "") -> bool:
     """Run one step with its output in <folder>/<label>.log; the bench's JSON lines become bench/latency.jsonl."""
     folder.mkdir(parents=True, exist_ok=True)
     log = folder / f"{label}.log"
@@ -129,7 +144,7 @@ def _execute(label: str, cmd: list[str], folder: Path) -> bool:
         lines = [ln for ln in log.read_text().splitlines() if ln.startswith("{")]
         write_json_lines(folder / "bench" / "latency.jsonl", lines)
     status = "ok" if proc.returncode == 0 else f"FAILED ({proc.returncode}), see {log}"
-    print(f"  {label:11s} {wall:7.1f} s  {status}", flush=True)
+    print(f"  {name} {label:11s} {wall:7.1f} s  {status}", flush=True)
     if proc.returncode:
         print("    " + "\n    ".join(log.read_text().splitlines()[-8:]), flush=True)
     return proc.returncode == 0
@@ -173,14 +188,18 @@ def parse_args(argv=None):
     ap.add_argument("--override", nargs="*", default=[], help="Hydra overrides for train.py and evaluate.py")
     ap.add_argument("--train-override", nargs="*", default=[], help="Hydra overrides for train.py only")
     ap.add_argument("--eval-override", nargs="*", default=[], help="Hydra overrides for evaluate.py only")
+    ap.add_argument("--open-loop-override", nargs="*", default=[], help="... for eval=open_loop only")
+    ap.add_argument("--closed-loop-override", nargs="*", default=[], help="... for eval=closed_loop only")
     ap.add_argument("--bench-backends", default="eager", help="bench_inference.py --backends for the K study")
     ap.add_argument("--bench-calls", type=int, default=200)
+    ap.add_argument("--jobs", type=int, default=1, help="runs at once (2 on a 2-core CPU, with --train-override "
+                    "threads=1); the K study's latencies are then measured beside another job")
     ap.add_argument("--results-dir", type=Path, default=Path("experiments/results"),
                     help="where the pages go (aggregate.py, dashboard.py, figures.py)")
     ap.add_argument("--no-report", dest="report", action="store_false", help="runs only, no pages")
     args = ap.parse_args(argv)
     check_choice("--study", args.study, {*STUDIES, "all"})
-    for name in ("steps", "trials", "bench_calls"):
+    for name in ("steps", "trials", "bench_calls", "jobs"):
         if getattr(args, name) < 1:
             raise SystemExit(f"--{name.replace('_', '-')}={getattr(args, name)} must be >= 1")
     if len(set(args.seeds)) != len(args.seeds) or min(args.seeds) < 0:
@@ -209,18 +228,15 @@ def main(argv=None) -> int:
                 "commit": commit, "steps": args.steps, "seeds": args.seeds, "trials": args.trials,
                 "started_unix": t_start})
     failed = []
-    for c, timed in jobs.values():
-        print(f"{c.folder(args.root)}", flush=True)
-        for label, cmd, done in Steps(c, args, commit).steps(timed):
-            if args.dry_run:
+    if args.dry_run:
+        for c, timed in jobs.values():
+            print(f"{c.folder(args.root)}")
+            for label, cmd, _ in Steps(c, args, commit).steps(timed):
                 print(f"  [{label}] {shlex.join(cmd)}")
-                continue
-            if done():
-                print(f"  {label:11s} done, skipped", flush=True)
-                continue
-            if not _execute(label, cmd, c.folder(args.root)):
-                failed.append(f"{c.folder(args.root)} {label}")
-                break
+    else:
+        with ThreadPoolExecutor(args.jobs) as pool:  # each worker waits on its run's subprocesses, one at a time
+            for f in pool.map(lambda job: _run_steps(Steps(job[0], args, commit), job[1]), jobs.values()):
+                failed += f
     for r in runs:
         c = canonical(r)
         if c != r:
