@@ -28,7 +28,8 @@ def cli(script: str, *args: str, root: Path, check: bool = True, timeout: int = 
     proc = subprocess.run([sys.executable, str(ROOT / script), *args, f"data.root={root}/datasets"],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout)
     if check and proc.returncode != 0:
-        raise AssertionError(f"{script} {' '.join(args)} failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}")
+        raise AssertionError(f"{script} {' '.join(args)} failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n"
+                             f"{proc.stderr[-5000:]}")
     return proc
 
 

@@ -51,7 +51,8 @@ def test_open_loop_eval_of_each_fast_dev_run_checkpoint(zoo_sweep, cli_root, mod
                             f"data.root={cli_root}/datasets", "eval.n_samples=4", f"paths.output_dir={out}",
                             "logger=none"])
     metrics = evaluate(cfg)
-    assert json.loads((out / "metrics.json").read_text())["open_loop/rmse_norm"] == pytest.approx(metrics["open_loop/rmse_norm"])
+    written = json.loads((out / "metrics.json").read_text())
+    assert written["open_loop/rmse_norm"] == pytest.approx(metrics["open_loop/rmse_norm"])
     assert metrics["open_loop/rmse_norm"] > 0
     assert "| " + model in (out / "table.md").read_text()
     assert (out / "h_vs_hat.png").stat().st_size > 0

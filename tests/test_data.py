@@ -376,3 +376,20 @@ def test_generate_and_plot_cli(tmp_path, capsys):
     assert generate.main(["data.flihgt_s=4", "--root", str(tmp_path)]) == 2  # Hydra's own check, one line
     err = capsys.readouterr().err
     assert "flihgt_s" in err and len(err.strip().splitlines()) == 1
+
+
+def test_python_defaults_and_the_composed_yaml_are_one_dataset():
+    """DataConfig's defaults and conf/data/sim.yaml (through Hydra, as train.py composes it) key the same cache
+    entry, the one the published results were made with (experiments/results/zoo.md: edd422d0b4e89f52)."""
+    from omegaconf import OmegaConf
+
+    from aermani.data import config as dcfg
+    from conftest import compose_config
+
+    composed = OmegaConf.to_container(compose_config("train").data, resolve=True)
+    keys = {dcfg.cache_key(dsmod._with_sim_params(dcfg.resolve(c))) for c in (composed, {})}
+    assert keys == {"edd422d0b4e89f52"}
+    with pytest.raises(ValueError, match="data.flight_s: .*'abc'"):
+        dcfg.resolve({"flight_s": "abc"})
+    with pytest.raises(ValueError, match="unknown data key 'validation.bogus'; allowed: payload_g, duration_s"):
+        dcfg.resolve({"validation": {"bogus": 1}})

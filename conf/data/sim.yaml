@@ -1,6 +1,7 @@
 # Simulated flight data (paper "Data Collection" / "Model Validation"); see src/aermani/data/{collect,dataset}.py.
 # Generated on first use and cached under <root>/<hash of every generating key below + the sim parameters>.
-# Keys marked (serving) do not enter the cache key.
+# Keys marked (serving) do not enter the cache key. Schema: aermani.data.config.DataConfig (tests/test_config_schema.py
+# keeps its defaults equal to these values; types and unknown keys are checked before any work).
 source: sim
 root: outputs/datasets          # relative: from $AERMANI_ROOT if set, else the working directory
 seed: 0

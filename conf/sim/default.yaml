@@ -1,4 +1,4 @@
-# Simulator parameters (aermani.sim.params.SimParams); defaults equal the dataclass (tests/test_sim.py checks).
+# Simulator parameters; schema aermani.sim.params.SimParams, whose defaults these equal (tests/test_config_schema.py).
 # Build with: AerialManipulatorSim(SimParams.from_dict(cfg.sim)). SI units; angles in rad.
 physics_hz: 400.0          # physics steps per second (log/control rates must divide it: conventions.check_rate_divides)
 gravity: 9.81

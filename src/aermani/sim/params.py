@@ -1,6 +1,7 @@
 """Simulator parameters: one place for every number of the vehicle, arm, aerodynamics and sensors (DESIGN §3).
 
-All values SI. The Hydra group `conf/sim/default.yaml` mirrors these defaults one to one (a test checks it).
+All values SI. This is the schema of the Hydra group conf/sim/default.yaml, whose values equal these defaults
+(tests/test_config_schema.py).
 Construction validates: negative masses, non-positive rates/lengths or unknown keys raise ValueError.
 """
 
@@ -208,7 +209,8 @@ def _validate(p: SimParams) -> None:
     _positive("aero.downwash_width", ae.downwash_width)
     _positive("aero.ground_effect_min_ratio", ae.ground_effect_min_ratio)
     if ae.ground_effect_min_ratio <= 0.25:
-        raise ValueError(f"aero.ground_effect_min_ratio must be > 0.25 (model diverges), got {ae.ground_effect_min_ratio}")
+        raise ValueError(f"aero.ground_effect_min_ratio must be > 0.25 (model diverges), "
+                         f"got {ae.ground_effect_min_ratio}")
     _nonneg("aero.gust_std", ae.gust_std)
     _positive("aero.gust_time_constant", ae.gust_time_constant)
     for f in fields(s):
