@@ -54,7 +54,10 @@ def train_main(cfg: DictConfig):
     console.setup()
     refuse_single_run_of_sweep()
     result = report(train, cfg)  # a UserError: one stderr line, exit status 2
-    console.summary(f"train {cfg.model.name}", _outputs(Path(cfg.paths.output_dir), cfg.get("optimized_metric")))
+    from lightning.pytorch.utilities import rank_zero_only
+
+    if rank_zero_only.rank == 0:  # under DDP every rank runs this function; one summary
+        console.summary(f"train {cfg.model.name}", _outputs(Path(cfg.paths.output_dir), cfg.get("optimized_metric")))
     return result
 
 
