@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -82,6 +83,10 @@ def test_resume_continues_global_step(cli_root):
     assert torch.load(run / "checkpoints" / "last.ckpt", weights_only=False)["global_step"] == 6
     second = cli("train.py", "trainer.max_steps=9", *common, root=cli_root)
     assert "resuming from" in second.stdout + second.stderr
+    # The console: Lightning's lines once (Hydra's format, not its own "INFO: ..." copy), no advertising tip.
+    assert second.stdout.count("`Trainer.fit` stopped") == 1 and "`Trainer.fit` stopped" not in second.stderr
+    assert "Tip:" not in second.stdout + second.stderr and "resuming from a checkpoint that ended" not in second.stderr
+    assert re.search(rf"^  run folder +{re.escape(str(run))}$", second.stdout, re.MULTILINE)  # the summary block
     assert json.loads((run / "metrics.json").read_text())["train/steps"] == 9
     from aermani.runtime.artifact import load_artifact
 

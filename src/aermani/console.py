@@ -22,6 +22,9 @@ HARMLESS_WARNINGS = (
     (UserWarning, r"Found \d+ module\(s\) in eval mode at the start of training"),
     # A step-based run on a small dataset: fewer batches per epoch than log_every_n_steps is expected.
     (UserWarning, r"The number of training batches \(\d+\) is smaller than the logging interval"),
+    # Training is step-based over endless shuffled epochs: a resumed run draws a fresh shuffle, which is all a
+    # resumable loader would add.
+    (UserWarning, r"You're resuming from a checkpoint that ended before the epoch ended"),
     # Our DataLoaders run in-process on purpose (num_workers: 0 measured fastest for the window gather).
     (UserWarning, r".*does not have many workers which may be a bottleneck"),
 )
