@@ -178,12 +178,14 @@ def fig_mission(dirs: list[Path], labels: list[str], out: Path) -> tuple[Path, d
     for j, (d, label, (path, err)) in enumerate(zip(dirs, labels, found)):
         m = json.loads((Path(d) / "metrics.json").read_text()) if (Path(d) / "metrics.json").is_file() else {}
         cell = path.name.replace("_path.png", "")
-        rmse = m.get(f"closed_loop/{cell}/rmse_mean")
-        summary[label] = {"cell": cell, "rmse_mean": rmse}
+        rmse, fails = m.get(f"closed_loop/{cell}/rmse_mean"), m.get(f"closed_loop/{cell}/failures")
+        summary[label] = {"cell": cell, "rmse_mean": rmse, "failures": fails,
+                          "trials": m.get(f"closed_loop/{cell}/trials")}
         for i, img in enumerate((path, err)):
             axs[i, j].imshow(plt.imread(img)) if img.is_file() else None
             axs[i, j].axis("off")
-        axs[0, j].set_title(f"{label}: {cell}" + (f", RMSE {rmse:.3f} m" if rmse is not None else ""), fontsize=10)
+        score = (f", RMSE {rmse:.3f} m" if rmse is not None else "") + (f", {fails:g} failed" if fails else "")
+        axs[0, j].set_title(f"{label}: {cell}{score} (first trial shown)", fontsize=10)
     return save_figure(fig, out / "fig3_mission.png"), summary
 
 
