@@ -1,10 +1,14 @@
-"""Training throughput of a residual model at batch 256 on CPU, and the cost of the data pipeline plus
-Lightning over the bare forward/backward/step of the same model, measured in the same run.
+"""Training throughput of a residual model at batch 256 on CPU: today's layers (train_path=reference) and the
+fast path (train_path=fast, models/fast_ops) side by side, each as the bare forward/backward/step loop and under
+the Lightning Trainer with the data pipeline, at each thread count asked for, interleaved in the same run.
 
-    python experiments/bench_train.py [--model regime_diffusion] [--steps 60] [--repeats 3]
+    python experiments/bench_train.py [--model regime_diffusion] [--steps 60] [--repeats 3] [--threads 1 2]
 
+Per (threads, train path, loop): samples/s, steps/s, the projected wall of 50k steps (no validation), and the
+FLOP rate reached against a 2048x192x64 float32 matmul timed in the same run (the GEMM shape of the model's
+convolutions). FLOPs per step are counted once by torch.utils.flop_counter on the reference step.
 Prints a readable table and one JSON object per line, e.g.
-{"bench": "train_throughput", "model": ..., "path": "lightning", "samples_per_s": ..., "overhead": ...}
+{"bench": "train_throughput", "model": ..., "threads": 2, "train_path": "fast", "loop": "lightning", ...}
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import time
 import lightning as L
 import torch
 from omegaconf import OmegaConf
+from torch.utils.flop_counter import FlopCounterMode
 
 from aermani.data.datamodule import FlightDataModule
 from aermani.models.base import WindowSpec
@@ -48,22 +53,64 @@ def _compose(model: str, overrides: list[str]):
     return cfg
 
 
-def bare(cfg, dm, steps: int, warmup: int) -> float:
+def _step(model, opt, b) -> None:
+    opt.zero_grad(set_to_none=True)
+    loss = model.loss(b["frames"], b["H"])["loss"]
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)  # as the Trainer does (gradient_clip_val)
+    opt.step()
+
+
+def _model_and_opt(cfg, dm):
     module = build_module(cfg, dm.spec)
     model = module.model.train()
-    opt = module.optimizer_factory(params=model.parameters())
+    return model, module.optimizer_factory(params=model.parameters())
+
+
+def bare(cfg, dm, steps: int, warmup: int) -> float:
+    model, opt = _model_and_opt(cfg, dm)
     loader = iter(dm.train_dataloader())
     batches = [next(loader) for _ in range(8)]  # pre-assembled: no data pipeline in this loop
     for i in range(warmup + steps):
         if i == warmup:
             start = time.perf_counter()
-        b = batches[i % len(batches)]
-        opt.zero_grad(set_to_none=True)
-        loss = model.loss(b["frames"], b["H"])["loss"]
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)  # as the Trainer does (gradient_clip_val)
-        opt.step()
+        _step(model, opt, batches[i % len(batches)])
     return time.perf_counter() - start
+
+
+def step_flops(cfg, dm) -> int:
+    """FLOPs of one training step (forward + backward) as torch's flop counter sees it (matmuls, convolutions)."""
+    model, opt = _model_and_opt(cfg, dm)
+    b = next(iter(dm.train_dataloader()))
+    with FlopCounterMode(display=False) as counter:
+        _step(model, opt, b)
+    return counter.get_total_flops()
+
+
+def profile(cfg, dm, steps: int, rows: int) -> str:
+    """torch.profiler table (self CPU time) of `steps` bare training steps after a warm-up."""
+    from torch.profiler import ProfilerActivity
+    from torch.profiler import profile as torch_profile
+
+    model, opt = _model_and_opt(cfg, dm)
+    b = next(iter(dm.train_dataloader()))
+    for _ in range(5):
+        _step(model, opt, b)
+    with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(steps):
+            _step(model, opt, b)
+    return prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=rows)
+
+
+def matmul_rate(repeats: int = 200) -> float:
+    """FLOP/s of a float32 (2048 x 192) @ (192 x 64) product at the current thread count."""
+    a, b = torch.randn(2048, 192), torch.randn(192, 64)
+    for _ in range(10):
+        a @ b
+    start = time.perf_counter()
+    for _ in range(repeats):
+        a @ b
+    return 2 * 2048 * 192 * 64 * repeats / (time.perf_counter() - start)
 
 
 def lightning(cfg, dm, steps: int, warmup: int) -> float:
@@ -82,31 +129,66 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=60)
     ap.add_argument("--warmup", type=int, default=5)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--paths", nargs="+", default=["reference", "fast"], choices=["reference", "fast"])
+    ap.add_argument("--profile", type=int, default=0, metavar="ROWS",
+                    help="print a torch.profiler table of this many ops per (threads, path) instead of timing")
     ap.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. data.flight_s=60")
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
-    cfg = _compose(args.model, args.overrides)
-    spec = WindowSpec(history=cfg.window.history, horizon=cfg.window.horizon)
-    dm = FlightDataModule(OmegaConf.to_container(cfg.data, resolve=True), spec)
+    if any(t < 1 for t in args.threads) or args.steps < 1 or args.repeats < 1:
+        raise SystemExit(f"--threads, --steps and --repeats must be >= 1, got {args.threads}, {args.steps}, "
+                         f"{args.repeats}")
+    cfgs = {p: _compose(args.model, [*args.overrides, f"model.config.train_path={p}"]) for p in args.paths}
+    cfg0 = cfgs[args.paths[0]]
+    spec = WindowSpec(history=cfg0.window.history, horizon=cfg0.window.horizon)
+    dm = FlightDataModule(OmegaConf.to_container(cfg0.data, resolve=True), spec)
     dm.setup()
     batch = dm.batch_size
-    times = {"bare": [], "lightning": []}
-    for _ in range(args.repeats):  # interleaved so machine noise hits both paths alike
-        times["bare"].append(bare(cfg, dm, args.steps, args.warmup))
-        times["lightning"].append(lightning(cfg, dm, args.steps, args.warmup))
-    med = {k: statistics.median(v) for k, v in times.items()}
-    overhead = med["lightning"] / med["bare"] - 1.0
-    print(f"\n{args.model}: batch {batch}, {args.steps} steps x {args.repeats} repeats, {args.threads} threads")
-    print(f"{'path':<12}{'median s':>10}{'samples/s':>12}{'steps/s':>10}")
-    for k, v in med.items():
-        print(f"{k:<12}{v:>10.3f}{batch * args.steps / v:>12.0f}{args.steps / v:>10.1f}")
-    print(f"data pipeline + Lightning overhead over bare: {100 * overhead:+.1f}% (target <= +15%)")
-    for k, v in med.items():
-        print(json.dumps({"bench": "train_throughput", "model": args.model, "path": k, "batch": batch,
-                          "steps": args.steps, "median_s": round(v, 4),
-                          "samples_per_s": round(batch * args.steps / v, 1),
-                          "overhead": round(overhead, 4) if k == "lightning" else 0.0}))
+    if args.profile:
+        for threads in args.threads:
+            torch.set_num_threads(threads)
+            for p in args.paths:
+                print(f"\n== {args.model} train_path={p}, batch {batch}, {threads} threads, {args.steps} steps")
+                print(profile(cfgs[p], dm, args.steps, args.profile))
+        return
+    flops = step_flops(cfgs[args.paths[0]], dm)
+    rows = []
+    for threads in args.threads:
+        torch.set_num_threads(threads)
+        times = {(p, loop): [] for p in args.paths for loop in ("bare", "lightning")}
+        rates = []
+        for _ in range(args.repeats):  # interleaved so machine noise hits every path alike
+            rates.append(matmul_rate())
+            for p in args.paths:
+                times[(p, "bare")].append(bare(cfgs[p], dm, args.steps, args.warmup))
+                times[(p, "lightning")].append(lightning(cfgs[p], dm, args.steps, args.warmup))
+        mm = statistics.median(rates)
+        for (p, loop), v in times.items():
+            med = statistics.median(v)
+            rows.append({"bench": "train_throughput", "model": args.model, "threads": threads, "train_path": p,
+                         "loop": loop, "batch": batch, "steps": args.steps, "median_s": round(med, 4),
+                         "samples_per_s": round(batch * args.steps / med, 1),
+                         "steps_per_s": round(args.steps / med, 2),
+                         "projected_50k_steps_min": round(50000 * med / args.steps / 60, 1),
+                         "gflop_per_step": round(flops / 1e9, 3),
+                         "gflop_per_s": round(flops * args.steps / med / 1e9, 1),
+                         "matmul_gflop_per_s": round(mm / 1e9, 1),
+                         "share_of_matmul_rate": round(flops * args.steps / med / mm, 3)})
+    print(f"\n{args.model}: batch {batch}, {args.steps} steps x {args.repeats} repeats, "
+          f"{flops / 1e9:.3f} GFLOP per step")
+    print(f"{'threads':<8}{'path':<11}{'loop':<11}{'samples/s':>10}{'steps/s':>9}{'50k min':>9}{'GFLOP/s':>9}"
+          f"{'of mm':>7}{'vs ref':>8}")
+    base = {(r["threads"], r["loop"]): r["samples_per_s"] for r in rows if r["train_path"] == args.paths[0]}
+    for r in rows:
+        ratio = r["samples_per_s"] / base[(r["threads"], r["loop"])]
+        print(f"{r['threads']:<8}{r['train_path']:<11}{r['loop']:<11}{r['samples_per_s']:>10.0f}"
+              f"{r['steps_per_s']:>9.1f}{r['projected_50k_steps_min']:>9.1f}{r['gflop_per_s']:>9.1f}"
+              f"{r['share_of_matmul_rate']:>7.1%}{ratio:>7.2f}x")
+    for r in rows:
+        bare_r = next(b for b in rows if b["threads"] == r["threads"] and b["train_path"] == r["train_path"]
+                      and b["loop"] == "bare")
+        r["lightning_overhead"] = round(bare_r["samples_per_s"] / r["samples_per_s"] - 1.0, 4)
+        print(json.dumps(r))
 
 
 if __name__ == "__main__":

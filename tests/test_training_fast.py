@@ -43,7 +43,7 @@ def test_fast_path_has_the_reference_loss_and_gradients(name, kw, one_thread):
     torch.testing.assert_close(loss_fast, loss_ref, rtol=1e-5, atol=1e-6)
     for (pname, _), a, b in zip(model.named_parameters(), g_fast, g_ref):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5 * float(b.abs().max()), msg=pname)
-    assert model.config["train_path"] == "fast"  # the default
+    assert model.config["train_path"] == "reference"  # the default until the fast path measures faster
 
 
 @pytest.mark.parametrize("k, stride, dilation, pad", [(3, 1, 1, (1, 1)), (3, 2, 1, (1, 1)), (3, 1, 2, (4, 0)),

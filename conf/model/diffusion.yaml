@@ -15,10 +15,10 @@ config:
   predict_samples: 1             # point estimate = mean of this many samples
   clip_sample: true
   clip_sample_range: 4.0
-  train_path: fast               # fast | reference: the same loss and gradients; fast = models/fast_ops layers
+  train_path: reference          # reference | fast: same loss and gradients; fast = models/fast_ops (not faster yet)
 ema_decay: 0.999
 prepare_windows: 1024
-val_windows: 2048                # validation scores this many held-out windows, evenly spaced (null: all)
+val_windows: 512                 # validation scores this many held-out windows, evenly spaced (null: all)
 val_samples: 16                  # validation point estimate = mean of this many draws (1 draw also logged)
 val_backend: auto                # fast-sampler backend for the validation draws (runtime.backends)
 optimizer:

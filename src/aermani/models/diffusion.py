@@ -29,7 +29,7 @@ from aermani.models.encoder import TCNEncoder
 from aermani.models.unet import ConditionalUNet1D
 
 INFERENCE = ("ddpm", "ddim")
-TRAIN_PATHS = ("fast", "reference")  # fast: the loss through models/fast_ops (same function, ~2x on CPU)
+TRAIN_PATHS = ("reference", "fast")  # fast: the loss through models/fast_ops (same function, docs/profile_training.md)
 
 
 class _DiffusionResidual(ResidualModel):
@@ -55,7 +55,7 @@ class _DiffusionResidual(ResidualModel):
         predict_samples: int = 1,
         clip_sample: bool = True,
         clip_sample_range: float = 4.0,
-        train_path: str = "fast",
+        train_path: str = "reference",
         **extra,
     ):
         K = int(num_train_timesteps)

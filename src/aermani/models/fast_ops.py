@@ -12,6 +12,10 @@ modules' own weights and checkpoints do not change:
   taps (3, 1) of inputs (m-1, m), step 2m+1 taps (2, 0) of inputs (m, m+1).
 - Mish is x * n / (n + 2) with n = e (e + 2), e = exp(x): the same function as x * tanh(softplus(x)), built
   from vectorized exp and arithmetic, with its derivative written out for the backward pass.
+
+Measured (docs/profile_training.md): the convolutions fall from ~50% of a step's CPU time to ~25% (all GEMMs),
+but the copies, concatenations and the several-kernel Mish take the saving back; on the shared 2-core CPU this
+path is not yet faster than the reference layers, so model.config.train_path defaults to "reference".
 """
 
 from __future__ import annotations

@@ -46,7 +46,7 @@ class SquaredErrorSum(Metric):
 class ResidualLitModule(L.LightningModule):
     def __init__(self, model_name: str, model_config: dict, spec: dict, optimizer=None, scheduler=None,
                  ema_decay: float = 0.999, prepare_windows: int = 20000, val_seed: int = 0,
-                 val_windows: int | None = 2048, val_samples: int = 16, val_backend: str = "auto"):
+                 val_windows: int | None = 512, val_samples: int = 16, val_backend: str = "auto"):
         super().__init__()
         self.save_hyperparameters(ignore=["optimizer", "scheduler"])
         self.spec = WindowSpec(**spec)

@@ -61,7 +61,7 @@ def build_module(cfg: DictConfig, spec):
         ema_decay=model_cfg.get("ema_decay", 0.999),
         prepare_windows=model_cfg.get("prepare_windows", 20000),
         val_seed=cfg.seed,
-        val_windows=model_cfg.get("val_windows", 2048),
+        val_windows=model_cfg.get("val_windows", 512),
         val_samples=model_cfg.get("val_samples", 16),
         val_backend=model_cfg.get("val_backend", "auto"),
     )
