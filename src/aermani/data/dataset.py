@@ -361,7 +361,8 @@ def load_cached(path) -> FlightDataset:
     try:
         return load_dataset(path)
     except DatasetError as e:
-        raise DatasetError(f"{e}; the cached dataset is damaged: rerun with data.regenerate=true to rebuild it") from None
+        raise DatasetError(f"{e}; the cached dataset is damaged: rerun with data.regenerate=true to rebuild it") \
+            from None
 
 
 def check_writable(folder: Path) -> None:

@@ -67,9 +67,10 @@ def build_module(cfg: DictConfig, spec):
     )
 
 
-def train(cfg: DictConfig) -> float | None:
-    """Train, checkpoint, and write ``metrics.json`` plus ``predictor.pt`` into the run folder."""
-    spec, ckpt = check_run(cfg)
+def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
+    """Train, checkpoint, and write ``metrics.json`` plus ``predictor.pt`` into the run folder. ``checked``: what
+    check_run(cfg) returned when the caller ran it already."""
+    spec, ckpt = checked if checked is not None else check_run(cfg)
     import lightning as L
     import torch
 
@@ -78,10 +79,10 @@ def train(cfg: DictConfig) -> float | None:
     from aermani.runtime.artifact import save_artifact
 
     out_dir = Path(cfg.paths.output_dir)
+    L.seed_everything(cfg.seed, workers=True)  # before the model is built: its initial weights follow the seed
     with user_input():  # the checks above cover the model; these add the training options (optimizer, EMA)
         module = build_module(cfg, spec)
         datamodule = FlightDataModule(OmegaConf.to_container(cfg.data, resolve=True), spec)
-    L.seed_everything(cfg.seed, workers=True)
     if cfg.get("threads"):
         torch.set_num_threads(int(cfg.threads))
 
@@ -94,6 +95,7 @@ def train(cfg: DictConfig) -> float | None:
     )
     for lg in trainer.loggers:
         lg.log_hyperparams(OmegaConf.to_container(cfg, resolve=True))
+    _checkpoint_loader_position(datamodule, trainer)
 
     start = time.perf_counter()
     # weights_only: Lightning's own load of the (already checked) checkpoint runs no code from it either.
@@ -117,6 +119,14 @@ def train(cfg: DictConfig) -> float | None:
         log.info("metrics: %s", {k: round(v, 4) for k, v in metrics.items()})
     _finish_wandb(trainer)
     return metrics.get(cfg.get("optimized_metric", "val/rmse_norm"))
+
+
+def _checkpoint_loader_position(datamodule, trainer) -> None:
+    """The training loader goes into every checkpoint with its position, so a resume continues the same batches."""
+    from aermani.training.loader_state import ResumableLoader
+
+    make = datamodule.train_dataloader
+    datamodule.train_dataloader = lambda: ResumableLoader(make(), trainer)
 
 
 def _count_params(model) -> int:
