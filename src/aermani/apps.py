@@ -49,11 +49,13 @@ def _outputs(out_dir: Path, metric: str | None) -> dict:
 def train_main(cfg: DictConfig):
     from aermani import console
     from aermani.errors import report
-    from aermani.training.run import train
+    from aermani.training.run import check_run, train
 
-    console.setup()
     refuse_single_run_of_sweep()
-    result = report(train, cfg)  # a UserError: one stderr line, exit status 2
+    # The checks first: they need no Lightning, which console.setup imports (seconds); a UserError is one line.
+    checked = report(check_run, cfg)
+    console.setup()
+    result = report(train, cfg, checked)
     from lightning.pytorch.utilities import rank_zero_only
 
     if rank_zero_only.rank == 0:  # under DDP every rank runs this function; one summary
@@ -68,8 +70,8 @@ def eval_main(cfg: DictConfig):
     from aermani.eval.checks import check_evaluation
     from aermani.eval.cli import evaluate
 
-    console.setup()
     refuse_single_run_of_sweep()
-    report(check_evaluation, cfg)  # every refusal that needs no flight and no scoring, before any work
+    report(check_evaluation, cfg)  # every refusal that needs no flight and no scoring, before Lightning loads
+    console.setup()
     report(evaluate, cfg)
     console.summary(f"eval {cfg.eval.name}", _outputs(Path(cfg.paths.output_dir), f"{cfg.eval.name}/rmse_norm"))
