@@ -61,33 +61,34 @@ def render(study_dir: Path, out: Path) -> Path:
     colors = {s: plt.cm.tab10(i % 10) for i, s in enumerate(settings)}
     keys = matching({k for seeds in runs.values() for m in seeds.values() for k in m}, PLOTTED)
     st = stats(runs, keys)
-    ncol = max(len(CURVES), len(keys), 1)
-    fig, axs = plt.subplots(2, ncol, figsize=(3.8 * ncol, 7), squeeze=False)
+    ncol = max(len(keys), 1)
+    fig = plt.figure(figsize=(3.6 * max(ncol, 3), 7.5), layout="constrained")
+    top, bottom = fig.subfigures(2, 1)
+    curve_axs = top.subplots(1, len(CURVES))
+    labelled = set()
     for folder in sorted(study_dir.iterdir()):
         parsed = parse_folder(folder.name)
         if parsed is None or parsed[0] not in colors:
             continue
         curves = run_curves(folder)
-        for ax, k in zip(axs[0], CURVES):
+        for ax, k in zip(curve_axs, CURVES):
             if curves.get(k):
                 steps, vals = zip(*sorted(curves[k]))
                 ax.plot(steps, vals, color=colors[parsed[0]], lw=1, alpha=0.8,
-                        label=parsed[0] if parsed[2] == min(runs[parsed[0]]) else None)
-    for ax, k in zip(axs[0], CURVES):
+                        label=None if (parsed[0], k) in labelled else parsed[0])  # one legend entry per setting
+                labelled.add((parsed[0], k))
+    for ax, k in zip(curve_axs, CURVES):
         ax.set_title(k, fontsize=9), ax.set_xlabel("step"), ax.set_yscale("log")
-    axs[0][0].legend(fontsize=7)
-    for ax, k in zip(axs[1], keys):
+        ax.legend(fontsize=7) if ax.lines else None
+    for ax, k in zip(bottom.subplots(1, ncol, squeeze=False)[0], keys):
         have = [s for s in settings if st[s][k][2] > 0]
         ax.bar(range(len(have)), [st[s][k][0] for s in have], yerr=[st[s][k][1] for s in have], capsize=3,
                color=[colors[s] for s in have])
         ax.set_xticks(range(len(have)), have, rotation=45, fontsize=7)
         ax.set_title(k, fontsize=8)
-    for ax in [*axs[0][len(CURVES):], *axs[1][len(keys):]]:
-        ax.axis("off")
     n = sum(len(s) for s in runs.values())
     fig.suptitle(f"dashboard: group {study} ({STUDIES[study].label}), {n} runs, {len(settings)} settings; "
                  "bars: mean ± std over seeds", fontsize=10)
-    fig.tight_layout()
     return save_figure(fig, out, dpi=100)
 
 
