@@ -8,6 +8,9 @@ import torch
 from aermani.runtime.artifact import Artifact, load_artifact
 
 
+CHAINS_PER_CALL = 8192
+
+
 class BatchPredictor:
     """Physical frames (N, L+1, 24) in, physical H_t (N, 8) out, in chunks so memory stays flat.
 
@@ -28,9 +31,12 @@ class BatchPredictor:
     def h_std(self) -> np.ndarray:
         return self.normalizer.h_std.numpy().astype(np.float64)
 
-    def _chunks(self, frames: np.ndarray):
-        for start in range(0, len(frames), self.chunk):
-            chunk = torch.as_tensor(frames[start:start + self.chunk], dtype=torch.float32)
+    def _chunks(self, frames: np.ndarray, n: int = 1):
+        # At most ~8k chains per call when sampling n per window: measured 0.80 ms per 20-step chain at 8k, 1.19 ms
+        # at 64k (the [32, 64] U-Net, one thread), the larger activations falling out of cache.
+        size = max(1, min(self.chunk, CHAINS_PER_CALL // max(1, int(n))))
+        for start in range(0, len(frames), size):
+            chunk = torch.as_tensor(frames[start:start + size], dtype=torch.float32)
             yield self.normalizer.normalize_frames(chunk)
 
     @torch.inference_mode()
@@ -42,7 +48,7 @@ class BatchPredictor:
     @torch.inference_mode()
     def sample_batch(self, frames: np.ndarray, n: int) -> np.ndarray:
         g = torch.Generator().manual_seed(self.seed)
-        out = [self.normalizer.denormalize_h(self.model.sample(f, n, g)[:, :, 0]) for f in self._chunks(frames)]
+        out = [self.normalizer.denormalize_h(self.model.sample(f, n, g)[:, :, 0]) for f in self._chunks(frames, n)]
         return torch.cat(out, dim=1).double().numpy()
 
     @torch.inference_mode()
@@ -53,7 +59,7 @@ class BatchPredictor:
             return {0: self.sample_batch(frames, n)}
         g = torch.Generator().manual_seed(self.seed)
         out = {0: [], 1: []}
-        for f in self._chunks(frames):
+        for f in self._chunks(frames, n):
             h1, h0 = self._last_step(f, n, g)
             out[1].append(self.normalizer.denormalize_h(h1[:, :, 0]))
             out[0].append(self.normalizer.denormalize_h(h0[:, :, 0]))
