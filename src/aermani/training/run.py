@@ -122,8 +122,13 @@ def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
 
 
 def _checkpoint_loader_position(datamodule, trainer) -> None:
-    """The training loader goes into every checkpoint with its position, so a resume continues the same batches."""
+    """The training loader goes into every checkpoint with its position, so a resume continues the same batches.
+    One process only: under DDP Lightning shards the loader's batches across ranks, which it does only for a
+    DataLoader, not for this wrapper (a DDP resume restarts the interrupted epoch's order, as Lightning does)."""
     from aermani.training.loader_state import ResumableLoader
+
+    if trainer.world_size > 1:
+        return
 
     make = datamodule.train_dataloader
     datamodule.train_dataloader = lambda: ResumableLoader(make(), trainer)
