@@ -8,8 +8,9 @@ linear_frame, linear_window), each with the metrics.json that evaluate.py wrote.
 estimate per component and its mean (probabilistic models: the mean of eval.point_samples draws), the single-draw
 mean, the events flight (all windows and those just after a grasp or release), the controller-shift flight, CRPS
 and coverage; diffusion models get an H^0 and an H^1 row, H^1 being what the closed loop flies by default. Table II
-takes its cells from the metrics' keys. Prints the Markdown tables (with the paper's rows for reference) and writes
-them to --out.
+takes its cells from the metrics' keys. Folders named `<method>_s<seed>` are one method's training seeds: their
+numbers are averaged, with the std over seeds beside them (experiments/benchmark.sh writes such folders). Prints
+the Markdown tables (with the paper's rows for reference) and writes them to --out.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ import argparse
 import json
 import re
 from pathlib import Path
+
+import numpy as np
 
 from aermani.eval.open_loop import TABLE1_HEADERS, table1_rows
 
@@ -38,9 +41,37 @@ PAPER_T2 = {"none": [0.138, 0.194, 0.216, 0.299], "mlp": [0.125, 0.155, 0.179, 0
             "diffusion": [0.102, 0.122, 0.152, 0.176], "regime_diffusion": [0.083, 0.102, 0.111, 0.144]}
 
 
+SEEDED = re.compile(r"^(?P<name>.+)_s(?P<seed>\d+)$")
+
+
+def _merge(runs: list[dict]) -> dict:
+    """One method's runs over training seeds: each number's mean, its std over seeds under `<key>@std`, failure
+    and trial counts summed, `@seeds` the number of runs."""
+    keys = set.intersection(*(set(m) for m in runs))
+    out = {"@seeds": len(runs)}
+    for k in keys:
+        values = np.array([m[k] for m in runs], float)
+        summed = k.endswith("/failures") or k.endswith("/trials")
+        out[k] = float(values.sum() if summed else values.mean())
+        out[f"{k}@std"] = float(values.std(ddof=1)) if len(values) > 1 else 0.0
+    return out
+
+
 def _runs(folder: Path) -> dict:
-    runs = {p.parent.name: json.loads(p.read_text()) for p in sorted(folder.glob("*/metrics.json"))}
+    """Method name -> metrics merged over its seeds (folders `<method>_s<seed>`; other folders are one run)."""
+    groups: dict[str, list[dict]] = {}
+    for p in sorted(folder.glob("*/metrics.json")):
+        m = SEEDED.match(p.parent.name)
+        groups.setdefault(m["name"] if m else p.parent.name, []).append(json.loads(p.read_text()))
+    runs = {name: _merge(ms) for name, ms in groups.items()}
     return dict(sorted(runs.items(), key=lambda kv: ORDER.index(kv[0]) if kv[0] in ORDER else 99))
+
+
+def _pm(m: dict, key: str) -> str:
+    """'mean ± std over seeds' where there are several seeds, else the value."""
+    if key not in m:
+        return "n/a"
+    return f"{m[key]:.3f} ± {m[key + '@std']:.3f}" if m["@seeds"] > 1 else f"{m[key]:.3f}"
 
 
 def _f(v, fmt="{:.3f}") -> str:
@@ -55,7 +86,8 @@ def _md(headers, rows) -> str:
 def table1(folder: Path) -> str:
     rows, n = [], set()
     for name, m in _runs(folder).items():
-        rows += table1_rows(m, "H_hat = 0" if name == "none" else LABEL.get(name, name))
+        label = "H_hat = 0" if name == "none" else LABEL.get(name, name)
+        rows += _with_seed_spread(table1_rows(m, label + _seeds(m)), m)
         n.update(v for k, v in m.items() if k.endswith("/point_samples"))
         if name in PAPER_T1:
             paper = PAPER_T1[name]
@@ -66,6 +98,24 @@ def table1(folder: Path) -> str:
     return note + _md(TABLE1_HEADERS, rows)
 
 
+SUMMARY_COLUMNS = {9: "open_loop{step}/rmse_norm", 10: "open_loop{step}/rmse_norm_1sample",
+                   11: "open_loop_events{step}/rmse_norm", 12: "open_loop_events_post{step}/rmse_norm",
+                   13: "open_loop_shift{step}/rmse_norm"}
+
+
+def _seeds(m: dict) -> str:
+    return f" ({m['@seeds']} seeds)" if m["@seeds"] > 1 else ""
+
+
+def _with_seed_spread(rows: list[list[str]], m: dict) -> list[list[str]]:
+    """The summary columns of table1_rows' rows (H^0 first, then H^1 where scored) as mean ± std over seeds."""
+    steps = ["", "_step1"][:len(rows)]
+    for row, step in zip(rows, steps):
+        for col, key in SUMMARY_COLUMNS.items():
+            row[col] = _pm(m, key.format(step=step))
+    return rows
+
+
 def _cells(runs: dict) -> list[str]:
     """closed_loop/<cell>/rmse_mean cells of all runs, ordered by payload then speed."""
     cells = {k.split("/")[1] for m in runs.values() for k in m if re.fullmatch(r"closed_loop/p[^/]+/rmse_mean", k)}
@@ -73,18 +123,25 @@ def _cells(runs: dict) -> list[str]:
     return sorted(cells, key=num)
 
 
+def _count(m: dict, key: str) -> str:
+    return str(int(m[key])) if key in m else "n/a"
+
+
 def table2(folder: Path) -> str:
     runs = _runs(folder)
     cells = _cells(runs)
     rows = []
     for name, m in runs.items():
-        row = [LABEL.get(name, name)]
+        row = [LABEL.get(name, name) + _seeds(m)]
         for c in cells:
-            mean, std = m.get(f"closed_loop/{c}/rmse_mean"), m.get(f"closed_loop/{c}/rmse_std")
+            # several seeds: the mean over seeds ± the std over seeds, then [the mean trial std within a seed]
+            key = f"closed_loop/{c}/rmse_mean"
+            trial_std = _f(m.get(f"closed_loop/{c}/rmse_std"))
+            cell = f"{_pm(m, key)} [{trial_std}]" if m["@seeds"] > 1 else f"{_f(m.get(key))} ± {trial_std}"
             fails = m.get(f"closed_loop/{c}/failures", 0)
-            row.append(f"{_f(mean)} ± {_f(std)}" + (f" ({fails} failed)" if fails else ""))
+            row.append(cell + (f" ({int(fails)} failed)" if fails else ""))
         lat = [_f(m.get(f"closed_loop/latency_ms_{q}"), "{:.2f}") for q in ("p50", "p99")]
-        row += [f"{m.get('closed_loop/failures', 'n/a')}/{m.get('closed_loop/trials', 'n/a')}", "/".join(lat)]
+        row += [f"{_count(m, 'closed_loop/failures')}/{_count(m, 'closed_loop/trials')}", "/".join(lat)]
         rows.append(row)
         if name in PAPER_T2 and len(cells) == len(PAPER_T2[name]):
             rows.append([f"_paper: {LABEL[name]}_"] + [f"_{v:.3f}_" for v in PAPER_T2[name]] + ["", ""])
@@ -101,7 +158,9 @@ def main() -> None:
     if a.open:
         parts.append("### Table I: open-loop RMSE of normalized H on the validation flight\n\n" + table1(a.open))
     if a.closed:
-        parts.append("### Table II: closed-loop position RMSE [m], mean ± std over trials\n\n" + table2(a.closed))
+        parts.append("### Table II: closed-loop position RMSE [m]\n\nOne seed: mean ± std over trials. "
+                     "Several training seeds: mean over seeds ± std over seeds "
+                     "[mean trial std within a seed].\n\n" + table2(a.closed))
     text = "\n\n".join(parts) + "\n"
     print(text)
     if a.out:

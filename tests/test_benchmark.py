@@ -202,3 +202,36 @@ def test_linear_window_model_trains_and_scores_through_the_cli(tmp_path):
         assert m[f"{prefix}/rmse_norm"] > 0 and m[f"{prefix}/n_windows"] > 0
     assert m["open_loop_events_post/n_windows"] < m["open_loop_events/n_windows"]
     assert "open_loop_step1/rmse_norm" not in m and "| linear |" in (out / "table.md").read_text()
+
+
+# -- tables over training seeds ---------------------------------------------------------------
+def _tables_module():
+    import importlib
+    import sys
+
+    from conftest import ROOT
+
+    if str(ROOT / "experiments") not in sys.path:
+        sys.path.insert(0, str(ROOT / "experiments"))
+    return importlib.import_module("tables")
+
+
+def test_tables_merge_training_seeds_into_mean_std_and_summed_failures(tmp_path):
+    tables = _tables_module()
+    for seed, (rmse, fails) in enumerate([(0.05, 0), (0.07, 1), (0.09, 0)]):
+        run = tmp_path / f"mlp_s{seed}"
+        run.mkdir()
+        run.joinpath("metrics.json").write_text(json.dumps({
+            "closed_loop/p300_v0.5/rmse_mean": rmse, "closed_loop/p300_v0.5/rmse_std": 0.01,
+            "closed_loop/p300_v0.5/failures": fails, "closed_loop/failures": fails, "closed_loop/trials": 5}))
+    (tmp_path / "none").mkdir()
+    (tmp_path / "none" / "metrics.json").write_text(json.dumps({"closed_loop/p300_v0.5/rmse_mean": 0.2}))
+    runs = tables._runs(tmp_path)
+    assert list(runs) == ["none", "mlp"]  # seed folders grouped under one method, ORDER kept
+    m = runs["mlp"]
+    assert m["@seeds"] == 3 and runs["none"]["@seeds"] == 1
+    assert m["closed_loop/p300_v0.5/rmse_mean"] == pytest.approx(0.07)
+    assert m["closed_loop/p300_v0.5/rmse_mean@std"] == pytest.approx(0.02)  # sample std over seeds
+    assert m["closed_loop/failures"] == 1 and m["closed_loop/trials"] == 15
+    row = [r for r in tables.table2(tmp_path).splitlines() if r.startswith("| DNN")][0]
+    assert "0.070 ± 0.020 [0.010] (1 failed)" in row and "1/15" in row

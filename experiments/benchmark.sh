@@ -1,0 +1,86 @@
+#!/usr/bin/env bash
+# The benchmark behind Tables I and II: every model of the zoo trained with several seeds at one budget, each run
+# scored open loop (validation flight, events flight, controller-shift flight) and closed loop (4 cells x TRIALS
+# trials, the same trial seeds for every method), the controller alone with and without integral action, then the
+# tables over training seeds.
+#
+#   bash experiments/benchmark.sh            train + evaluate every run (resumable), then the tables
+#   bash experiments/benchmark.sh tables     only redraw the tables from what is there
+#   SEEDS="0 1 2" SLOW_SEEDS="0 1 2" STEPS=3000 TRIALS=5 JOBS=2 OUT=outputs/benchmark bash experiments/benchmark.sh
+#
+# Budget rule: every trainable model gets the same STEPS optimizer steps at batch 256 (closed-form models are fitted
+# on every training window); validation every 250 steps records the learning curve. SLOW_SEEDS are the training
+# seeds of gp and gpt2 (the slowest to train and to fly). Each run's pipeline (train, open loop, closed loop) is one
+# job; JOBS jobs share the CPU, one torch thread each. A finished step (its metrics.json exists) is skipped, an
+# interrupted training resumes from last.ckpt, and a run being worked on by another process is skipped.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+stage=${1:-all}
+case $stage in all|tables) ;; *) echo "stage=$stage; choose all or tables" >&2; exit 2 ;; esac
+SEEDS=${SEEDS:-0 1 2}
+SLOW_SEEDS=${SLOW_SEEDS:-$SEEDS}
+STEPS=${STEPS:-3000}
+TRIALS=${TRIALS:-5}
+JOBS=${JOBS:-2}
+OUT=${OUT:-outputs/benchmark}
+PY=${PY:-.venv/bin/python}
+export WANDB_MODE=offline WANDB_SILENT=true OMP_NUM_THREADS=1 PY OUT STEPS TRIALS
+
+# name -> train.py overrides
+MODELS=("regime_diffusion:model=regime_diffusion" "diffusion:model=diffusion" "mlp:model=mlp"
+        "linear_frame:model=linear" "linear_window:model=linear model.config.inputs=window" "sysid:model=sysid"
+        "gp:model=gp" "gpt2:model=gpt2")
+
+jobs() {  # one line per job: <name> <train.py overrides...>; seeds outer, so the first seeds finish first
+  echo "none model=none"
+  echo "asmc_integral model=none controller=asmc_integral"
+  for seed in $SEEDS; do
+    for entry in "${MODELS[@]}"; do
+      name=${entry%%:*}
+      case $name in gp|gpt2) [[ " $SLOW_SEEDS " == *" $seed "* ]] || continue ;; esac
+      echo "${name}_s$seed seed=$seed ${entry#*:}"
+    done
+  done
+}
+
+step() {  # step <label> <folder> <command...>: run unless <folder>/metrics.json exists; output in <folder>.log
+  label=$1 dir=$2; shift 2
+  [ -f "$dir/metrics.json" ] && return 0
+  mkdir -p "$(dirname "$dir")"
+  start=$(date +%s)
+  if "$@" hydra.run.dir="$dir" > "$dir.log" 2>&1; then
+    echo "$label: $(( $(date +%s) - start )) s"
+  else
+    echo "$label: FAILED, see $dir.log"
+    return 1
+  fi
+}
+
+pipeline() {  # pipeline <name> <train.py overrides...>
+  name=$1; shift
+  mkdir -p "$OUT/locks"
+  exec 9> "$OUT/locks/$name"
+  flock -n 9 || { echo "$name: being worked on by another process, skipped"; return 0; }
+  log=(task_name=benchmark run_name="$name" logger=default logger.wandb.group=benchmark)
+  closed=(eval=closed_loop eval.trials="$TRIALS" eval.workers=1 eval.plots=false "${log[@]}")
+  if [ "$1" = model=none ]; then  # the controller alone: closed loop only
+    step "closed_loop $name" "$OUT/closed_loop/$name" $PY evaluate.py "$@" "${closed[@]}" || true
+    return 0
+  fi
+  ckpt=ckpt_path=$OUT/train/$name/predictor.pt
+  step "train $name" "$OUT/train/$name" $PY train.py "$@" threads=1 trainer.max_steps="$STEPS" \
+    trainer.val_check_interval=250 "${log[@]}" || return 0
+  step "open_loop $name" "$OUT/open_loop/$name" $PY evaluate.py eval=open_loop "$ckpt" eval.n_samples=16 \
+    "${log[@]}" || true
+  step "closed_loop $name" "$OUT/closed_loop/$name" $PY evaluate.py "$ckpt" "${closed[@]}" || true
+}
+export -f step pipeline
+
+t0=$(date +%s)
+if [ "$stage" = all ]; then
+  $PY -m aermani.data.generate
+  jobs | xargs -P "$JOBS" -L 1 bash -c 'pipeline "$@"' _
+fi
+$PY experiments/tables.py --open "$OUT/open_loop" --closed "$OUT/closed_loop" \
+  --out experiments/results/benchmark_tables.md
+echo "benchmark ($stage): $(( $(date +%s) - t0 )) s"
