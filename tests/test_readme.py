@@ -1,0 +1,79 @@
+"""Every command the README shows must work: train/evaluate lines compose (as `--cfg job` would, sweeps expanded
+job by job) and the training ones pass the checks that run before any work; every script it names exists."""
+
+from __future__ import annotations
+
+import re
+import shlex
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+from hydra.core.override_parser.overrides_parser import OverridesParser
+
+from aermani.apps import CONF_DIR
+from conftest import ROOT
+
+ENTRY = {"train.py": "train", "aermani-train": "train", "evaluate.py": "eval", "aermani-eval": "eval"}
+
+
+def readme_commands() -> list[str]:
+    """Shell lines of the README's ```bash blocks, comments stripped."""
+    text = (ROOT / "README.md").read_text()
+    lines = []
+    for block in re.findall(r"```bash\n(.*?)```", text, flags=re.S):
+        for line in block.splitlines():
+            line = line.split(" #", 1)[0].strip()
+            if line and not line.startswith("#"):
+                lines.append(line)
+    return lines
+
+
+def hydra_commands() -> list[tuple[str, list[str], bool]]:
+    """(config name, overrides, multirun) of each train/evaluate line."""
+    out = []
+    for line in readme_commands():
+        words = shlex.split(line)
+        hit = [i for i, w in enumerate(words) if w in ENTRY]
+        if not hit:
+            continue
+        args = words[hit[0] + 1:]
+        multirun = "-m" in args
+        out.append((ENTRY[words[hit[0]]], [a for a in args if a != "-m"], multirun))
+    return out
+
+
+def test_readme_shows_train_and_evaluate_commands():
+    kinds = {name for name, _, _ in hydra_commands()}
+    assert kinds == {"train", "eval"}
+
+
+def _jobs(overrides: list[str], multirun: bool) -> list[list[str]]:
+    if not multirun:
+        return [overrides]
+    parsed = OverridesParser.create().parse_overrides(overrides)
+    return [list(job) for batch in BasicSweeper.split_arguments(parsed, max_batch_size=None) for job in batch]
+
+
+@pytest.mark.parametrize("config_name, overrides, multirun", hydra_commands(),
+                         ids=lambda v: " ".join(v) if isinstance(v, list) else str(v))
+def test_readme_command_composes(config_name, overrides, multirun):
+    from omegaconf import OmegaConf
+
+    from aermani.models.base import WindowSpec, build_model
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        for job in _jobs(overrides, multirun):
+            cfg = compose(config_name=config_name, overrides=job)
+            if config_name == "train":  # the model and window the line asks for build (train.py's first check)
+                spec = WindowSpec(history=int(cfg.window.history), horizon=int(cfg.window.horizon))
+                build_model(cfg.model.name, spec, **OmegaConf.to_container(cfg.model.config, resolve=True))
+
+
+def test_readme_scripts_exist():
+    named = set()
+    for line in readme_commands():
+        named.update(w for w in shlex.split(line) if re.fullmatch(r"[\w./-]+\.(py|sh)", w))
+    assert named, "the README names no script"
+    missing = sorted(p for p in named if not (ROOT / p).is_file())
+    assert not missing, f"README names scripts that do not exist: {missing}"
