@@ -15,7 +15,7 @@ import sys
 import tempfile
 import time
 
-from aermani.data.dataset import load_or_generate
+from aermani.data.sources import load
 from aermani.data.generate import build_cfg
 
 
@@ -24,7 +24,7 @@ def main(argv: list[str]) -> int:
     with tempfile.TemporaryDirectory(prefix="aermani-bench-") as root:
         cfg["root"] = root
         t0 = time.perf_counter()
-        ds = load_or_generate(cfg)
+        ds = load(cfg)
         wall = time.perf_counter() - t0
         size = sum(os.path.getsize(os.path.join(ds.path, f)) for f in os.listdir(ds.path))
     m = ds.meta

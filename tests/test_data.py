@@ -11,11 +11,12 @@ import torch
 
 from aermani.control.trajectories import LemniscateTrajectory, RandomSinusoidTrajectory
 from aermani.conventions import GRAVITY, MBAR
-from aermani.data import dataset as dsmod
+from aermani.data import sim_source, sources, store
 from aermani.data.datamodule import FlightDataModule
-from aermani.data.dataset import DatasetError, load_dataset, load_or_generate, write_dataset
 from aermani.data.labels import differentiate, residual_labels
 from aermani.data.logs import load_csv_dataset, write_csv
+from aermani.data.sim_source import load_or_generate
+from aermani.data.store import DatasetError, load_dataset, write_dataset
 from aermani.data.windows import frame_array, gather_windows, window_starts
 from aermani.models.base import WindowSpec
 
@@ -154,7 +155,7 @@ def test_dataset_deterministic_and_seed_changes(tmp_path):
     assert meta["schema"] == "aermani-flight/1" and meta["rates"]["log_hz"] == 100 and meta["MBAR"] == MBAR.tolist()
     assert meta["arrays"]["train"]["chi"]["shape"] == [4000, 8] and "sim" in meta["config"]
     # Serving keys do not change the cache entry.
-    assert dsmod.dataset_path(cfg(tmp_path, batch_size=7)) == dsmod.dataset_path(cfg(tmp_path))
+    assert sim_source.dataset_path(cfg(tmp_path, batch_size=7)) == sim_source.dataset_path(cfg(tmp_path))
 
 
 def _good(tmp_path):
@@ -177,7 +178,7 @@ def test_nan_file_refused_naming_file_and_field(tmp_path):
     with np.load(p / "validation.npz") as z:
         arrs = {k: z[k] for k in z.files}
     arrs["tau"][3, 2] = np.nan
-    dsmod._write_npz(p / "validation.npz", arrs)
+    store._write_npz(p / "validation.npz", arrs)
     with pytest.raises(DatasetError, match=r"validation\.npz.*'tau'.*non-finite"):
         load_dataset(p)
     with pytest.raises(DatasetError, match=r"validation\.npz.*'tau'.*non-finite"):
@@ -188,16 +189,16 @@ def test_missing_field_and_crc_refused(tmp_path):
     p = _good(tmp_path)
     with np.load(p / "train.npz") as z:
         arrs = {k: z[k] for k in z.files if k != "H"}
-    dsmod._write_npz(p / "train.npz", arrs)
+    store._write_npz(p / "train.npz", arrs)
     with pytest.raises(DatasetError, match=r"train\.npz.*'H'"):
         load_dataset(p)
 
 
 def test_atomic_write_leaves_no_partial_and_keeps_good(tmp_path, monkeypatch):
     c = cfg(tmp_path)
-    train, val, _ = synthetic(dsmod._with_sim_params(__import__("aermani.data.config", fromlist=["x"]).resolve(c)))
+    train, val, _ = synthetic(sim_source.with_sim_params(__import__("aermani.data.config", fromlist=["x"]).resolve(c)))
     target = tmp_path / "ds" / "x"
-    real = dsmod._write_npz
+    real = store._write_npz
     calls = {"n": 0}
 
     def failing(path, arrays):
@@ -206,19 +207,19 @@ def test_atomic_write_leaves_no_partial_and_keeps_good(tmp_path, monkeypatch):
             raise OSError("disk full (simulated)")
         return real(path, arrays)
 
-    monkeypatch.setattr(dsmod, "_write_npz", failing)
+    monkeypatch.setattr(store, "_write_npz", failing)
     with pytest.raises(OSError, match="disk full"):
         write_dataset(target, train, val, {"schema": "aermani-flight/1"})
     assert not target.exists() and list((tmp_path / "ds").iterdir()) == []
     stale = tmp_path / "ds" / f".tmp-{target.name}-999999999-abcd"  # a SIGKILLed generator's leftovers
     stale.mkdir()
-    dsmod._remove_stale_tmp(target)
+    store.remove_stale_tmp(target)
     assert not stale.exists()
-    monkeypatch.setattr(dsmod, "_write_npz", real)
+    monkeypatch.setattr(store, "_write_npz", real)
     write_dataset(target, train, val, {"schema": "aermani-flight/1"})
     good = (target / "train.npz").read_bytes()
     calls["n"] = 0
-    monkeypatch.setattr(dsmod, "_write_npz", failing)
+    monkeypatch.setattr(store, "_write_npz", failing)
     bad = {k: v.copy() for k, v in train.items()}
     bad["chi"] += 1
     with pytest.raises(OSError):
@@ -256,6 +257,24 @@ def test_csv_round_trip_and_missing_column(tmp_path):
     (tmp_path / "bad.csv").write_text(text)
     with pytest.raises(ValueError, match="tau_yaw"):
         load_csv_dataset(cfg(tmp_path, source="csv", path=str(tmp_path / "bad.csv")))
+
+
+def test_sources_pick_the_module_by_data_source(tmp_path):
+    sim = sources.load(cfg(tmp_path), generator=synthetic)
+    assert sim.path == sim_source.dataset_path(cfg(tmp_path))
+    write_csv(tmp_path / "f.csv", {k: v[sim.train["flight"] == 0] for k, v in sim.train.items()})
+    csv = cfg(tmp_path, source="csv", path=str(tmp_path / "f.csv"))
+    got = sources.load(csv, generator=synthetic)  # the generator is the simulator's stand-in: unused here
+    assert got.path is None and np.array_equal(got.train["chi"], sim.train["chi"][sim.train["flight"] == 0])
+    sources.check_before_work(csv)
+    with pytest.raises(ValueError, match="serves data source 'sim', got source='csv'"):
+        sim_source.load_or_generate(csv, generator=synthetic)
+    (tmp_path / "f.csv").write_text((tmp_path / "f.csv").read_text().replace("tau_yaw", "tau_psi", 1))
+    with pytest.raises(ValueError, match="tau_yaw"):
+        sources.check_before_work(csv)
+    (sim.path / "validation.npz").write_bytes(b"")
+    with pytest.raises(DatasetError, match=r"validation\.npz.*data\.regenerate=true"):
+        sources.check_before_work(cfg(tmp_path))
 
 
 # -------------------------------------------------------------------------------- datamodule --
@@ -345,7 +364,7 @@ def test_hover_residual_matches_carried_weight():
     from aermani.data.collect import add_labels, fly
     from aermani.sim.params import SimParams
 
-    c = dsmod._with_sim_params(dcfg.resolve({"sim": {"effects": {"sensor_noise": True, "wind": False}}}))
+    c = sim_source.with_sim_params(dcfg.resolve({"sim": {"effects": {"sensor_noise": True, "wind": False}}}))
     job = {"split": "train", "flight": 0, "chunk": 0, "t0": 0.0, "duration_s": 16.0, "payload_kg": 0.4,
            "attach_all": False, "events": [(8.0, "attach")], "traj_kind": "hover", "traj_kwargs": {},
            "traj_seed": 0, "sim_seed": 1}
@@ -387,7 +406,7 @@ def test_python_defaults_and_the_composed_yaml_are_one_dataset():
     from conftest import compose_config
 
     composed = OmegaConf.to_container(compose_config("train").data, resolve=True)
-    keys = {dcfg.cache_key(dsmod._with_sim_params(dcfg.resolve(c))) for c in (composed, {})}
+    keys = {dcfg.cache_key(sim_source.with_sim_params(dcfg.resolve(c))) for c in (composed, {})}
     assert keys == {"edd422d0b4e89f52"}
     with pytest.raises(ValueError, match="data.flight_s: .*'abc'"):
         dcfg.resolve({"flight_s": "abc"})

@@ -19,8 +19,6 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 # each other. A top-level module (conventions.py, errors.py, ...) sits just above what it imports: the gaps of 10
 # leave room for helpers below a layer (one that imports nothing sits at 0, below them all).
 LAYERS = {"sim": 10, "control": 20, "models": 20, "data": 30, "runtime": 40, "eval": 50, "training": 60}
-# being removed by another change (data's on-disk format apart from its sources); only this pair is excused
-KNOWN_CYCLES = {frozenset({"aermani.data.dataset", "aermani.data.logs"})}
 
 
 def modules(src: Path, package: str = "aermani") -> dict[str, Path]:
@@ -85,11 +83,10 @@ def upward(edges: dict[str, set[str]]) -> list[str]:
                   and lay[b] >= lay[a])
 
 
-def cycle(edges: dict[str, set[str]], known=frozenset()) -> list[str] | None:
-    """One import cycle as a closed path of modules, or None; pairs in `known` are left out."""
-    graph = {a: {b for b in bs if frozenset({a, b}) not in known} for a, bs in edges.items()}
+def cycle(edges: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle as a closed path of modules, or None."""
     try:
-        graphlib.TopologicalSorter(graph).prepare()
+        graphlib.TopologicalSorter(edges).prepare()
     except graphlib.CycleError as e:
         return e.args[1]
     return None
@@ -109,7 +106,7 @@ def test_no_import_of_a_higher_or_sibling_layer(edges):
 
 
 def test_no_import_cycle(edges):
-    found = cycle(edges, KNOWN_CYCLES)
+    found = cycle(edges)
     assert found is None, "import cycle: " + " -> ".join(found)
 
 
@@ -126,4 +123,5 @@ def test_the_walker_finds_cycles_upward_and_relative_imports(tmp_path):
     assert e["aermani.sim.b"] == {"aermani.sim", "aermani.sim.a"}  # a function-level import counts too
     assert upward(e) == ["aermani.sim.up -> aermani.models.m"]
     assert set(cycle(e)) == {"aermani.sim.a", "aermani.sim.b"}
-    assert cycle(e, {frozenset({"aermani.sim.a", "aermani.sim.b"})}) is None
+    e["aermani.sim.b"].discard("aermani.sim.a")
+    assert cycle(e) is None

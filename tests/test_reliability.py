@@ -77,7 +77,8 @@ def _truncated_cache(root: Path) -> Path:
     from omegaconf import OmegaConf
 
     from aermani.data import config as dcfg
-    from aermani.data.dataset import base_meta, dataset_path, write_dataset
+    from aermani.data.sim_source import dataset_path
+    from aermani.data.store import base_meta, write_dataset
 
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
         cfg = compose("train", overrides=[*TINY_DATA, f"data.root={root}"])
@@ -271,16 +272,16 @@ def test_full_disk_names_the_file_and_keeps_the_previous_artifact(tmp_path, monk
 
 
 def test_full_disk_keeps_the_previous_dataset(tmp_path, monkeypatch):
-    from aermani.data import dataset as ds
+    from aermani.data import store
 
     a = _flight_arrays(50)
     arrays = a | {"H": a["tau"], "segment": np.zeros(50, dtype=np.int64), "flight": np.zeros(50, dtype=np.int64)}
     empty = {k: v[:0] for k, v in arrays.items()}
-    path = ds.write_dataset(tmp_path / "key", arrays, empty, {"schema": DATA_SCHEMA})
+    path = store.write_dataset(tmp_path / "key", arrays, empty, {"schema": DATA_SCHEMA})
     before = _tree_hashes(path)
     monkeypatch.setattr(np.lib.format, "write_array", _full_disk)
     with pytest.raises(UserError, match=r"key/train.npz: disk full .*dataset at .*key is unchanged"):
-        ds.write_dataset(path, arrays, empty, {"schema": DATA_SCHEMA}, overwrite=True)
+        store.write_dataset(path, arrays, empty, {"schema": DATA_SCHEMA}, overwrite=True)
     assert _tree_hashes(path) == before
     assert [p.name for p in tmp_path.iterdir()] == ["key"]
 

@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from provenance import header, pyplot, save_figure, write_json, write_text  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
-# dataset.py's label codes (OPTIONAL fields)
+# store.py's label codes (OPTIONAL fields)
 LABELS = {"arm_pose_class": ("arm configuration", ("tucked", "forward", "back")),
           "speed_class": ("speed", ("< 0.5 m/s", "0.5-1.0 m/s", "> 1.0 m/s")),
           "trajectory_family": ("trajectory family", ("random sinusoids", "lemniscate", "hover"))}

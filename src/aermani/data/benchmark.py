@@ -11,7 +11,7 @@ shift  : the paper's validation lemniscate with its payload, flown by the closed
 Configured under ``validation.benchmark`` of conf/data/sim.yaml. That sub-section does not enter the training set's
 cache key (config.generating_part leaves it out), so the paper's dataset keeps its key and numbers; these flights
 are cached as a dataset of their own, keyed by the whole generating config plus their section, with every check
-and the atomic write of data/dataset.py. In that directory train.npz holds the events flight and validation.npz
+and the atomic write of data/store.py. In that directory train.npz holds the events flight and validation.npz
 the shift flight (``SPLIT_OF``). ``python -m aermani.data.generate`` builds both caches.
 """
 
@@ -113,12 +113,12 @@ def generate(c: dict) -> tuple[dict, dict, dict]:
 
 def load_or_generate(data_cfg, verbose: bool = False) -> dict:
     """{"events": arrays, "shift": arrays} from the cache, flown and cached on first use (sim source only)."""
-    from aermani.data import dataset
+    from aermani.data import sim_source
 
     c = resolve(data_cfg)
     if c["source"] != "sim":
         raise ValueError(f"benchmark flights need the simulator (data source 'sim'), got source={c['source']!r}")
-    ds = dataset.load_or_generate(c, generator=generate, verbose=verbose)
+    ds = sim_source.load_or_generate(c, generator=generate, verbose=verbose)
     return {"events": ds.train, "shift": ds.validation, "path": ds.path}
 
 

@@ -89,16 +89,16 @@ class FlightDataModule(_Base):
     # -- lightning hooks ---------------------------------------------------------------------
     def prepare_data(self) -> None:
         """Generate-and-cache on one process (rank 0); setup() then only loads."""
-        from aermani.data.dataset import load_or_generate
+        from aermani.data.sources import load
 
-        self._loaded = load_or_generate(self.cfg, generator=self._generator)
+        self._loaded = load(self.cfg, generator=self._generator)
 
     def setup(self, stage: str | None = None) -> None:
         if self._ready:
             return
-        from aermani.data.dataset import load_or_generate
+        from aermani.data.sources import load
 
-        ds = getattr(self, "_loaded", None) or load_or_generate(self.cfg, generator=self._generator)
+        ds = getattr(self, "_loaded", None) or load(self.cfg, generator=self._generator)
         self._loaded = None
         self.dataset, self.dataset_meta = ds, ds.meta
         tr = ds.train

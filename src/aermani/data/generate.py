@@ -53,10 +53,10 @@ def main(argv: list[str] | None = None) -> int:
             cfg["root"] = args.root
         if args.force:
             cfg["regenerate"] = True
-        from aermani.data.dataset import load_or_generate
+        from aermani.data.sources import load
 
         t0 = time.perf_counter()
-        ds = load_or_generate(cfg)
+        ds = load(cfg)
         wall = time.perf_counter() - t0
         bench = None
         if dcfg.resolve(cfg)["source"] == "sim":  # the events and controller-shift flights (data/benchmark.py)

@@ -29,6 +29,7 @@ import numpy as np
 from aermani.conventions import CHI_NAMES
 from aermani.data import config as dcfg
 from aermani.data.labels import residual_labels, segment_bounds
+from aermani.data.store import FlightDataset, base_meta, coerce, verify_arrays
 
 CHI_COLS = list(CHI_NAMES)
 CHI_DOT_COLS = [f"{n}_dot" for n in CHI_NAMES]
@@ -161,8 +162,6 @@ def load_flights(path, c: dict) -> dict:
 
 def load_csv_dataset(data_cfg):
     """FlightDataset from CSV logs (not cached: the CSV files are the source of truth)."""
-    from aermani.data.dataset import FlightDataset, base_meta, coerce, verify_arrays
-
     c = dcfg.resolve(data_cfg)
     train = coerce(load_flights(c["path"], c), "csv train")
     verify_arrays(train, f"csv {c['path']}")

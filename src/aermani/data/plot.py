@@ -81,17 +81,17 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     try:
         if args.generate is not None:
-            from aermani.data.dataset import load_or_generate
+            from aermani.data.sources import load
             from aermani.data.generate import build_cfg
 
-            ds = load_or_generate(build_cfg(args.generate))
+            ds = load(build_cfg(args.generate))
             arrays, where = getattr(ds, args.split), ds.path
         elif args.source and Path(args.source).suffix == ".csv":
             from aermani.data.logs import load_csv_dataset
 
             arrays, where = load_csv_dataset({"source": "csv", "path": args.source}).train, Path(args.source).parent
         elif args.source:
-            from aermani.data.dataset import load_dataset
+            from aermani.data.store import load_dataset
 
             arrays, where = getattr(load_dataset(args.source), args.split), Path(args.source)
         else:

@@ -27,7 +27,7 @@ def check_evaluation(cfg: DictConfig) -> None:
 
             validate(ClosedLoopConfig.from_dict(cli.closed_loop_config(cfg)))
             return
-        from aermani.data.dataset import check_before_work
+        from aermani.data.sources import check_before_work
         from aermani.models.base import WindowSpec
 
         if art is not None:

@@ -29,7 +29,7 @@ def _instantiate_all(node) -> list:
 def check_run(cfg: DictConfig):
     """Refuse a run that cannot succeed (UserError, one line at the entry point) before anything is generated,
     trained or logged. Returns (WindowSpec, checkpoint to resume from or None)."""
-    from aermani.data.dataset import check_before_work
+    from aermani.data.sources import check_before_work
     from aermani.models.base import MODEL_REGISTRY, WindowSpec, build_model
     from aermani.training.resume import check_resume, resume_path
 

@@ -1,8 +1,8 @@
-"""On-disk flight datasets: cached, atomic, verified, deterministic.
+"""The on-disk format of a flight dataset: its schema, verification and atomic, deterministic writes.
 
-Layout (schema ``conventions.DATA_SCHEMA`` = "aermani-flight/1")::
+One dataset is a directory (schema ``conventions.DATA_SCHEMA`` = "aermani-flight/1")::
 
-    <root>/<key>/               key = config.cache_key(cfg): 16 hex of sha256 over the generating config
+    <dir>/
         train.npz               the training flights (one per payload condition), concatenated
         validation.npz          the open-loop validation flight (may hold 0 samples)
         meta.json               see below
@@ -38,22 +38,20 @@ meta.json: {"schema", "generator_version", "package_version", "git_commit", "cac
 "MBAR", "seeds", "flights" (per-flight info), "derivative", "arrays" {split: {field: {shape, dtype}}},
 "files" {name: {bytes, members: {field: [start, end) byte range}}}, "created_unix"}.
 
-Writing: everything goes to ``<root>/.tmp-<key>-<pid>-<rand>/``, each file fsynced, then the
-directory is renamed onto ``<root>/<key>`` (atomic on POSIX). On any error the temp dir is removed;
+Writing: everything goes to ``<parent>/.tmp-<name>-<pid>-<rand>/``, each file fsynced, then the
+directory is renamed onto ``<parent>/<name>`` (atomic on POSIX). On any error the temp dir is removed;
 an existing complete dataset is never overwritten unless ``overwrite=True`` (then swapped in by
-rename, the old one removed afterwards). A generator killed outright (SIGKILL) leaves only its
-``.tmp-*`` directory, which the next generation of that key removes. Loading verifies every required field, shapes and dtypes
+rename, the old one removed afterwards). A writer killed outright (SIGKILL) leaves only its
+``.tmp-*`` directory, which ``remove_stale_tmp`` drops. Loading verifies every required field, shapes and dtypes
 against the schema and meta, finiteness, and zip CRCs; errors name the file and the field.
 """
 
 from __future__ import annotations
 
-import errno
 import json
 import os
 import shutil
 import subprocess
-import tempfile
 import time
 import uuid
 import zipfile
@@ -146,7 +144,8 @@ def verify_arrays(arrays: dict, where: str, expected: dict | None = None) -> Non
         if expected is not None and k in expected:
             e = expected[k]
             if list(a.shape) != list(e["shape"]) or str(a.dtype) != e["dtype"]:
-                raise DatasetError(f"{where}: field {k!r} is {a.shape} {a.dtype}, meta.json says {e['shape']} {e['dtype']}")
+                raise DatasetError(f"{where}: field {k!r} is {a.shape} {a.dtype}, "
+                                   f"meta.json says {e['shape']} {e['dtype']}")
     if expected is not None:
         for k in expected:
             if k not in arrays:
@@ -173,7 +172,6 @@ def _write_npz(path: Path, arrays: dict) -> dict:
 
 
 def _read_npz(path: Path, file_meta: dict | None) -> dict:
-    name = path.name
     if not path.is_file():
         raise DatasetError(f"{path}: file missing")
     try:
@@ -195,7 +193,6 @@ def _read_npz(path: Path, file_meta: dict | None) -> dict:
                     out[k] = np.lib.format.read_array(f, allow_pickle=False)
             except Exception as e:  # CRC error, short member, bad header
                 raise DatasetError(f"{path}: field {k!r} unreadable ({type(e).__name__}: {e})") from None
-    del name
     return out
 
 
@@ -255,7 +252,7 @@ def write_dataset(path, train: dict, validation: dict, meta: dict, overwrite: bo
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} already holds a dataset; pass overwrite=True to replace it")
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.parent / f".tmp-{path.name}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    tmp = path.parent / f"{_tmp_prefix(path)}{os.getpid()}-{uuid.uuid4().hex[:8]}"
     tmp.mkdir()
     kept = f"the dataset at {path} is {'unchanged' if path.exists() else 'not written'}"
     try:
@@ -317,118 +314,21 @@ def load_dataset(path) -> FlightDataset:
     return FlightDataset(splits["train"], splits["validation"], meta, path)
 
 
-def dataset_path(data_cfg) -> Path:
-    """Where load_or_generate caches this config's simulated dataset."""
-    c = _with_sim_params(dcfg.resolve(data_cfg))
-    return dcfg.resolve_root(c["root"]) / dcfg.cache_key(c)
+def _tmp_prefix(path: Path) -> str:
+    """Name start of write_dataset's temp dirs for `path` (the writer's pid follows it)."""
+    return f".tmp-{path.name}-"
 
 
-def load_or_generate(data_cfg, generator=None, verbose: bool = False) -> FlightDataset:
-    """The dataset for this config: loaded from the cache, or generated (then cached) on first use.
-
-    source=csv reads the logs directly every time (the CSV files are the source of truth).
-    ``generator(c) -> (train, validation, info)`` replaces the simulator (tests)."""
-    c = dcfg.resolve(data_cfg)
-    if c["source"] == "csv":
-        from aermani.data.logs import load_csv_dataset
-
-        return load_csv_dataset(c)
-    if generator is None:
-        from aermani.data.collect import generate as generator
-    c = _with_sim_params(c)
-    path = dcfg.resolve_root(c["root"]) / dcfg.cache_key(c)
-    if path.exists() and not c["regenerate"]:
-        return load_cached(path)
-    check_payloads(c)
-    check_writable(path.parent)
-    _remove_stale_tmp(path)
-    t0 = time.perf_counter()
-    train, validation, info = generator(c)
-    meta = base_meta(c)
-    meta.update(info)
-    meta["generation_wall_s"] = time.perf_counter() - t0
-    try:
-        write_dataset(path, train, validation, meta, overwrite=bool(c["regenerate"]))
-    except FileExistsError:  # another process finished the same dataset first: use theirs
-        pass
-    if verbose:
-        print(f"dataset written to {path} in {meta['generation_wall_s']:.1f} s")
-    return load_dataset(path)
-
-
-def load_cached(path) -> FlightDataset:
-    """load_dataset for the cache: a damaged entry says how to rebuild it."""
-    try:
-        return load_dataset(path)
-    except DatasetError as e:
-        raise DatasetError(f"{e}; the cached dataset is damaged: rerun with data.regenerate=true to rebuild it") \
-            from None
-
-
-def check_writable(folder: Path) -> None:
-    """Refuse, before any flight is simulated, a dataset folder this process cannot create files in (probed by
-    creating one: permission bits say nothing for root or on a read-only mount)."""
-    folder = Path(folder)
-    probe_at = next((p for p in (folder, *folder.parents) if p.exists()), None)
-    try:
-        if probe_at is None or not probe_at.is_dir():
-            raise NotADirectoryError(errno.ENOTDIR, os.strerror(errno.ENOTDIR), str(probe_at))
-        os.rmdir(tempfile.mkdtemp(prefix=".write-probe-", dir=probe_at))
-    except OSError as e:
-        raise UserError(f"data.root={folder}: cannot write a dataset there ({e.strerror or e}: {probe_at}); "
-                        "choose a writable data.root") from None
-
-
-def check_before_work(data_cfg) -> None:
-    """Everything about the data that can be refused without simulating or training: the config, the cached
-    dataset (verified in full), the CSV logs, or where a new dataset would be written."""
-    c = dcfg.resolve(data_cfg)
-    if c["source"] == "csv":
-        from aermani.data.logs import load_csv_dataset
-
-        load_csv_dataset(c)
-        return
-    c = _with_sim_params(c)
-    path = dcfg.resolve_root(c["root"]) / dcfg.cache_key(c)
-    if path.exists() and not c["regenerate"]:
-        load_cached(path)
-    else:
-        check_payloads(c)
-        check_writable(path.parent)
-
-
-def check_payloads(c: dict) -> None:
-    """Payload conditions the simulated gripper can carry (sim.payload.max_mass), refused before any flight."""
-    top = float(((c.get("sim") or {}).get("payload") or {}).get("max_mass", float("inf")))
-    for key, masses in (("payloads_g", c["payloads_g"]), ("validation.payload_g", [c["validation"]["payload_g"]])):
-        for m in masses:
-            if float(m) / 1000.0 > top:
-                raise UserError(f"data.{key} holds {m:g} g; allowed 0..{top * 1000:g} g (sim.payload.max_mass)")
-
-
-def _remove_stale_tmp(path: Path) -> None:
-    """Drop temp dirs of this dataset left by a killed generator (its pid no longer exists)."""
+def remove_stale_tmp(path) -> None:
+    """Drop temp dirs of the dataset at `path` left by a killed writer (its pid no longer exists)."""
+    path = Path(path)
     if not path.parent.is_dir():
         return
-    for p in path.parent.glob(f".tmp-{path.name}-*"):
+    for p in path.parent.glob(f"{_tmp_prefix(path)}*"):
         try:
-            pid = int(p.name.split("-")[2])
+            pid = int(p.name[len(_tmp_prefix(path)):].split("-")[0])
             os.kill(pid, 0)  # raises if no such process
         except ProcessLookupError:
             shutil.rmtree(p, ignore_errors=True)
         except (ValueError, IndexError, PermissionError, OSError):
             continue
-
-
-def _with_sim_params(c: dict) -> dict:
-    """Resolve the sim parameter dict to the full SimParams (so `sim: null` and the explicit
-    defaults share one cache entry), with physics_hz taken from the data config."""
-    try:
-        from aermani.sim.params import SimParams
-    except ImportError:  # simulator not installed: keep the dict as given
-        return c
-    c = dict(c)
-    sim = dict(c.get("sim") or {})
-    sim["physics_hz"] = float(c["physics_hz"])
-    c["sim"] = SimParams.from_dict(sim).to_dict()
-    return c
