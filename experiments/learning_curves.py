@@ -1,0 +1,77 @@
+"""Learning curves of the benchmark's runs: val/rmse_norm against step, mean over training seeds, one line per model,
+and whether each curve has flattened by the end of its budget.
+
+    python experiments/learning_curves.py outputs/benchmark/train [--out experiments/results/learning_curves.png]
+
+Flattening criterion (fixed before the runs were read): the seed-mean of val/rmse_norm improved by less than 2%
+over the last third of the steps (from the validation nearest 2/3 of the budget to the last one).
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / "study"))
+from dashboard import run_curves  # noqa: E402
+from provenance import pyplot, save_figure  # noqa: E402
+
+SEEDED = re.compile(r"^(?P<name>.+)_s(?P<seed>\d+)$")
+FLAT = 0.02
+
+
+def curves_by_model(train_dir: Path) -> dict[str, list[list[tuple[int, float]]]]:
+    """model -> one val/rmse_norm curve [(step, value)] per seed (closed-form fits have one point, skipped)."""
+    out: dict[str, list] = {}
+    for run in sorted(p for p in train_dir.iterdir() if p.is_dir()):
+        m = SEEDED.match(run.name)
+        curve = run_curves(run).get("val/rmse_norm", [])
+        if m and len(curve) > 1:
+            out.setdefault(m["name"], []).append(sorted(curve))
+    return out
+
+
+def seed_mean(curves: list[list[tuple[int, float]]]) -> tuple[np.ndarray, np.ndarray]:
+    """Steps every seed validated at, and the mean value there."""
+    steps = sorted(set.intersection(*({s for s, _ in c} for c in curves)))
+    values = np.array([[dict(c)[s] for s in steps] for c in curves]).mean(0)
+    return np.array(steps), values
+
+
+def flattening(steps: np.ndarray, values: np.ndarray) -> float:
+    """Relative improvement over the last third of the steps (positive: still falling)."""
+    ref = values[int(np.argmin(np.abs(steps - steps[-1] * 2 / 3)))]
+    return float((ref - values[-1]) / ref)
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("train_dir", type=Path)
+    ap.add_argument("--out", type=Path, default=Path("experiments/results/learning_curves.png"))
+    a = ap.parse_args(argv)
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    print("| model | seeds | last step | val/rmse_norm at the end (seed mean) | improvement over the last third | "
+          "flattened (< 2%) |")
+    print("|---|---|---|---|---|---|")
+    for name, curves in curves_by_model(a.train_dir).items():
+        steps, values = seed_mean(curves)
+        drop = flattening(steps, values)
+        ax.plot(steps, values, marker=".", label=f"{name} ({len(curves)} seeds)")
+        print(f"| {name} | {len(curves)} | {steps[-1]} | {values[-1]:.3f} | {100 * drop:.1f}% | "
+              f"{'yes' if drop < FLAT else 'no'} |")
+    ax.set_xlabel("training step (batch 256)")
+    ax.set_ylabel("val/rmse_norm (held-out segments)")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title("learning curves, mean over training seeds")
+    print(f"\nfigure: {save_figure(fig, a.out)}")
+
+
+if __name__ == "__main__":
+    main()
