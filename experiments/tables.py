@@ -75,7 +75,7 @@ def _pm(m: dict, key: str) -> str:
 
 
 def _f(v, fmt="{:.3f}") -> str:
-    return "n/a" if v is None else fmt.format(v)
+    return "n/a" if v is None or v != v else fmt.format(v)  # v != v: NaN (no latency without a model)
 
 
 def _md(headers, rows) -> str:
