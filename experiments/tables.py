@@ -148,12 +148,33 @@ def table2(folder: Path) -> str:
     return _md(["method", *cells, "failures", "latency p50/p99 [ms]"], rows)
 
 
+def summary(open_folder: Path, closed_folder: Path) -> str:
+    """The headline table: per method Table I's mean at the step the closed loop flies (H^1 for diffusion), the
+    windows after events, the controller-shift flight, and Table II's cells, each mean ± std over training seeds."""
+    opened, closed = _runs(open_folder), _runs(closed_folder)
+    cells = _cells(closed)
+    rows = []
+    for name in dict.fromkeys([*closed, *opened]):
+        o, c = opened.get(name, {}), closed.get(name, {"@seeds": 0})
+        step = "_step1" if f"open_loop_step1/rmse_norm" in o else ""
+        row = [LABEL.get(name, name), str(max(o.get("@seeds", 0), c["@seeds"]))]
+        row += [_pm(o, f"{p}{step}/rmse_norm") if o else "n/a"
+                for p in ("open_loop", "open_loop_events_post", "open_loop_shift")]
+        row += [_pm(c, f"closed_loop/{cell}/rmse_mean") if c["@seeds"] else "n/a" for cell in cells]
+        rows.append(row)
+    return _md(["method", "seeds", "Table I mean", "after events", "ctrl shift", *cells], rows)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--open", type=Path)
     ap.add_argument("--closed", type=Path)
     ap.add_argument("--out", type=Path)
+    ap.add_argument("--summary", action="store_true", help="print only the headline table (needs --open, --closed)")
     a = ap.parse_args()
+    if a.summary:
+        print(summary(a.open, a.closed))
+        return
     parts = []
     if a.open:
         parts.append("### Table I: open-loop RMSE of normalized H on the validation flight\n\n" + table1(a.open))
