@@ -412,3 +412,18 @@ def test_python_defaults_and_the_composed_yaml_are_one_dataset():
         dcfg.resolve({"flight_s": "abc"})
     with pytest.raises(ValueError, match="unknown data key 'validation.bogus'; allowed: payload_g, duration_s"):
         dcfg.resolve({"validation": {"bogus": 1}})
+
+
+def test_training_order_follows_the_shuffle_seed_and_the_split_does_not(tmp_path):
+    def first_batch(shuffle_seed):
+        dm = FlightDataModule(cfg(tmp_path, batch_size=64, val_fraction=0.25), SPEC, generator=synthetic,
+                              shuffle_seed=shuffle_seed)
+        dm.setup()
+        return dm, next(iter(dm.train_dataloader()))["frames"]
+
+    dm0, a = first_batch(0)
+    dm0b, a_again = first_batch(0)
+    dm1, b = first_batch(1)
+    assert torch.equal(a, a_again)  # one seed, one order
+    assert not torch.equal(a, b)  # another training seed sees other batches
+    assert np.array_equal(dm0.train_segments, dm1.train_segments)  # on the same split

@@ -63,7 +63,8 @@ def evenly_spaced(ends: np.ndarray, n: int | None) -> np.ndarray:
 
 class FlightDataModule(_Base):
     def __init__(self, data_cfg, spec, batch_size: int | None = None, val_fraction: float | None = None,
-                 seed: int | None = None, num_workers: int | None = None, generator=None):
+                 seed: int | None = None, num_workers: int | None = None, generator=None,
+                 shuffle_seed: int | None = None):
         super().__init__()
         over = {k: v for k, v in (("batch_size", batch_size), ("val_fraction", val_fraction),
                                   ("split_seed", seed), ("num_workers", num_workers)) if v is not None}
@@ -78,6 +79,9 @@ class FlightDataModule(_Base):
         self.num_workers = int(self.cfg["num_workers"])
         seed_ = self.cfg["split_seed"]
         self.split_seed = int(self.cfg["seed"] if seed_ is None else seed_)
+        # The training order belongs to the run (its seed), the split to the data: training seeds then differ in
+        # the batches they see, not only in initialization.
+        self.shuffle_seed = self.split_seed if shuffle_seed is None else int(shuffle_seed)
         self._generator = generator
         self._ready = False
         self.val_windows: int | None = None  # validation scores this many held-out windows (None: all)
@@ -128,7 +132,7 @@ class FlightDataModule(_Base):
     def _loader(self, ends: np.ndarray, shuffle: bool) -> DataLoader:
         ds = WindowBatches(self.F_n, self.H_n, ends, self.L, self.S)
         if shuffle:
-            g = torch.Generator().manual_seed(self.split_seed)
+            g = torch.Generator().manual_seed(self.shuffle_seed)
             base = RandomSampler(range(len(ds)), generator=g)
         else:
             base = SequentialSampler(range(len(ds)))

@@ -82,7 +82,8 @@ def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
     L.seed_everything(cfg.seed, workers=True)  # before the model is built: its initial weights follow the seed
     with user_input():  # the checks above cover the model; these add the training options (optimizer, EMA)
         module = build_module(cfg, spec)
-        datamodule = FlightDataModule(OmegaConf.to_container(cfg.data, resolve=True), spec)
+        datamodule = FlightDataModule(OmegaConf.to_container(cfg.data, resolve=True), spec,
+                                      shuffle_seed=int(cfg.seed))
     if cfg.get("threads"):
         torch.set_num_threads(int(cfg.threads))
 
