@@ -156,7 +156,7 @@ def summary(open_folder: Path, closed_folder: Path) -> str:
     rows = []
     for name in dict.fromkeys([*closed, *opened]):
         o, c = opened.get(name, {}), closed.get(name, {"@seeds": 0})
-        step = "_step1" if f"open_loop_step1/rmse_norm" in o else ""
+        step = "_step1" if "open_loop_step1/rmse_norm" in o else ""
         row = [LABEL.get(name, name), str(max(o.get("@seeds", 0), c["@seeds"]))]
         row += [_pm(o, f"{p}{step}/rmse_norm") if o else "n/a"
                 for p in ("open_loop", "open_loop_events_post", "open_loop_shift")]

@@ -20,9 +20,7 @@ INPUTS = ("frame", "window")
 
 class LinearResidual(ResidualModel):
     name = "linear"
-    probabilistic = False
     trainable = False
-    use_ema = False
 
     def __init__(self, spec: WindowSpec, inputs: str = "frame", alpha: float = 1e-4):
         if inputs not in INPUTS:
