@@ -4,12 +4,17 @@
 # trials, the same trial seeds for every method), the controller alone with and without integral action, then the
 # tables over training seeds.
 #
-#   bash experiments/benchmark.sh            train + evaluate every run (resumable), then the tables
+#   bash experiments/benchmark.sh            search learning rates, train + evaluate every run (resumable), tables
 #   bash experiments/benchmark.sh tables     only redraw the tables from what is there
 #   SEEDS="0 1 2" SLOW_SEEDS="0 1 2" STEPS=3000 TRIALS=5 JOBS=2 OUT=outputs/benchmark bash experiments/benchmark.sh
+#   LR_STEPS=1000 LR_FACTORS="1 3 10"        the learning-rate search (below)
 #
 # Budget rule: every trainable model gets the same STEPS optimizer steps at batch 256 (closed-form models are fitted
-# on every training window); validation every 250 steps records the learning curve. SLOW_SEEDS are the training
+# on every training window); validation every 250 steps records the learning curve. Learning rates: each model with
+# an optimizer is first trained at its config's lr times each of LR_FACTORS (seed 0, LR_STEPS steps) and flies the
+# benchmark at the one with the lowest final val/rmse_norm (held-out windows of the training set, no benchmark
+# flight; experiments/lr_choice.py). Factors below 1 are left out: at a budget this far short of convergence a
+# smaller step did not win in any earlier run. SLOW_SEEDS are the training
 # seeds of gp and gpt2 (the slowest to train and to fly). Each run's pipeline (train, open loop, closed loop) is one
 # job; JOBS jobs share the CPU, one torch thread each. A finished step (its metrics.json exists) is skipped, an
 # interrupted training resumes from last.ckpt, and a run being worked on by another process is skipped.
@@ -22,14 +27,43 @@ SLOW_SEEDS=${SLOW_SEEDS:-$SEEDS}
 STEPS=${STEPS:-3000}
 TRIALS=${TRIALS:-5}
 JOBS=${JOBS:-2}
+LR_STEPS=${LR_STEPS:-1000}
+LR_FACTORS=${LR_FACTORS:-1 3 10}
 OUT=${OUT:-outputs/benchmark}
 PY=${PY:-.venv/bin/python}
-export WANDB_MODE=offline WANDB_SILENT=true OMP_NUM_THREADS=1 PY OUT STEPS TRIALS
+export WANDB_MODE=offline WANDB_SILENT=true OMP_NUM_THREADS=1 PY OUT STEPS TRIALS LR_STEPS
 
 # name -> train.py overrides
 MODELS=("regime_diffusion:model=regime_diffusion" "diffusion:model=diffusion" "mlp:model=mlp"
         "linear_frame:model=linear" "linear_window:model=linear model.config.inputs=window" "sysid:model=sysid"
         "gp:model=gp" "gpt2:model=gpt2")
+
+TUNED=(regime_diffusion diffusion mlp gp gpt2)  # the models with an optimizer
+
+overrides() {  # overrides <name>: the model's train.py overrides from MODELS
+  for entry in "${MODELS[@]}"; do [ "${entry%%:*}" = "$1" ] && echo "${entry#*:}"; done
+}
+
+lr_jobs() {  # one line per search run: <model>_lr<value> <train.py overrides...>
+  for name in "${TUNED[@]}"; do
+    base=$($PY train.py $(overrides "$name") --cfg job -p model.optimizer.lr | tail -1)
+    for f in $LR_FACTORS; do
+      lr=$($PY -c "print(f'{$base * $f:g}')")
+      echo "${name}_lr$lr $(overrides "$name") model.optimizer.lr=$lr"
+    done
+  done
+}
+
+lr_search() {  # lr_search <run> <train.py overrides...>
+  name=$1; shift
+  step "lr search $name" "$OUT/lr_search/$name" $PY train.py "$@" seed=0 threads=1 trainer.max_steps="$LR_STEPS" \
+    trainer.val_check_interval=250 task_name=benchmark run_name="lr_$name" logger=csv || true
+}
+
+lr_of() {  # lr_of <model>: the searched learning rate as an override (nothing for closed-form models)
+  [ -f "$OUT/lr_choice.txt" ] || return 0
+  while read -r model lr; do [ "$model" = "$1" ] && echo "model.optimizer.lr=$lr"; done < "$OUT/lr_choice.txt"
+}
 
 jobs() {  # one line per job: <name> <train.py overrides...>; seeds outer, so the first seeds finish first
   echo "none model=none"
@@ -38,7 +72,7 @@ jobs() {  # one line per job: <name> <train.py overrides...>; seeds outer, so th
     for entry in "${MODELS[@]}"; do
       name=${entry%%:*}
       case $name in gp|gpt2) [[ " $SLOW_SEEDS " == *" $seed "* ]] || continue ;; esac
-      echo "${name}_s$seed seed=$seed ${entry#*:}"
+      echo "${name}_s$seed seed=$seed ${entry#*:} $(lr_of "$name")"
     done
   done
 }
@@ -74,11 +108,14 @@ pipeline() {  # pipeline <name> <train.py overrides...>
     "${log[@]}" || true
   step "closed_loop $name" "$OUT/closed_loop/$name" $PY evaluate.py "$ckpt" "${closed[@]}" || true
 }
-export -f step pipeline
+export -f step pipeline lr_search
 
 t0=$(date +%s)
 if [ "$stage" = all ]; then
   $PY -m aermani.data.generate
+  lr_jobs | xargs -P "$JOBS" -L 1 bash -c 'lr_search "$@"' _
+  $PY experiments/lr_choice.py "$OUT/lr_search" --table experiments/results/lr_search.md > "$OUT/lr_choice.txt"
+  cat "$OUT/lr_choice.txt"
   jobs | xargs -P "$JOBS" -L 1 bash -c 'pipeline "$@"' _
 fi
 $PY experiments/tables.py --open "$OUT/open_loop" --closed "$OUT/closed_loop" \
