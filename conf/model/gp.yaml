@@ -9,6 +9,9 @@ config:
   seed: 0
 ema_decay: 0.0
 prepare_windows: 20000
+val_windows: 512                 # validation scores this many held-out windows, evenly spaced (null: all)
+val_samples: 16                  # validation point estimate = mean of this many draws (probabilistic models)
+val_backend: auto                # fast-sampler backend of the validation draws (diffusion models only)
 optimizer:
   _target_: torch.optim.Adam
   _partial_: true

@@ -8,5 +8,8 @@ config:
   trig: true
 ema_decay: 0.0
 prepare_windows: 60000
+val_windows: 512                 # validation scores this many held-out windows, evenly spaced (null: all)
+val_samples: 16                  # validation point estimate = mean of this many draws (probabilistic models)
+val_backend: auto                # fast-sampler backend of the validation draws (diffusion models only)
 optimizer: null
 scheduler: null

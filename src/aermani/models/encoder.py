@@ -25,12 +25,13 @@ class TCNEncoder(nn.Module):
     def __init__(
         self,
         frame_dim: int = FRAME_DIM,
-        embed_dim: int = 32,
-        channels: int = 64,
+        *,  # embed_dim, channels, pool come from the model's config (conf/model/regime_diffusion.yaml)
+        embed_dim: int,
+        channels: int,
         kernel_size: int = 3,
         dilations: tuple[int, ...] = (1, 2),
         groups: int = 8,
-        pool: str = "mean",
+        pool: str,
     ):
         super().__init__()
         if int(embed_dim) <= 0:

@@ -81,13 +81,14 @@ class ConditionalUNet1D(nn.Module):
         horizon: int,
         h_dim: int,
         cond_in: int,
-        down_dims=(32, 64),
-        kernel_size: int = 3,
-        groups: int = 8,
-        cond_dim: int = 64,
-        time_dim: int = 32,
-        depth: int = 1,
-        mid_blocks: int = 0,
+        *,  # the sizes come from the model's config (conf/model/diffusion.yaml), never from a default here
+        down_dims,
+        kernel_size: int,
+        groups: int,
+        cond_dim: int,
+        time_dim: int,
+        depth: int,
+        mid_blocks: int,
     ):
         super().__init__()
         down_dims = [int(d) for d in down_dims]

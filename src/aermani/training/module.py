@@ -44,8 +44,10 @@ class SquaredErrorSum(Metric):
 
 
 class ResidualLitModule(L.LightningModule):
+    # The defaults are train.py's default model's (conf/model/regime_diffusion.yaml; a training run passes its
+    # model's YAML values): tests/test_config_schema.py keeps them equal.
     def __init__(self, model_name: str, model_config: dict, spec: dict, optimizer=None, scheduler=None,
-                 ema_decay: float = 0.999, prepare_windows: int = 20000, val_seed: int = 0,
+                 ema_decay: float = 0.999, prepare_windows: int = 1024, val_seed: int = 0,
                  val_windows: int | None = 512, val_samples: int = 16, val_backend: str = "auto"):
         super().__init__()
         self.save_hyperparameters(ignore=["optimizer", "scheduler"])

@@ -18,6 +18,10 @@ from aermani.errors import UserError, user_input
 
 log = logging.getLogger(__name__)
 
+# The training options every trainable conf/model/*.yaml states beside `config` (ResidualLitModule's parameters;
+# tests/test_config_schema.py keeps the two equal). No fallbacks here: the model's YAML is their one source.
+MODULE_OPTIONS = ("optimizer", "scheduler", "ema_decay", "prepare_windows", "val_windows", "val_samples", "val_backend")
+
 
 def _instantiate_all(node) -> list:
     """Instantiate every entry of a dict-of-configs group (loggers, callbacks); skip nulls."""
@@ -37,6 +41,10 @@ def check_run(cfg: DictConfig):
     if name == "none" or "config" not in (cfg.get("model") or {}):
         raise UserError(f"model={name} has nothing to train (model=none is the controller alone: fly it with "
                         f"`python evaluate.py model=none eval=closed_loop`); train one of {sorted(MODEL_REGISTRY)}")
+    missing = [k for k in MODULE_OPTIONS if k not in cfg.model]
+    if missing:
+        raise UserError(f"model={name} lacks the training option(s) {', '.join(missing)}; a trainable model's YAML "
+                        f"states every one of {', '.join(MODULE_OPTIONS)} (see conf/model/mlp.yaml)")
     with user_input():
         spec = WindowSpec(history=int(cfg.window.history), horizon=int(cfg.window.horizon))
         model = build_model(name, spec, **OmegaConf.to_container(cfg.model.config, resolve=True))
@@ -56,14 +64,14 @@ def build_module(cfg: DictConfig, spec):
         model_name=model_cfg.name,
         model_config=OmegaConf.to_container(model_cfg.config, resolve=True),
         spec=spec.as_dict(),
-        optimizer=hydra.utils.instantiate(model_cfg.optimizer) if model_cfg.get("optimizer") else None,
-        scheduler=hydra.utils.instantiate(model_cfg.scheduler) if model_cfg.get("scheduler") else None,
-        ema_decay=model_cfg.get("ema_decay", 0.999),
-        prepare_windows=model_cfg.get("prepare_windows", 20000),
+        optimizer=hydra.utils.instantiate(model_cfg.optimizer) if model_cfg.optimizer else None,
+        scheduler=hydra.utils.instantiate(model_cfg.scheduler) if model_cfg.scheduler else None,
+        ema_decay=model_cfg.ema_decay,
+        prepare_windows=model_cfg.prepare_windows,
         val_seed=cfg.seed,
-        val_windows=model_cfg.get("val_windows", 512),
-        val_samples=model_cfg.get("val_samples", 16),
-        val_backend=model_cfg.get("val_backend", "auto"),
+        val_windows=model_cfg.val_windows,
+        val_samples=model_cfg.val_samples,
+        val_backend=model_cfg.val_backend,
     )
 
 
