@@ -4,10 +4,14 @@ Flight: 5 s hover, then a figure-eight (peak 1.5 m/s) with smooth arm motion, a 
 40 s; default effects (drag, downwash, ground effect, sensor noise) plus wind. Timed: measure + PID + set_command +
 step, i.e. everything a data-collection loop does except logging.
 
-    python experiments/bench_sim.py [--sim-s 60] [--repeats 3]
+    python experiments/bench_sim.py [--sim-s 60] [--repeats 3] [--out FILE]
+    python experiments/bench_sim.py data.physics_hz=800 sim.effects.wind=false data.seed=1
 
-Prints a table and one JSON line per repeat plus the median (the "bench": "sim_rtf" lines). rtf = simulated /
-wall seconds; rtf_cpu = simulated / process CPU seconds (the single-core figure on a shared, loaded machine).
+Arguments after the options are Hydra overrides of train.py's config, as for data collection: the simulator is the
+sim group, the rates data.physics_hz / data.control_hz, the PID data.pid, the seed data.seed. The flight has wind
+on (sim.effects.wind=true comes before the overrides, so one can turn it off). Prints a table and one JSON line per
+repeat plus the median (the "bench": "sim_rtf" lines). rtf = simulated / wall seconds; rtf_cpu = simulated /
+process CPU seconds (the single-core figure on a shared, loaded machine).
 """
 
 from __future__ import annotations
@@ -18,12 +22,15 @@ import math
 import os
 import platform
 import statistics
+import sys
 import time
 
 import numpy as np
 
 from aermani.control.pid import PIDCascade
 from aermani.conventions import check_rate_divides
+from aermani.data.generate import build_cfg
+from aermani.data.sim_source import with_sim_params
 from aermani.sim.params import SimParams
 from aermani.sim.vehicle import AerialManipulatorSim
 
@@ -43,11 +50,21 @@ def reference(t: float):
     return chi, chi_dot, chi_ddot
 
 
-def run_once(sim_s: float, physics_hz: float, control_hz: float, seed: int) -> dict:
+FLIGHT = ["sim.effects.wind=true"]  # the benchmark's flight; the user's overrides come after it
+
+
+def flight_config(overrides: list[str]) -> dict:
+    """train.py's resolved data config under the overrides, its sim parameters complete (physics_hz the data's)."""
+    c = with_sim_params(build_cfg([*FLIGHT, *overrides]))
+    check_rate_divides(float(c["physics_hz"]), float(c["control_hz"]), "data.physics_hz", "data.control_hz")
+    return c
+
+
+def run_once(sim_s: float, c: dict) -> dict:
+    physics_hz, control_hz = float(c["physics_hz"]), float(c["control_hz"])
     n_sub = check_rate_divides(physics_hz, control_hz, "physics_hz", "control_hz")
-    params = SimParams.from_dict({"physics_hz": physics_hz, "effects": {"wind": True}})
-    sim = AerialManipulatorSim(params, seed=seed)
-    pid = PIDCascade()
+    sim = AerialManipulatorSim(SimParams.from_dict(c["sim"]), seed=int(c["seed"]))
+    pid = PIDCascade(**c["pid"])
     sim.reset(reference(0.0)[0])
     dt = 1.0 / control_hz
     n = int(round(sim_s * control_hz))
@@ -85,16 +102,19 @@ def python_speed_probe() -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sim-s", type=float, default=60.0)
+    ap.add_argument("--sim-s", type=float, default=60.0, help="simulated seconds per repeat")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--physics-hz", type=float, default=400.0)
-    ap.add_argument("--control-hz", type=float, default=100.0)
-    ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None, help="also append the JSON lines to this file")
+    ap.add_argument("overrides", nargs="*", help="Hydra overrides of train.py's config, e.g. data.physics_hz=800")
     args = ap.parse_args()
     if args.sim_s <= 0 or args.repeats < 1:
-        raise ValueError(f"--sim-s must be > 0 and --repeats >= 1, got {args.sim_s} and {args.repeats}")
-    rows = [run_once(args.sim_s, args.physics_hz, args.control_hz, args.seed) for _ in range(args.repeats)]
+        ap.error(f"--sim-s must be > 0 and --repeats >= 1, got {args.sim_s} and {args.repeats}")
+    try:
+        c = flight_config(args.overrides)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    rows = [run_once(args.sim_s, c) for _ in range(args.repeats)]
     probe = python_speed_probe()
     print(f"{'repeat':>6} {'sim_s':>7} {'wall_s':>8} {'rtf':>7} {'cpu_s':>8} {'rtf_cpu':>8} {'pos_rmse_m':>11}")
     for i, r in enumerate(rows):
@@ -110,7 +130,7 @@ def main() -> None:
         print(json.dumps(r))
     summary = dict(rows[0], rtf=med, wall_s=round(statistics.median(r["wall_s"] for r in rows), 3),
                    rtf_cpu=med_cpu, cpu_s=round(statistics.median(r["cpu_s"] for r in rows), 3),
-                   repeats=len(rows), stat="median", python_probe_cpu_s=probe,
+                   repeats=len(rows), stat="median", overrides=args.overrides, python_probe_cpu_s=probe,
                    loadavg_1min=round(os.getloadavg()[0], 2))
     lines = [json.dumps(r) for r in rows] + [json.dumps(summary)]
     print(lines[-1])
