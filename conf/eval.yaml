@@ -22,6 +22,8 @@ ckpt_path: null
 # paper's H^1); n_samples: average of n samples; backend: auto (the fastest here: native where a C++ compiler
 # builds it, else torchscript; one log line says which) | eager | torchscript | compile | onnx | native (diffusion);
 # lowering: null (the backend's own) | dense | taps (taps with backend=compile compiles for minutes once).
+# eval=open_loop draws diffusion samples through the same backend and lowering (runtime/batch.py); there
+# backend=eager is the model's reference loop (model.sample), the same noise, the slow path.
 predictor:
   output_step: null
   n_samples: 1

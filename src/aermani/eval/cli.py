@@ -66,7 +66,10 @@ def open_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
     from aermani.eval.open_loop import ZeroBatchPredictor, run_open_loop
     from aermani.runtime.batch import BatchPredictor
 
-    predictor = BatchPredictor(ckpt, seed=cfg.seed) if ckpt else None  # refuses a bad checkpoint first
+    # refuses a bad checkpoint first; diffusion draws through predictor.backend, as the closed loop flies
+    opts = _plain(cfg.get("predictor"))
+    predictor = (BatchPredictor(ckpt, seed=cfg.seed, backend=opts.get("backend") or "auto",
+                                lowering=opts.get("lowering")) if ckpt else None)
     spec = predictor.artifact.spec if predictor else None
     if spec is None:
         from aermani.models.base import WindowSpec
