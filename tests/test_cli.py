@@ -179,6 +179,41 @@ def test_installed_wheel_composes_train_and_eval_from_its_own_configs(installed,
     assert str(installed / "aermani" / "conf") in where.stdout and str(ROOT / "conf") not in where.stdout
 
 
+def test_installed_commands_take_a_users_config_dir(installed, tmp_path):
+    """A user's own folder (-cd, relative to where they run) adds a model option that changes a shipped model's
+    setting, an experiment that selects it, and a mission; their values reach the composed job. A file named like a
+    shipped one (Hydra would read the shipped one first) is refused in one line."""
+    mine = tmp_path / "mine"
+    files = {
+        "model/mlp_small.yaml": "defaults:\n  - mlp\n  - _self_\nname: mlp_small\nconfig:\n  hidden: [32, 32]\n",
+        "experiment/quick.yaml": "# @package _global_\ndefaults:\n  - override /model: mlp_small\n  - _self_\n"
+                                 "seed: 7\ntrainer:\n  max_steps: 11\n",
+        "mission/late_drop.yaml": "defaults:\n  - pick_place\n  - _self_\nrelease_at: 0.25\n",
+    }
+    for name, text in files.items():
+        (mine / name).parent.mkdir(parents=True, exist_ok=True)
+        (mine / name).write_text(text)
+    train = _installed_run(installed, "aermani-train", "-cd", "mine", "experiment=quick", "--cfg", "job", cwd=tmp_path)
+    assert train.returncode == 0, train.stderr
+    cfg = yaml.safe_load(train.stdout)
+    assert cfg["model"]["name"] == "mlp_small" and cfg["model"]["config"] == {**conf_model("mlp")["config"],
+                                                                               "hidden": [32, 32]}
+    assert cfg["seed"] == 7 and cfg["trainer"]["max_steps"] == 11
+    ev = _installed_run(installed, "aermani-eval", "--config-dir", str(mine), "eval=closed_loop", "model=none",
+                        "mission=late_drop", "--cfg", "job", cwd=tmp_path)
+    assert ev.returncode == 0, ev.stderr
+    mission = yaml.safe_load(ev.stdout)["mission"]
+    shipped = yaml.safe_load((ROOT / "conf" / "mission" / "pick_place.yaml").read_text())
+    assert mission == {**shipped, "release_at": 0.25}
+
+    (mine / "model" / "mlp.yaml").write_text("name: mlp\nconfig:\n  lipschitz: 2.0\n")
+    shadowed = _installed_run(installed, "aermani-train", "-cd", "mine", "model=mlp", cwd=tmp_path)
+    lines = [ln for ln in shadowed.stderr.splitlines() if ln.strip()]
+    assert shadowed.returncode == 2 and len(lines) == 1, shadowed.stderr
+    assert lines[0].startswith("error: ") and "model/mlp.yaml" in lines[0] and "new name" in lines[0]
+    assert not (tmp_path / "outputs" / "datasets").exists()  # refused before any work
+
+
 @pytest.mark.parametrize("experiment", ["ablation_embed", "ablation_history", "ablation_steps"])
 def test_a_sweep_experiment_refuses_a_single_run(cli_root, experiment):
     proc = cli("train.py", f"experiment={experiment}", root=cli_root / "refused", check=False)

@@ -1,8 +1,8 @@
 """The commands ``aermani-train`` and ``aermani-eval`` (the checkout's train.py and evaluate.py run the same).
 
 The configs are package data (aermani/conf; in a checkout a link to the top-level conf/), so an installed wheel
-trains and evaluates from any folder; ``--config-dir DIR`` adds a user's own config groups, ``--cfg job`` prints the
-composed config without running.
+trains and evaluates from any folder; ``--config-dir DIR`` adds a user's own config options (new names: one named
+like a shipped file is refused), ``--cfg job`` prints the composed config without running.
 """
 
 from __future__ import annotations
@@ -33,6 +33,24 @@ def refuse_single_run_of_sweep() -> None:
         sys.exit(2)
 
 
+def refuse_shadowed_user_configs() -> None:
+    """Hydra reads the shipped configs before a --config-dir, so a user's file named like a shipped one
+    (model/mlp.yaml) would be ignored without a word; stop with one line that says what to do instead."""
+    from hydra.core.hydra_config import HydraConfig
+
+    for source in HydraConfig.get().runtime.config_sources:
+        user = Path(source.path)
+        if source.schema != "file" or user.resolve() == CONF_DIR.resolve():
+            continue
+        for path in sorted(user.rglob("*.yaml")):
+            rel = path.relative_to(user)
+            if (CONF_DIR / rel).is_file():
+                print(f"error: {path} has the name of a shipped config ({rel}), which is read first, so yours "
+                      f"would be ignored; give it a new name (starting it with `defaults: [{rel.stem}, _self_]` "
+                      f"keeps the shipped keys) and select that", file=sys.stderr)
+                sys.exit(2)
+
+
 def _outputs(out_dir: Path, metric: str | None) -> dict:
     rows = {"run folder": out_dir}
     for name in ("metrics.json", "predictor.pt", "table.md", "checkpoints/last.ckpt", "h_vs_hat.png"):
@@ -51,6 +69,7 @@ def train_main(cfg: DictConfig):
     from aermani.errors import report
     from aermani.training.run import check_run, train
 
+    refuse_shadowed_user_configs()
     refuse_single_run_of_sweep()
     # The checks first: they need no Lightning, which console.setup imports (seconds); a UserError is one line.
     checked = report(check_run, cfg)
@@ -70,6 +89,7 @@ def eval_main(cfg: DictConfig):
     from aermani.eval.checks import check_evaluation
     from aermani.eval.cli import evaluate
 
+    refuse_shadowed_user_configs()
     refuse_single_run_of_sweep()
     report(check_evaluation, cfg)  # every refusal that needs no flight and no scoring, before Lightning loads
     console.setup()
