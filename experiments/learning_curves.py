@@ -1,15 +1,20 @@
-"""Learning curves of the benchmark's runs: val/rmse_norm against step, mean over training seeds, one line per model,
-and whether each curve has flattened by the end of its budget.
+"""Learning curves of the benchmark's runs: val/rmse_norm against step and against wall time, mean over training
+seeds, one line per model, and whether each curve has flattened by the end of its budget.
 
     python experiments/learning_curves.py outputs/benchmark/train [--out experiments/results/learning_curves.png]
 
 Flattening criterion (fixed before the runs were read): the seed-mean of val/rmse_norm improved by less than 2%
 over the last third of the steps (from the validation nearest 2/3 of the budget to the last one).
+
+Wall time of a validation: the run's train/wall_s (metrics.json) times its step over the run's last step, as the
+validations are evenly spaced; the seed mean of train/wall_s is the x axis, so it also carries the load the runs
+shared the CPU with (the benchmark runs two at once).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import re
 import sys
 from pathlib import Path
@@ -24,14 +29,17 @@ SEEDED = re.compile(r"^(?P<name>.+)_s(?P<seed>\d+)$")
 FLAT = 0.02
 
 
-def curves_by_model(train_dir: Path) -> dict[str, list[list[tuple[int, float]]]]:
-    """model -> one val/rmse_norm curve [(step, value)] per seed (closed-form fits have one point, skipped)."""
-    out: dict[str, list] = {}
+def curves_by_model(train_dir: Path) -> dict[str, tuple[list[list[tuple[int, float]]], list[float]]]:
+    """model -> (one val/rmse_norm curve [(step, value)] per seed, each seed's train/wall_s); closed-form fits
+    have one point and are skipped."""
+    out: dict[str, tuple[list, list]] = {}
     for run in sorted(p for p in train_dir.iterdir() if p.is_dir()):
         m = SEEDED.match(run.name)
         curve = run_curves(run).get("val/rmse_norm", [])
-        if m and len(curve) > 1:
-            out.setdefault(m["name"], []).append(sorted(curve))
+        if m and len(curve) > 1 and (run / "metrics.json").is_file():
+            curves, walls = out.setdefault(m["name"], ([], []))
+            curves.append(sorted(curve))
+            walls.append(float(json.loads((run / "metrics.json").read_text())["train/wall_s"]))
     return out
 
 
@@ -54,22 +62,26 @@ def main(argv=None) -> None:
     ap.add_argument("--out", type=Path, default=Path("experiments/results/learning_curves.png"))
     a = ap.parse_args(argv)
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(8, 4.5))
-    print("| model | seeds | last step | val/rmse_norm at the end (seed mean) | improvement over the last third | "
-          "flattened (< 2%) |")
-    print("|---|---|---|---|---|---|")
-    for name, curves in curves_by_model(a.train_dir).items():
+    fig, (by_step, by_wall) = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True)
+    print("| model | seeds | last step | training wall time [s] (seed mean) | val/rmse_norm at the end (seed mean) | "
+          "improvement over the last third | flattened (< 2%) |")
+    print("|---|---|---|---|---|---|---|")
+    for name, (curves, walls) in curves_by_model(a.train_dir).items():
         steps, values = seed_mean(curves)
         drop = flattening(steps, values)
-        ax.plot(steps, values, marker=".", label=f"{name} ({len(curves)} seeds)")
-        print(f"| {name} | {len(curves)} | {steps[-1]} | {values[-1]:.3f} | {100 * drop:.1f}% | "
+        wall = float(np.mean(walls))
+        line, = by_step.plot(steps, values, marker=".", label=f"{name} ({len(curves)} seeds)")
+        by_wall.plot(steps / steps[-1] * wall, values, marker=".", color=line.get_color())
+        print(f"| {name} | {len(curves)} | {steps[-1]} | {wall:.0f} | {values[-1]:.3f} | {100 * drop:.1f}% | "
               f"{'yes' if drop < FLAT else 'no'} |")
-    ax.set_xlabel("training step (batch 256)")
-    ax.set_ylabel("val/rmse_norm (held-out segments)")
-    ax.set_yscale("log")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title("learning curves, mean over training seeds")
+    by_step.set_xlabel("training step (batch 256)")
+    by_wall.set_xlabel("training wall time [s] (two runs shared the 2 cores)")
+    by_step.set_ylabel("val/rmse_norm (held-out segments)")
+    by_step.set_yscale("log")
+    for ax in (by_step, by_wall):
+        ax.grid(alpha=0.3)
+    by_step.legend(fontsize=8)
+    fig.suptitle("learning curves, mean over training seeds")
     print(f"\nfigure: {save_figure(fig, a.out)}")
 
 
