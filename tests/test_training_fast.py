@@ -29,21 +29,31 @@ def _grads(model, frames, H, path):
     return loss, torch.autograd.grad(loss, list(model.parameters()))
 
 
-@pytest.mark.parametrize("name, kw", [
+MODEL_CASES = [
     ("regime_diffusion", {}),
     ("diffusion", {}),
     ("regime_diffusion", dict(down_dims=[16, 32, 32], depth=2, mid_blocks=1, kernel_size=5, encoder_pool="last")),
-])
-def test_fast_path_has_the_reference_loss_and_gradients(name, kw, one_thread):
+]
+
+
+def assert_path_matches_reference(name: str, kw: dict, path: str) -> None:
+    """The loss and every parameter gradient of `path` equal the reference path's for the same batch and noise."""
     torch.manual_seed(0)
     model = build_model(name, SPEC, **{**SMALL, **kw}).train()
     frames, H = 2 * torch.randn(64, 11, 24), 2 * torch.randn(64, 8, 8)
     loss_ref, g_ref = _grads(model, frames, H, "reference")
-    loss_fast, g_fast = _grads(model, frames, H, "fast")
-    torch.testing.assert_close(loss_fast, loss_ref, rtol=1e-5, atol=1e-6)
-    for (pname, _), a, b in zip(model.named_parameters(), g_fast, g_ref):
+    loss, g = _grads(model, frames, H, path)
+    torch.testing.assert_close(loss, loss_ref, rtol=1e-5, atol=1e-6)
+    for (pname, _), a, b in zip(model.named_parameters(), g, g_ref):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5 * float(b.abs().max()), msg=pname)
-    assert model.config["train_path"] == "reference"  # the default until the fast path measures faster
+    other = build_model(name, SPEC, **{**SMALL, **kw}).train()  # another init: the comparison can fail
+    assert not torch.allclose(_grads(other, frames, H, path)[0], loss_ref)
+
+
+@pytest.mark.parametrize("name, kw", MODEL_CASES)
+def test_fast_path_has_the_reference_loss_and_gradients(name, kw, one_thread):
+    assert_path_matches_reference(name, kw, "fast")
+    assert build_model(name, SPEC).config["train_path"] == "reference"  # the default: fast is not faster
 
 
 @pytest.mark.parametrize("k, stride, dilation, pad", [(3, 1, 1, (1, 1)), (3, 2, 1, (1, 1)), (3, 1, 2, (4, 0)),

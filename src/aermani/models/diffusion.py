@@ -24,12 +24,15 @@ import torch
 import torch.nn.functional as F
 from diffusers import DDIMScheduler, DDPMScheduler
 
+from aermani.models import fused_ops
 from aermani.models.base import ResidualModel, WindowSpec
 from aermani.models.encoder import TCNEncoder
 from aermani.models.unet import ConditionalUNet1D
 
 INFERENCE = ("ddpm", "ddim")
-TRAIN_PATHS = ("reference", "fast")  # fast: the loss through models/fast_ops (same function, docs/profile_training.md)
+# the loss's layer forms, all the same function (docs/profile_training.md): fast = models/fast_ops,
+# fused = models/fused_ops (C++ kernels; the reference with one warning where no C++ compiler builds them)
+TRAIN_PATHS = ("reference", "fast", "fused")
 
 
 class _DiffusionResidual(ResidualModel):
@@ -103,13 +106,13 @@ class _DiffusionResidual(ResidualModel):
         return None
 
     # -- conditioning -----------------------------------------------------------------------
-    def condition(self, frames: torch.Tensor, fast: bool = False) -> torch.Tensor:
+    def condition(self, frames: torch.Tensor, path: str = "reference") -> torch.Tensor:
         """(B, L+1, F) -> (B, cond_in): (zeta_t, tau_{t-1}) = the last frame, plus r_t where used."""
         self._check_frames(frames)
         now = frames[:, -1]
         if self.encoder is None:
             return now
-        return torch.cat([now, self.encoder(frames, fast=fast)], dim=-1)
+        return torch.cat([now, self.encoder(frames, path)], dim=-1)
 
     def _check_frames(self, frames):
         want = (self.spec.history + 1, self.spec.frame_dim)
@@ -119,16 +122,17 @@ class _DiffusionResidual(ResidualModel):
     # -- training ---------------------------------------------------------------------------
     def loss(self, frames: torch.Tensor, H: torch.Tensor, path: str | None = None) -> dict[str, torch.Tensor]:
         """Eq. (9): E ||eps - eps_theta(H^k, k | c)||^2, gradients through denoiser and encoder.
-        path: "fast" or "reference" (default: config train_path); both compute the same function."""
+        path: one of TRAIN_PATHS (default: config train_path); all compute the same function."""
         path = path or self.config["train_path"]
         if path not in TRAIN_PATHS:
             raise ValueError(f"loss path must be one of {TRAIN_PATHS}, got {path!r}")
-        fast = path == "fast"
-        cond = self.condition(frames, fast=fast)
+        if path == "fused" and not fused_ops.usable(H.device):
+            path = "reference"
+        cond = self.condition(frames, path)
         eps = torch.randn_like(H)
         t = torch.randint(0, self.config["num_train_timesteps"], (H.shape[0],), device=H.device)
         noisy = self.train_scheduler.add_noise(H, eps, t)
-        eps_hat = self.denoiser.forward_fast(noisy, t, cond) if fast else self.denoiser(noisy, t, cond)
+        eps_hat = self.denoiser(noisy, t, cond, path)
         return {"loss": F.mse_loss(eps_hat, eps)}
 
     # -- inference --------------------------------------------------------------------------

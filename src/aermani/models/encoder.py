@@ -16,7 +16,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from aermani.conventions import FRAME_DIM
-from aermani.models import fast_ops
+from aermani.models import fast_ops, fused_ops
 
 POOLS = ("mean", "last")
 
@@ -53,13 +53,18 @@ class TCNEncoder(nn.Module):
         self.norms = nn.ModuleList(norms)
         self.proj = nn.Linear(channels, embed_dim)
 
-    def forward(self, frames: torch.Tensor, fast: bool = False) -> torch.Tensor:
-        """frames (B, L+1, frame_dim) normalized -> r_t (B, embed_dim). fast: the convolutions in their
-        models/fast_ops form (same weights, same function; quicker to train on CPU)."""
-        h = frames.transpose(1, 2)
+    def forward(self, frames: torch.Tensor, path: str = "reference") -> torch.Tensor:
+        """frames (B, L+1, frame_dim) normalized -> r_t (B, embed_dim). path: the layers' form, "reference",
+        "fast" (models/fast_ops) or "fused" (models/fused_ops, channel-last inside); same weights, same function."""
+        fused = path == "fused"
+        h = frames if fused else frames.transpose(1, 2)
         for conv, norm, d in zip(self.convs, self.norms, self.dilations):
             pad = (self.kernel_size - 1) * d  # causal: left only
-            h = fast_ops.conv1d(h, conv, pad, 0) if fast else conv(F.pad(h, (pad, 0)))
+            if fused:
+                h = fused_ops.conv_gn_act(h, conv, norm, "tanh", pad=(pad, 0))
+                continue
+            h = fast_ops.conv1d(h, conv, pad, 0) if path == "fast" else conv(F.pad(h, (pad, 0)))
             h = torch.tanh(norm(h))
-        h = h.mean(-1) if self.pool == "mean" else h[..., -1]
+        time_axis = 1 if fused else -1
+        h = h.mean(time_axis) if self.pool == "mean" else h.select(time_axis, -1)
         return self.proj(h)

@@ -15,7 +15,7 @@ modules' own weights and checkpoints do not change:
 
 Measured (docs/profile_training.md): the convolutions fall from ~50% of a step's CPU time to ~25% (all GEMMs),
 but the copies, concatenations and the several-kernel Mish take the saving back; on the shared 2-core CPU this
-path is not yet faster than the reference layers, so model.config.train_path defaults to "reference".
+path is not faster than the reference layers. models/fused_ops.py (train_path="fused") fuses that remainder.
 """
 
 from __future__ import annotations
@@ -55,8 +55,9 @@ def conv1d(x: torch.Tensor, conv: nn.Conv1d, pad_left: int, pad_right: int) -> t
     return F.linear(cols, w, conv.bias).transpose(1, 2)
 
 
-def conv_transpose1d_x2(x: torch.Tensor, up: nn.ConvTranspose1d) -> torch.Tensor:
-    """ConvTranspose1d(kernel 4, stride 2, padding 1) of channel-major x (B, C, T) -> (B, C_out, 2T)."""
+def upsampler_weight(up: nn.ConvTranspose1d) -> tuple[torch.Tensor, torch.Tensor]:
+    """ConvTranspose1d(kernel 4, stride 2, padding 1) as a 3-tap conv with 2 C_out outputs [even | odd], its
+    (weight (2 C_out, 3 C_in) tap-major, bias); reshaping its (B, T, 2 C_out) output gives (B, 2T, C_out)."""
     if up.kernel_size != (4,) or up.stride != (2,) or up.padding != (1,) or up.output_padding != (0,):
         raise ValueError(f"conv_transpose1d_x2 needs kernel 4, stride 2, padding 1, got {up}")
     w = up.weight  # (C_in, C_out, 4)
@@ -64,8 +65,13 @@ def conv_transpose1d_x2(x: torch.Tensor, up: nn.ConvTranspose1d) -> torch.Tensor
     even = torch.stack([w[..., 3], w[..., 1], zero], dim=-1)  # taps on inputs (m-1, m, m+1)
     odd = torch.stack([zero, w[..., 2], w[..., 0]], dim=-1)
     w3 = torch.cat([even, odd], dim=1).permute(1, 2, 0).reshape(2 * up.out_channels, -1)
-    cols = _Im2Col.apply(x, 3, 1, 1, 1, 1)
-    y = F.linear(cols, w3, torch.cat([up.bias, up.bias]))  # (B, T, 2 C_out): [even | odd]
+    return w3, torch.cat([up.bias, up.bias])
+
+
+def conv_transpose1d_x2(x: torch.Tensor, up: nn.ConvTranspose1d) -> torch.Tensor:
+    """ConvTranspose1d(kernel 4, stride 2, padding 1) of channel-major x (B, C, T) -> (B, C_out, 2T)."""
+    w3, b3 = upsampler_weight(up)
+    y = F.linear(_Im2Col.apply(x, 3, 1, 1, 1, 1), w3, b3)  # (B, T, 2 C_out): [even | odd]
     return y.reshape(x.shape[0], 2 * x.shape[-1], up.out_channels).transpose(1, 2)
 
 

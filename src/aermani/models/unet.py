@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from aermani.models import fast_ops
+from aermani.models import fast_ops, fused_ops
 
 
 def sinusoidal_embedding(k: torch.Tensor, dim: int) -> torch.Tensor:
@@ -145,32 +145,75 @@ class ConditionalUNet1D(nn.Module):
     def cond_features(self, cond: torch.Tensor) -> torch.Tensor:
         return F.mish(self.cond_mlp(cond))
 
-    def forward(self, x: torch.Tensor, k, cond: torch.Tensor) -> torch.Tensor:
-        """x (B, S, h_dim), k int or (B,) diffusion step (0-based, diffusers convention), cond (B, cond_in)."""
-        return self._run(x, k, cond, fast=False)
-
-    def forward_fast(self, x: torch.Tensor, k, cond: torch.Tensor) -> torch.Tensor:
-        """forward() with every layer in its models/fast_ops form: same weights, same function."""
-        return self._run(x, k, cond, fast=True)
-
-    def _run(self, x, k, cond, fast: bool):
+    def forward(self, x: torch.Tensor, k, cond: torch.Tensor, path: str = "reference") -> torch.Tensor:
+        """x (B, S, h_dim), k int or (B,) diffusion step (0-based, diffusers convention), cond (B, cond_in).
+        path: the layers' form (reference, fast or fused; same weights, same function; see LAYERS)."""
+        layers = LAYERS[path]
         B = x.shape[0]
         k = torch.as_tensor(k, device=x.device).reshape(-1).expand(B)
         t_feat, c_feat = self.time_features(k), self.cond_features(cond)
-        h = x.transpose(1, 2)
+        h = layers.enter(x)
         skips = []
         for i, level in enumerate(self.down):
             for b in level:
-                h = b.forward_fast(h, t_feat, c_feat) if fast else b(h, t_feat, c_feat)
+                h = layers.block(b, h, t_feat, c_feat)
             if i < len(self.downsample):
                 skips.append(h)
-                h = fast_ops.conv1d(h, self.downsample[i], 1, 1) if fast else self.downsample[i](h)
+                h = layers.down(self.downsample[i], h)
         for b in self.mid:
-            h = b.forward_fast(h, t_feat, c_feat) if fast else b(h, t_feat, c_feat)
+            h = layers.block(b, h, t_feat, c_feat)
         for up, level in zip(self.upsample, self.up):
-            h = torch.cat([fast_ops.conv_transpose1d_x2(h, up) if fast else up(h), skips.pop()], dim=1)
+            h = torch.cat([layers.up(up, h), skips.pop()], dim=layers.channel_axis)
             for b in level:
-                h = b.forward_fast(h, t_feat, c_feat) if fast else b(h, t_feat, c_feat)
-        if fast:
-            return F.linear(self.final.forward_fast(h).transpose(1, 2), self.out.weight[..., 0], self.out.bias)
-        return self.out(self.final(h)).transpose(1, 2)
+                h = layers.block(b, h, t_feat, c_feat)
+        return layers.exit(self, h)
+
+
+class _ReferenceLayers:
+    """The modules as they are, channel-major (B, C, T) inside."""
+
+    channel_axis = 1
+
+    @staticmethod
+    def enter(x):
+        return x.transpose(1, 2)
+
+    @staticmethod
+    def block(b, h, t_feat, c_feat):
+        return b(h, t_feat, c_feat)
+
+    @staticmethod
+    def down(conv, h):
+        return conv(h)
+
+    @staticmethod
+    def up(conv, h):
+        return conv(h)
+
+    @staticmethod
+    def exit(net, h):
+        return net.out(net.final(h)).transpose(1, 2)
+
+
+class _FastLayers(_ReferenceLayers):
+    """models/fast_ops: convolutions as GEMMs, exp-form Mish; channel-major inside."""
+
+    @staticmethod
+    def block(b, h, t_feat, c_feat):
+        return b.forward_fast(h, t_feat, c_feat)
+
+    @staticmethod
+    def down(conv, h):
+        return fast_ops.conv1d(h, conv, conv.padding[0], conv.padding[0])
+
+    @staticmethod
+    def up(conv, h):
+        return fast_ops.conv_transpose1d_x2(h, conv)
+
+    @staticmethod
+    def exit(net, h):
+        return F.linear(net.final.forward_fast(h).transpose(1, 2), net.out.weight[..., 0], net.out.bias)
+
+
+# train_path -> the U-Net's layer set; fused: models/fused_ops (C++ kernels, channel-last inside)
+LAYERS = {"reference": _ReferenceLayers, "fast": _FastLayers, "fused": fused_ops.UNetLayers}

@@ -6,7 +6,7 @@ writes the whole call out: encoder, condition MLP and FiLM, then the K steps (ea
 over its taps with register tiles, GroupNorm / Mish / FiLM fused per row, the scheduler update with the step
 noise read in place), with no dispatch per op and no torch in the loop. Built on first use with the system
 C++ compiler (seconds; plain C ABI, no torch or Python headers) into a cache keyed by the source, flags,
-compiler and CPU, loaded with ctypes.
+compiler and CPU, loaded with ctypes (aermani.native_build, shared with the fused training kernels).
 
 The plan handed to C++ is an integer stream (sizes, tap tables, the U-Net's ops) plus the weights' pointers. Its
 layout is written here (plan_ints) and read in reverse.cpp (aermani_plan_create); the stream opens with
@@ -16,67 +16,30 @@ PLAN_VERSION and its own length, and both sides refuse a stream whose version or
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import platform
-import shutil
-import subprocess
-import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import torch
 
+from aermani import native_build
 from aermani.runtime.backends.base import Backend
 from aermani.runtime.taps_core import TapsCore
 
 PLAN_VERSION = 2  # bump with every change of the stream's layout, here and in reverse.cpp
 SOURCE = Path(__file__).parents[1] / "native" / "reverse.cpp"
-# no -ffast-math: a shared object linked with it sets flush-to-zero for the loading thread, changing torch's
-# results too (test_native_library_leaves_denormals_alone); the loop's exp is vectorized by hand instead
-FLAGS = ["-O3", "-march=native", "-fno-math-errno", "-std=c++17", "-shared", "-fPIC"]
 _LIB = None
 
 
-def _cache_dir() -> Path:
-    root = os.environ.get("AERMANI_NATIVE_CACHE") or Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
-    return Path(root) / "aermani" / "native"
-
-
-def _cpu_identity() -> str:
-    """-march=native code runs only on the CPU it was built for: a cache shared across machines keys on it."""
-    try:
-        flags = [ln for ln in Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith(("model name", "flags"))]
-    except OSError:
-        flags = []
-    return platform.machine() + platform.processor() + "".join(sorted(set(flags)))
-
-
 def library() -> ctypes.CDLL:
-    """The compiled reverse-process library, built once per source/flags/compiler and cached."""
+    """The compiled reverse-process library, built once per source/flags/compiler and cached (aermani.native_build)."""
     global _LIB
     if _LIB is not None:
         return _LIB
-    cxx = os.environ.get("CXX") or shutil.which("c++") or shutil.which("g++")
-    if cxx is None or shutil.which(cxx) is None:
-        raise RuntimeError(f"backend='native' needs a C++ compiler: c++ or g++ on PATH, or $CXX; got {cxx!r}")
-    version = subprocess.run([cxx, "--version"], capture_output=True, text=True, check=False).stdout
-    key = hashlib.sha256(SOURCE.read_bytes() + " ".join(FLAGS).encode() + version.encode()
-                         + _cpu_identity().encode()).hexdigest()[:16]
-    so = _cache_dir() / f"reverse-{key}.so"
-    if not so.exists():
-        so.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=so.parent) as tmp:  # build aside, then rename: no partial .so
-            out = Path(tmp) / so.name
-            r = subprocess.run([cxx, *FLAGS, str(SOURCE), "-o", str(out)], capture_output=True, text=True,
-                               check=False)
-            if r.returncode != 0:
-                raise RuntimeError(f"building {SOURCE.name} with {cxx} failed:\n{r.stderr[-2000:]}")
-            os.replace(out, so)
-    lib = ctypes.CDLL(str(so))
+    lib = native_build.load(SOURCE, "backend='native'")
     lib.aermani_plan_version.restype = ctypes.c_int64
     if lib.aermani_plan_version() != PLAN_VERSION:
-        raise RuntimeError(f"{so} reads plan version {lib.aermani_plan_version()}, this package writes {PLAN_VERSION}")
+        raise RuntimeError(f"{lib._name} reads plan version {lib.aermani_plan_version()}, this package writes "
+                           f"{PLAN_VERSION}")
     lib.aermani_plan_create.argtypes = [ctypes.POINTER(ctypes.c_int64), ctypes.c_int64,
                                         ctypes.POINTER(ctypes.c_void_p), ctypes.c_int64, ctypes.c_float,
                                         ctypes.c_float, ctypes.c_char_p, ctypes.c_int64]

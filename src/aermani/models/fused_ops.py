@@ -1,0 +1,224 @@
+"""train_path="fused": each conv + GroupNorm + activation layer of the diffusion models as one autograd Function,
+its elementwise work in C++ (models/native/train_ops.cpp), the same function as the reference layers.
+
+Activations are channel-last (B, T, C) throughout, the layout the models' inputs already have, so no transposes:
+a conv layer is im2col (C++), one GEMM on the (B*T, k*C_in) buffer (torch.addmm, i.e. MKL), then one C++ pass
+for GroupNorm statistics + affine + Mish or tanh (+ FiLM, + the residual add). Its backward is one C++ pass pair
+(the exact derivative, recomputing the activation from the saved GEMM output), two GEMMs (weight and input
+gradients) and col2im (C++). Upsampling and downsampling convolutions (no norm) are im2col + GEMM.
+
+Without a C++ compiler the fused path falls back to the reference layers with one warning (usable()): the three
+paths compute the same function, so a fused default must not stop training on a machine that cannot build it.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from aermani import native_build
+from aermani.models.fast_ops import upsampler_weight
+
+SOURCE = Path(__file__).parent / "native" / "train_ops.cpp"
+ACTS = {"mish": 0, "tanh": 1}  # the kernel's activation codes
+_SUFFIX = {torch.float32: "f32", torch.float64: "f64"}
+_LIB: ctypes.CDLL | None = None
+_MISSING: str | None = None  # why the kernels do not build here, once known
+_WARNED: set[str] = set()  # the non-CPU devices already warned about
+log = logging.getLogger(__name__)
+
+
+def library() -> ctypes.CDLL:
+    """The compiled kernels (aermani.native_build: built once, cached); RuntimeError where they cannot be built."""
+    global _LIB
+    if _LIB is None:
+        lib = native_build.load(SOURCE, "train_path='fused'")
+        p, i = ctypes.c_void_p, ctypes.c_int64
+        for sfx in _SUFFIX.values():
+            getattr(lib, f"aermani_gn_act_forward_{sfx}").argtypes = [p] * 8 + [i] * 4 + [ctypes.c_double, i]
+            getattr(lib, f"aermani_gn_act_backward_{sfx}").argtypes = [p] * 12 + [i] * 5
+            getattr(lib, f"aermani_im2col_{sfx}").argtypes = [p, p] + [i] * 8
+            getattr(lib, f"aermani_col2im_{sfx}").argtypes = [p, p] + [i] * 8
+        _LIB = lib
+    return _LIB
+
+
+def usable(device: torch.device | str = "cpu") -> bool:
+    """Whether the fused kernels can run on `device` (CPU, where they build); each first False logs one warning,
+    and the caller runs the reference layers instead."""
+    global _MISSING
+    device = torch.device(device)
+    if device.type != "cpu":
+        if device.type not in _WARNED:
+            _WARNED.add(device.type)
+            log.warning("train_path=fused runs on CPU only: on %s the loss uses the reference layers", device.type)
+        return False
+    if _LIB is not None:
+        return True
+    if _MISSING is None:
+        try:
+            library()
+            return True
+        except RuntimeError as e:
+            _MISSING = str(e).splitlines()[0]
+            log.warning("train_path=fused falls back to the reference layers: %s", _MISSING)
+    return False
+
+
+def _kernel(name: str, t: torch.Tensor):
+    if t.dtype not in _SUFFIX:
+        raise TypeError(f"train_path=fused runs float32 or float64 tensors, got {t.dtype}")
+    return getattr(library(), f"aermani_{name}_{_SUFFIX[t.dtype]}")
+
+
+def _ptr(t: torch.Tensor | None):
+    return None if t is None else t.data_ptr()
+
+
+class _Geometry:
+    """A 1-D convolution over channel-last sequences: taps k, zero padding (left, right), stride, dilation."""
+
+    def __init__(self, k: int, pad_left: int, pad_right: int, stride: int = 1, dilation: int = 1):
+        self.k, self.pad_left, self.pad_right, self.stride, self.dilation = k, pad_left, pad_right, stride, dilation
+
+    def t_out(self, t: int) -> int:
+        return (t + self.pad_left + self.pad_right - self.dilation * (self.k - 1) - 1) // self.stride + 1
+
+    def identity(self) -> bool:  # a 1x1 convolution reads x itself
+        return self.k == 1 and self.pad_left == self.pad_right == 0 and self.stride == 1
+
+    def im2col(self, x: torch.Tensor) -> torch.Tensor:
+        """x (B, T, C) contiguous -> (B * T', k * C), tap-major."""
+        B, T, C = x.shape
+        if self.identity():
+            return x.reshape(B * T, C)
+        t_out = self.t_out(T)
+        cols = torch.empty(B * t_out, self.k * C, dtype=x.dtype)
+        _kernel("im2col", x)(x.data_ptr(), cols.data_ptr(), B, T, C, self.k, self.pad_left, self.stride,
+                             self.dilation, t_out)
+        return cols
+
+    def col2im(self, dcols: torch.Tensor, shape) -> torch.Tensor:
+        B, T, C = shape
+        if self.identity():
+            return dcols.view(B, T, C)
+        dx = torch.empty(B, T, C, dtype=dcols.dtype)
+        _kernel("col2im", dcols)(dcols.data_ptr(), dx.data_ptr(), B, T, C, self.k, self.pad_left, self.stride,
+                                 self.dilation, self.t_out(T))
+        return dx
+
+
+class _Im2Col(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x, geom: _Geometry):
+        ctx.geom, ctx.shape = geom, x.shape
+        return geom.im2col(x.contiguous())
+
+    @staticmethod
+    def backward(ctx, grad):
+        return ctx.geom.col2im(grad.contiguous(), ctx.shape), None
+
+
+class _ConvGNAct(torch.autograd.Function):
+    """act(GroupNorm(conv(x))) [* (1 + film[:, :C]) + film[:, C:]] [+ res]; x (B, T, C_in), w2 (C_out, k*C_in)
+    tap-major, film (B, 2 C_out) or None, res (B, T', C_out) or None -> (B, T', C_out)."""
+
+    @staticmethod
+    def forward(ctx, x, w2, bias, gamma, beta, film, res, geom: _Geometry, groups: int, eps: float, act: int):
+        B, T = x.shape[:2]
+        t_out, c_out = geom.t_out(T), w2.shape[0]
+        cols = geom.im2col(x.contiguous())
+        h = torch.addmm(bias, cols, w2.t())
+        out = torch.empty_like(h)
+        mean, rstd = torch.empty(B, groups, dtype=h.dtype), torch.empty(B, groups, dtype=h.dtype)
+        film = None if film is None else film.contiguous()
+        res = None if res is None else res.contiguous()
+        _kernel("gn_act_forward", h)(h.data_ptr(), gamma.data_ptr(), beta.data_ptr(), _ptr(film), _ptr(res),
+                                     out.data_ptr(), mean.data_ptr(), rstd.data_ptr(), B, t_out, c_out, groups,
+                                     eps, act)
+        ctx.save_for_backward(cols, w2, h, gamma, beta, film, mean, rstd)
+        ctx.meta = (geom, x.shape, groups, act, res is not None)
+        return out.view(B, t_out, c_out)
+
+    @staticmethod
+    def backward(ctx, gout):
+        cols, w2, h, gamma, beta, film, mean, rstd = ctx.saved_tensors
+        geom, shape, groups, act, has_res = ctx.meta
+        gout = gout.contiguous()
+        B, t_out, c_out = gout.shape
+        dh = torch.empty_like(h)
+        dgamma, dbeta, dbias = (torch.empty(c_out, dtype=h.dtype) for _ in range(3))
+        dfilm = None if film is None else torch.empty_like(film)
+        _kernel("gn_act_backward", h)(gout.data_ptr(), h.data_ptr(), gamma.data_ptr(), beta.data_ptr(), _ptr(film),
+                                      mean.data_ptr(), rstd.data_ptr(), dh.data_ptr(), dgamma.data_ptr(),
+                                      dbeta.data_ptr(), dbias.data_ptr(), _ptr(dfilm), B, t_out, c_out, groups, act)
+        dw2 = dh.t().mm(cols)
+        dx = geom.col2im(dh.mm(w2), shape) if ctx.needs_input_grad[0] else None
+        return dx, dw2, dbias, dgamma, dbeta, dfilm, gout if has_res else None, None, None, None, None
+
+
+def _taps(conv: nn.Conv1d) -> torch.Tensor:
+    """Conv1d weight (C_out, C_in, k) -> (C_out, k * C_in), tap-major like im2col's columns."""
+    return conv.weight.permute(0, 2, 1).reshape(conv.out_channels, -1)
+
+
+def conv_gn_act(x, conv: nn.Conv1d, norm: nn.GroupNorm, act: str, pad: tuple[int, int] | None = None, film=None,
+                res=None) -> torch.Tensor:
+    """act(norm(conv(x))) [FiLM] [+ res] of channel-last x (B, T, C_in); pad (left, right), default conv's own."""
+    (stride,), (dilation,), k = conv.stride, conv.dilation, conv.kernel_size[0]
+    pad = pad if pad is not None else (conv.padding[0],) * 2
+    geom = _Geometry(k, *pad, stride, dilation)
+    return _ConvGNAct.apply(x, _taps(conv), conv.bias, norm.weight, norm.bias, film, res, geom, norm.num_groups,
+                            norm.eps, ACTS[act])
+
+
+def conv(x, conv: nn.Conv1d, pad: tuple[int, int]) -> torch.Tensor:
+    """A plain conv (no norm) of channel-last x (B, T, C_in) -> (B, T', C_out)."""
+    (stride,), (dilation,), k = conv.stride, conv.dilation, conv.kernel_size[0]
+    cols = _Im2Col.apply(x, _Geometry(k, *pad, stride, dilation))
+    return F.linear(cols, _taps(conv), conv.bias).view(x.shape[0], -1, conv.out_channels)
+
+
+def conv_transpose1d_x2(x, up: nn.ConvTranspose1d) -> torch.Tensor:
+    """The U-Net's kernel-4 stride-2 upsampler of channel-last x (B, T, C) -> (B, 2T, C_out)."""
+    w3, b3 = upsampler_weight(up)
+    cols = _Im2Col.apply(x, _Geometry(3, 1, 1))
+    return F.linear(cols, w3, b3).view(x.shape[0], 2 * x.shape[1], up.out_channels)
+
+
+def pointwise(x, conv: nn.Conv1d) -> torch.Tensor:
+    return F.linear(x, conv.weight[..., 0], conv.bias)
+
+
+class UNetLayers:
+    """The U-Net's layers in fused form over channel-last activations (the interface of unet.py's layer sets)."""
+
+    channel_axis = -1
+
+    @staticmethod
+    def enter(x):  # the U-Net's input (B, S, h_dim) is already channel-last
+        return x
+
+    @staticmethod
+    def block(b, x, t_feat, c_feat):
+        film = b.film_t(t_feat) + b.film_c(c_feat)
+        h = conv_gn_act(x, b.block1.conv, b.block1.norm, "mish", film=film)
+        skip = x if isinstance(b.skip, nn.Identity) else pointwise(x, b.skip)
+        return conv_gn_act(h, b.block2.conv, b.block2.norm, "mish", res=skip)
+
+    @staticmethod
+    def down(conv_layer, h):
+        return conv(h, conv_layer, (1, 1))
+
+    @staticmethod
+    def up(conv_layer, h):
+        return conv_transpose1d_x2(h, conv_layer)
+
+    @staticmethod
+    def exit(net, h):
+        return pointwise(conv_gn_act(h, net.final.conv, net.final.norm, "mish"), net.out)

@@ -1,0 +1,61 @@
+"""Build one C++ source with the system compiler into a per-user cache and load it with ctypes (plain C ABI, no
+torch or Python headers). Used by runtime/backends/native.py (the reverse process) and models/fused_ops.py (the
+fused training kernels). The cache key covers the source, the flags, the compiler's version and the CPU, so a
+changed source or another machine builds afresh; a build goes to a temporary name first, so a .so is never partial.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+# no -ffast-math: a shared object linked with it sets flush-to-zero for the loading thread, changing torch's
+# results too (test_native_library_leaves_denormals_alone); the kernels' exp is written out instead
+FLAGS = ["-O3", "-march=native", "-fno-math-errno", "-std=c++17", "-shared", "-fPIC"]
+
+
+def _cache_dir() -> Path:
+    root = os.environ.get("AERMANI_NATIVE_CACHE") or Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+    return Path(root) / "aermani" / "native"
+
+
+def _cpu_identity() -> str:
+    """-march=native code runs only on the CPU it was built for: a cache shared across machines keys on it."""
+    try:
+        flags = [ln for ln in Path("/proc/cpuinfo").read_text().splitlines() if ln.startswith(("model name", "flags"))]
+    except OSError:
+        flags = []
+    return platform.machine() + platform.processor() + "".join(sorted(set(flags)))
+
+
+def compiler(what: str) -> str:
+    """The C++ compiler to use ($CXX, else c++ or g++ on PATH); RuntimeError naming `what` needs it if none."""
+    cxx = os.environ.get("CXX") or shutil.which("c++") or shutil.which("g++")
+    if cxx is None or shutil.which(cxx) is None:
+        raise RuntimeError(f"{what} needs a C++ compiler: c++ or g++ on PATH, or $CXX; got {cxx!r}")
+    return cxx
+
+
+def load(source: Path, what: str) -> ctypes.CDLL:
+    """`source` compiled (once per source/flags/compiler/CPU, then from the cache) and loaded."""
+    cxx = compiler(what)
+    version = subprocess.run([cxx, "--version"], capture_output=True, text=True, check=False).stdout
+    key = hashlib.sha256(source.read_bytes() + " ".join(FLAGS).encode() + version.encode()
+                         + _cpu_identity().encode()).hexdigest()[:16]
+    so = _cache_dir() / f"{source.stem}-{key}.so"
+    if not so.exists():
+        so.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=so.parent) as tmp:
+            out = Path(tmp) / so.name
+            r = subprocess.run([cxx, *FLAGS, str(source), "-o", str(out)], capture_output=True, text=True,
+                               check=False)
+            if r.returncode != 0:
+                raise RuntimeError(f"building {source.name} with {cxx} failed:\n{r.stderr[-2000:]}")
+            os.replace(out, so)
+    return ctypes.CDLL(str(so))

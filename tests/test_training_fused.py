@@ -1,0 +1,140 @@
+"""train_path="fused" (models/fused_ops, C++ kernels) against the reference layers: each fused layer, the whole
+loss with every parameter gradient, a float64 gradcheck of the kernels, a Lightning run whose checkpoint the
+reference path loads, and the fall-back where no C++ compiler builds the kernels."""
+
+import copy
+import logging
+import shutil
+
+import lightning as L
+import pytest
+import torch
+import torch.nn.functional as F
+from omegaconf import OmegaConf
+from torch import nn
+
+from aermani.data.datamodule import FlightDataModule
+from aermani.models import fused_ops
+from aermani.models.base import WindowSpec, build_model
+from aermani.training.run import build_module
+
+from conftest import TINY_DATA, compose_config
+from test_training_fast import MODEL_CASES, SMALL, SPEC, _grads, assert_path_matches_reference
+
+pytestmark = pytest.mark.skipif(not (shutil.which("c++") or shutil.which("g++")), reason="no C++ compiler")
+
+
+def _reference_layer(x, conv, norm, act, pad, film, res):
+    """The layer as the models' reference forms write it, channel-major inside, channel-last in and out."""
+    h = norm(conv(F.pad(x.transpose(1, 2), pad)))
+    h = F.mish(h) if act == "mish" else torch.tanh(h)
+    if film is not None:
+        c = conv.out_channels
+        h = h * (1 + film[:, :c, None]) + film[:, c:, None]
+    h = h.transpose(1, 2)
+    return h if res is None else h + res
+
+
+def _layer_case(c_in, c_out, k, dilation, groups, pad, film: bool, res: bool, dtype, B=5, T=9):
+    conv = nn.Conv1d(c_in, c_out, k, dilation=dilation).to(dtype)
+    norm = nn.GroupNorm(groups, c_out).to(dtype)
+    with torch.no_grad():  # away from GroupNorm's initial (1, 0) so its gradients are exercised
+        norm.weight.uniform_(0.5, 1.5)
+        norm.bias.normal_(0, 0.5)
+    t_out = T + pad[0] + pad[1] - dilation * (k - 1)
+    x = (2 * torch.randn(B, T, c_in, dtype=dtype) + 0.3).requires_grad_(True)
+    f = torch.randn(B, 2 * c_out, dtype=dtype, requires_grad=True) if film else None
+    r = torch.randn(B, t_out, c_out, dtype=dtype, requires_grad=True) if res else None
+    return conv, norm, x, f, r
+
+
+CASES = [  # (c_in, c_out, k, dilation, groups, pad, film, res, act): the U-Net's and the encoder's layers
+    (6, 16, 3, 1, 8, (1, 1), True, False, "mish"),
+    (16, 16, 3, 1, 8, (1, 1), False, True, "mish"),
+    (12, 24, 5, 1, 4, (2, 2), True, True, "mish"),
+    (24, 16, 3, 1, 8, (1, 1), False, False, "mish"),
+    (7, 16, 3, 1, 8, (2, 0), False, False, "tanh"),
+    (16, 16, 3, 2, 2, (4, 0), False, False, "tanh"),
+]
+
+
+@pytest.mark.parametrize("c_in, c_out, k, dilation, groups, pad, film, res, act", CASES)
+def test_fused_layer_matches_the_reference_layer(c_in, c_out, k, dilation, groups, pad, film, res, act):
+    torch.manual_seed(0)
+    conv, norm, x, f, r = _layer_case(c_in, c_out, k, dilation, groups, pad, film, res, torch.float32)
+    want = _reference_layer(x, conv, norm, act, pad, f, r)
+    got = fused_ops.conv_gn_act(x, conv, norm, act, pad=pad, film=f, res=r)
+    torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
+    g = torch.randn_like(want)
+    inputs = [x, conv.weight, conv.bias, norm.weight, norm.bias] + [t for t in (f, r) if t is not None]
+    for a, b in zip(torch.autograd.grad(got, inputs, g), torch.autograd.grad(want, inputs, g)):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5 * float(b.abs().max()))
+
+
+@pytest.mark.parametrize("case", [CASES[0], CASES[2], CASES[5]])
+def test_fused_kernels_pass_float64_gradcheck(case):
+    c_in, c_out, k, dilation, groups, pad, film, res, act = case
+    torch.manual_seed(1)
+    conv, norm, x, f, r = _layer_case(c_in, c_out, k, dilation, groups, pad, film, res, torch.float64, B=3, T=6)
+    params = [p.detach().clone().requires_grad_(True) for p in (conv.weight, conv.bias, norm.weight, norm.bias)]
+    inputs = [x, *params] + [t for t in (f, r) if t is not None]
+    assert torch.autograd.gradcheck(lambda *a: _functional(conv, norm, act, pad, film, res, *a), inputs)
+
+
+def _functional(conv, norm, act, pad, film, res, x, w, b, gamma, beta, *extra):
+    """fused_ops.conv_gn_act with the weights as explicit inputs (for gradcheck)."""
+    it = iter(extra)
+    return fused_ops._ConvGNAct.apply(
+        x, w.permute(0, 2, 1).reshape(w.shape[0], -1), b, gamma, beta, next(it) if film else None,
+        next(it) if res else None, fused_ops._Geometry(conv.kernel_size[0], *pad, 1, conv.dilation[0]),
+        norm.num_groups, norm.eps, fused_ops.ACTS[act])
+
+
+@pytest.mark.parametrize("name, kw", MODEL_CASES)
+def test_fused_path_has_the_reference_loss_and_gradients(name, kw, one_thread):
+    assert_path_matches_reference(name, kw, "fused")
+
+
+def test_lightning_run_on_the_fused_path_writes_a_checkpoint_the_reference_loads(tmp_path, one_thread):
+    overrides = ["model=regime_diffusion", *TINY_DATA, f"data.root={tmp_path}/datasets", "model.val_samples=2",
+                 "model.val_windows=32", "model.config.down_dims=[16,32]", "model.config.cond_dim=32",
+                 "model.config.time_dim=16", f"paths.output_dir={tmp_path}"]
+    cfg = compose_config("train", [*overrides, "model.config.train_path=fused"])
+    spec = WindowSpec(history=cfg.window.history, horizon=cfg.window.horizon)
+    module = build_module(cfg, spec)
+    dm = FlightDataModule(OmegaConf.to_container(cfg.data, resolve=True), spec)
+    trainer = L.Trainer(accelerator="cpu", devices=1, max_steps=3, logger=False, enable_progress_bar=False,
+                        enable_model_summary=False, limit_val_batches=1, val_check_interval=3,
+                        check_val_every_n_epoch=None, num_sanity_val_steps=0, gradient_clip_val=1.0,
+                        default_root_dir=tmp_path, callbacks=[L.pytorch.callbacks.ModelCheckpoint(tmp_path)])
+    trainer.fit(module, datamodule=dm)
+    ckpt = torch.load(next(tmp_path.glob("*.ckpt")), weights_only=False)
+    assert ckpt["global_step"] == 3
+    ref = build_module(compose_config("train", [*overrides, "model.config.train_path=reference"]), spec)
+    ref.normalizer = copy.deepcopy(dm.normalizer)  # as its setup() would take it from the same data
+    assert set(ckpt["state_dict"]) == set(ref.state_dict())
+    ref.load_state_dict(ckpt["state_dict"])
+    batch = next(iter(dm.train_dataloader()))
+    loss_ref, _ = _grads(ref.model.train(), batch["frames"], batch["H"], "reference")
+    loss_fused, _ = _grads(module.model.train(), batch["frames"], batch["H"], "fused")
+    torch.testing.assert_close(loss_fused, loss_ref, rtol=1e-5, atol=1e-6)
+
+
+def test_without_a_compiler_the_fused_path_falls_back_to_the_reference_once(tmp_path, monkeypatch, caplog):
+    monkeypatch.setattr(fused_ops, "_LIB", None)
+    monkeypatch.setattr(fused_ops, "_MISSING", None)
+    monkeypatch.setenv("CXX", str(tmp_path / "no-such-compiler"))
+    torch.manual_seed(0)
+    model = build_model("diffusion", SPEC, train_path="fused", **SMALL).train()
+    frames, H = torch.randn(8, 11, 24), torch.randn(8, 8, 8)
+    with caplog.at_level(logging.WARNING, logger=fused_ops.__name__):
+        loss_fused = _grads(model, frames, H, None)[0]
+        _grads(model, frames, H, None)
+    lines = [r.getMessage() for r in caplog.records if r.name == fused_ops.__name__]
+    assert len(lines) == 1 and "falls back to the reference" in lines[0] and "no-such-compiler" in lines[0]
+    torch.testing.assert_close(loss_fused, _grads(model, frames, H, "reference")[0], rtol=0, atol=0)
+
+
+def test_bad_train_path_names_the_allowed_ones():
+    with pytest.raises(ValueError, match=r"train_path must be one of \('reference', 'fast', 'fused'\)"):
+        build_model("regime_diffusion", SPEC, train_path="fastest")
