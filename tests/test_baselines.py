@@ -17,18 +17,23 @@ def _frames(n, seed=0):
     return torch.randn(n, SPEC.history + 1, SPEC.frame_dim, generator=torch.Generator().manual_seed(seed))
 
 
+def _fit(model, frames, H, lr: float, steps: int) -> None:
+    """Adam on the model's own loss, full batch."""
+    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    for _ in range(steps):
+        loss = model.loss(frames, H)["loss"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+
 # -- mlp ------------------------------------------------------------------------------------
 def test_mlp_spectral_norm_bounds_each_layer_and_the_network():
     torch.manual_seed(0)
     model = build_model("mlp", SPEC, hidden=[64, 64], lipschitz=4.0)
     frames = _frames(128)
     H = 5 * torch.randn(128, SPEC.horizon, SPEC.h_dim)  # large targets push the weights to grow
-    opt = torch.optim.Adam(model.parameters(), lr=1e-2)
-    for _ in range(30):
-        loss = model.loss(frames, H)["loss"]
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
+    _fit(model, frames, H, lr=1e-2, steps=30)
     model.eval()
     for lin in model.linear_layers():
         sigma = torch.linalg.matrix_norm(lin.weight.detach(), ord=2)
@@ -59,12 +64,7 @@ def test_gp_predictive_std_positive_and_smaller_near_data():
     H = (h.repeat(1, SPEC.h_dim) + 0.05 * torch.randn(n, SPEC.h_dim)).unsqueeze(1).repeat(1, SPEC.horizon, 1)
     model = build_model("gp", SPEC, num_inducing=32)
     model.prepare(frames, H, num_train=n)
-    opt = torch.optim.Adam(model.parameters(), lr=0.1)
-    for _ in range(100):
-        loss = model.loss(frames, H)["loss"]
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
+    _fit(model, frames, H, lr=0.1, steps=100)
     model.eval()
     far = frames.clone()
     far[:, :, :2] += 3.0

@@ -60,8 +60,6 @@ class _SVGP(gpytorch.models.ApproximateGP):
 class GPResidual(ResidualModel):
     name = "gp"
     probabilistic = True
-    trainable = True
-    use_ema = False
 
     def __init__(
         self,

@@ -24,8 +24,6 @@ _ATTN = ("eager", "sdpa")
 
 class GPT2Residual(ResidualModel):
     name = "gpt2"
-    probabilistic = False
-    trainable = True
     use_ema = True
 
     def __init__(

@@ -42,8 +42,6 @@ class _ScaledLinear(nn.Module):
 
 class MLPResidual(ResidualModel):
     name = "mlp"
-    probabilistic = False
-    trainable = True
     use_ema = True
 
     def __init__(

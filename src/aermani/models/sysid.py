@@ -33,9 +33,7 @@ def _monomials(dim: int, degree: int) -> list[tuple[int, ...]]:
 
 class SysIDResidual(ResidualModel):
     name = "sysid"
-    probabilistic = False
     trainable = False
-    use_ema = False
 
     def __init__(
         self,
