@@ -205,7 +205,7 @@ def test_linear_window_model_trains_and_scores_through_the_cli(tmp_path):
 
 
 # -- tables over training seeds ---------------------------------------------------------------
-def _tables_module():
+def _experiment(name: str):
     import importlib
     import sys
 
@@ -213,7 +213,11 @@ def _tables_module():
 
     if str(ROOT / "experiments") not in sys.path:
         sys.path.insert(0, str(ROOT / "experiments"))
-    return importlib.import_module("tables")
+    return importlib.import_module(name)
+
+
+def _tables_module():
+    return _experiment("tables")
 
 
 def test_tables_merge_training_seeds_into_mean_std_and_summed_failures(tmp_path):
@@ -235,3 +239,29 @@ def test_tables_merge_training_seeds_into_mean_std_and_summed_failures(tmp_path)
     assert m["closed_loop/failures"] == 1 and m["closed_loop/trials"] == 15
     row = [r for r in tables.table2(tmp_path).splitlines() if r.startswith("| DNN")][0]
     assert "0.070 ± 0.020 [0.010] (1 failed)" in row and "1/15" in row
+
+
+def test_lr_choice_takes_the_lowest_final_score_ties_to_the_smaller_rate(tmp_path, capsys):
+    lr_choice = _experiment("lr_choice")
+    for name, score in (("mlp_lr0.001", 0.30), ("mlp_lr0.003", 0.25), ("mlp_lr0.01", 0.25),
+                        ("gp_lr0.01", 0.20), ("gp_lr0.1", 0.40)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "metrics.json").write_text(json.dumps({"val/rmse_norm": score}))
+    (tmp_path / "gpt2_lr0.0003").mkdir()  # unfinished: no metrics.json, not a candidate
+    assert lr_choice.main([str(tmp_path), "--table", str(tmp_path / "lr.md")]) == 0
+    assert sorted(capsys.readouterr().out.split("\n")) == ["", "gp 0.01", "mlp 0.003"]
+    assert "| mlp | 0.003 | 0.2500 | yes |" in (tmp_path / "lr.md").read_text()
+    assert lr_choice.main([str(tmp_path / "missing")]) == 2
+
+
+def test_learning_curves_flattening_and_wall_time_per_seed(tmp_path):
+    curves = _experiment("learning_curves")
+    steps = np.array([1000, 2000, 3000])
+    assert curves.flattening(steps, np.array([1.0, 0.5, 0.49])) == pytest.approx(0.02)
+    for seed, wall in ((0, 100.0), (1, 300.0)):
+        run = tmp_path / f"mlp_s{seed}"
+        (run / "csv").mkdir(parents=True)
+        (run / "csv" / "metrics.csv").write_text("step,val/rmse_norm\n999,0.5\n1999,0.4\n")
+        (run / "metrics.json").write_text(json.dumps({"train/wall_s": wall}))
+    runs, walls = curves.curves_by_model(tmp_path)["mlp"]
+    assert walls == [100.0, 300.0] and runs[0] == [(999, 0.5), (1999, 0.4)]
