@@ -182,7 +182,7 @@ def test_installed_wheel_composes_train_and_eval_from_its_own_configs(installed,
 def test_installed_commands_take_a_users_config_dir(installed, tmp_path):
     """A user's own folder (-cd, relative to where they run) adds a model option that changes a shipped model's
     setting, an experiment that selects it, and a mission; their values reach the composed job. A file named like a
-    shipped one (Hydra would read the shipped one first) is refused in one line."""
+    shipped one (Hydra would read the shipped one first) is refused in one line, by aermani-generate too."""
     mine = tmp_path / "mine"
     files = {
         "model/mlp_small.yaml": "defaults:\n  - mlp\n  - _self_\nname: mlp_small\nconfig:\n  hidden: [32, 32]\n",
@@ -207,10 +207,11 @@ def test_installed_commands_take_a_users_config_dir(installed, tmp_path):
     assert mission == {**shipped, "release_at": 0.25}
 
     (mine / "model" / "mlp.yaml").write_text("name: mlp\nconfig:\n  lipschitz: 2.0\n")
-    shadowed = _installed_run(installed, "aermani-train", "-cd", "mine", "model=mlp", cwd=tmp_path)
-    lines = [ln for ln in shadowed.stderr.splitlines() if ln.strip()]
-    assert shadowed.returncode == 2 and len(lines) == 1, shadowed.stderr
-    assert lines[0].startswith("error: ") and "model/mlp.yaml" in lines[0] and "new name" in lines[0]
+    for command in ("aermani-train", "aermani-generate"):
+        shadowed = _installed_run(installed, command, "--config-dir", "mine", "model=mlp", cwd=tmp_path)
+        lines = [ln for ln in shadowed.stderr.splitlines() if ln.strip()]
+        assert shadowed.returncode == 2 and len(lines) == 1, shadowed.stderr
+        assert lines[0].startswith("error: ") and "model/mlp.yaml" in lines[0] and "new name" in lines[0]
     assert not (tmp_path / "outputs" / "datasets").exists()  # refused before any work
 
 

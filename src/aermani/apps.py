@@ -15,8 +15,9 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
+from aermani.config_files import CONF_DIR, check_user_config_dir
+
 os.environ.setdefault("WANDB_MODE", "offline")  # no account or network needed; `wandb sync` uploads later
-CONF_DIR = Path(__file__).resolve().parent / "conf"
 
 
 def refuse_single_run_of_sweep() -> None:
@@ -34,21 +35,18 @@ def refuse_single_run_of_sweep() -> None:
 
 
 def refuse_shadowed_user_configs() -> None:
-    """Hydra reads the shipped configs before a --config-dir, so a user's file named like a shipped one
-    (model/mlp.yaml) would be ignored without a word; stop with one line that says what to do instead."""
+    """Every folder the user added to the search path (--config-dir) is checked: one line, exit 2, on a file that
+    the shipped configs would shadow."""
     from hydra.core.hydra_config import HydraConfig
 
     for source in HydraConfig.get().runtime.config_sources:
-        user = Path(source.path)
-        if source.schema != "file" or user.resolve() == CONF_DIR.resolve():
+        if source.schema != "file":
             continue
-        for path in sorted(user.rglob("*.yaml")):
-            rel = path.relative_to(user)
-            if (CONF_DIR / rel).is_file():
-                print(f"error: {path} has the name of a shipped config ({rel}), which is read first, so yours "
-                      f"would be ignored; give it a new name (starting it with `defaults: [{rel.stem}, _self_]` "
-                      f"keeps the shipped keys) and select that", file=sys.stderr)
-                sys.exit(2)
+        try:
+            check_user_config_dir(source.path)
+        except ValueError as e:
+            print(f"error: {e}", file=sys.stderr)
+            sys.exit(2)
 
 
 def _outputs(out_dir: Path, metric: str | None) -> dict:

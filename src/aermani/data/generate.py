@@ -15,10 +15,8 @@ import sys
 import time
 from pathlib import Path
 
+from aermani.config_files import CONF_DIR, check_user_config_dir
 from aermani.data import config as dcfg
-
-
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"  # package data (in a checkout: the link to conf/)
 
 
 def build_cfg(overrides: list[str], config_dir: str | None = None) -> dict:
@@ -31,6 +29,8 @@ def build_cfg(overrides: list[str], config_dir: str | None = None) -> dict:
 
     if config_dir is not None and not Path(config_dir).is_dir():
         raise ValueError(f"--config-dir {config_dir} is not a folder")
+    if config_dir is not None:
+        check_user_config_dir(config_dir)
     extra = [f"hydra.searchpath=[file://{Path(config_dir).resolve()}]"] if config_dir else []
     try:
         with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
