@@ -37,7 +37,22 @@ def build_cfg(overrides: list[str], config_dir: str | None = None) -> dict:
             cfg = compose("train", overrides=[*overrides, *extra])
         return OmegaConf.to_container(cfg.data, resolve=True)
     except (HydraException, OmegaConfBaseException) as e:
-        raise ValueError(str(e).strip().splitlines()[0]) from None
+        raise ValueError(one_line(str(e))) from None
+
+
+def one_line(hydra_message: str) -> str:
+    """Hydra's multi-line composition error as one line: what is wrong and what is allowed (the option list joined
+    with commas), without its search-path listing."""
+    parts: list[str] = []
+    for raw in hydra_message.split("Config search path:")[0].splitlines():
+        line = raw.strip().rstrip(".")
+        if not line:
+            continue
+        if parts and raw.startswith("\t"):
+            parts[-1] += (" " if parts[-1].endswith(":") else ", ") + line
+        else:
+            parts.append(line)
+    return "; ".join(parts)
 
 
 def main(argv: list[str] | None = None) -> int:
