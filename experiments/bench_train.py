@@ -1,14 +1,17 @@
-"""Training throughput of a residual model at batch 256 on CPU: today's layers (train_path=reference) and the
-fast path (train_path=fast, models/fast_ops) side by side, each as the bare forward/backward/step loop and under
-the Lightning Trainer with the data pipeline, at each thread count asked for, interleaved in the same run.
+"""Training throughput of a residual model at batch 256 on CPU: the diffusion models' train paths side by side
+(reference: today's layers, fast: models/fast_ops, fused: models/fused_ops with its C++ kernels), each as the bare
+forward/backward/step loop and under the Lightning Trainer with the data pipeline, at each thread count asked for,
+interleaved in the same run (every repeat runs every path once), medians over the repeats.
 
     python experiments/bench_train.py [--model regime_diffusion] [--steps 60] [--repeats 3] [--threads 1 2]
+        [--paths reference fast fused] [--loops bare lightning]
 
 Per (threads, train path, loop): samples/s, steps/s, the projected wall of 50k steps (no validation), and the
 FLOP rate reached against a 2048x192x64 float32 matmul timed in the same run (the GEMM shape of the model's
 convolutions). FLOPs per step are counted once by torch.utils.flop_counter on the reference step.
-Prints a readable table and one JSON object per line, e.g.
-{"bench": "train_throughput", "model": ..., "threads": 2, "train_path": "fast", "loop": "lightning", ...}
+Prints a readable table ("vs ref": samples/s over the first path's, same threads and loop) and one JSON object per
+line, e.g. {"bench": "train_throughput", "model": ..., "threads": 2, "train_path": "fused", "loop": "bare",
+..., "vs_first_path": 1.5}
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from aermani.data.datamodule import FlightDataModule
 from aermani.models.base import WindowSpec
+from aermani.models.diffusion import TRAIN_PATHS
 from aermani.training.run import build_module
 
 ROOT_CONF = "conf"
@@ -123,6 +127,9 @@ def lightning(cfg, dm, steps: int, warmup: int) -> float:
     return timer.end - timer.start
 
 
+LOOPS = {"bare": bare, "lightning": lightning}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default="regime_diffusion")
@@ -130,7 +137,9 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=5)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--paths", nargs="+", default=["reference", "fast"], choices=["reference", "fast"])
+    ap.add_argument("--paths", nargs="+", default=list(TRAIN_PATHS), choices=TRAIN_PATHS,
+                    help="train paths to compare; ratios are against the first")
+    ap.add_argument("--loops", nargs="+", default=list(LOOPS), choices=LOOPS)
     ap.add_argument("--profile", type=int, default=0, metavar="ROWS",
                     help="print a torch.profiler table of this many ops per (threads, path) instead of timing")
     ap.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. data.flight_s=60")
@@ -155,13 +164,13 @@ def main() -> None:
     rows = []
     for threads in args.threads:
         torch.set_num_threads(threads)
-        times = {(p, loop): [] for p in args.paths for loop in ("bare", "lightning")}
+        times = {(p, loop): [] for p in args.paths for loop in args.loops}
         rates = []
         for _ in range(args.repeats):  # interleaved so machine noise hits every path alike
             rates.append(matmul_rate())
             for p in args.paths:
-                times[(p, "bare")].append(bare(cfgs[p], dm, args.steps, args.warmup))
-                times[(p, "lightning")].append(lightning(cfgs[p], dm, args.steps, args.warmup))
+                for loop in args.loops:
+                    times[(p, loop)].append(LOOPS[loop](cfgs[p], dm, args.steps, args.warmup))
         mm = statistics.median(rates)
         for (p, loop), v in times.items():
             med = statistics.median(v)
@@ -180,14 +189,15 @@ def main() -> None:
           f"{'of mm':>7}{'vs ref':>8}")
     base = {(r["threads"], r["loop"]): r["samples_per_s"] for r in rows if r["train_path"] == args.paths[0]}
     for r in rows:
-        ratio = r["samples_per_s"] / base[(r["threads"], r["loop"])]
+        ratio = r["vs_first_path"] = round(r["samples_per_s"] / base[(r["threads"], r["loop"])], 3)
         print(f"{r['threads']:<8}{r['train_path']:<11}{r['loop']:<11}{r['samples_per_s']:>10.0f}"
               f"{r['steps_per_s']:>9.1f}{r['projected_50k_steps_min']:>9.1f}{r['gflop_per_s']:>9.1f}"
               f"{r['share_of_matmul_rate']:>7.1%}{ratio:>7.2f}x")
     for r in rows:
-        bare_r = next(b for b in rows if b["threads"] == r["threads"] and b["train_path"] == r["train_path"]
-                      and b["loop"] == "bare")
-        r["lightning_overhead"] = round(bare_r["samples_per_s"] / r["samples_per_s"] - 1.0, 4)
+        bare_r = next((b for b in rows if b["threads"] == r["threads"] and b["train_path"] == r["train_path"]
+                       and b["loop"] == "bare"), None)
+        if bare_r is not None:
+            r["lightning_overhead"] = round(bare_r["samples_per_s"] / r["samples_per_s"] - 1.0, 4)
         print(json.dumps(r))
 
 

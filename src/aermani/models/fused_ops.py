@@ -4,7 +4,7 @@ its elementwise work in C++ (models/native/train_ops.cpp), the same function as 
 Activations are channel-last (B, T, C) throughout, the layout the models' inputs already have, so no transposes:
 a conv layer is im2col (C++), one GEMM on the (B*T, k*C_in) buffer (torch.addmm, i.e. MKL), then one C++ pass
 for GroupNorm statistics + affine + Mish or tanh (+ FiLM, + the residual add). Its backward is one C++ pass pair
-(the exact derivative, recomputing the activation from the saved GEMM output), two GEMMs (weight and input
+(the exact derivative, from the saved GEMM output and the activation's derivative written forward), two GEMMs (weight and input
 gradients) and col2im (C++). Upsampling and downsampling convolutions (no norm) are im2col + GEMM.
 
 Without a C++ compiler the fused path falls back to the reference layers with one warning (usable()): the three
@@ -40,8 +40,8 @@ def library() -> ctypes.CDLL:
         lib = native_build.load(SOURCE, "train_path='fused'")
         p, i = ctypes.c_void_p, ctypes.c_int64
         for sfx in _SUFFIX.values():
-            getattr(lib, f"aermani_gn_act_forward_{sfx}").argtypes = [p] * 8 + [i] * 4 + [ctypes.c_double, i]
-            getattr(lib, f"aermani_gn_act_backward_{sfx}").argtypes = [p] * 12 + [i] * 5
+            getattr(lib, f"aermani_gn_act_forward_{sfx}").argtypes = [p] * 10 + [i] * 4 + [ctypes.c_double, i]
+            getattr(lib, f"aermani_gn_act_backward_{sfx}").argtypes = [p] * 13 + [i] * 4
             getattr(lib, f"aermani_im2col_{sfx}").argtypes = [p, p] + [i] * 8
             getattr(lib, f"aermani_col2im_{sfx}").argtypes = [p, p] + [i] * 8
         _LIB = lib
@@ -134,29 +134,31 @@ class _ConvGNAct(torch.autograd.Function):
         t_out, c_out = geom.t_out(T), w2.shape[0]
         cols = geom.im2col(x.contiguous())
         h = torch.addmm(bias, cols, w2.t())
-        out = torch.empty_like(h)
+        out, dact = torch.empty_like(h), torch.empty_like(h)
+        act_value = None if film is None else torch.empty_like(h)  # FiLM's scale gradient needs it
         mean, rstd = torch.empty(B, groups, dtype=h.dtype), torch.empty(B, groups, dtype=h.dtype)
         film = None if film is None else film.contiguous()
         res = None if res is None else res.contiguous()
         _kernel("gn_act_forward", h)(h.data_ptr(), gamma.data_ptr(), beta.data_ptr(), _ptr(film), _ptr(res),
-                                     out.data_ptr(), mean.data_ptr(), rstd.data_ptr(), B, t_out, c_out, groups,
-                                     eps, act)
-        ctx.save_for_backward(cols, w2, h, gamma, beta, film, mean, rstd)
-        ctx.meta = (geom, x.shape, groups, act, res is not None)
+                                     out.data_ptr(), _ptr(act_value), dact.data_ptr(), mean.data_ptr(),
+                                     rstd.data_ptr(), B, t_out, c_out, groups, eps, act)
+        ctx.save_for_backward(cols, w2, h, act_value, dact, gamma, film, mean, rstd)
+        ctx.meta = (geom, x.shape, res is not None)
         return out.view(B, t_out, c_out)
 
     @staticmethod
     def backward(ctx, gout):
-        cols, w2, h, gamma, beta, film, mean, rstd = ctx.saved_tensors
-        geom, shape, groups, act, has_res = ctx.meta
+        cols, w2, h, act_value, dact, gamma, film, mean, rstd = ctx.saved_tensors
+        geom, shape, has_res = ctx.meta
         gout = gout.contiguous()
         B, t_out, c_out = gout.shape
         dh = torch.empty_like(h)
         dgamma, dbeta, dbias = (torch.empty(c_out, dtype=h.dtype) for _ in range(3))
         dfilm = None if film is None else torch.empty_like(film)
-        _kernel("gn_act_backward", h)(gout.data_ptr(), h.data_ptr(), gamma.data_ptr(), beta.data_ptr(), _ptr(film),
-                                      mean.data_ptr(), rstd.data_ptr(), dh.data_ptr(), dgamma.data_ptr(),
-                                      dbeta.data_ptr(), dbias.data_ptr(), _ptr(dfilm), B, t_out, c_out, groups, act)
+        _kernel("gn_act_backward", h)(gout.data_ptr(), h.data_ptr(), _ptr(act_value), dact.data_ptr(),
+                                      gamma.data_ptr(), _ptr(film), mean.data_ptr(), rstd.data_ptr(), dh.data_ptr(),
+                                      dgamma.data_ptr(), dbeta.data_ptr(), dbias.data_ptr(), _ptr(dfilm), B, t_out,
+                                      c_out, mean.shape[1])
         dw2 = dh.t().mm(cols)
         dx = geom.col2im(dh.mm(w2), shape) if ctx.needs_input_grad[0] else None
         return dx, dw2, dbias, dgamma, dbeta, dfilm, gout if has_res else None, None, None, None, None

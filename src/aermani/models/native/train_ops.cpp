@@ -4,7 +4,8 @@
 //             in one pass over the GEMM's output;
 //   backward: the exact derivative of that pass in two passes over one sample's block (the group sums of the
 //             first feed the second), the GEMM's backward (torch), col2im (here).
-// Nothing is saved but the pre-norm GEMM output and the group statistics: the activation is recomputed backward.
+// Saved for the backward pass: the pre-norm GEMM output, the group statistics and the activation's derivative (and
+// its value where FiLM follows), all written by the forward pass, so the backward pass evaluates no exp.
 // Plain C ABI, float32 and float64 (the latter for gradcheck), built by aermani/native_build.py, called via ctypes.
 #include <cmath>
 #include <cstdint>
@@ -49,11 +50,15 @@ template <class T, int A> inline void activate(T z, T& a, T& da) {
   }
 }
 
+// CC: the channel count when known at compile time (the models' 32 and 64: whole-row vector loops, no remainder
+// or aliasing checks per row), 0 for any other, read from the argument
+
 // per sample: the group means and 1 / sqrt(var + eps) (biased variance, as torch), two passes over the block;
 // chan and m: C floats of scratch
-template <class T>
-void group_stats(const T* h, int64_t n_t, int64_t C, int64_t G, double eps, T* mean, T* rstd, T* chan, T* m) {
-  const int64_t cg = C / G;
+template <class T, int CC>
+void group_stats(const T* __restrict h, int64_t n_t, int64_t C_, int64_t G, double eps, T* __restrict mean,
+                 T* __restrict rstd, T* __restrict chan, T* __restrict m) {
+  const int64_t C = CC ? CC : C_, cg = C / G;
   const double count = double(n_t * cg);
   for (int64_t c = 0; c < C; ++c) chan[c] = 0;
   for (int64_t t = 0; t < n_t; ++t)
@@ -77,76 +82,96 @@ void group_stats(const T* h, int64_t n_t, int64_t C, int64_t G, double eps, T* m
   }
 }
 
-// out = act(GN(h) * gamma + beta) [* (1 + film[:C]) + film[C:]] [+ res]; film (B, 2C), res like h
-template <class T, int A, bool FILM, bool RES>
-void gn_act_forward(const T* h, const T* gamma, const T* beta, const T* film, const T* res, T* out, T* mean,
-                    T* rstd, int64_t B, int64_t n_t, int64_t C, int64_t G, double eps) {
+// one sample's rows: out = act(z) [* (1 + f[:C]) + f[C:]] [+ res], z = (h - mean) rstd gamma + beta; the
+// activation's derivative to dact and, with FiLM, its value to act (the backward pass reads both)
+template <class T, int A, bool FILM, bool RES, int CC>
+void forward_rows(const T* __restrict h, const T* __restrict mc, const T* __restrict a, const T* __restrict beta,
+                  const T* __restrict f, const T* __restrict res, T* __restrict out, T* __restrict act,
+                  T* __restrict dact, int64_t n_t, int64_t C_) {
+  const int64_t C = CC ? CC : C_;
+  for (int64_t t = 0; t < n_t; ++t)
+    for (int64_t c = 0; c < C; ++c) {
+      T v, dv;
+      activate<T, A>((h[t * C + c] - mc[c]) * a[c] + beta[c], v, dv);
+      dact[t * C + c] = dv;
+      if (FILM) act[t * C + c] = v, v = v * (T(1) + f[c]) + f[C + c];
+      if (RES) v += res[t * C + c];
+      out[t * C + c] = v;
+    }
+}
+
+template <class T, int A, bool FILM, bool RES, int CC>
+void gn_act_forward(const T* h, const T* gamma, const T* beta, const T* film, const T* res, T* out, T* act, T* dact,
+                    T* mean, T* rstd, int64_t B, int64_t n_t, int64_t C, int64_t G, double eps) {
   const int64_t cg = C / G, block = n_t * C;
   std::vector<T> mc(C), a(C), chan(C);
   for (int64_t i = 0; i < B; ++i) {
-    const T* hb = h + i * block;
-    T* ob = out + i * block;
-    group_stats(hb, n_t, C, G, eps, mean + i * G, rstd + i * G, chan.data(), a.data());
+    const int64_t o = i * block;
+    group_stats<T, CC>(h + o, n_t, C, G, eps, mean + i * G, rstd + i * G, chan.data(), a.data());
     for (int64_t g = 0; g < G; ++g)
       for (int64_t c = g * cg; c < (g + 1) * cg; ++c) mc[c] = mean[i * G + g], a[c] = rstd[i * G + g] * gamma[c];
-    const T* f = FILM ? film + i * 2 * C : nullptr;
-    const T* rb = RES ? res + i * block : nullptr;
-    for (int64_t t = 0; t < n_t; ++t)
-      for (int64_t c = 0; c < C; ++c) {
-        T v, dv;
-        activate<T, A>((hb[t * C + c] - mc[c]) * a[c] + beta[c], v, dv);
-        if (FILM) v = v * (T(1) + f[c]) + f[C + c];
-        if (RES) v += rb[t * C + c];
-        ob[t * C + c] = v;
-      }
+    forward_rows<T, A, FILM, RES, CC>(h + o, mc.data(), a.data(), beta, FILM ? film + i * 2 * C : nullptr,
+                                      RES ? res + o : nullptr, out + o, FILM ? act + o : nullptr, dact + o, n_t, C);
   }
 }
 
 // backward pass 1 over one sample: dL/dz (kept in dh), its per-channel sums plain and times xhat, and dfilm
-template <class T, int A, bool FILM>
-void pass1(const T* __restrict gb, const T* __restrict hb, const T* __restrict mc, const T* __restrict rc,
-           const T* __restrict gamma, const T* __restrict beta, const T* __restrict f, T* __restrict df,
-           T* __restrict sgz, T* __restrict sgzx, T* __restrict dhb, int64_t n_t, int64_t C) {
+template <class T, bool FILM, int CC>
+void backward_rows1(const T* __restrict gout, const T* __restrict h, const T* __restrict act,
+                    const T* __restrict dact, const T* __restrict mc, const T* __restrict rc, const T* __restrict f,
+                    T* __restrict df, T* __restrict sgz, T* __restrict sgzx, T* __restrict dh, int64_t n_t,
+                    int64_t C_) {
+  const int64_t C = CC ? CC : C_;
   for (int64_t t = 0; t < n_t; ++t)
     for (int64_t c = 0; c < C; ++c) {
-      const T xhat = (hb[t * C + c] - mc[c]) * rc[c];
-      T v, dv, g = gb[t * C + c];
-      activate<T, A>(xhat * gamma[c] + beta[c], v, dv);
+      T g = gout[t * C + c];
       if (FILM) {
-        df[c] += g * v;
+        df[c] += g * act[t * C + c];
         df[C + c] += g;
         g *= T(1) + f[c];
       }
-      const T gz = g * dv;
+      const T gz = g * dact[t * C + c], xhat = (h[t * C + c] - mc[c]) * rc[c];
       sgz[c] += gz;
       sgzx[c] += gz * xhat;
-      dhb[t * C + c] = gz;
+      dh[t * C + c] = gz;
+    }
+}
+
+// pass 2: dh = p gz + r (h - mean) + q, per channel (p, q, r) from the group sums; sdh: dbias's share
+template <class T, int CC>
+void backward_rows2(const T* __restrict h, const T* __restrict mc, const T* __restrict p, const T* __restrict q,
+                    const T* __restrict r, T* __restrict dh, T* __restrict sdh, int64_t n_t, int64_t C_) {
+  const int64_t C = CC ? CC : C_;
+  for (int64_t t = 0; t < n_t; ++t)
+    for (int64_t c = 0; c < C; ++c) {
+      const T v = p[c] * dh[t * C + c] + r[c] * (h[t * C + c] - mc[c]) + q[c];
+      dh[t * C + c] = v;
+      sdh[c] += v;
     }
 }
 
 // Given gout = dL/dout: dh, and the parameter gradients summed over the batch (dgamma, dbeta, dbias: (C,)) and
 // per sample (dfilm: (B, 2C)). The residual's gradient is gout itself (the caller passes it on).
-template <class T, int A, bool FILM>
-void gn_act_backward(const T* gout, const T* h, const T* gamma, const T* beta, const T* film, const T* mean,
-                     const T* rstd, T* dh, T* dgamma, T* dbeta, T* dbias, T* dfilm, int64_t B, int64_t n_t, int64_t C,
-                     int64_t G) {
+template <class T, bool FILM, int CC>
+void gn_act_backward(const T* gout, const T* h, const T* act, const T* dact, const T* gamma, const T* film,
+                     const T* mean, const T* rstd, T* dh, T* dgamma, T* dbeta, T* dbias, T* dfilm, int64_t B,
+                     int64_t n_t, int64_t C, int64_t G) {
   const int64_t cg = C / G, block = n_t * C;
   const double count = double(n_t * cg);
   std::vector<T> mc(C), rc(C), sgz(C), sgzx(C), p(C), q(C), r(C), sdh(C);
   std::vector<double> dg(C, 0.0), db(C, 0.0), dbi(C, 0.0);
   for (int64_t i = 0; i < B; ++i) {
-    const T *hb = h + i * block, *gb = gout + i * block;
-    T* dhb = dh + i * block;
+    const int64_t o = i * block;
     for (int64_t g = 0; g < G; ++g)
       for (int64_t c = g * cg; c < (g + 1) * cg; ++c) {
         mc[c] = mean[i * G + g], rc[c] = rstd[i * G + g];
         sgz[c] = sgzx[c] = sdh[c] = 0;
       }
-    const T* f = FILM ? film + i * 2 * C : nullptr;
     T* df = FILM ? dfilm + i * 2 * C : nullptr;
     if (FILM)
       for (int64_t c = 0; c < 2 * C; ++c) df[c] = 0;
-    pass1<T, A, FILM>(gb, hb, mc.data(), rc.data(), gamma, beta, f, df, sgz.data(), sgzx.data(), dhb, n_t, C);
+    backward_rows1<T, FILM, CC>(gout + o, h + o, FILM ? act + o : nullptr, dact + o, mc.data(), rc.data(),
+                                FILM ? film + i * 2 * C : nullptr, df, sgz.data(), sgzx.data(), dh + o, n_t, C);
     // through the normalization: dh = rstd (gamma gz - mean_g(gamma gz) - xhat mean_g(gamma gz xhat))
     for (int64_t g = 0; g < G; ++g) {
       double m1 = 0, m2 = 0;
@@ -158,13 +183,7 @@ void gn_act_backward(const T* gout, const T* h, const T* gamma, const T* beta, c
       }
     }
     for (int64_t c = 0; c < C; ++c) dg[c] += sgzx[c], db[c] += sgz[c];
-    // pass 2
-    for (int64_t t = 0; t < n_t; ++t)
-      for (int64_t c = 0; c < C; ++c) {
-        const T v = p[c] * dhb[t * C + c] + r[c] * (hb[t * C + c] - mc[c]) + q[c];
-        dhb[t * C + c] = v;
-        sdh[c] += v;
-      }
+    backward_rows2<T, CC>(h + o, mc.data(), p.data(), q.data(), r.data(), dh + o, sdh.data(), n_t, C);
     for (int64_t c = 0; c < C; ++c) dbi[c] += sdh[c];
   }
   for (int64_t c = 0; c < C; ++c) dgamma[c] = T(dg[c]), dbeta[c] = T(db[c]), dbias[c] = T(dbi[c]);
@@ -202,28 +221,44 @@ void col2im(const T* dcols, T* dx, int64_t B, int64_t n_t, int64_t C, int64_t k,
       }
 }
 
+template <class T, int A, bool FILM, bool RES>
+void forward_flags(const T* h, const T* gamma, const T* beta, const T* film, const T* res, T* out, T* act, T* dact,
+                   T* mean, T* rstd, int64_t B, int64_t n_t, int64_t C, int64_t G, double eps) {
+  auto run = C == 32 ? gn_act_forward<T, A, FILM, RES, 32>
+             : C == 64 ? gn_act_forward<T, A, FILM, RES, 64> : gn_act_forward<T, A, FILM, RES, 0>;
+  run(h, gamma, beta, film, res, out, act, dact, mean, rstd, B, n_t, C, G, eps);
+}
+
 template <class T, int A>
-void forward_act(const T* h, const T* gamma, const T* beta, const T* film, const T* res, T* out, T* mean, T* rstd,
-                 int64_t B, int64_t n_t, int64_t C, int64_t G, double eps) {
-  auto run = film ? (res ? gn_act_forward<T, A, true, true> : gn_act_forward<T, A, true, false>)
-                  : (res ? gn_act_forward<T, A, false, true> : gn_act_forward<T, A, false, false>);
-  run(h, gamma, beta, film, res, out, mean, rstd, B, n_t, C, G, eps);
+void forward_act(const T* h, const T* gamma, const T* beta, const T* film, const T* res, T* out, T* act, T* dact,
+                 T* mean, T* rstd, int64_t B, int64_t n_t, int64_t C, int64_t G, double eps) {
+  auto run = film ? (res ? forward_flags<T, A, true, true> : forward_flags<T, A, true, false>)
+                  : (res ? forward_flags<T, A, false, true> : forward_flags<T, A, false, false>);
+  run(h, gamma, beta, film, res, out, act, dact, mean, rstd, B, n_t, C, G, eps);
 }
 
 template <class T>
-void forward(const T* h, const T* gamma, const T* beta, const T* film, const T* res, T* out, T* mean, T* rstd,
-             int64_t B, int64_t n_t, int64_t C, int64_t G, double eps, int64_t act) {
-  (act == TANH ? forward_act<T, TANH> : forward_act<T, MISH>)(h, gamma, beta, film, res, out, mean, rstd, B, n_t,
-                                                              C, G, eps);
+void forward(const T* h, const T* gamma, const T* beta, const T* film, const T* res, T* out, T* act, T* dact,
+             T* mean, T* rstd, int64_t B, int64_t n_t, int64_t C, int64_t G, double eps, int64_t kind) {
+  (kind == TANH ? forward_act<T, TANH> : forward_act<T, MISH>)(h, gamma, beta, film, res, out, act, dact, mean,
+                                                               rstd, B, n_t, C, G, eps);
+}
+
+template <class T, bool FILM>
+void backward_film(const T* gout, const T* h, const T* act, const T* dact, const T* gamma, const T* film,
+                   const T* mean, const T* rstd, T* dh, T* dgamma, T* dbeta, T* dbias, T* dfilm, int64_t B,
+                   int64_t n_t, int64_t C, int64_t G) {
+  auto run = C == 32 ? gn_act_backward<T, FILM, 32> : C == 64 ? gn_act_backward<T, FILM, 64>
+                                                               : gn_act_backward<T, FILM, 0>;
+  run(gout, h, act, dact, gamma, film, mean, rstd, dh, dgamma, dbeta, dbias, dfilm, B, n_t, C, G);
 }
 
 template <class T>
-void backward(const T* gout, const T* h, const T* gamma, const T* beta, const T* film, const T* mean, const T* rstd,
-              T* dh, T* dgamma, T* dbeta, T* dbias, T* dfilm, int64_t B, int64_t n_t, int64_t C, int64_t G,
-              int64_t act) {
-  auto run = act == TANH ? (film ? gn_act_backward<T, TANH, true> : gn_act_backward<T, TANH, false>)
-                         : (film ? gn_act_backward<T, MISH, true> : gn_act_backward<T, MISH, false>);
-  run(gout, h, gamma, beta, film, mean, rstd, dh, dgamma, dbeta, dbias, dfilm, B, n_t, C, G);
+void backward(const T* gout, const T* h, const T* act, const T* dact, const T* gamma, const T* film, const T* mean,
+              const T* rstd, T* dh, T* dgamma, T* dbeta, T* dbias, T* dfilm, int64_t B, int64_t n_t, int64_t C,
+              int64_t G) {
+  (film ? backward_film<T, true> : backward_film<T, false>)(gout, h, act, dact, gamma, film, mean, rstd, dh, dgamma,
+                                                            dbeta, dbias, dfilm, B, n_t, C, G);
 }
 
 }  // namespace
@@ -231,15 +266,16 @@ void backward(const T* gout, const T* h, const T* gamma, const T* beta, const T*
 // one exported symbol per kernel and dtype; pointers are contiguous arrays of that dtype, film / res may be null
 #define AERMANI_TRAIN_OPS(T, SUFFIX)                                                                                \
   extern "C" void aermani_gn_act_forward_##SUFFIX(const T* h, const T* gamma, const T* beta, const T* film,         \
-                                                  const T* res, T* out, T* mean, T* rstd, int64_t B, int64_t n_t,   \
-                                                  int64_t C, int64_t G, double eps, int64_t act) {                  \
-    forward<T>(h, gamma, beta, film, res, out, mean, rstd, B, n_t, C, G, eps, act);                                 \
+                                                  const T* res, T* out, T* act, T* dact, T* mean, T* rstd,          \
+                                                  int64_t B, int64_t n_t, int64_t C, int64_t G, double eps,         \
+                                                  int64_t kind) {                                                   \
+    forward<T>(h, gamma, beta, film, res, out, act, dact, mean, rstd, B, n_t, C, G, eps, kind);                     \
   }                                                                                                                 \
-  extern "C" void aermani_gn_act_backward_##SUFFIX(const T* gout, const T* h, const T* gamma, const T* beta,       \
-                                                   const T* film, const T* mean, const T* rstd, T* dh, T* dgamma,   \
-                                                   T* dbeta, T* dbias, T* dfilm, int64_t B, int64_t n_t, int64_t C, \
-                                                   int64_t G, int64_t act) {                                        \
-    backward<T>(gout, h, gamma, beta, film, mean, rstd, dh, dgamma, dbeta, dbias, dfilm, B, n_t, C, G, act);        \
+  extern "C" void aermani_gn_act_backward_##SUFFIX(const T* gout, const T* h, const T* act, const T* dact,         \
+                                                   const T* gamma, const T* film, const T* mean, const T* rstd,     \
+                                                   T* dh, T* dgamma, T* dbeta, T* dbias, T* dfilm, int64_t B,       \
+                                                   int64_t n_t, int64_t C, int64_t G) {                             \
+    backward<T>(gout, h, act, dact, gamma, film, mean, rstd, dh, dgamma, dbeta, dbias, dfilm, B, n_t, C, G);        \
   }                                                                                                                 \
   extern "C" void aermani_im2col_##SUFFIX(const T* x, T* cols, int64_t B, int64_t n_t, int64_t C, int64_t k,       \
                                           int64_t pad_left, int64_t stride, int64_t dilation, int64_t t_out) {      \
