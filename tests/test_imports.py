@@ -1,6 +1,6 @@
 """The package's import graph (ast over src/aermani): no cycle between modules, no import of a higher layer.
 
-The layers follow the pipeline (DESIGN.md section 1: simulate -> collect -> window -> train -> predict online ->
+The layers follow the pipeline (docs/design.md §1: simulate -> collect -> window -> train -> predict online ->
 score), each looking only backwards: the shared leaf modules, then sim, then control and models side by side (a
 controller never sees a model class, a model never sees the simulator), data (which labels flights with the
 controllers and windows them for the models), runtime, eval, training and the entry points.

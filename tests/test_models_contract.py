@@ -1,4 +1,4 @@
-"""The model contract (models/base.py, DESIGN section 6), checked for every registered model.
+"""The model contract (models/base.py, docs/design.md §6), checked for every registered model.
 
 A model whose module does not exist yet is skipped; once the module exists it must import and pass.
 """

@@ -1,4 +1,4 @@
-# One run = one folder under outputs/ (DESIGN section 1); multiruns too.
+# One run = one folder under outputs/ (docs/design.md §1); multiruns too.
 run:
   dir: ${paths.root_dir}/outputs/${task_name}/runs/${now:%Y-%m-%d_%H-%M-%S}_${run_name}
 sweep:

@@ -1,4 +1,4 @@
-"""Conventions shared by every stage (DESIGN.md section 2). Plain Python and numpy only.
+"""Conventions shared by every stage (docs/design.md §2). Plain Python and numpy only.
 
 chi    (8)  : x, y, z [m] world, z up; roll, pitch, yaw [rad] Z-Y-X Euler; alpha1, alpha2 [rad]
 chi_dot(8)  : time derivative of chi (Euler-angle rates, not body rates)

@@ -1,4 +1,5 @@
-"""PID cascade used for data collection (DESIGN §4/§5): output is the generalized command tau (8) of CONTRACTS.
+"""PID cascade used for data collection (docs/design.md §4, §5): its output is the generalized command tau (8 entries,
+docs/design.md §2).
 
 position PID -> world force F = m_nom (acc_d + Kp e + Kd e_dot + Ki int e) + m_nom g e3 (tilt and vertical clamp)
   -> desired roll/pitch from F's direction and the desired yaw (attitude.desired_roll_pitch, Z-Y-X)

@@ -1,4 +1,4 @@
-"""LightningDataModule over flight windows (CONTRACTS "Data API").
+"""LightningDataModule over flight windows (docs/design.md §4).
 
 - Split: by segment. The training file's segment ids are permuted with ``split_seed`` (default: the
   data seed) and ``val_fraction`` of them (at least one when > 0) are held out, so overlapping

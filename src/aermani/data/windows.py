@@ -1,4 +1,4 @@
-"""History/horizon windows over flight arrays (CONTRACTS "Conventions"), fully vectorized.
+"""History/horizon windows over flight arrays (docs/design.md §2, §4), fully vectorized.
 
 Frame j = (chi_j, chi_dot_j, tau_{j-1}) (24,). A window ending at t holds frames t-L..t and targets
 H_t..H_{t+S-1}. It is valid when every sample it touches, tau_{t-L-1} through H_{t+S-1}, lies in one
@@ -20,7 +20,7 @@ def _check_LS(L: int, S: int) -> None:
 
 
 def window_starts(segment: np.ndarray, L: int, S: int) -> np.ndarray:
-    """Valid window end indices t (int64, ascending). (Named per CONTRACTS; returns ends.)"""
+    """Valid window end indices t (int64, ascending)."""
     _check_LS(L, S)
     segment = np.asarray(segment)
     n = len(segment)

@@ -296,7 +296,7 @@ def _jobs(cfg: ClosedLoopConfig, keep_first: bool) -> list:
 
 
 def run_closed_loop(cfg, predictor=None, out_dir=None, method: str | None = None) -> dict:
-    """Fly every cell (payload x speed) ``trials`` times and return the flat metrics (DESIGN section 8).
+    """Fly every cell (payload x speed) ``trials`` times and return the flat metrics (docs/design.md §8).
 
     cfg: ClosedLoopConfig or a dict of its fields; ``controller``, ``mission`` and ``sim`` hold those configs.
     predictor: None (controller alone), a checkpoint path (each worker builds its OnlinePredictor), or a

@@ -1,4 +1,4 @@
-"""The one contract every residual model honours (DESIGN.md section 6).
+"""The one contract every residual model honours (docs/design.md §6).
 
 All tensors here are in *normalized* units; the Normalizer travels beside the model in every
 checkpoint and the predictor (aermani.runtime) converts to physical units.

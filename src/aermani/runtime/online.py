@@ -1,4 +1,4 @@
-"""The online residual predictor the controller calls (paper Algorithm 1, DESIGN section 7).
+"""The online residual predictor the controller calls (paper Algorithm 1, docs/design.md §7).
 
 A rolling buffer of the last L+1 frames (chi_j, chi_dot_j, tau_{j-1}) in physical units feeds the model;
 ``estimate()`` returns the first element H_t of the predicted horizon, zeros until the buffer is full.

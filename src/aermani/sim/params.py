@@ -1,4 +1,4 @@
-"""Simulator parameters: one place for every number of the vehicle, arm, aerodynamics and sensors (DESIGN §3).
+"""Simulator parameters: one place for every number of the vehicle, arm, aerodynamics and sensors (docs/design.md §3).
 
 All values SI. This is the schema of the Hydra group conf/sim/default.yaml, whose values equal these defaults
 (tests/test_config_schema.py).
@@ -18,8 +18,8 @@ _F_MAX = round(3.3 * 9.81 / 0.45 / 4.0, 3)
 
 @dataclass
 class VehicleParams:
-    # Base = frame, battery, electronics, servo brackets. DESIGN quotes "base about 2.2 kg" and "about 3.0 kg in total";
-    # with the 0.55 kg arm the base gets 2.45 kg so that the whole system weighs the paper's 3.0 kg.
+    # Base = frame, battery, electronics, servo brackets. docs/design.md quotes "base about 2.2 kg" and "about 3.0 kg
+    # in total"; with the 0.55 kg arm the base gets 2.45 kg so that the whole system weighs the paper's 3.0 kg.
     base_mass: float = 2.45
     base_inertia: tuple = (0.035, 0.035, 0.06)  # diag, about the base COM
     arm_length: float = 0.325  # motor arm (centre to rotor axis), X configuration

@@ -1,4 +1,4 @@
-"""PyBullet aerial manipulator: X quadrotor with a 2R arm and gripper under the base (DESIGN §3, CONTRACTS).
+"""PyBullet aerial manipulator: X quadrotor with a 2R arm and gripper under the base (docs/design.md §3).
 
 Joint convention: both arm joints rotate about body +y (arm moves in the body x-z plane). alpha1 = 0 means link 1
 hangs straight down; alpha = (0, 90 deg) is "tucked" (link 2 horizontal, towards body -x); positive angles swing the
