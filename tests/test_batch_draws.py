@@ -68,15 +68,26 @@ def test_fast_h0_is_the_last_denoising_step_applied_to_h1(kind):
     torch.testing.assert_close(d[0], h0.view_as(d[0]), atol=2e-5, rtol=1e-4)
 
 
-def test_batch_predictor_fast_and_eager_give_the_same_scores_with_the_same_chunks(artifact):
+@pytest.mark.parametrize("chains", [None, 24])  # the default chunk, and 6 windows per chunk (the last 5)
+def test_batch_predictor_fast_and_eager_give_the_same_draws(artifact, chains):
     frames = _frames(23)
-    fast = BatchPredictor(artifact, seed=2, backend="auto", chains=24)
-    eager = BatchPredictor(artifact, seed=2, backend="eager", chains=24)
+    fast = BatchPredictor(artifact, seed=2, backend="auto", chains=chains)
+    eager = BatchPredictor(artifact, seed=2, backend="eager", chains=chains)
     assert fast.backend != "eager" and eager.backend == "eager"
-    a, b = fast.sample_steps(frames, 4), eager.sample_steps(frames, 4)  # 6 windows per call, the last 5
+    a, b = fast.sample_steps(frames, 4), eager.sample_steps(frames, 4)
     for k in (0, 1):
         np.testing.assert_allclose(a[k], b[k], atol=1e-4, rtol=1e-4)
     np.testing.assert_allclose(fast.predict_batch(frames), eager.predict_batch(frames), atol=1e-4, rtol=1e-4)
+
+
+def test_the_cut_into_sampler_calls_changes_no_draw():
+    model = _model("ddpm")
+    f = torch.randn(9, SPEC.history + 1, FRAME_DIM)
+    with torch.inference_mode():
+        one = FastDraws(model, "auto", call_chains=1000)(f, 3, torch.Generator().manual_seed(0), (0, 1))
+        cut = FastDraws(model, "auto", call_chains=5)(f, 3, torch.Generator().manual_seed(0), (0, 1))
+    for k in (0, 1):
+        torch.testing.assert_close(cut[k], one[k], atol=1e-6, rtol=1e-6)
 
 
 def test_batch_predictor_is_deterministic_by_seed(artifact):
@@ -89,18 +100,6 @@ def test_batch_predictor_is_deterministic_by_seed(artifact):
         assert not np.allclose(a[k], c[k])
 
 
-def test_default_chunking_differs_only_by_sampling_noise(artifact):
-    """Default chains per call differ between the paths, so the noise does: same distribution, other draws."""
-    frames = np.repeat(_frames(1), 64, axis=0)  # one window: every draw is from the same distribution
-    a = BatchPredictor(artifact, seed=0, chains=64).sample_steps(frames, 64)
-    b = BatchPredictor(artifact, seed=0, backend="eager", chains=4096).sample_steps(frames, 64)
-    for k in (0, 1):
-        x, y = a[k].reshape(-1, H_DIM), b[k].reshape(-1, H_DIM)  # 4096 draws each
-        se = np.sqrt((x.var(0) + y.var(0)) / len(x))
-        assert np.all(np.abs(x.mean(0) - y.mean(0)) < 5 * se)
-        assert np.all(np.abs(x.std(0) / y.std(0) - 1) < 0.1)
-
-
 def test_batch_predictor_refuses_bad_options(artifact):
     with pytest.raises(ValueError, match="backend must be 'auto' or one of .*'nope'"):
         BatchPredictor(artifact, backend="nope")
@@ -108,3 +107,5 @@ def test_batch_predictor_refuses_bad_options(artifact):
         BatchPredictor(artifact, backend="eager", lowering="taps")
     with pytest.raises(ValueError, match="chains must be >= 1"):
         BatchPredictor(artifact, chains=-1)
+    with pytest.raises(ValueError, match="call_chains must be >= 1, got 0"):
+        FastDraws(_model("ddpm"), call_chains=0)

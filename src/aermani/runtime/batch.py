@@ -2,9 +2,8 @@
 
 A diffusion model draws through the runtime's fast sampler with `backend` (runtime.backends: "auto" takes the
 fastest here, native where a C++ compiler builds it); backend "eager" runs the model's own reference loop
-(model.sample) instead. Both take the same noise from the same generator (runtime/draws.py), so with the same
-chunking they give the same draws to float32 rounding; their default chunking differs (CHAINS_PER_CALL), so their
-scores differ by sampling noise only. Other models predict and sample through their own torch code.
+(model.sample) instead. Both draw the same noise from the same generator in the same order (runtime/draws.py),
+so they give the same draws to float32 rounding. Other models predict and sample through their own torch code.
 """
 
 from __future__ import annotations
@@ -15,10 +14,10 @@ import torch
 from aermani.runtime.artifact import Artifact, load_artifact
 from aermani.runtime.draws import FastDraws, eager_draws
 
-# Most chains per sampling call. Reference loop: 0.80 ms per 20-step chain at 8k, 1.19 ms at 64k (the [32, 64]
-# U-Net, one thread), the larger activations falling out of cache. Native: ~0.16 ms per chain from 128 to 512
-# chains, 0.2-0.28 ms from 1k to 8k (one thread, 2-core CPU under load).
-CHAINS_PER_CALL = {"eager": 8192, "fast": 512}
+# Most chains per reference-loop call (the fast path draws the same noise per chunk and cuts it finer itself,
+# runtime/draws.py): 0.80 ms per 20-step chain at 8k, 1.19 ms at 64k (the [32, 64] U-Net, one thread), the
+# larger activations falling out of cache.
+CHAINS_PER_CALL = 8192
 
 
 class BatchPredictor:
@@ -27,7 +26,7 @@ class BatchPredictor:
     ``steps``: the reverse-process iterates ``sample_steps`` returns: (0, 1) for a diffusion model with at least two
     inference steps (H^0 and the H^1 the closed loop flies by default), else (0,). ``backend``, ``lowering``:
     diffusion only, as above (eval config: predictor.backend, predictor.lowering). ``chains``: most chains per
-    sampling call (default CHAINS_PER_CALL of the path)."""
+    chunk of windows (CHAINS_PER_CALL), which fixes the noise layout."""
 
     def __init__(self, artifact, seed: int = 0, chunk: int = 4096, backend: str = "auto",
                  lowering: str | None = None, chains: int | None = None):
@@ -46,9 +45,9 @@ class BatchPredictor:
                              "model's reference loop, which has none (lowering=None)")
         self._fast = FastDraws(self.model, backend, lowering) if diffusion and backend != "eager" else None
         self.backend = self._fast.backend if self._fast else "eager"
-        self.chains = int(CHAINS_PER_CALL["fast" if self._fast else "eager"] if chains is None else chains)
+        self.chains = int(CHAINS_PER_CALL if chains is None else chains)
         if self.chains < 1:
-            raise ValueError(f"chains must be >= 1 (chains per sampling call), got {chains}")
+            raise ValueError(f"chains must be >= 1 (chains per chunk of windows), got {chains}")
         two = diffusion and len(self.model.scheduler.timesteps) >= 2
         self.steps = (0, 1) if two else (0,)
 

@@ -4,6 +4,8 @@ FastDraws runs them through the runtime's fast sampler (runtime/sampler.py, any 
 model's reference loop (model.sample). Both take the noise from the generator in the reference loop's order (H^K,
 then each step that adds noise), so the same frames and generator state give the same draws to float32 rounding.
 H^0 is the last denoising step applied to H^1: the fast path runs that step as a one-step sampler started at H^1.
+The fast path draws a call's noise up front, as model.sample would for those chains, and runs the sampler on
+slices of it, so the cut into sampler calls (CALL_CHAINS, the native loop's best size) changes no number.
 """
 
 from __future__ import annotations
@@ -13,9 +15,12 @@ import copy
 import torch
 
 from aermani.runtime.backends import resolve
-from aermani.runtime.sampler import FastDiffusionSampler
+from aermani.runtime.sampler import FastDiffusionSampler, draw_noise
 
-MAX_SAMPLERS = 8  # distinct chain counts kept built (one per chunk size; a flight's last chunk is smaller)
+# Chains per sampler call: native runs ~0.16 ms per 20-step chain from 128 to 512 chains, 0.2-0.28 ms from 1k to
+# 8k (one thread, 2-core CPU under load), its activations then falling out of cache.
+CALL_CHAINS = 512
+MAX_SAMPLERS = 8  # distinct call sizes kept built (a chunk's last call is smaller)
 
 
 def eager_draws(model, frames: torch.Tensor, n: int, generator: torch.Generator, steps: tuple) -> dict:
@@ -42,12 +47,16 @@ def last_step_only(model):
 
 class FastDraws:
     """draws(frames (B, L+1, F) normalized, n, generator, steps) -> {step: (n, B, S, h_dim)} normalized, through
-    the fast sampler of `backend` ("auto": the fastest here, see runtime.backends). Chains are ordered as
-    model.sample orders them (sample-major), one sampler call per call of this."""
+    the fast sampler of `backend` ("auto": the fastest here, see runtime.backends). The chains are ordered as
+    model.sample orders them (sample-major) and their noise is drawn for all of them at once as model.sample draws
+    it, then run CALL_CHAINS at a time: the draws do not depend on how the sampler's calls are cut."""
 
-    def __init__(self, model, backend: str = "auto", lowering: str | None = None, threads: int | None = None):
+    def __init__(self, model, backend: str = "auto", lowering: str | None = None, threads: int | None = None,
+                 call_chains: int = CALL_CHAINS):
         self.backend, _ = resolve(backend, lowering)  # a bad name fails here; auto says once which one it took
-        self.model, self.lowering, self.threads = model, lowering, threads
+        if int(call_chains) < 1:
+            raise ValueError(f"call_chains must be >= 1, got {call_chains}")
+        self.model, self.lowering, self.threads, self.call_chains = model, lowering, threads, int(call_chains)
         self._last = last_step_only(model)
         self._samplers: dict[tuple[int, bool], tuple] = {}
 
@@ -65,14 +74,22 @@ class FastDraws:
         return self._samplers[key]
 
     def __call__(self, frames: torch.Tensor, n: int, generator: torch.Generator, steps: tuple) -> dict:
-        B = frames.shape[0]
-        chains = frames.repeat(n, 1, 1)
-        main, last = self._pair(n * B, steps != (0,))
-        out = {steps[-1]: main(chains, generator=generator)}
-        if last is not None:
-            noise = last.noise
-            noise[0] = out[1]
-            for i in range(1, last.n_noise):  # a last step that adds noise draws it as the reference step does
-                torch.randn(noise.shape[1:], generator=generator, out=noise[i])
-            out[0] = last(chains, noise=noise)
-        return {k: v.view(n, B, *v.shape[1:]) for k, v in out.items()}
+        B, both = frames.shape[0], steps != (0,)
+        chains, total = frames.repeat(n, 1, 1), n * frames.shape[0]
+        main, last = self._pair(min(total, self.call_chains), both)
+        shape = (total, *main.noise.shape[2:])
+        noise = draw_noise(torch.empty(main.n_noise, *shape), generator)
+        # a last step that adds noise: the reference loop draws it after all the others
+        extra = draw_noise(torch.empty(last.n_noise - 1, *shape), generator) if both and last.n_noise > 1 else None
+        out = {k: torch.empty(shape) for k in steps}
+        for a in range(0, total, self.call_chains):
+            b = min(total, a + self.call_chains)
+            main, last = self._pair(b - a, both)
+            out[steps[-1]][a:b] = h = main(chains[a:b], noise=noise[:, a:b])
+            if last is not None:
+                z = last.noise
+                z[0] = h
+                if extra is not None:
+                    z[1:] = extra[:, a:b]
+                out[0][a:b] = last(chains[a:b], noise=z)
+        return {k: v.view(n, B, *shape[1:]) for k, v in out.items()}

@@ -21,6 +21,16 @@ from aermani.runtime.taps_core import TapsCore
 LOWERINGS = {"dense": DenseCore, "taps": TapsCore}
 
 
+def draw_noise(out: torch.Tensor, generator=None) -> torch.Tensor:
+    """Fill out (n_draws, B, S, h_dim) with the reference loop's draws (models.diffusion.reference_loop), in its
+    order: out[0] = H^K, out[i] the i-th step's (B, S, h_dim) draw."""
+    if out[0].numel() % 16 == 0:  # torch fills normals in blocks of 16: one call = the draws in turn
+        return torch.randn(out.shape, generator=generator, out=out)
+    for i in range(out.shape[0]):
+        torch.randn(out.shape[1:], generator=generator, out=out[i])
+    return out
+
+
 class FastDiffusionSampler:
     """sampler(frames, noise=None, generator=None, final_step=None) -> (B, S, h_dim), normalized units.
 
@@ -53,13 +63,8 @@ class FastDiffusionSampler:
         fs = self.final_step if final_step is None else final_step
         if tuple(frames.shape) != (self.batch, self.core.L1, frames.shape[-1]):
             raise ValueError(f"frames must have shape ({self.batch}, {self.core.L1}, F), got {tuple(frames.shape)}")
-        if noise is None:  # the reference loop's draws (models.diffusion.reference_loop), in its order
-            if self.noise[0].numel() % 16 == 0:  # torch fills normals in blocks of 16: one call = the draws in turn
-                torch.randn(self.noise.shape, generator=generator, out=self.noise)
-            else:
-                for i in range(self.n_noise):
-                    torch.randn(self.noise.shape[1:], generator=generator, out=self.noise[i])
-            noise = self.noise
+        if noise is None:
+            noise = draw_noise(self.noise, generator)
         elif tuple(noise.shape) != tuple(self.noise.shape):
             raise ValueError(f"noise must have shape {tuple(self.noise.shape)} (n_noise, B, S, h_dim), "
                              f"got {tuple(noise.shape)}")
