@@ -71,6 +71,27 @@ def test_fused_layer_matches_the_reference_layer(c_in, c_out, k, dilation, group
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5 * float(b.abs().max()))
 
 
+@pytest.mark.parametrize("case", [CASES[0], CASES[5]])
+def test_the_batch_split_over_threads_gives_the_same_layer(case):
+    """At batch x length x width >= 2 * 16384 the C++ passes run in two parts; the result is the one-part one."""
+    c_in, c_out, k, dilation, groups, pad, film, res, act = case
+    torch.manual_seed(3)
+    conv, norm, x, f, r = _layer_case(c_in, c_out, k, dilation, groups, pad, film, res, torch.float32, B=160, T=16)
+    inputs = [x, conv.weight, norm.weight] + [t for t in (f, r) if t is not None]
+    n = torch.get_num_threads()
+    out = {}
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            y = fused_ops.conv_gn_act(x, conv, norm, act, pad=pad, film=f, res=r)
+            out[threads] = [y, *torch.autograd.grad(y, inputs, torch.ones_like(y))]
+    finally:
+        torch.set_num_threads(n)
+    for a, b in zip(out[2], out[1]):
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-5 * float(b.abs().max()))
+    torch.testing.assert_close(out[1][0], _reference_layer(x, conv, norm, act, pad, f, r), rtol=1e-5, atol=1e-5)
+
+
 @pytest.mark.parametrize("case", [CASES[0], CASES[2], CASES[5]])
 def test_fused_kernels_pass_float64_gradcheck(case):
     c_in, c_out, k, dilation, groups, pad, film, res, act = case

@@ -4,8 +4,9 @@ its elementwise work in C++ (models/native/train_ops.cpp), the same function as 
 Activations are channel-last (B, T, C) throughout, the layout the models' inputs already have, so no transposes:
 a conv layer is im2col (C++), one GEMM on the (B*T, k*C_in) buffer (torch.addmm, i.e. MKL), then one C++ pass
 for GroupNorm statistics + affine + Mish or tanh (+ FiLM, + the residual add). Its backward is one C++ pass pair
-(the exact derivative, from the saved GEMM output and the activation's derivative written forward), two GEMMs (weight and input
-gradients) and col2im (C++). Upsampling and downsampling convolutions (no norm) are im2col + GEMM.
+(the exact derivative, from the saved GEMM output and the activation's derivative written forward), two GEMMs
+(weight and input gradients) and col2im (C++). Upsampling and downsampling convolutions (no norm) are im2col +
+GEMM. The C++ passes split the batch over torch.get_num_threads() threads, as the GEMMs use them.
 
 Without a C++ compiler the fused path falls back to the reference layers with one warning (usable()): the three
 paths compute the same function, so a fused default must not stop training on a machine that cannot build it.
@@ -40,10 +41,10 @@ def library() -> ctypes.CDLL:
         lib = native_build.load(SOURCE, "train_path='fused'")
         p, i = ctypes.c_void_p, ctypes.c_int64
         for sfx in _SUFFIX.values():
-            getattr(lib, f"aermani_gn_act_forward_{sfx}").argtypes = [p] * 10 + [i] * 4 + [ctypes.c_double, i]
-            getattr(lib, f"aermani_gn_act_backward_{sfx}").argtypes = [p] * 13 + [i] * 4
-            getattr(lib, f"aermani_im2col_{sfx}").argtypes = [p, p] + [i] * 8
-            getattr(lib, f"aermani_col2im_{sfx}").argtypes = [p, p] + [i] * 8
+            getattr(lib, f"aermani_gn_act_forward_{sfx}").argtypes = [p] * 10 + [i] * 4 + [ctypes.c_double, i, i]
+            getattr(lib, f"aermani_gn_act_backward_{sfx}").argtypes = [p] * 13 + [i] * 5
+            getattr(lib, f"aermani_im2col_{sfx}").argtypes = [p, p] + [i] * 9
+            getattr(lib, f"aermani_col2im_{sfx}").argtypes = [p, p] + [i] * 9
         _LIB = lib
     return _LIB
 
@@ -100,7 +101,7 @@ class _Geometry:
         t_out = self.t_out(T)
         cols = torch.empty(B * t_out, self.k * C, dtype=x.dtype)
         _kernel("im2col", x)(x.data_ptr(), cols.data_ptr(), B, T, C, self.k, self.pad_left, self.stride,
-                             self.dilation, t_out)
+                             self.dilation, t_out, torch.get_num_threads())
         return cols
 
     def col2im(self, dcols: torch.Tensor, shape) -> torch.Tensor:
@@ -109,7 +110,7 @@ class _Geometry:
             return dcols.view(B, T, C)
         dx = torch.empty(B, T, C, dtype=dcols.dtype)
         _kernel("col2im", dcols)(dcols.data_ptr(), dx.data_ptr(), B, T, C, self.k, self.pad_left, self.stride,
-                                 self.dilation, self.t_out(T))
+                                 self.dilation, self.t_out(T), torch.get_num_threads())
         return dx
 
 
@@ -141,7 +142,7 @@ class _ConvGNAct(torch.autograd.Function):
         res = None if res is None else res.contiguous()
         _kernel("gn_act_forward", h)(h.data_ptr(), gamma.data_ptr(), beta.data_ptr(), _ptr(film), _ptr(res),
                                      out.data_ptr(), _ptr(act_value), dact.data_ptr(), mean.data_ptr(),
-                                     rstd.data_ptr(), B, t_out, c_out, groups, eps, act)
+                                     rstd.data_ptr(), B, t_out, c_out, groups, eps, act, torch.get_num_threads())
         ctx.save_for_backward(cols, w2, h, act_value, dact, gamma, film, mean, rstd)
         ctx.meta = (geom, x.shape, res is not None)
         return out.view(B, t_out, c_out)
@@ -158,7 +159,7 @@ class _ConvGNAct(torch.autograd.Function):
         _kernel("gn_act_backward", h)(gout.data_ptr(), h.data_ptr(), _ptr(act_value), dact.data_ptr(),
                                       gamma.data_ptr(), _ptr(film), mean.data_ptr(), rstd.data_ptr(), dh.data_ptr(),
                                       dgamma.data_ptr(), dbeta.data_ptr(), dbias.data_ptr(), _ptr(dfilm), B, t_out,
-                                      c_out, mean.shape[1])
+                                      c_out, mean.shape[1], torch.get_num_threads())
         dw2 = dh.t().mm(cols)
         dx = geom.col2im(dh.mm(w2), shape) if ctx.needs_input_grad[0] else None
         return dx, dw2, dbias, dgamma, dbeta, dfilm, gout if has_res else None, None, None, None, None

@@ -7,9 +7,11 @@
 // Saved for the backward pass: the pre-norm GEMM output, the group statistics and the activation's derivative (and
 // its value where FiLM follows), all written by the forward pass, so the backward pass evaluates no exp.
 // Plain C ABI, float32 and float64 (the latter for gradcheck), built by aermani/native_build.py, called via ctypes.
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <thread>
 #include <vector>
 
 namespace {
@@ -261,6 +263,65 @@ void backward(const T* gout, const T* h, const T* act, const T* dact, const T* g
                                                             dbeta, dbias, dfilm, B, n_t, C, G);
 }
 
+// The batch split into `threads` parts run side by side (samples are independent but for the parameter gradients'
+// sums, which each part keeps apart until the join); fn(b0, b1, part). Threads are started per call: a few tens of
+// microseconds against a pass of several hundred at batch 256; small batches run on the calling thread.
+inline int64_t parts(int64_t B, int64_t threads, int64_t work) {
+  return std::max<int64_t>(1, std::min<int64_t>({threads, B, work / 16384 + 1}));
+}
+
+template <class F> void parallel_for(int64_t B, int64_t threads, int64_t work, F fn) {
+  threads = parts(B, threads, work);
+  std::vector<std::thread> pool;
+  for (int64_t p = 1; p < threads; ++p) pool.emplace_back(fn, B * p / threads, B * (p + 1) / threads, p);
+  fn(0, B / threads, 0);
+  for (auto& t : pool) t.join();
+}
+
+template <class T>
+void forward_parallel(const T* h, const T* gamma, const T* beta, const T* film, const T* res, T* out, T* act,
+                      T* dact, T* mean, T* rstd, int64_t B, int64_t n_t, int64_t C, int64_t G, double eps,
+                      int64_t kind, int64_t threads) {
+  const int64_t block = n_t * C;
+  parallel_for(B, threads, B * block, [=](int64_t b0, int64_t b1, int64_t) {
+    const int64_t o = b0 * block;
+    forward<T>(h + o, gamma, beta, film ? film + b0 * 2 * C : nullptr, res ? res + o : nullptr, out + o,
+               act ? act + o : nullptr, dact + o, mean + b0 * G, rstd + b0 * G, b1 - b0, n_t, C, G, eps, kind);
+  });
+}
+
+template <class T>
+void backward_parallel(const T* gout, const T* h, const T* act, const T* dact, const T* gamma, const T* film,
+                       const T* mean, const T* rstd, T* dh, T* dgamma, T* dbeta, T* dbias, T* dfilm, int64_t B,
+                       int64_t n_t, int64_t C, int64_t G, int64_t threads) {
+  const int64_t block = n_t * C;
+  const int64_t used = parts(B, threads, B * block);
+  std::vector<T> part(3 * C * used);  // each part's (dgamma, dbeta, dbias)
+  parallel_for(B, threads, B * block, [&, block](int64_t b0, int64_t b1, int64_t p) {
+    const int64_t o = b0 * block;
+    T* mine = part.data() + 3 * C * p;
+    backward<T>(gout + o, h + o, act ? act + o : nullptr, dact + o, gamma, film ? film + b0 * 2 * C : nullptr,
+                mean + b0 * G, rstd + b0 * G, dh + o, mine, mine + C, mine + 2 * C,
+                dfilm ? dfilm + b0 * 2 * C : nullptr, b1 - b0, n_t, C, G);
+  });
+  for (int64_t c = 0; c < 3 * C; ++c) {
+    double s = 0;
+    for (int64_t p = 0; p < used; ++p) s += part[3 * C * p + c];
+    (c < C ? dgamma : c < 2 * C ? dbeta : dbias)[c % C] = T(s);
+  }
+}
+
+template <class T, bool ADJOINT>
+void cols_parallel(const T* in, T* out, int64_t B, int64_t n_t, int64_t C, int64_t k, int64_t pad_left,
+                   int64_t stride, int64_t dilation, int64_t t_out, int64_t threads) {
+  parallel_for(B, threads, B * t_out * k * C, [=](int64_t b0, int64_t b1, int64_t) {
+    if (ADJOINT)
+      col2im<T>(in + b0 * t_out * k * C, out + b0 * n_t * C, b1 - b0, n_t, C, k, pad_left, stride, dilation, t_out);
+    else
+      im2col<T>(in + b0 * n_t * C, out + b0 * t_out * k * C, b1 - b0, n_t, C, k, pad_left, stride, dilation, t_out);
+  });
+}
+
 }  // namespace
 
 // one exported symbol per kernel and dtype; pointers are contiguous arrays of that dtype, film / res may be null
@@ -268,22 +329,25 @@ void backward(const T* gout, const T* h, const T* act, const T* dact, const T* g
   extern "C" void aermani_gn_act_forward_##SUFFIX(const T* h, const T* gamma, const T* beta, const T* film,         \
                                                   const T* res, T* out, T* act, T* dact, T* mean, T* rstd,          \
                                                   int64_t B, int64_t n_t, int64_t C, int64_t G, double eps,         \
-                                                  int64_t kind) {                                                   \
-    forward<T>(h, gamma, beta, film, res, out, act, dact, mean, rstd, B, n_t, C, G, eps, kind);                     \
+                                                  int64_t kind, int64_t threads) {                                  \
+    forward_parallel<T>(h, gamma, beta, film, res, out, act, dact, mean, rstd, B, n_t, C, G, eps, kind, threads);   \
   }                                                                                                                 \
   extern "C" void aermani_gn_act_backward_##SUFFIX(const T* gout, const T* h, const T* act, const T* dact,         \
                                                    const T* gamma, const T* film, const T* mean, const T* rstd,     \
                                                    T* dh, T* dgamma, T* dbeta, T* dbias, T* dfilm, int64_t B,       \
-                                                   int64_t n_t, int64_t C, int64_t G) {                             \
-    backward<T>(gout, h, act, dact, gamma, film, mean, rstd, dh, dgamma, dbeta, dbias, dfilm, B, n_t, C, G);        \
+                                                   int64_t n_t, int64_t C, int64_t G, int64_t threads) {            \
+    backward_parallel<T>(gout, h, act, dact, gamma, film, mean, rstd, dh, dgamma, dbeta, dbias, dfilm, B, n_t, C,   \
+                         G, threads);                                                                               \
   }                                                                                                                 \
   extern "C" void aermani_im2col_##SUFFIX(const T* x, T* cols, int64_t B, int64_t n_t, int64_t C, int64_t k,       \
-                                          int64_t pad_left, int64_t stride, int64_t dilation, int64_t t_out) {      \
-    im2col<T>(x, cols, B, n_t, C, k, pad_left, stride, dilation, t_out);                                            \
+                                          int64_t pad_left, int64_t stride, int64_t dilation, int64_t t_out,        \
+                                          int64_t threads) {                                                        \
+    cols_parallel<T, false>(x, cols, B, n_t, C, k, pad_left, stride, dilation, t_out, threads);                     \
   }                                                                                                                 \
   extern "C" void aermani_col2im_##SUFFIX(const T* dcols, T* dx, int64_t B, int64_t n_t, int64_t C, int64_t k,     \
-                                          int64_t pad_left, int64_t stride, int64_t dilation, int64_t t_out) {      \
-    col2im<T>(dcols, dx, B, n_t, C, k, pad_left, stride, dilation, t_out);                                          \
+                                          int64_t pad_left, int64_t stride, int64_t dilation, int64_t t_out,        \
+                                          int64_t threads) {                                                        \
+    cols_parallel<T, true>(dcols, dx, B, n_t, C, k, pad_left, stride, dilation, t_out, threads);                    \
   }
 
 AERMANI_TRAIN_OPS(float, f32)
