@@ -41,8 +41,8 @@ def library() -> ctypes.CDLL:
         lib = native_build.load(SOURCE, "train_path='fused'")
         p, i = ctypes.c_void_p, ctypes.c_int64
         for sfx in _SUFFIX.values():
-            getattr(lib, f"aermani_gn_act_forward_{sfx}").argtypes = [p] * 10 + [i] * 4 + [ctypes.c_double, i, i]
-            getattr(lib, f"aermani_gn_act_backward_{sfx}").argtypes = [p] * 13 + [i] * 5
+            getattr(lib, f"aermani_gn_act_forward_{sfx}").argtypes = [p] * 11 + [i] * 4 + [ctypes.c_double, i, i]
+            getattr(lib, f"aermani_gn_act_backward_{sfx}").argtypes = [p] * 14 + [i] * 5
             getattr(lib, f"aermani_im2col_{sfx}").argtypes = [p, p] + [i] * 9
             getattr(lib, f"aermani_col2im_{sfx}").argtypes = [p, p] + [i] * 9
         _LIB = lib
@@ -134,32 +134,29 @@ class _ConvGNAct(torch.autograd.Function):
         B, T = x.shape[:2]
         t_out, c_out = geom.t_out(T), w2.shape[0]
         cols = geom.im2col(x.contiguous())
-        h = torch.addmm(bias, cols, w2.t())
+        h = cols.mm(w2.t())  # the bias is added by the kernel (an addmm would first copy it into every row)
         out, dact = torch.empty_like(h), torch.empty_like(h)
         act_value = None if film is None else torch.empty_like(h)  # FiLM's scale gradient needs it
         mean, rstd = torch.empty(B, groups, dtype=h.dtype), torch.empty(B, groups, dtype=h.dtype)
         film = None if film is None else film.contiguous()
         res = None if res is None else res.contiguous()
-        _kernel("gn_act_forward", h)(h.data_ptr(), gamma.data_ptr(), beta.data_ptr(), _ptr(film), _ptr(res),
-                                     out.data_ptr(), _ptr(act_value), dact.data_ptr(), mean.data_ptr(),
-                                     rstd.data_ptr(), B, t_out, c_out, groups, eps, act, torch.get_num_threads())
-        ctx.save_for_backward(cols, w2, h, act_value, dact, gamma, film, mean, rstd)
+        ptrs = map(_ptr, (h, bias, gamma, beta, film, res, out, act_value, dact, mean, rstd))
+        _kernel("gn_act_forward", h)(*ptrs, B, t_out, c_out, groups, eps, act, torch.get_num_threads())
+        ctx.save_for_backward(cols, w2, h, act_value, dact, bias, gamma, film, mean, rstd)
         ctx.meta = (geom, x.shape, res is not None)
         return out.view(B, t_out, c_out)
 
     @staticmethod
     def backward(ctx, gout):
-        cols, w2, h, act_value, dact, gamma, film, mean, rstd = ctx.saved_tensors
+        cols, w2, h, act_value, dact, bias, gamma, film, mean, rstd = ctx.saved_tensors
         geom, shape, has_res = ctx.meta
         gout = gout.contiguous()
         B, t_out, c_out = gout.shape
         dh = torch.empty_like(h)
         dgamma, dbeta, dbias = (torch.empty(c_out, dtype=h.dtype) for _ in range(3))
         dfilm = None if film is None else torch.empty_like(film)
-        _kernel("gn_act_backward", h)(gout.data_ptr(), h.data_ptr(), _ptr(act_value), dact.data_ptr(),
-                                      gamma.data_ptr(), _ptr(film), mean.data_ptr(), rstd.data_ptr(), dh.data_ptr(),
-                                      dgamma.data_ptr(), dbeta.data_ptr(), dbias.data_ptr(), _ptr(dfilm), B, t_out,
-                                      c_out, mean.shape[1], torch.get_num_threads())
+        ptrs = map(_ptr, (gout, h, act_value, dact, bias, gamma, film, mean, rstd, dh, dgamma, dbeta, dbias, dfilm))
+        _kernel("gn_act_backward", h)(*ptrs, B, t_out, c_out, mean.shape[1], torch.get_num_threads())
         dw2 = dh.t().mm(cols)
         dx = geom.col2im(dh.mm(w2), shape) if ctx.needs_input_grad[0] else None
         return dx, dw2, dbias, dgamma, dbeta, dfilm, gout if has_res else None, None, None, None, None

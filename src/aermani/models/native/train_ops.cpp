@@ -55,11 +55,11 @@ template <class T, int A> inline void activate(T z, T& a, T& da) {
 // CC: the channel count when known at compile time (the models' 32 and 64: whole-row vector loops, no remainder
 // or aliasing checks per row), 0 for any other, read from the argument
 
-// per sample: the group means and 1 / sqrt(var + eps) (biased variance, as torch), two passes over the block;
-// chan and m: C floats of scratch
+// per sample: the group means and 1 / sqrt(var + eps) (biased variance, as torch) of h + bias (the conv's bias,
+// added here rather than by the GEMM), two passes over the block; chan and m: C floats of scratch
 template <class T, int CC>
-void group_stats(const T* __restrict h, int64_t n_t, int64_t C_, int64_t G, double eps, T* __restrict mean,
-                 T* __restrict rstd, T* __restrict chan, T* __restrict m) {
+void group_stats(const T* __restrict h, const T* __restrict bias, int64_t n_t, int64_t C_, int64_t G, double eps,
+                 T* __restrict mean, T* __restrict rstd, T* __restrict chan, T* __restrict m) {
   const int64_t C = CC ? CC : C_, cg = C / G;
   const double count = double(n_t * cg);
   for (int64_t c = 0; c < C; ++c) chan[c] = 0;
@@ -67,11 +67,11 @@ void group_stats(const T* __restrict h, int64_t n_t, int64_t C_, int64_t G, doub
     for (int64_t c = 0; c < C; ++c) chan[c] += h[t * C + c];
   for (int64_t g = 0; g < G; ++g) {
     double s = 0;
-    for (int64_t c = g * cg; c < (g + 1) * cg; ++c) s += chan[c];
+    for (int64_t c = g * cg; c < (g + 1) * cg; ++c) s += chan[c] + double(n_t) * bias[c];
     mean[g] = T(s / count);
   }
   for (int64_t g = 0; g < G; ++g)  // loops over (group, channel), not c / cg: an integer division per channel is
-    for (int64_t c = g * cg; c < (g + 1) * cg; ++c) m[c] = mean[g], chan[c] = 0;  // the pass's cost again
+    for (int64_t c = g * cg; c < (g + 1) * cg; ++c) m[c] = mean[g] - bias[c], chan[c] = 0;  // the pass's cost again
   for (int64_t t = 0; t < n_t; ++t)
     for (int64_t c = 0; c < C; ++c) {
       const T d = h[t * C + c] - m[c];
@@ -84,8 +84,8 @@ void group_stats(const T* __restrict h, int64_t n_t, int64_t C_, int64_t G, doub
   }
 }
 
-// one sample's rows: out = act(z) [* (1 + f[:C]) + f[C:]] [+ res], z = (h - mean) rstd gamma + beta; the
-// activation's derivative to dact and, with FiLM, its value to act (the backward pass reads both)
+// one sample's rows: out = act(z) [* (1 + f[:C]) + f[C:]] [+ res], z = (h - mc) rstd gamma + beta (mc: the group
+// mean less the conv's bias); the activation's derivative to dact and, with FiLM, its value to act (for backward)
 template <class T, int A, bool FILM, bool RES, int CC>
 void forward_rows(const T* __restrict h, const T* __restrict mc, const T* __restrict a, const T* __restrict beta,
                   const T* __restrict f, const T* __restrict res, T* __restrict out, T* __restrict act,
@@ -103,15 +103,16 @@ void forward_rows(const T* __restrict h, const T* __restrict mc, const T* __rest
 }
 
 template <class T, int A, bool FILM, bool RES, int CC>
-void gn_act_forward(const T* h, const T* gamma, const T* beta, const T* film, const T* res, T* out, T* act, T* dact,
-                    T* mean, T* rstd, int64_t B, int64_t n_t, int64_t C, int64_t G, double eps) {
+void gn_act_forward(const T* h, const T* bias, const T* gamma, const T* beta, const T* film, const T* res, T* out,
+                    T* act, T* dact, T* mean, T* rstd, int64_t B, int64_t n_t, int64_t C, int64_t G, double eps) {
   const int64_t cg = C / G, block = n_t * C;
   std::vector<T> mc(C), a(C), chan(C);
   for (int64_t i = 0; i < B; ++i) {
     const int64_t o = i * block;
-    group_stats<T, CC>(h + o, n_t, C, G, eps, mean + i * G, rstd + i * G, chan.data(), a.data());
+    group_stats<T, CC>(h + o, bias, n_t, C, G, eps, mean + i * G, rstd + i * G, chan.data(), a.data());
     for (int64_t g = 0; g < G; ++g)
-      for (int64_t c = g * cg; c < (g + 1) * cg; ++c) mc[c] = mean[i * G + g], a[c] = rstd[i * G + g] * gamma[c];
+      for (int64_t c = g * cg; c < (g + 1) * cg; ++c)
+        mc[c] = mean[i * G + g] - bias[c], a[c] = rstd[i * G + g] * gamma[c];
     forward_rows<T, A, FILM, RES, CC>(h + o, mc.data(), a.data(), beta, FILM ? film + i * 2 * C : nullptr,
                                       RES ? res + o : nullptr, out + o, FILM ? act + o : nullptr, dact + o, n_t, C);
   }
@@ -119,10 +120,9 @@ void gn_act_forward(const T* h, const T* gamma, const T* beta, const T* film, co
 
 // backward pass 1 over one sample: dL/dz (kept in dh), its per-channel sums plain and times xhat, and dfilm
 template <class T, bool FILM, int CC>
-void backward_rows1(const T* __restrict gout, const T* __restrict h, const T* __restrict act,
-                    const T* __restrict dact, const T* __restrict mc, const T* __restrict rc, const T* __restrict f,
-                    T* __restrict df, T* __restrict sgz, T* __restrict sgzx, T* __restrict dh, int64_t n_t,
-                    int64_t C_) {
+void backward_rows1(const T* __restrict gout, const T* __restrict h, const T* __restrict act, const T* __restrict dact,
+                    const T* __restrict mc, const T* __restrict rc, const T* __restrict f, T* __restrict df,
+                    T* __restrict sgz, T* __restrict sgzx, T* __restrict dh, int64_t n_t, int64_t C_) {
   const int64_t C = CC ? CC : C_;
   for (int64_t t = 0; t < n_t; ++t)
     for (int64_t c = 0; c < C; ++c) {
@@ -155,9 +155,9 @@ void backward_rows2(const T* __restrict h, const T* __restrict mc, const T* __re
 // Given gout = dL/dout: dh, and the parameter gradients summed over the batch (dgamma, dbeta, dbias: (C,)) and
 // per sample (dfilm: (B, 2C)). The residual's gradient is gout itself (the caller passes it on).
 template <class T, bool FILM, int CC>
-void gn_act_backward(const T* gout, const T* h, const T* act, const T* dact, const T* gamma, const T* film,
-                     const T* mean, const T* rstd, T* dh, T* dgamma, T* dbeta, T* dbias, T* dfilm, int64_t B,
-                     int64_t n_t, int64_t C, int64_t G) {
+void gn_act_backward(const T* gout, const T* h, const T* act, const T* dact, const T* bias, const T* gamma,
+                     const T* film, const T* mean, const T* rstd, T* dh, T* dgamma, T* dbeta, T* dbias, T* dfilm,
+                     int64_t B, int64_t n_t, int64_t C, int64_t G) {
   const int64_t cg = C / G, block = n_t * C;
   const double count = double(n_t * cg);
   std::vector<T> mc(C), rc(C), sgz(C), sgzx(C), p(C), q(C), r(C), sdh(C);
@@ -166,7 +166,7 @@ void gn_act_backward(const T* gout, const T* h, const T* act, const T* dact, con
     const int64_t o = i * block;
     for (int64_t g = 0; g < G; ++g)
       for (int64_t c = g * cg; c < (g + 1) * cg; ++c) {
-        mc[c] = mean[i * G + g], rc[c] = rstd[i * G + g];
+        mc[c] = mean[i * G + g] - bias[c], rc[c] = rstd[i * G + g];
         sgz[c] = sgzx[c] = sdh[c] = 0;
       }
     T* df = FILM ? dfilm + i * 2 * C : nullptr;
@@ -224,43 +224,43 @@ void col2im(const T* dcols, T* dx, int64_t B, int64_t n_t, int64_t C, int64_t k,
 }
 
 template <class T, int A, bool FILM, bool RES>
-void forward_flags(const T* h, const T* gamma, const T* beta, const T* film, const T* res, T* out, T* act, T* dact,
-                   T* mean, T* rstd, int64_t B, int64_t n_t, int64_t C, int64_t G, double eps) {
+void forward_flags(const T* h, const T* bias, const T* gamma, const T* beta, const T* film, const T* res, T* out,
+                   T* act, T* dact, T* mean, T* rstd, int64_t B, int64_t n_t, int64_t C, int64_t G, double eps) {
   auto run = C == 32 ? gn_act_forward<T, A, FILM, RES, 32>
              : C == 64 ? gn_act_forward<T, A, FILM, RES, 64> : gn_act_forward<T, A, FILM, RES, 0>;
-  run(h, gamma, beta, film, res, out, act, dact, mean, rstd, B, n_t, C, G, eps);
+  run(h, bias, gamma, beta, film, res, out, act, dact, mean, rstd, B, n_t, C, G, eps);
 }
 
 template <class T, int A>
-void forward_act(const T* h, const T* gamma, const T* beta, const T* film, const T* res, T* out, T* act, T* dact,
-                 T* mean, T* rstd, int64_t B, int64_t n_t, int64_t C, int64_t G, double eps) {
+void forward_act(const T* h, const T* bias, const T* gamma, const T* beta, const T* film, const T* res, T* out, T* act,
+                 T* dact, T* mean, T* rstd, int64_t B, int64_t n_t, int64_t C, int64_t G, double eps) {
   auto run = film ? (res ? forward_flags<T, A, true, true> : forward_flags<T, A, true, false>)
                   : (res ? forward_flags<T, A, false, true> : forward_flags<T, A, false, false>);
-  run(h, gamma, beta, film, res, out, act, dact, mean, rstd, B, n_t, C, G, eps);
+  run(h, bias, gamma, beta, film, res, out, act, dact, mean, rstd, B, n_t, C, G, eps);
 }
 
 template <class T>
-void forward(const T* h, const T* gamma, const T* beta, const T* film, const T* res, T* out, T* act, T* dact,
-             T* mean, T* rstd, int64_t B, int64_t n_t, int64_t C, int64_t G, double eps, int64_t kind) {
-  (kind == TANH ? forward_act<T, TANH> : forward_act<T, MISH>)(h, gamma, beta, film, res, out, act, dact, mean,
+void forward(const T* h, const T* bias, const T* gamma, const T* beta, const T* film, const T* res, T* out, T* act,
+             T* dact, T* mean, T* rstd, int64_t B, int64_t n_t, int64_t C, int64_t G, double eps, int64_t kind) {
+  (kind == TANH ? forward_act<T, TANH> : forward_act<T, MISH>)(h, bias, gamma, beta, film, res, out, act, dact, mean,
                                                                rstd, B, n_t, C, G, eps);
 }
 
 template <class T, bool FILM>
-void backward_film(const T* gout, const T* h, const T* act, const T* dact, const T* gamma, const T* film,
-                   const T* mean, const T* rstd, T* dh, T* dgamma, T* dbeta, T* dbias, T* dfilm, int64_t B,
-                   int64_t n_t, int64_t C, int64_t G) {
+void backward_film(const T* gout, const T* h, const T* act, const T* dact, const T* bias, const T* gamma, const T* film,
+                   const T* mean, const T* rstd, T* dh, T* dgamma, T* dbeta, T* dbias, T* dfilm, int64_t B, int64_t n_t,
+                   int64_t C, int64_t G) {
   auto run = C == 32 ? gn_act_backward<T, FILM, 32> : C == 64 ? gn_act_backward<T, FILM, 64>
                                                                : gn_act_backward<T, FILM, 0>;
-  run(gout, h, act, dact, gamma, film, mean, rstd, dh, dgamma, dbeta, dbias, dfilm, B, n_t, C, G);
+  run(gout, h, act, dact, bias, gamma, film, mean, rstd, dh, dgamma, dbeta, dbias, dfilm, B, n_t, C, G);
 }
 
 template <class T>
-void backward(const T* gout, const T* h, const T* act, const T* dact, const T* gamma, const T* film, const T* mean,
-              const T* rstd, T* dh, T* dgamma, T* dbeta, T* dbias, T* dfilm, int64_t B, int64_t n_t, int64_t C,
-              int64_t G) {
-  (film ? backward_film<T, true> : backward_film<T, false>)(gout, h, act, dact, gamma, film, mean, rstd, dh, dgamma,
-                                                            dbeta, dbias, dfilm, B, n_t, C, G);
+void backward(const T* gout, const T* h, const T* act, const T* dact, const T* bias, const T* gamma, const T* film,
+              const T* mean, const T* rstd, T* dh, T* dgamma, T* dbeta, T* dbias, T* dfilm, int64_t B, int64_t n_t,
+              int64_t C, int64_t G) {
+  (film ? backward_film<T, true> : backward_film<T, false>)(gout, h, act, dact, bias, gamma, film, mean, rstd, dh,
+                                                            dgamma, dbeta, dbias, dfilm, B, n_t, C, G);
 }
 
 // The batch split into `threads` parts run side by side (samples are independent but for the parameter gradients'
@@ -279,28 +279,28 @@ template <class F> void parallel_for(int64_t B, int64_t threads, int64_t work, F
 }
 
 template <class T>
-void forward_parallel(const T* h, const T* gamma, const T* beta, const T* film, const T* res, T* out, T* act,
-                      T* dact, T* mean, T* rstd, int64_t B, int64_t n_t, int64_t C, int64_t G, double eps,
+void forward_parallel(const T* h, const T* bias, const T* gamma, const T* beta, const T* film, const T* res, T* out,
+                      T* act, T* dact, T* mean, T* rstd, int64_t B, int64_t n_t, int64_t C, int64_t G, double eps,
                       int64_t kind, int64_t threads) {
   const int64_t block = n_t * C;
   parallel_for(B, threads, B * block, [=](int64_t b0, int64_t b1, int64_t) {
     const int64_t o = b0 * block;
-    forward<T>(h + o, gamma, beta, film ? film + b0 * 2 * C : nullptr, res ? res + o : nullptr, out + o,
+    forward<T>(h + o, bias, gamma, beta, film ? film + b0 * 2 * C : nullptr, res ? res + o : nullptr, out + o,
                act ? act + o : nullptr, dact + o, mean + b0 * G, rstd + b0 * G, b1 - b0, n_t, C, G, eps, kind);
   });
 }
 
 template <class T>
-void backward_parallel(const T* gout, const T* h, const T* act, const T* dact, const T* gamma, const T* film,
-                       const T* mean, const T* rstd, T* dh, T* dgamma, T* dbeta, T* dbias, T* dfilm, int64_t B,
-                       int64_t n_t, int64_t C, int64_t G, int64_t threads) {
+void backward_parallel(const T* gout, const T* h, const T* act, const T* dact, const T* bias, const T* gamma,
+                       const T* film, const T* mean, const T* rstd, T* dh, T* dgamma, T* dbeta, T* dbias, T* dfilm,
+                       int64_t B, int64_t n_t, int64_t C, int64_t G, int64_t threads) {
   const int64_t block = n_t * C;
   const int64_t used = parts(B, threads, B * block);
   std::vector<T> part(3 * C * used);  // each part's (dgamma, dbeta, dbias)
   parallel_for(B, threads, B * block, [&, block](int64_t b0, int64_t b1, int64_t p) {
     const int64_t o = b0 * block;
     T* mine = part.data() + 3 * C * p;
-    backward<T>(gout + o, h + o, act ? act + o : nullptr, dact + o, gamma, film ? film + b0 * 2 * C : nullptr,
+    backward<T>(gout + o, h + o, act ? act + o : nullptr, dact + o, bias, gamma, film ? film + b0 * 2 * C : nullptr,
                 mean + b0 * G, rstd + b0 * G, dh + o, mine, mine + C, mine + 2 * C,
                 dfilm ? dfilm + b0 * 2 * C : nullptr, b1 - b0, n_t, C, G);
   });
@@ -312,8 +312,8 @@ void backward_parallel(const T* gout, const T* h, const T* act, const T* dact, c
 }
 
 template <class T, bool ADJOINT>
-void cols_parallel(const T* in, T* out, int64_t B, int64_t n_t, int64_t C, int64_t k, int64_t pad_left,
-                   int64_t stride, int64_t dilation, int64_t t_out, int64_t threads) {
+void cols_parallel(const T* in, T* out, int64_t B, int64_t n_t, int64_t C, int64_t k, int64_t pad_left, int64_t stride,
+                   int64_t dilation, int64_t t_out, int64_t threads) {
   parallel_for(B, threads, B * t_out * k * C, [=](int64_t b0, int64_t b1, int64_t) {
     if (ADJOINT)
       col2im<T>(in + b0 * t_out * k * C, out + b0 * n_t * C, b1 - b0, n_t, C, k, pad_left, stride, dilation, t_out);
@@ -326,18 +326,19 @@ void cols_parallel(const T* in, T* out, int64_t B, int64_t n_t, int64_t C, int64
 
 // one exported symbol per kernel and dtype; pointers are contiguous arrays of that dtype, film / res may be null
 #define AERMANI_TRAIN_OPS(T, SUFFIX)                                                                                \
-  extern "C" void aermani_gn_act_forward_##SUFFIX(const T* h, const T* gamma, const T* beta, const T* film,         \
-                                                  const T* res, T* out, T* act, T* dact, T* mean, T* rstd,          \
-                                                  int64_t B, int64_t n_t, int64_t C, int64_t G, double eps,         \
-                                                  int64_t kind, int64_t threads) {                                  \
-    forward_parallel<T>(h, gamma, beta, film, res, out, act, dact, mean, rstd, B, n_t, C, G, eps, kind, threads);   \
+  extern "C" void aermani_gn_act_forward_##SUFFIX(const T* h, const T* bias, const T* gamma, const T* beta,       \
+                                                  const T* film, const T* res, T* out, T* act, T* dact, T* mean,    \
+                                                  T* rstd, int64_t B, int64_t n_t, int64_t C, int64_t G,            \
+                                                  double eps, int64_t kind, int64_t threads) {                      \
+    forward_parallel<T>(h, bias, gamma, beta, film, res, out, act, dact, mean, rstd, B, n_t, C, G, eps, kind,       \
+                        threads);                                                                                   \
   }                                                                                                                 \
   extern "C" void aermani_gn_act_backward_##SUFFIX(const T* gout, const T* h, const T* act, const T* dact,         \
-                                                   const T* gamma, const T* film, const T* mean, const T* rstd,     \
-                                                   T* dh, T* dgamma, T* dbeta, T* dbias, T* dfilm, int64_t B,       \
-                                                   int64_t n_t, int64_t C, int64_t G, int64_t threads) {            \
-    backward_parallel<T>(gout, h, act, dact, gamma, film, mean, rstd, dh, dgamma, dbeta, dbias, dfilm, B, n_t, C,   \
-                         G, threads);                                                                               \
+                                                   const T* bias, const T* gamma, const T* film, const T* mean,     \
+                                                   const T* rstd, T* dh, T* dgamma, T* dbeta, T* dbias, T* dfilm,   \
+                                                   int64_t B, int64_t n_t, int64_t C, int64_t G, int64_t threads) { \
+    backward_parallel<T>(gout, h, act, dact, bias, gamma, film, mean, rstd, dh, dgamma, dbeta, dbias, dfilm, B, n_t, \
+                         C, G, threads);                                                                            \
   }                                                                                                                 \
   extern "C" void aermani_im2col_##SUFFIX(const T* x, T* cols, int64_t B, int64_t n_t, int64_t C, int64_t k,       \
                                           int64_t pad_left, int64_t stride, int64_t dilation, int64_t t_out,        \
