@@ -45,6 +45,7 @@ def library() -> ctypes.CDLL:
             getattr(lib, f"aermani_gn_act_backward_{sfx}").argtypes = [p] * 14 + [i] * 5
             getattr(lib, f"aermani_im2col_{sfx}").argtypes = [p, p] + [i] * 9
             getattr(lib, f"aermani_col2im_{sfx}").argtypes = [p, p] + [i] * 9
+            getattr(lib, f"aermani_mish_{sfx}").argtypes = [p, p, p, i]
         _LIB = lib
     return _LIB
 
@@ -162,6 +163,22 @@ class _ConvGNAct(torch.autograd.Function):
         return dx, dw2, dbias, dgamma, dbeta, dfilm, gout if has_res else None, None, None, None, None
 
 
+class _Mish(torch.autograd.Function):
+    """Elementwise Mish whose forward also writes its derivative (the backward is one product)."""
+
+    @staticmethod
+    def forward(ctx, x):
+        x = x.contiguous()
+        out, dact = torch.empty_like(x), torch.empty_like(x)
+        _kernel("mish", x)(x.data_ptr(), out.data_ptr(), dact.data_ptr(), x.numel())
+        ctx.save_for_backward(dact)
+        return out
+
+    @staticmethod
+    def backward(ctx, grad):
+        return grad * ctx.saved_tensors[0]
+
+
 def _taps(conv: nn.Conv1d) -> torch.Tensor:
     """Conv1d weight (C_out, C_in, k) -> (C_out, k * C_in), tap-major like im2col's columns."""
     return conv.weight.permute(0, 2, 1).reshape(conv.out_channels, -1)
@@ -203,6 +220,14 @@ class UNetLayers:
     @staticmethod
     def enter(x):  # the U-Net's input (B, S, h_dim) is already channel-last
         return x
+
+    @staticmethod
+    def features(net, k, cond):
+        """net.time_features(k), net.cond_features(cond): the time MLP once per distinct step (K of them, not B;
+        the same rows), the condition MLP's Mish in C++."""
+        steps, index = torch.unique(k, return_inverse=True)
+        first, _, second = net.cond_mlp
+        return net.time_features(steps)[index], _Mish.apply(second(_Mish.apply(first(cond))))
 
     @staticmethod
     def block(b, x, t_feat, c_feat):

@@ -151,7 +151,7 @@ class ConditionalUNet1D(nn.Module):
         layers = LAYERS[path]
         B = x.shape[0]
         k = torch.as_tensor(k, device=x.device).reshape(-1).expand(B)
-        t_feat, c_feat = self.time_features(k), self.cond_features(cond)
+        t_feat, c_feat = layers.features(self, k, cond)
         h = layers.enter(x)
         skips = []
         for i, level in enumerate(self.down):
@@ -177,6 +177,10 @@ class _ReferenceLayers:
     @staticmethod
     def enter(x):
         return x.transpose(1, 2)
+
+    @staticmethod
+    def features(net, k, cond):
+        return net.time_features(k), net.cond_features(cond)
 
     @staticmethod
     def block(b, h, t_feat, c_feat):

@@ -322,6 +322,10 @@ void cols_parallel(const T* in, T* out, int64_t B, int64_t n_t, int64_t C, int64
   });
 }
 
+template <class T> void mish_rows(const T* __restrict x, T* __restrict out, T* __restrict dact, int64_t n) {
+  for (int64_t i = 0; i < n; ++i) activate<T, MISH>(x[i], out[i], dact[i]);
+}
+
 }  // namespace
 
 // one exported symbol per kernel and dtype; pointers are contiguous arrays of that dtype, film / res may be null
@@ -349,7 +353,8 @@ void cols_parallel(const T* in, T* out, int64_t B, int64_t n_t, int64_t C, int64
                                           int64_t pad_left, int64_t stride, int64_t dilation, int64_t t_out,        \
                                           int64_t threads) {                                                        \
     cols_parallel<T, true>(dcols, dx, B, n_t, C, k, pad_left, stride, dilation, t_out, threads);                    \
-  }
+  }                                                                                                                 \
+  extern "C" void aermani_mish_##SUFFIX(const T* x, T* out, T* dact, int64_t n) { mish_rows<T>(x, out, dact, n); }
 
 AERMANI_TRAIN_OPS(float, f32)
 AERMANI_TRAIN_OPS(double, f64)
