@@ -9,9 +9,11 @@ interleaved in the same run (every repeat runs every path once), medians over th
 Per (threads, train path, loop): samples/s, steps/s, the projected wall of 50k steps (no validation), and the
 FLOP rate reached against a 2048x192x64 float32 matmul timed in the same run (the GEMM shape of the model's
 convolutions). FLOPs per step are counted once by torch.utils.flop_counter on the reference step.
-Prints a readable table ("vs ref": samples/s over the first path's, same threads and loop) and one JSON object per
-line, e.g. {"bench": "train_throughput", "model": ..., "threads": 2, "train_path": "fused", "loop": "bare",
-..., "vs_first_path": 1.5}
+Also the process's CPU time per step ("cpu ms"; under load from other jobs the steadier figure, since wall time
+counts the waits for a core; data-loader workers are not counted). Prints a readable table ("vs ref": samples/s
+over the first path's, same threads and loop; "cpu vs ref": the first path's CPU time over this one's) and one
+JSON object per line, e.g. {"bench": "train_throughput", "model": ..., "threads": 2, "train_path": "fused",
+"loop": "bare", ..., "vs_first_path": 1.5, "cpu_vs_first_path": 1.6}
 """
 
 from __future__ import annotations
@@ -42,10 +44,19 @@ class _StepTimer(L.Callback):
 
     def on_train_batch_start(self, trainer, *args):
         if trainer.global_step == self.warmup:
-            self.start = time.perf_counter()
+            self.start = _clocks()
 
     def on_train_batch_end(self, trainer, *args):
-        self.end = time.perf_counter()
+        self.end = _clocks()
+
+
+def _clocks() -> tuple[float, float]:
+    """(wall, this process's CPU time): on a loaded machine the CPU time is the steadier measure of the work."""
+    return time.perf_counter(), time.process_time()
+
+
+def _since(start: tuple[float, float]) -> tuple[float, float]:
+    return tuple(b - a for a, b in zip(start, _clocks()))
 
 
 def _compose(model: str, overrides: list[str]):
@@ -71,15 +82,15 @@ def _model_and_opt(cfg, dm):
     return model, module.optimizer_factory(params=model.parameters())
 
 
-def bare(cfg, dm, steps: int, warmup: int) -> float:
+def bare(cfg, dm, steps: int, warmup: int) -> tuple[float, float]:
     model, opt = _model_and_opt(cfg, dm)
     loader = iter(dm.train_dataloader())
     batches = [next(loader) for _ in range(8)]  # pre-assembled: no data pipeline in this loop
     for i in range(warmup + steps):
         if i == warmup:
-            start = time.perf_counter()
+            start = _clocks()
         _step(model, opt, batches[i % len(batches)])
-    return time.perf_counter() - start
+    return _since(start)
 
 
 def step_flops(cfg, dm) -> int:
@@ -117,14 +128,14 @@ def matmul_rate(repeats: int = 200) -> float:
     return 2 * 2048 * 192 * 64 * repeats / (time.perf_counter() - start)
 
 
-def lightning(cfg, dm, steps: int, warmup: int) -> float:
+def lightning(cfg, dm, steps: int, warmup: int) -> tuple[float, float]:
     module = build_module(cfg, dm.spec)
     timer = _StepTimer(warmup)
     trainer = L.Trainer(accelerator="cpu", devices=1, max_steps=warmup + steps, logger=False,
                         enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
                         limit_val_batches=0, gradient_clip_val=1.0, callbacks=[timer])
     trainer.fit(module, datamodule=dm)
-    return timer.end - timer.start
+    return tuple(b - a for a, b in zip(timer.start, timer.end))
 
 
 LOOPS = {"bare": bare, "lightning": lightning}
@@ -173,9 +184,10 @@ def main() -> None:
                     times[(p, loop)].append(LOOPS[loop](cfgs[p], dm, args.steps, args.warmup))
         mm = statistics.median(rates)
         for (p, loop), v in times.items():
-            med = statistics.median(v)
+            med, cpu = (statistics.median(x) for x in zip(*v))
             rows.append({"bench": "train_throughput", "model": args.model, "threads": threads, "train_path": p,
                          "loop": loop, "batch": batch, "steps": args.steps, "median_s": round(med, 4),
+                         "cpu_ms_per_step": round(1e3 * cpu / args.steps, 2),
                          "samples_per_s": round(batch * args.steps / med, 1),
                          "steps_per_s": round(args.steps / med, 2),
                          "projected_50k_steps_min": round(50000 * med / args.steps / 60, 1),
@@ -186,13 +198,15 @@ def main() -> None:
     print(f"\n{args.model}: batch {batch}, {args.steps} steps x {args.repeats} repeats, "
           f"{flops / 1e9:.3f} GFLOP per step")
     print(f"{'threads':<8}{'path':<11}{'loop':<11}{'samples/s':>10}{'steps/s':>9}{'50k min':>9}{'GFLOP/s':>9}"
-          f"{'of mm':>7}{'vs ref':>8}")
-    base = {(r["threads"], r["loop"]): r["samples_per_s"] for r in rows if r["train_path"] == args.paths[0]}
+          f"{'of mm':>7}{'vs ref':>8}{'cpu ms':>8}{'cpu vs ref':>11}")
+    base = {(r["threads"], r["loop"]): r for r in rows if r["train_path"] == args.paths[0]}
     for r in rows:
-        ratio = r["vs_first_path"] = round(r["samples_per_s"] / base[(r["threads"], r["loop"])], 3)
+        b = base[(r["threads"], r["loop"])]
+        ratio = r["vs_first_path"] = round(r["samples_per_s"] / b["samples_per_s"], 3)
+        cpu_ratio = r["cpu_vs_first_path"] = round(b["cpu_ms_per_step"] / r["cpu_ms_per_step"], 3)
         print(f"{r['threads']:<8}{r['train_path']:<11}{r['loop']:<11}{r['samples_per_s']:>10.0f}"
               f"{r['steps_per_s']:>9.1f}{r['projected_50k_steps_min']:>9.1f}{r['gflop_per_s']:>9.1f}"
-              f"{r['share_of_matmul_rate']:>7.1%}{ratio:>7.2f}x")
+              f"{r['share_of_matmul_rate']:>7.1%}{ratio:>7.2f}x{r['cpu_ms_per_step']:>8.1f}{cpu_ratio:>10.2f}x")
     for r in rows:
         bare_r = next((b for b in rows if b["threads"] == r["threads"] and b["train_path"] == r["train_path"]
                        and b["loop"] == "bare"), None)

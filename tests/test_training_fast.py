@@ -53,7 +53,6 @@ def assert_path_matches_reference(name: str, kw: dict, path: str) -> None:
 @pytest.mark.parametrize("name, kw", MODEL_CASES)
 def test_fast_path_has_the_reference_loss_and_gradients(name, kw, one_thread):
     assert_path_matches_reference(name, kw, "fast")
-    assert build_model(name, SPEC).config["train_path"] == "reference"  # the default: fast is not faster
 
 
 @pytest.mark.parametrize("k, stride, dilation, pad", [(3, 1, 1, (1, 1)), (3, 2, 1, (1, 1)), (3, 1, 2, (4, 0)),

@@ -114,6 +114,7 @@ def _functional(conv, norm, act, pad, film, res, x, w, b, gamma, beta, *extra):
 @pytest.mark.parametrize("name, kw", MODEL_CASES)
 def test_fused_path_has_the_reference_loss_and_gradients(name, kw, one_thread):
     assert_path_matches_reference(name, kw, "fused")
+    assert build_model(name, SPEC).config["train_path"] == "fused"  # the default: measured fastest on CPU
 
 
 def test_lightning_run_on_the_fused_path_writes_a_checkpoint_the_reference_loads(tmp_path, one_thread):

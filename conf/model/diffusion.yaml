@@ -15,7 +15,9 @@ config:
   predict_samples: 1             # point estimate = mean of this many samples
   clip_sample: true
   clip_sample_range: 4.0
-  train_path: reference          # reference | fast | fused: same loss and gradients (docs/profile_training.md); fused = models/fused_ops (C++ kernels; reference, with one warning, without a compiler or off CPU)
+  train_path: fused              # reference | fast | fused: the same loss and gradients, fused = models/fused_ops
+                                 # (C++ kernels, the fastest on CPU: docs/profile_training.md); it runs the
+                                 # reference layers, with one warning, where no C++ compiler builds them or off CPU
 ema_decay: 0.999
 prepare_windows: 1024
 val_windows: 512                 # validation scores this many held-out windows, evenly spaced (null: all)

@@ -58,7 +58,7 @@ class _DiffusionResidual(ResidualModel):
         predict_samples: int = 1,
         clip_sample: bool = True,
         clip_sample_range: float = 4.0,
-        train_path: str = "reference",
+        train_path: str = "fused",
         **extra,
     ):
         K = int(num_train_timesteps)
