@@ -191,20 +191,37 @@ void gn_act_backward(const T* gout, const T* h, const T* act, const T* dact, con
   for (int64_t c = 0; c < C; ++c) dgamma[c] = T(dg[c]), dbeta[c] = T(db[c]), dbias[c] = T(dbi[c]);
 }
 
-// cols (B, T_out, k*C), tap-major: cols[b, t, j*C + c] = x[b, t*stride + j*dilation - pad_left, c], 0 outside
+template <class T> inline void add_rows(T* __restrict dst, const T* __restrict src, int64_t n) {
+  for (int64_t i = 0; i < n; ++i) dst[i] += src[i];
+}
+
+// The taps of output step t that fall inside the sequence, j in [lo, hi); tap j reads row s0 + j*dilation.
+inline void valid_taps(int64_t t, int64_t n_t, int64_t k, int64_t pad_left, int64_t stride, int64_t dilation,
+                       int64_t& s0, int64_t& lo, int64_t& hi) {
+  s0 = t * stride - pad_left;
+  lo = s0 >= 0 ? 0 : (-s0 + dilation - 1) / dilation;
+  hi = s0 >= n_t ? 0 : std::min(k, (n_t - 1 - s0) / dilation + 1);
+  hi = std::max(hi, lo);
+}
+
+// cols (B, T_out, k*C), tap-major: cols[b, t, j*C + c] = x[b, t*stride + j*dilation - pad_left, c], 0 outside.
+// Undilated, a row's valid taps are consecutive rows of x: one copy per output row, not one per tap.
 template <class T>
 void im2col(const T* x, T* cols, int64_t B, int64_t n_t, int64_t C, int64_t k, int64_t pad_left, int64_t stride,
             int64_t dilation, int64_t t_out) {
   for (int64_t b = 0; b < B; ++b)
-    for (int64_t t = 0; t < t_out; ++t)
-      for (int64_t j = 0; j < k; ++j) {
-        const int64_t s = t * stride + j * dilation - pad_left;
-        T* dst = cols + ((b * t_out + t) * k + j) * C;
-        if (s >= 0 && s < n_t)
-          std::memcpy(dst, x + (b * n_t + s) * C, C * sizeof(T));
-        else
-          std::memset(dst, 0, C * sizeof(T));
-      }
+    for (int64_t t = 0; t < t_out; ++t) {
+      int64_t s0, lo, hi;
+      valid_taps(t, n_t, k, pad_left, stride, dilation, s0, lo, hi);
+      T* dst = cols + (b * t_out + t) * k * C;
+      std::memset(dst, 0, lo * C * sizeof(T));
+      if (dilation == 1 && hi > lo)
+        std::memcpy(dst + lo * C, x + (b * n_t + s0 + lo) * C, (hi - lo) * C * sizeof(T));
+      else
+        for (int64_t j = lo; j < hi; ++j)
+          std::memcpy(dst + j * C, x + (b * n_t + s0 + j * dilation) * C, C * sizeof(T));
+      std::memset(dst + hi * C, 0, (k - hi) * C * sizeof(T));
+    }
 }
 
 // the adjoint: dx[b, s, c] = sum of the dcols entries im2col copied from x[b, s, c]
@@ -213,14 +230,15 @@ void col2im(const T* dcols, T* dx, int64_t B, int64_t n_t, int64_t C, int64_t k,
             int64_t dilation, int64_t t_out) {
   std::memset(dx, 0, B * n_t * C * sizeof(T));
   for (int64_t b = 0; b < B; ++b)
-    for (int64_t t = 0; t < t_out; ++t)
-      for (int64_t j = 0; j < k; ++j) {
-        const int64_t s = t * stride + j * dilation - pad_left;
-        if (s < 0 || s >= n_t) continue;
-        const T* src = dcols + ((b * t_out + t) * k + j) * C;
-        T* dst = dx + (b * n_t + s) * C;
-        for (int64_t c = 0; c < C; ++c) dst[c] += src[c];
-      }
+    for (int64_t t = 0; t < t_out; ++t) {
+      int64_t s0, lo, hi;
+      valid_taps(t, n_t, k, pad_left, stride, dilation, s0, lo, hi);
+      const T* src = dcols + (b * t_out + t) * k * C;
+      if (dilation == 1 && hi > lo)
+        add_rows(dx + (b * n_t + s0 + lo) * C, src + lo * C, (hi - lo) * C);
+      else
+        for (int64_t j = lo; j < hi; ++j) add_rows(dx + (b * n_t + s0 + j * dilation) * C, src + j * C, C);
+    }
 }
 
 template <class T, int A, bool FILM, bool RES>
