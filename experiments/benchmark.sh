@@ -72,7 +72,8 @@ jobs() {  # one line per job: <name> <train.py overrides...>; seeds outer, so th
     for entry in "${MODELS[@]}"; do
       name=${entry%%:*}
       case $name in gp|gpt2) [[ " $SLOW_SEEDS " == *" $seed "* ]] || continue ;; esac
-      echo "${name}_s$seed seed=$seed ${entry#*:} $(lr_of "$name")"
+      line="${name}_s$seed seed=$seed ${entry#*:} $(lr_of "$name")"
+      echo "${line% }"  # xargs -L joins a line that ends in a blank with the next one
     done
   done
 }
