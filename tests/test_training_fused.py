@@ -160,3 +160,18 @@ def test_without_a_compiler_the_fused_path_falls_back_to_the_reference_once(tmp_
 def test_bad_train_path_names_the_allowed_ones():
     with pytest.raises(ValueError, match=r"train_path must be one of \('reference', 'fast', 'fused'\)"):
         build_model("regime_diffusion", SPEC, train_path="fastest")
+
+
+def test_off_cpu_the_fused_path_warns_once_and_defers_to_the_reference(monkeypatch, caplog):
+    monkeypatch.setattr(fused_ops, "_WARNED", set())
+    with caplog.at_level(logging.WARNING, logger=fused_ops.__name__):
+        assert not fused_ops.usable("cuda") and not fused_ops.usable(torch.device("cuda", 0))
+    lines = [r.getMessage() for r in caplog.records if r.name == fused_ops.__name__]
+    assert len(lines) == 1 and "CPU only" in lines[0] and "cuda" in lines[0]
+    assert fused_ops.usable("cpu")
+
+
+def test_fused_kernels_refuse_other_dtypes_by_name():
+    conv, norm = nn.Conv1d(4, 8, 3, padding=1).bfloat16(), nn.GroupNorm(2, 8).bfloat16()
+    with pytest.raises(TypeError, match=r"float32 or float64 tensors, got torch.bfloat16"):
+        fused_ops.conv_gn_act(torch.randn(2, 5, 4, dtype=torch.bfloat16), conv, norm, "mish")
