@@ -2,14 +2,14 @@
 its elementwise work in C++ (models/native/train_ops.cpp), the same function as the reference layers.
 
 Activations are channel-last (B, T, C) throughout, the layout the models' inputs already have, so no transposes:
-a conv layer is im2col (C++), one GEMM on the (B*T, k*C_in) buffer (torch.addmm, i.e. MKL), then one C++ pass
-for GroupNorm statistics + affine + Mish or tanh (+ FiLM, + the residual add). Its backward is one C++ pass pair
+a conv layer is im2col (C++), one GEMM on the (B*T, k*C_in) buffer (torch.mm, i.e. MKL), then one C++ pass for
+the conv bias, GroupNorm statistics + affine + Mish or tanh (+ FiLM, + the residual add). Its backward is one C++ pass pair
 (the exact derivative, from the saved GEMM output and the activation's derivative written forward), two GEMMs
 (weight and input gradients) and col2im (C++). Upsampling and downsampling convolutions (no norm) are im2col +
 GEMM. The C++ passes split the batch over torch.get_num_threads() threads, as the GEMMs use them.
 
-Without a C++ compiler the fused path falls back to the reference layers with one warning (usable()): the three
-paths compute the same function, so a fused default must not stop training on a machine that cannot build it.
+Without a C++ compiler, or off CPU, the fused path falls back to the reference layers with one warning (usable()):
+the three paths compute the same function, so a fused default must not stop training where it cannot run.
 """
 
 from __future__ import annotations
@@ -187,6 +187,8 @@ def _taps(conv: nn.Conv1d) -> torch.Tensor:
 def conv_gn_act(x, conv: nn.Conv1d, norm: nn.GroupNorm, act: str, pad: tuple[int, int] | None = None, film=None,
                 res=None) -> torch.Tensor:
     """act(norm(conv(x))) [FiLM] [+ res] of channel-last x (B, T, C_in); pad (left, right), default conv's own."""
+    if conv.bias is None or norm.weight is None:
+        raise ValueError(f"train_path=fused needs a conv with a bias and an affine GroupNorm, got {conv}, {norm}")
     (stride,), (dilation,), k = conv.stride, conv.dilation, conv.kernel_size[0]
     pad = pad if pad is not None else (conv.padding[0],) * 2
     geom = _Geometry(k, *pad, stride, dilation)
@@ -194,11 +196,11 @@ def conv_gn_act(x, conv: nn.Conv1d, norm: nn.GroupNorm, act: str, pad: tuple[int
                             norm.eps, ACTS[act])
 
 
-def conv(x, conv: nn.Conv1d, pad: tuple[int, int]) -> torch.Tensor:
-    """A plain conv (no norm) of channel-last x (B, T, C_in) -> (B, T', C_out)."""
-    (stride,), (dilation,), k = conv.stride, conv.dilation, conv.kernel_size[0]
-    cols = _Im2Col.apply(x, _Geometry(k, *pad, stride, dilation))
-    return F.linear(cols, _taps(conv), conv.bias).view(x.shape[0], -1, conv.out_channels)
+def plain_conv(x, layer: nn.Conv1d) -> torch.Tensor:
+    """layer(x) without a norm, its own (symmetric) padding, for channel-last x (B, T, C_in) -> (B, T', C_out)."""
+    (stride,), (dilation,), (pad,), k = layer.stride, layer.dilation, layer.padding, layer.kernel_size[0]
+    cols = _Im2Col.apply(x, _Geometry(k, pad, pad, stride, dilation))
+    return F.linear(cols, _taps(layer), layer.bias).view(x.shape[0], -1, layer.out_channels)
 
 
 def conv_transpose1d_x2(x, up: nn.ConvTranspose1d) -> torch.Tensor:
@@ -238,7 +240,7 @@ class UNetLayers:
 
     @staticmethod
     def down(conv_layer, h):
-        return conv(h, conv_layer, (1, 1))
+        return plain_conv(h, conv_layer)
 
     @staticmethod
     def up(conv_layer, h):
