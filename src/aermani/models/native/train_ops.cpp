@@ -1,12 +1,15 @@
 // Training kernels of train_path=fused (models/fused_ops.py). Activations are channel-last, (B, T, C) row-major, so
 // one sample's T x C block is contiguous and every inner loop runs over channels. Per conv layer:
-//   forward:  im2col (here), the GEMM (torch), then GroupNorm statistics + affine + activation (+ FiLM, + residual)
-//             in one pass over the GEMM's output;
+//   forward:  im2col (here), the GEMM (torch, no bias), then the conv bias, GroupNorm statistics, affine,
+//             activation (+ FiLM, + residual) in one pass per sample over the GEMM's output (the statistics read
+//             the sample's block twice while it is in cache);
 //   backward: the exact derivative of that pass in two passes over one sample's block (the group sums of the
 //             first feed the second), the GEMM's backward (torch), col2im (here).
 // Saved for the backward pass: the pre-norm GEMM output, the group statistics and the activation's derivative (and
 // its value where FiLM follows), all written by the forward pass, so the backward pass evaluates no exp.
-// Plain C ABI, float32 and float64 (the latter for gradcheck), built by aermani/native_build.py, called via ctypes.
+// Also an elementwise Mish writing its derivative (the condition MLP). The batch is split over the caller's thread
+// count. Plain C ABI, float32 and float64 (the latter for gradcheck), built by aermani/native_build.py, called via
+// ctypes.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
