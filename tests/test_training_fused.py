@@ -55,6 +55,8 @@ CASES = [  # (c_in, c_out, k, dilation, groups, pad, film, res, act): the U-Net'
     (24, 16, 3, 1, 8, (1, 1), False, False, "mish"),
     (7, 16, 3, 1, 8, (2, 0), False, False, "tanh"),
     (16, 16, 3, 2, 2, (4, 0), False, False, "tanh"),
+    (32, 16, 3, 1, 8, (1, 1), True, True, "mish"),  # C_in a multiple of 32: the input gradient's register tiles
+    (64, 32, 3, 2, 8, (4, 0), False, False, "tanh"),
 ]
 
 

@@ -46,6 +46,7 @@ def library() -> ctypes.CDLL:
             getattr(lib, f"aermani_im2col_{sfx}").argtypes = [p, p] + [i] * 9
             getattr(lib, f"aermani_col2im_{sfx}").argtypes = [p, p] + [i] * 9
             getattr(lib, f"aermani_mish_{sfx}").argtypes = [p, p, p, i]
+        lib.aermani_conv_dx_f32.argtypes = [p] * 3 + [i] * 9
         _LIB = lib
     return _LIB
 
@@ -159,8 +160,20 @@ class _ConvGNAct(torch.autograd.Function):
         ptrs = map(_ptr, (gout, h, act_value, dact, bias, gamma, film, mean, rstd, dh, dgamma, dbeta, dbias, dfilm))
         _kernel("gn_act_backward", h)(*ptrs, B, t_out, c_out, mean.shape[1], torch.get_num_threads())
         dw2 = dh.t().mm(cols)
-        dx = geom.col2im(dh.mm(w2), shape) if ctx.needs_input_grad[0] else None
+        dx = _input_grad(dh, w2.contiguous(), geom, shape) if ctx.needs_input_grad[0] else None
         return dx, dw2, dbias, dgamma, dbeta, dfilm, gout if has_res else None, None, None, None, None
+
+
+def _input_grad(dh: torch.Tensor, w2: torch.Tensor, geom: _Geometry, shape) -> torch.Tensor:
+    """dL/dx of the conv from dL/dh (B*T', C_out): one C++ pass of register tiles where the kernel takes the shape
+    (float32, stride 1, C_in a multiple of 32), else the GEMM dh @ w2 and col2im."""
+    B, T, c_in = shape
+    if dh.dtype != torch.float32 or geom.stride != 1 or c_in % 32:
+        return geom.col2im(dh.mm(w2), shape)
+    dx = torch.empty(B, T, c_in)
+    library().aermani_conv_dx_f32(dh.data_ptr(), w2.data_ptr(), dx.data_ptr(), B, T, c_in, dh.shape[1], geom.k,
+                                  geom.pad_left, geom.dilation, geom.t_out(T), torch.get_num_threads())
+    return dx
 
 
 class _Mish(torch.autograd.Function):

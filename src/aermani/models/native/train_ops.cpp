@@ -244,6 +244,61 @@ void col2im(const T* dcols, T* dx, int64_t B, int64_t n_t, int64_t C, int64_t k,
     }
 }
 
+// The input gradient without the (B*T', k*C_in) buffer of dh @ W and its col2im: dx[b, s] = sum over taps j of
+// dh[b, t] @ W_j for the output step t that tap j of t reads s from (W_j = w2[:, j*C_in : (j+1)*C_in]), as register
+// tiles of RT rows x 32 input channels accumulated over all taps and output channels (float32, C_in a multiple of 32;
+// other layers take col2im). At these shapes such tiles reach MKL's rate (docs/profile_training.md).
+typedef float v16 __attribute__((vector_size(64)));
+
+template <int RT>
+void dx_tile(const float* const* rows, const float* w2, int64_t k, int64_t c_in, int64_t c_out, int64_t i0,
+             float* dx) {
+  v16 acc[RT][2] = {};
+  for (int64_t j = 0; j < k; ++j)
+    for (int64_t o = 0; o < c_out; ++o) {
+      v16 b0, b1;
+      std::memcpy(&b0, w2 + o * k * c_in + j * c_in + i0, 64);
+      std::memcpy(&b1, w2 + o * k * c_in + j * c_in + i0 + 16, 64);
+      for (int r = 0; r < RT; ++r) {
+        const float a = rows[r * k + j][o];
+        acc[r][0] += a * b0;
+        acc[r][1] += a * b1;
+      }
+    }
+  for (int r = 0; r < RT; ++r) {
+    std::memcpy(dx + r * c_in + i0, &acc[r][0], 64);
+    std::memcpy(dx + r * c_in + i0 + 16, &acc[r][1], 64);
+  }
+}
+
+// samples [b0, b1) of dx, tiles of RT consecutive rows of the flattened (B*T) layout (across sample boundaries, so
+// short sequences fill tiles too); stride 1 (the fused layers'): input step s gets tap j from output step
+// s + pad - j*d
+void conv_dx(const float* dh, const float* w2, float* dx, int64_t b0, int64_t b1, int64_t n_t, int64_t c_in,
+             int64_t c_out, int64_t k, int64_t pad_left, int64_t dilation, int64_t t_out) {
+  constexpr int RT = 6;
+  const std::vector<float> zero(c_out, 0.f);
+  std::vector<const float*> rows(RT * k);
+  for (int64_t r0 = b0 * n_t; r0 < b1 * n_t; r0 += RT) {
+    const int64_t n = std::min<int64_t>(RT, b1 * n_t - r0);
+    for (int64_t r = 0; r < n; ++r) {
+      const int64_t b = (r0 + r) / n_t, s = (r0 + r) % n_t;
+      for (int64_t j = 0; j < k; ++j) {
+        const int64_t t = s + pad_left - j * dilation;
+        rows[r * k + j] = t >= 0 && t < t_out ? dh + (b * t_out + t) * c_out : zero.data();
+      }
+    }
+    float* out = dx + r0 * c_in;
+    for (int64_t i0 = 0; i0 < c_in; i0 += 32) {
+      if (n == RT) {
+        dx_tile<RT>(rows.data(), w2, k, c_in, c_out, i0, out);
+      } else {
+        for (int64_t r = 0; r < n; ++r) dx_tile<1>(rows.data() + r * k, w2, k, c_in, c_out, i0, out + r * c_in);
+      }
+    }
+  }
+}
+
 template <class T, int A, bool FILM, bool RES>
 void forward_flags(const T* h, const T* bias, const T* gamma, const T* beta, const T* film, const T* res, T* out,
                    T* act, T* dact, T* mean, T* rstd, int64_t B, int64_t n_t, int64_t C, int64_t G, double eps) {
@@ -343,6 +398,13 @@ void cols_parallel(const T* in, T* out, int64_t B, int64_t n_t, int64_t C, int64
   });
 }
 
+void conv_dx_parallel(const float* dh, const float* w2, float* dx, int64_t B, int64_t n_t, int64_t c_in,
+                      int64_t c_out, int64_t k, int64_t pad_left, int64_t dilation, int64_t t_out, int64_t threads) {
+  parallel_for(B, threads, B * n_t * c_in, [=](int64_t b0, int64_t b1, int64_t) {
+    conv_dx(dh, w2, dx, b0, b1, n_t, c_in, c_out, k, pad_left, dilation, t_out);
+  });
+}
+
 template <class T> void mish_rows(const T* __restrict x, T* __restrict out, T* __restrict dact, int64_t n) {
   for (int64_t i = 0; i < n; ++i) activate<T, MISH>(x[i], out[i], dact[i]);
 }
@@ -379,3 +441,9 @@ template <class T> void mish_rows(const T* __restrict x, T* __restrict out, T* _
 
 AERMANI_TRAIN_OPS(float, f32)
 AERMANI_TRAIN_OPS(double, f64)
+
+extern "C" void aermani_conv_dx_f32(const float* dh, const float* w2, float* dx, int64_t B, int64_t n_t,
+                                    int64_t c_in, int64_t c_out, int64_t k, int64_t pad_left, int64_t dilation,
+                                    int64_t t_out, int64_t threads) {
+  conv_dx_parallel(dh, w2, dx, B, n_t, c_in, c_out, k, pad_left, dilation, t_out, threads);
+}
