@@ -55,8 +55,9 @@ CASES = [  # (c_in, c_out, k, dilation, groups, pad, film, res, act): the U-Net'
     (24, 16, 3, 1, 8, (1, 1), False, False, "mish"),
     (7, 16, 3, 1, 8, (2, 0), False, False, "tanh"),
     (16, 16, 3, 2, 2, (4, 0), False, False, "tanh"),
-    (32, 16, 3, 1, 8, (1, 1), True, True, "mish"),  # C_in a multiple of 32: the input gradient's register tiles
+    (32, 32, 3, 1, 8, (1, 1), True, True, "mish"),  # both widths multiples of 32: the in-place tap products
     (64, 32, 3, 2, 8, (4, 0), False, False, "tanh"),
+    (32, 64, 5, 1, 8, (2, 2), False, True, "mish"),
 ]
 
 
@@ -73,7 +74,7 @@ def test_fused_layer_matches_the_reference_layer(c_in, c_out, k, dilation, group
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5 * float(b.abs().max()))
 
 
-@pytest.mark.parametrize("case", [CASES[0], CASES[5]])
+@pytest.mark.parametrize("case", [CASES[0], CASES[5], CASES[6], CASES[8]])
 def test_the_batch_split_over_threads_gives_the_same_layer(case):
     """At batch x length x width >= 2 * 16384 the C++ passes run in two parts; the result is the one-part one."""
     c_in, c_out, k, dilation, groups, pad, film, res, act = case

@@ -1,12 +1,14 @@
 """train_path="fused": each conv + GroupNorm + activation layer of the diffusion models as one autograd Function,
 its elementwise work in C++ (models/native/train_ops.cpp), the same function as the reference layers.
 
-Activations are channel-last (B, T, C) throughout, the layout the models' inputs already have, so no transposes:
-a conv layer is im2col (C++), one GEMM on the (B*T, k*C_in) buffer (torch.mm, i.e. MKL), then one C++ pass for
-the conv bias, GroupNorm statistics + affine + Mish or tanh (+ FiLM, + the residual add). Its backward is one C++ pass pair
-(the exact derivative, from the saved GEMM output and the activation's derivative written forward), two GEMMs
-(weight and input gradients) and col2im (C++). Upsampling and downsampling convolutions (no norm) are im2col +
-GEMM. The C++ passes split the batch over torch.get_num_threads() threads, as the GEMMs use them.
+Activations are channel-last (B, T, C) throughout, the layout the models' inputs already have, so no transposes.
+A conv layer's product: where both widths are multiples of 32 (float32, stride 1), C++ register tiles that read each
+tap's input rows in place (forward, weight and input gradients; no im2col buffer); elsewhere im2col (C++) and
+torch.mm (MKL) on the (B*T, k*C_in) buffer, col2im backward. Then one C++ pass for the conv bias, GroupNorm
+statistics + affine + Mish or tanh (+ FiLM, + the residual add), which also writes the activation's derivative;
+backward, one C++ pass pair (the exact derivative: dL/dz and its group sums, then through the normalization).
+Upsampling and downsampling convolutions (no norm) are im2col + GEMM. The C++ work splits the batch over
+torch.get_num_threads() threads, as the GEMMs use them.
 
 Without a C++ compiler, or off CPU, the fused path falls back to the reference layers with one warning (usable()):
 the three paths compute the same function, so a fused default must not stop training where it cannot run.
@@ -46,7 +48,8 @@ def library() -> ctypes.CDLL:
             getattr(lib, f"aermani_im2col_{sfx}").argtypes = [p, p] + [i] * 9
             getattr(lib, f"aermani_col2im_{sfx}").argtypes = [p, p] + [i] * 9
             getattr(lib, f"aermani_mish_{sfx}").argtypes = [p, p, p, i]
-        lib.aermani_conv_dx_f32.argtypes = [p] * 3 + [i] * 9
+        for name in ("conv_forward", "conv_dx", "conv_dw"):
+            getattr(lib, f"aermani_{name}_f32").argtypes = [p] * 3 + [i] * 9
         _LIB = lib
     return _LIB
 
@@ -135,8 +138,7 @@ class _ConvGNAct(torch.autograd.Function):
     def forward(ctx, x, w2, bias, gamma, beta, film, res, geom: _Geometry, groups: int, eps: float, act: int):
         B, T = x.shape[:2]
         t_out, c_out = geom.t_out(T), w2.shape[0]
-        cols = geom.im2col(x.contiguous())
-        h = cols.mm(w2.t())  # the bias is added by the kernel (an addmm would first copy it into every row)
+        h, saved = _conv_forward(x.contiguous(), w2, geom)  # no bias: the C++ pass adds it (addmm would copy it)
         out, dact = torch.empty_like(h), torch.empty_like(h)
         act_value = None if film is None else torch.empty_like(h)  # FiLM's scale gradient needs it
         mean, rstd = torch.empty(B, groups, dtype=h.dtype), torch.empty(B, groups, dtype=h.dtype)
@@ -144,13 +146,13 @@ class _ConvGNAct(torch.autograd.Function):
         res = None if res is None else res.contiguous()
         ptrs = map(_ptr, (h, bias, gamma, beta, film, res, out, act_value, dact, mean, rstd))
         _kernel("gn_act_forward", h)(*ptrs, B, t_out, c_out, groups, eps, act, torch.get_num_threads())
-        ctx.save_for_backward(cols, w2, h, act_value, dact, bias, gamma, film, mean, rstd)
+        ctx.save_for_backward(saved, w2, h, act_value, dact, bias, gamma, film, mean, rstd)
         ctx.meta = (geom, x.shape, res is not None)
         return out.view(B, t_out, c_out)
 
     @staticmethod
     def backward(ctx, gout):
-        cols, w2, h, act_value, dact, bias, gamma, film, mean, rstd = ctx.saved_tensors
+        saved, w2, h, act_value, dact, bias, gamma, film, mean, rstd = ctx.saved_tensors
         geom, shape, has_res = ctx.meta
         gout = gout.contiguous()
         B, t_out, c_out = gout.shape
@@ -159,21 +161,42 @@ class _ConvGNAct(torch.autograd.Function):
         dfilm = None if film is None else torch.empty_like(film)
         ptrs = map(_ptr, (gout, h, act_value, dact, bias, gamma, film, mean, rstd, dh, dgamma, dbeta, dbias, dfilm))
         _kernel("gn_act_backward", h)(*ptrs, B, t_out, c_out, mean.shape[1], torch.get_num_threads())
-        dw2 = dh.t().mm(cols)
-        dx = _input_grad(dh, w2.contiguous(), geom, shape) if ctx.needs_input_grad[0] else None
+        dx, dw2 = _conv_backward(dh, saved, w2, geom, shape, ctx.needs_input_grad[0])
         return dx, dw2, dbias, dgamma, dbeta, dfilm, gout if has_res else None, None, None, None, None
 
 
-def _input_grad(dh: torch.Tensor, w2: torch.Tensor, geom: _Geometry, shape) -> torch.Tensor:
-    """dL/dx of the conv from dL/dh (B*T', C_out): one C++ pass of register tiles where the kernel takes the shape
-    (float32, stride 1, C_in a multiple of 32), else the GEMM dh @ w2 and col2im."""
-    B, T, c_in = shape
-    if dh.dtype != torch.float32 or geom.stride != 1 or c_in % 32:
-        return geom.col2im(dh.mm(w2), shape)
-    dx = torch.empty(B, T, c_in)
-    library().aermani_conv_dx_f32(dh.data_ptr(), w2.data_ptr(), dx.data_ptr(), B, T, c_in, dh.shape[1], geom.k,
-                                  geom.pad_left, geom.dilation, geom.t_out(T), torch.get_num_threads())
-    return dx
+def _in_place(x: torch.Tensor, c_out: int, geom: _Geometry) -> bool:
+    """Whether the C++ products that read the taps in place take this conv (float32, stride 1, both widths
+    multiples of 32); others build the im2col buffer and use torch.mm."""
+    return x.dtype == torch.float32 and geom.stride == 1 and x.shape[-1] % 32 == 0 and c_out % 32 == 0
+
+
+def _tap_call(name: str, a, w, out, geom: _Geometry, x_shape, c_out: int):
+    B, T, c_in = x_shape
+    getattr(library(), f"aermani_{name}_f32")(a.data_ptr(), w.data_ptr(), out.data_ptr(), B, T, c_in, c_out, geom.k,
+                                             geom.pad_left, geom.dilation, geom.t_out(T), torch.get_num_threads())
+    return out
+
+
+def _conv_forward(x: torch.Tensor, w2: torch.Tensor, geom: _Geometry):
+    """(h (B*T', C_out) without bias, what the backward reads: x itself or its im2col buffer)."""
+    B, T, c_in = x.shape
+    c_out = w2.shape[0]
+    if _in_place(x, c_out, geom):
+        h = torch.empty(B * geom.t_out(T), c_out)
+        return _tap_call("conv_forward", x, w2.t().contiguous(), h, geom, x.shape, c_out), x
+    cols = geom.im2col(x)
+    return cols.mm(w2.t()), cols
+
+
+def _conv_backward(dh: torch.Tensor, saved: torch.Tensor, w2: torch.Tensor, geom: _Geometry, shape, need_dx: bool):
+    """(dx or None, dw2) from dh (B*T', C_out) and _conv_forward's saved tensor."""
+    c_out = w2.shape[0]
+    if saved.dim() == 3:  # x: the in-place products
+        dw2 = _tap_call("conv_dw", dh, saved, torch.empty_like(w2), geom, shape, c_out)
+        dx = _tap_call("conv_dx", dh, w2.contiguous(), torch.empty(shape), geom, shape, c_out) if need_dx else None
+        return dx, dw2
+    return (geom.col2im(dh.mm(w2), shape) if need_dx else None), dh.t().mm(saved)
 
 
 class _Mish(torch.autograd.Function):

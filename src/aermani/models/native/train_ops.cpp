@@ -1,15 +1,15 @@
 // Training kernels of train_path=fused (models/fused_ops.py). Activations are channel-last, (B, T, C) row-major, so
 // one sample's T x C block is contiguous and every inner loop runs over channels. Per conv layer:
-//   forward:  im2col (here), the GEMM (torch, no bias), then the conv bias, GroupNorm statistics, affine,
+//   forward:  the conv's product (in place below, or im2col here + torch.mm), then the conv bias, GroupNorm, affine,
 //             activation (+ FiLM, + residual) in one pass per sample over the GEMM's output (the statistics read
 //             the sample's block twice while it is in cache);
 //   backward: the exact derivative of that pass in two passes over one sample's block (the group sums of the
-//             first feed the second), the GEMM's backward (torch), col2im (here).
+//             first feed the second), the product's two gradients (in place, or torch.mm + col2im).
 // Saved for the backward pass: the pre-norm GEMM output, the group statistics and the activation's derivative (and
 // its value where FiLM follows), all written by the forward pass, so the backward pass evaluates no exp.
 // Also an elementwise Mish writing its derivative (the condition MLP). The batch is split over the caller's thread
-// count. Plain C ABI, float32 and float64 (the latter for gradcheck), built by aermani/native_build.py, called via
-// ctypes.
+// count. Plain C ABI, float32 and float64 (the latter for gradcheck; the in-place products are float32 only, tested
+// against the reference layers), built by aermani/native_build.py, called via ctypes.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -244,58 +244,95 @@ void col2im(const T* dcols, T* dx, int64_t B, int64_t n_t, int64_t C, int64_t k,
     }
 }
 
-// The input gradient without the (B*T', k*C_in) buffer of dh @ W and its col2im: dx[b, s] = sum over taps j of
-// dh[b, t] @ W_j for the output step t that tap j of t reads s from (W_j = w2[:, j*C_in : (j+1)*C_in]), as register
-// tiles of RT rows x 32 input channels accumulated over all taps and output channels (float32, C_in a multiple of 32;
-// other layers take col2im). At these shapes such tiles reach MKL's rate (docs/profile_training.md).
+// Convolutions of the fused layers (float32, stride 1, C_in and C_out multiples of 32) without im2col buffers: the
+// products read the input rows of each tap in place, as register tiles of RT rows x 32 columns accumulated over
+// all taps and channels. At these shapes such tiles reach MKL's rate (docs/profile_training.md); other layers take
+// im2col + torch.mm.
 typedef float v16 __attribute__((vector_size(64)));
 
+// out[r, n0 : n0 + 32] = sum_j sum_q rows[r*k + j][q] * w[j*w_j + q*w_q + n0 : ... + 32], r < RT
 template <int RT>
-void dx_tile(const float* const* rows, const float* w2, int64_t k, int64_t c_in, int64_t c_out, int64_t i0,
-             float* dx) {
+void tile32(const float* const* rows, int64_t k, int64_t inner, const float* w, int64_t w_j, int64_t w_q, int64_t n0,
+            float* out, int64_t ld_out) {
   v16 acc[RT][2] = {};
   for (int64_t j = 0; j < k; ++j)
-    for (int64_t o = 0; o < c_out; ++o) {
+    for (int64_t q = 0; q < inner; ++q) {
       v16 b0, b1;
-      std::memcpy(&b0, w2 + o * k * c_in + j * c_in + i0, 64);
-      std::memcpy(&b1, w2 + o * k * c_in + j * c_in + i0 + 16, 64);
+      std::memcpy(&b0, w + j * w_j + q * w_q + n0, 64);
+      std::memcpy(&b1, w + j * w_j + q * w_q + n0 + 16, 64);
       for (int r = 0; r < RT; ++r) {
-        const float a = rows[r * k + j][o];
+        const float a = rows[r * k + j][q];
         acc[r][0] += a * b0;
         acc[r][1] += a * b1;
       }
     }
   for (int r = 0; r < RT; ++r) {
-    std::memcpy(dx + r * c_in + i0, &acc[r][0], 64);
-    std::memcpy(dx + r * c_in + i0 + 16, &acc[r][1], 64);
+    std::memcpy(out + r * ld_out + n0, &acc[r][0], 64);
+    std::memcpy(out + r * ld_out + n0 + 16, &acc[r][1], 64);
   }
 }
 
-// samples [b0, b1) of dx, tiles of RT consecutive rows of the flattened (B*T) layout (across sample boundaries, so
-// short sequences fill tiles too); stride 1 (the fused layers'): input step s gets tap j from output step
-// s + pad - j*d
-void conv_dx(const float* dh, const float* w2, float* dx, int64_t b0, int64_t b1, int64_t n_t, int64_t c_in,
-             int64_t c_out, int64_t k, int64_t pad_left, int64_t dilation, int64_t t_out) {
-  constexpr int RT = 6;
-  const std::vector<float> zero(c_out, 0.f);
+constexpr int RT = 6;
+
+// rows [r0, r1) of the flattened (B*T_src -> B*T_dst) map: dst row (b, s) reads, for tap j, src row
+// (b, s + offset + j*step) (a zero row outside), times w; tiles run across sample boundaries, so short sequences
+// fill them too
+void tap_product(const float* src, int64_t t_src, int64_t inner, const float* w, int64_t w_j, int64_t w_q,
+                 float* dst, int64_t t_dst, int64_t width, int64_t k, int64_t offset, int64_t step, int64_t r0,
+                 int64_t r1) {
+  const std::vector<float> zero(inner, 0.f);
   std::vector<const float*> rows(RT * k);
-  for (int64_t r0 = b0 * n_t; r0 < b1 * n_t; r0 += RT) {
-    const int64_t n = std::min<int64_t>(RT, b1 * n_t - r0);
+  for (; r0 < r1; r0 += RT) {
+    const int64_t n = std::min<int64_t>(RT, r1 - r0);
     for (int64_t r = 0; r < n; ++r) {
-      const int64_t b = (r0 + r) / n_t, s = (r0 + r) % n_t;
+      const int64_t b = (r0 + r) / t_dst, s = (r0 + r) % t_dst;
       for (int64_t j = 0; j < k; ++j) {
-        const int64_t t = s + pad_left - j * dilation;
-        rows[r * k + j] = t >= 0 && t < t_out ? dh + (b * t_out + t) * c_out : zero.data();
+        const int64_t t = s + offset + j * step;
+        rows[r * k + j] = t >= 0 && t < t_src ? src + (b * t_src + t) * inner : zero.data();
       }
     }
-    float* out = dx + r0 * c_in;
-    for (int64_t i0 = 0; i0 < c_in; i0 += 32) {
+    float* out = dst + r0 * width;
+    for (int64_t n0 = 0; n0 < width; n0 += 32) {
       if (n == RT) {
-        dx_tile<RT>(rows.data(), w2, k, c_in, c_out, i0, out);
+        tile32<RT>(rows.data(), k, inner, w, w_j, w_q, n0, out, width);
       } else {
-        for (int64_t r = 0; r < n; ++r) dx_tile<1>(rows.data() + r * k, w2, k, c_in, c_out, i0, out + r * c_in);
+        for (int64_t r = 0; r < n; ++r)
+          tile32<1>(rows.data() + r * k, k, inner, w, w_j, w_q, n0, out + r * width, width);
       }
     }
+  }
+}
+
+// the weight gradient's share of rows [r0, r1) of dh: dw[o, j*C_in + i] += sum_r dh[r, o] x[tap j of r, i], tiles
+// of 4 output channels x 32 input channels
+void weight_grad(const float* dh, const float* x, float* dw, int64_t n_t, int64_t c_in, int64_t c_out, int64_t k,
+                 int64_t pad_left, int64_t dilation, int64_t t_out, int64_t r0, int64_t r1) {
+  constexpr int RO = 4;
+  const std::vector<float> zero(c_in, 0.f);
+  std::vector<const float*> rows(r1 - r0);
+  for (int64_t j = 0; j < k; ++j) {
+    for (int64_t r = r0; r < r1; ++r) {
+      const int64_t b = r / t_out, s = r % t_out + j * dilation - pad_left;
+      rows[r - r0] = s >= 0 && s < n_t ? x + (b * n_t + s) * c_in : zero.data();
+    }
+    for (int64_t o = 0; o < c_out; o += RO)
+      for (int64_t i0 = 0; i0 < c_in; i0 += 32) {
+        v16 acc[RO][2] = {};
+        for (int64_t r = r0; r < r1; ++r) {
+          v16 b0, b1;
+          std::memcpy(&b0, rows[r - r0] + i0, 64);
+          std::memcpy(&b1, rows[r - r0] + i0 + 16, 64);
+          for (int q = 0; q < RO; ++q) {
+            const float a = dh[r * c_out + o + q];
+            acc[q][0] += a * b0;
+            acc[q][1] += a * b1;
+          }
+        }
+        for (int q = 0; q < RO; ++q) {
+          float* out = dw + (o + q) * k * c_in + j * c_in + i0;
+          for (int v = 0; v < 16; ++v) out[v] += acc[q][0][v], out[16 + v] += acc[q][1][v];
+        }
+      }
   }
 }
 
@@ -398,11 +435,37 @@ void cols_parallel(const T* in, T* out, int64_t B, int64_t n_t, int64_t C, int64
   });
 }
 
-void conv_dx_parallel(const float* dh, const float* w2, float* dx, int64_t B, int64_t n_t, int64_t c_in,
-                      int64_t c_out, int64_t k, int64_t pad_left, int64_t dilation, int64_t t_out, int64_t threads) {
-  parallel_for(B, threads, B * n_t * c_in, [=](int64_t b0, int64_t b1, int64_t) {
-    conv_dx(dh, w2, dx, b0, b1, n_t, c_in, c_out, k, pad_left, dilation, t_out);
+// h (B*T', C_out) = conv(x) without bias; w2t: the tap-major weight transposed, (k*C_in, C_out)
+void conv_forward(const float* x, const float* w2t, float* h, int64_t B, int64_t n_t, int64_t c_in, int64_t c_out,
+                  int64_t k, int64_t pad_left, int64_t dilation, int64_t t_out, int64_t threads) {
+  parallel_for(B, threads, B * t_out * c_out, [=](int64_t b0, int64_t b1, int64_t) {
+    tap_product(x, n_t, c_in, w2t, c_in * c_out, c_out, h, t_out, c_out, k, -pad_left, dilation, b0 * t_out,
+                b1 * t_out);
   });
+}
+
+// dx (B*T, C_in) from dh (B*T', C_out): input step s gets tap j from output step s + pad - j*d; w2 (C_out, k*C_in)
+void conv_dx(const float* dh, const float* w2, float* dx, int64_t B, int64_t n_t, int64_t c_in, int64_t c_out,
+             int64_t k, int64_t pad_left, int64_t dilation, int64_t t_out, int64_t threads) {
+  // tap j' = k-1-j in tap_product's order: offset pad - (k-1)*d, step +d, weights of tap k-1-j'
+  parallel_for(B, threads, B * n_t * c_in, [=](int64_t b0, int64_t b1, int64_t) {
+    tap_product(dh, t_out, c_out, w2 + (k - 1) * c_in, -c_in, k * c_in, dx, n_t, c_in, k,
+                pad_left - (k - 1) * dilation, dilation, b0 * n_t, b1 * n_t);
+  });
+}
+
+// dw2 (C_out, k*C_in) = dh^T @ im2col(x), each thread's rows summed into its own buffer, then added in order
+void conv_dw(const float* dh, const float* x, float* dw, int64_t B, int64_t n_t, int64_t c_in, int64_t c_out,
+             int64_t k, int64_t pad_left, int64_t dilation, int64_t t_out, int64_t threads) {
+  const int64_t size = c_out * k * c_in, used = parts(B, threads, B * t_out * c_out);
+  std::vector<float> part(size * (used - 1), 0.f);
+  std::memset(dw, 0, size * sizeof(float));
+  parallel_for(B, threads, B * t_out * c_out, [&](int64_t b0, int64_t b1, int64_t p) {
+    weight_grad(dh, x, p ? part.data() + (p - 1) * size : dw, n_t, c_in, c_out, k, pad_left, dilation, t_out,
+                b0 * t_out, b1 * t_out);
+  });
+  for (int64_t p = 1; p < used; ++p)
+    for (int64_t e = 0; e < size; ++e) dw[e] += part[(p - 1) * size + e];
 }
 
 template <class T> void mish_rows(const T* __restrict x, T* __restrict out, T* __restrict dact, int64_t n) {
@@ -442,8 +505,12 @@ template <class T> void mish_rows(const T* __restrict x, T* __restrict out, T* _
 AERMANI_TRAIN_OPS(float, f32)
 AERMANI_TRAIN_OPS(double, f64)
 
-extern "C" void aermani_conv_dx_f32(const float* dh, const float* w2, float* dx, int64_t B, int64_t n_t,
-                                    int64_t c_in, int64_t c_out, int64_t k, int64_t pad_left, int64_t dilation,
-                                    int64_t t_out, int64_t threads) {
-  conv_dx_parallel(dh, w2, dx, B, n_t, c_in, c_out, k, pad_left, dilation, t_out, threads);
-}
+#define AERMANI_CONV_F32(NAME, A, W, OUT)                                                                           \
+  extern "C" void aermani_##NAME##_f32(const float* A, const float* W, float* OUT, int64_t B, int64_t n_t,         \
+                                       int64_t c_in, int64_t c_out, int64_t k, int64_t pad_left, int64_t dilation, \
+                                       int64_t t_out, int64_t threads) {                                           \
+    NAME(A, W, OUT, B, n_t, c_in, c_out, k, pad_left, dilation, t_out, threads);                                   \
+  }
+AERMANI_CONV_F32(conv_forward, x, w2t, h)
+AERMANI_CONV_F32(conv_dx, dh, w2, dx)
+AERMANI_CONV_F32(conv_dw, dh, x, dw)
