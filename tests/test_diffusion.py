@@ -226,8 +226,9 @@ def test_seeded_generator_is_deterministic(trained):
     assert torch.equal(a, b) and not torch.equal(a, c)
 
 
-def test_torchscript_backend_matches_eager(trained):
-    m = trained["regime_diffusion"]
+@pytest.mark.parametrize("name", ["regime_diffusion", "diffusion"])  # diffusion: no encoder, empty weight lists
+def test_torchscript_backend_matches_eager(trained, name):
+    m = trained[name]
     f, _ = regime_batch(2, torch.Generator().manual_seed(0))
     eager, ts = FastDiffusionSampler(m, batch=2), FastDiffusionSampler(m, batch=2, backend="torchscript")
     noise = torch.randn(eager.n_noise, 2, 8, 8)

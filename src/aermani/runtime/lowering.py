@@ -10,6 +10,8 @@ reference loop (models.diffusion.reference_loop):
 
 from __future__ import annotations
 
+from typing import List
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -59,6 +61,10 @@ def f32(t):
 
 class CoreBase(nn.Module):
     """What every lowering shares: scheduler constants, noise bookkeeping, the encoder and condition MLP."""
+
+    # TorchScript cannot infer the type of the empty lists of a model without an encoder; the declaration must be
+    # a type, not the string that `from __future__ import annotations` makes of a class-body annotation
+    __annotations__ = {name: List[torch.Tensor] for name in ("enc_w", "enc_b", "enc_gw", "enc_gb")}
 
     def __init__(self, model):
         super().__init__()
