@@ -116,6 +116,18 @@ def test_validation_scores_the_mean_of_n_draws(one_thread):
     assert module.val_err.compute().shape == (len(H_NAMES),)
 
 
+def test_ema_update_is_the_warmed_up_lerp_of_every_weight():
+    module = ResidualLitModule("regime_diffusion", SMALL, SPEC.as_dict(), ema_decay=0.999)
+    with torch.no_grad():
+        for p in module.model.parameters():
+            p.add_(torch.randn_like(p))  # the live weights move away from the EMA copy
+    before = [p.clone() for p in module.ema.parameters()]
+    module.on_train_batch_end(None, None, 0)  # global_step 0: decay = min(0.999, 1 / 10)
+    for old, new, live in zip(before, module.ema.parameters(), module.model.parameters()):
+        assert torch.equal(new, old.lerp(live, 1.0 - 0.1))
+    assert not torch.equal(before[0], next(module.ema.parameters()))
+
+
 def test_validation_settings_are_checked():
     with pytest.raises(ValueError, match="val_samples must be >= 1"):
         ResidualLitModule("diffusion", SMALL, SPEC.as_dict(), val_samples=0)

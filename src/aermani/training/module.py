@@ -119,9 +119,9 @@ class ResidualLitModule(L.LightningModule):
             return
         step = self.global_step
         decay = min(self.hparams.ema_decay, (1 + step) / (10 + step))  # warm-up: early EMA follows fast
-        with torch.no_grad():
-            for p_ema, p in zip(self.ema.parameters(), self.model.parameters()):
-                p_ema.lerp_(p.detach(), 1.0 - decay)
+        with torch.no_grad():  # one multi-tensor lerp (the per-tensor lerp_'s math) instead of 67 small calls
+            torch._foreach_lerp_(list(self.ema.parameters()), [p.detach() for p in self.model.parameters()],
+                                 1.0 - decay)
             for b_ema, b in zip(self.ema.buffers(), self.model.buffers()):
                 b_ema.copy_(b)
 
