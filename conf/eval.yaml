@@ -18,7 +18,7 @@ task_name: eval
 run_name: ${eval.name}
 seed: 0
 ckpt_path: null
-# Online predictor options (DESIGN section 7). output_step: null = model default (diffusion: 1, the
+# Online predictor options (docs/design.md §7). output_step: null = model default (diffusion: 1, the
 # paper's H^1); n_samples: average of n samples; backend: auto (the fastest here: native where a C++ compiler
 # builds it, else torchscript; one log line says which) | eager | torchscript | compile | onnx | native (diffusion);
 # lowering: null (the backend's own) | dense | taps (taps with backend=compile compiles for minutes once).

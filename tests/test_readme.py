@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import re
 import shlex
+from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_dir
@@ -77,3 +78,16 @@ def test_readme_scripts_exist():
     assert named, "the README names no script"
     missing = sorted(p for p in named if not (ROOT / p).is_file())
     assert not missing, f"README names scripts that do not exist: {missing}"
+
+
+def test_every_cited_document_is_in_the_repository():
+    """Docstrings, configs, tests and docs cite docs/*.md, experiments/results/* and experiments/*.py: each resolves."""
+    cited = re.compile(r"(?<![\w./])((?:docs|experiments)/[\w./-]*\w\.(?:md|py|sh|png))")
+    sources = [ROOT / "README.md", *(ROOT / "docs").glob("*.md")]
+    for folder, pattern in (("src", "*.py"), ("conf", "*.yaml"), ("tests", "*.py"), ("experiments", "*.py")):
+        sources += (ROOT / folder).rglob(pattern)
+    missing = sorted({f"{src.relative_to(ROOT)}: {ref}" for src in sources for ref in cited.findall(src.read_text())
+                      if "<" not in ref and not (ROOT / ref).exists()})
+    assert not missing, f"cited but not in the repository: {missing}"
+    code = [p for p in sources if p.suffix in (".py", ".yaml") and p.resolve() != Path(__file__).resolve()]
+    assert not [p.name for p in code if "DESIGN.md" in p.read_text()], "the design notes are docs/design.md"

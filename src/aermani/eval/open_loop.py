@@ -1,4 +1,4 @@
-"""Open-loop scoring of a residual predictor on held-out windows (paper Table I, DESIGN section 8).
+"""Open-loop scoring of a residual predictor on held-out windows (paper Table I, docs/design.md §8).
 
 The predictor sees physical frames (N, L+1, 24) and returns H_hat_t (N, 8) physical (the first element of its
 horizon, the one handed to the controller). RMSE is reported in physical units and normalized by h_std, the
