@@ -41,7 +41,9 @@ MODELS=("regime_diffusion:model=regime_diffusion" "diffusion:model=diffusion" "m
 TUNED=(regime_diffusion diffusion mlp gp gpt2)  # the models with an optimizer
 
 overrides() {  # overrides <name>: the model's train.py overrides from MODELS
-  for entry in "${MODELS[@]}"; do [ "${entry%%:*}" = "$1" ] && echo "${entry#*:}"; done
+  for entry in "${MODELS[@]}"; do
+    if [ "${entry%%:*}" = "$1" ]; then echo "${entry#*:}"; fi
+  done
 }
 
 lr_jobs() {  # one line per search run: <model>_lr<value> <train.py overrides...>
@@ -62,7 +64,9 @@ lr_search() {  # lr_search <run> <train.py overrides...>
 
 lr_of() {  # lr_of <model>: the searched learning rate as an override (nothing for closed-form models)
   [ -f "$OUT/lr_choice.txt" ] || return 0
-  while read -r model lr; do [ "$model" = "$1" ] && echo "model.optimizer.lr=$lr"; done < "$OUT/lr_choice.txt"
+  while read -r model lr; do
+    if [ "$model" = "$1" ]; then echo "model.optimizer.lr=$lr"; fi
+  done < "$OUT/lr_choice.txt"
 }
 
 jobs() {  # one line per job: <name> <train.py overrides...>; seeds outer, so the first seeds finish first
