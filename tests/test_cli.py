@@ -175,6 +175,8 @@ def test_installed_wheel_composes_train_and_eval_from_its_own_configs(installed,
     ev = _installed_run(installed, "aermani-eval", "model=none", "eval=closed_loop", "--cfg", "job", cwd=tmp_path)
     assert ev.returncode == 0, ev.stderr
     assert yaml.safe_load(ev.stdout)["eval"]["name"] == "closed_loop"
+    sources = sorted(p.relative_to(ROOT / "src").as_posix() for p in (ROOT / "src").rglob("*.cpp"))
+    assert sources and [s for s in sources if not (installed / s).is_file()] == []  # the C++ the kernels build from
     where = _installed_run(installed, "aermani-train", "--info", "searchpath", cwd=tmp_path)
     assert str(installed / "aermani" / "conf") in where.stdout and str(ROOT / "conf") not in where.stdout
 
