@@ -28,6 +28,7 @@ import torch
 from omegaconf import OmegaConf
 from torch.utils.flop_counter import FlopCounterMode
 
+from aermani import console
 from aermani.data.datamodule import FlightDataModule
 from aermani.models.base import WindowSpec
 from aermani.models.diffusion import TRAIN_PATHS
@@ -158,6 +159,7 @@ def main() -> None:
     if any(t < 1 for t in args.threads) or args.steps < 1 or args.repeats < 1:
         raise SystemExit(f"--threads, --steps and --repeats must be >= 1, got {args.threads}, {args.steps}, "
                          f"{args.repeats}")
+    console.setup()  # Lightning's tips and known-harmless warnings stay out of the figures
     cfgs = {p: _compose(args.model, [*args.overrides, f"model.config.train_path={p}"]) for p in args.paths}
     cfg0 = cfgs[args.paths[0]]
     spec = WindowSpec(history=cfg0.window.history, horizon=cfg0.window.horizon)
