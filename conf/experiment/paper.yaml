@@ -6,4 +6,3 @@ data:
 trainer:
   max_steps: 50000
   val_check_interval: 2500
-  limit_val_batches: 1.0
