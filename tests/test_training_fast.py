@@ -116,6 +116,15 @@ def test_validation_scores_the_mean_of_n_draws(one_thread):
     assert module.val_err.compute().shape == (len(H_NAMES),)
 
 
+def test_validation_draws_through_the_fast_sampler_are_the_reference_loops(one_thread):
+    module = ResidualLitModule("regime_diffusion", SMALL, SPEC.as_dict(), val_samples=3, val_backend="auto")
+    frames = torch.randn(5, 11, 24)
+    module.on_validation_epoch_start()
+    got = module.draws(frames, torch.Generator().manual_seed(7))
+    want = module.ema.sample(frames, 3, torch.Generator().manual_seed(7))
+    torch.testing.assert_close(got, want, atol=1e-4, rtol=1e-4)
+
+
 def test_ema_update_is_the_warmed_up_lerp_of_every_weight():
     module = ResidualLitModule("regime_diffusion", SMALL, SPEC.as_dict(), ema_decay=0.999)
     with torch.no_grad():

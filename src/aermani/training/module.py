@@ -69,7 +69,7 @@ class ResidualLitModule(L.LightningModule):
         self.automatic_optimization = self.model.trainable
         self.val_err = SquaredErrorSum(len(H_NAMES))
         self.val_err_1 = SquaredErrorSum(len(H_NAMES))
-        self._samplers = {}  # batch -> fast sampler of this validation's EMA weights
+        self._fast_draws = None  # runtime FastDraws over this validation's EMA weights
         self._val_losses = []
 
     # -- wiring ------------------------------------------------------------------------------
@@ -129,7 +129,7 @@ class ResidualLitModule(L.LightningModule):
     def on_validation_epoch_start(self) -> None:
         self.val_err.reset()
         self.val_err_1.reset()
-        self._samplers = {}
+        self._fast_draws = None
         self._val_losses = []
 
     def validation_step(self, batch, batch_idx):
@@ -149,15 +149,14 @@ class ResidualLitModule(L.LightningModule):
         model = self.eval_model
         if not model.probabilistic:
             return model.predict(frames, generator).unsqueeze(0)
-        n, B = int(self.hparams.val_samples), frames.shape[0]
+        n = int(self.hparams.val_samples)
         if not getattr(model, "is_diffusion", False) or frames.device.type != "cpu":
             return model.sample(frames, n, generator)
-        if B not in self._samplers:
-            from aermani.runtime.sampler import FastDiffusionSampler
+        if self._fast_draws is None:
+            from aermani.runtime.draws import FastDraws
 
-            self._samplers[B] = FastDiffusionSampler(model, batch=n * B, backend=self.hparams.val_backend)
-        out = self._samplers[B](frames.repeat(n, 1, 1), generator=generator)
-        return out.view(n, B, *out.shape[1:])
+            self._fast_draws = FastDraws(model, backend=self.hparams.val_backend)
+        return self._fast_draws(frames, n, generator, (0,))[0]
 
     def on_validation_epoch_end(self) -> None:
         rmse_norm = self.val_err.compute()  # synced: the sums over every rank's windows (every rank calls it)
@@ -173,7 +172,7 @@ class ResidualLitModule(L.LightningModule):
             metrics["val/loss"] = torch.stack(self._val_losses).mean()
         self.log("val/rmse_norm", rmse_norm.mean().float(), prog_bar=True, sync_dist=True)  # equal on all ranks
         self.log_dict({k: v.float() for k, v in metrics.items()}, prog_bar=False, sync_dist=True)
-        self._samplers = {}
+        self._fast_draws = None
 
     # -- checkpoint --------------------------------------------------------------------------
     def artifact(self) -> dict:
