@@ -2,6 +2,12 @@
 seeds, one line per model, and whether each curve has flattened by the end of its budget.
 
     python experiments/learning_curves.py outputs/benchmark/train [--out experiments/results/learning_curves.png]
+    python experiments/learning_curves.py outputs/benchmark/train --raise-budgets outputs/benchmark/budgets.txt \
+        --steps 3000 --max-steps 50000
+
+The second form is the benchmark's budget rule (experiments/benchmark.sh): every model whose runs all reached their
+budget (budgets.txt, else --steps) and whose curve has not flattened gets the budget doubled, up to --max-steps;
+it exits 0 when it raised one (the runs are to be continued), 1 when every curve is flat or at the cap.
 
 Flattening criterion (fixed before the runs were read): the seed-mean of val/rmse_norm improved by less than 2%
 over the last third of the steps (from the validation nearest 2/3 of the budget to the last one).
@@ -56,11 +62,39 @@ def flattening(steps: np.ndarray, values: np.ndarray) -> float:
     return float((ref - values[-1]) / ref)
 
 
+def raise_budgets(train_dir: Path, budgets_path: Path, steps: int, max_steps: int) -> list[str]:
+    """Double the budget of each unflattened model whose seeds all reached it (capped at max_steps); rewrite
+    budgets_path ("<model> <steps>" lines) and return one line per raised model."""
+    budgets = {}
+    if budgets_path.is_file():
+        budgets = {m: int(n) for m, n in (line.split() for line in budgets_path.read_text().splitlines() if line)}
+    raised = []
+    for name, (curves, _) in curves_by_model(train_dir).items():
+        at, values = seed_mean(curves)
+        budget = budgets.get(name, steps)
+        drop = flattening(at, values)
+        if at[-1] >= budget and drop >= FLAT and budget < max_steps:
+            budgets[name] = min(2 * budget, max_steps)
+            raised.append(f"{name}: {100 * drop:.1f}% over the last third at {budget} steps -> {budgets[name]} steps")
+    if raised:
+        tmp = budgets_path.with_suffix(".tmp")
+        tmp.write_text("".join(f"{m} {n}\n" for m, n in sorted(budgets.items())))
+        tmp.replace(budgets_path)
+    return raised
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("train_dir", type=Path)
     ap.add_argument("--out", type=Path, default=Path("experiments/results/learning_curves.png"))
+    ap.add_argument("--raise-budgets", type=Path, metavar="BUDGETS_TXT")
+    ap.add_argument("--steps", type=int, default=3000, help="the budget of a model budgets.txt does not name")
+    ap.add_argument("--max-steps", type=int, default=50000)
     a = ap.parse_args(argv)
+    if a.raise_budgets:
+        raised = raise_budgets(a.train_dir, a.raise_budgets, a.steps, a.max_steps)
+        print("\n".join(raised) or "every learning curve has flattened or reached --max-steps")
+        sys.exit(0 if raised else 1)
     plt = pyplot()
     fig, (by_step, by_wall) = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True)
     print("| model | seeds | last step | training wall time [s] (seed mean) | val/rmse_norm at the end (seed mean) | "

@@ -265,3 +265,26 @@ def test_learning_curves_flattening_and_wall_time_per_seed(tmp_path):
         (run / "metrics.json").write_text(json.dumps({"train/wall_s": wall}))
     runs, walls = curves.curves_by_model(tmp_path)["mlp"]
     assert walls == [100.0, 300.0] and runs[0] == [(999, 0.5), (1999, 0.4)]
+
+
+def test_budget_rule_doubles_only_unflattened_models_that_reached_their_budget(tmp_path):
+    curves = _experiment("learning_curves")
+    train, budgets = tmp_path / "train", tmp_path / "budgets.txt"
+    for name, values in (("mlp", (0.30, 0.25, 0.249)), ("gpt2", (0.30, 0.25, 0.20))):
+        for seed in (0, 1):
+            run = train / f"{name}_s{seed}"
+            (run / "csv").mkdir(parents=True)
+            rows = "".join(f"{s},{v}\n" for s, v in zip((1000, 2000, 3000), values))
+            (run / "csv" / "metrics.csv").write_text("step,val/rmse_norm\n" + rows)
+            (run / "metrics.json").write_text(json.dumps({"train/wall_s": 1.0}))
+    assert curves.raise_budgets(train, budgets, 3000, 50000) == [
+        "gpt2: 20.0% over the last third at 3000 steps -> 6000 steps"]
+    assert budgets.read_text() == "gpt2 6000\n"
+    # Its runs have not reached 6000 steps yet: nothing more to raise, and the rule says so by exit status.
+    assert curves.raise_budgets(train, budgets, 3000, 50000) == []
+    with pytest.raises(SystemExit) as done:
+        curves.main([str(train), "--raise-budgets", str(budgets), "--steps", "3000"])
+    assert done.value.code == 1
+    budgets.unlink()
+    assert curves.raise_budgets(train, budgets, 3000, 4000)[0].endswith("-> 4000 steps")  # capped at the paper's
+    assert curves.raise_budgets(train, tmp_path / "b2.txt", 3000, 3000) == []  # already at the cap

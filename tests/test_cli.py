@@ -81,13 +81,24 @@ def test_resume_continues_global_step(cli_root):
               "trainer.limit_val_batches=1"]
     cli("train.py", "trainer.max_steps=6", *common, root=cli_root)
     assert torch.load(run / "checkpoints" / "last.ckpt", weights_only=False)["global_step"] == 6
+    first_wall = json.loads((run / "metrics.json").read_text())["train/wall_s"]
     second = cli("train.py", "trainer.max_steps=9", *common, root=cli_root)
     assert "resuming from" in second.stdout + second.stderr
     # The console: Lightning's lines once (Hydra's format, not its own "INFO: ..." copy), no advertising tip.
     assert second.stdout.count("`Trainer.fit` stopped") == 1 and "`Trainer.fit` stopped" not in second.stderr
     assert "Tip:" not in second.stdout + second.stderr and "resuming from a checkpoint that ended" not in second.stderr
     assert re.search(rf"^  run folder +{re.escape(str(run))}$", second.stdout, re.MULTILINE)  # the summary block
-    assert json.loads((run / "metrics.json").read_text())["train/steps"] == 9
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["train/steps"] == 9 and metrics["train/wall_s"] > first_wall  # the time of both parts
+    # Lightning's CSVLogger deletes the metrics.csv it finds; the first part of the curve is kept beside it.
+    import sys
+
+    sys.path.insert(0, str(ROOT / "experiments" / "study"))
+    from dashboard import run_curves
+
+    assert sorted((run / "csv").glob("metrics*.csv")) == [run / "csv" / "metrics.0.csv", run / "csv" / "metrics.csv"]
+    val_steps = [s for s, _ in run_curves(run)["val/rmse_norm"]]
+    assert min(val_steps) < 6 < max(val_steps) and val_steps == sorted(set(val_steps))
     from aermani.runtime.artifact import load_artifact
 
     assert load_artifact(run / "checkpoints" / "last.ckpt").meta["trained_steps"] == 9

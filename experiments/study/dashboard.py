@@ -3,7 +3,7 @@
     python experiments/study/dashboard.py outputs/study/<study> [--out experiments/results/dashboard_<study>.png]
 
 Top: learning curves (train/loss and val/rmse_norm against step) of every run, one colour per setting, read from
-the CSV logger's csv/metrics.csv, or from the TensorBoard event files under tensorboard/ where a run has no CSV.
+the CSV logger's csv/metrics.csv (and a resumed run's earlier segments), or from the TensorBoard event files under tensorboard/ where a run has no CSV.
 Bottom: the final scores per setting (mean +- std over seeds) from the runs' metrics.json (readout.PLOTTED).
 """
 
@@ -48,8 +48,17 @@ def tensorboard_curves(folder: Path) -> dict[str, list[tuple[int, float]]]:
 
 
 def run_curves(run: Path) -> dict[str, list[tuple[int, float]]]:
-    if (run / "csv" / "metrics.csv").is_file():
-        return csv_curves(run / "csv" / "metrics.csv")
+    """A resumed run's CSV curve is in segments, metrics.0.csv, metrics.1.csv, ... then metrics.csv (training.resume
+    moves each aside); a step logged twice (logged after the checkpoint it resumed from) keeps its later value."""
+    folder = run / "csv"
+    segments = sorted(folder.glob("metrics.*.csv"), key=lambda p: int(p.suffixes[0][1:]))
+    segments += [folder / "metrics.csv"] if (folder / "metrics.csv").is_file() else []
+    if segments:
+        joined: dict[str, dict[int, float]] = {}
+        for path in segments:
+            for k, points in csv_curves(path).items():
+                joined.setdefault(k, {}).update(points)
+        return {k: sorted(points.items()) for k, points in joined.items()}
     return tensorboard_curves(run / "tensorboard") if (run / "tensorboard").is_dir() else {}
 
 

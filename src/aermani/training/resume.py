@@ -68,3 +68,26 @@ def check_resume(path: str, cfg, model) -> None:
                  "start fresh in another folder (hydra.run.dir=...) or here with resume=false")
         raise UserError(f"cannot resume from {path}: {'; '.join(diff)}; {fresh}")
     log.info("resuming from %s (step %d)", path, int(raw["global_step"]))
+
+
+def keep_earlier_curves(loggers) -> None:
+    """Before a resumed run's loggers open: Lightning's CSVLogger deletes the metrics.csv it finds in its folder, so
+    the earlier part of the curve moves aside to metrics.<n>.csv (readers join the segments in order)."""
+    from lightning.pytorch.loggers import CSVLogger
+
+    for lg in loggers:
+        current = Path(lg.log_dir) / "metrics.csv" if isinstance(lg, CSVLogger) else None
+        if current is not None and current.is_file():
+            n = len(list(current.parent.glob("metrics.*.csv")))
+            current.rename(current.with_name(f"metrics.{n}.csv"))
+
+
+def earlier_wall_s(out_dir: Path) -> float:
+    """Training wall time already spent in this folder: a finished run's metrics.json when the run is extended
+    (resumed to a larger max_steps); 0 for a fresh run or one interrupted before its first metrics.json."""
+    path = Path(out_dir) / "metrics.json"
+    if not path.is_file():
+        return 0.0
+    import json
+
+    return float(json.loads(path.read_text()).get("train/wall_s", 0.0))

@@ -85,6 +85,7 @@ def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
     from aermani.data.datamodule import FlightDataModule
     from aermani.eval.metrics import write_metrics_json
     from aermani.runtime.artifact import save_artifact
+    from aermani.training.resume import earlier_wall_s, keep_earlier_curves
 
     out_dir = Path(cfg.paths.output_dir)
     L.seed_everything(cfg.seed, workers=True)  # before the model is built: its initial weights follow the seed
@@ -102,6 +103,10 @@ def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
         cfg.trainer, logger=_instantiate_all(cfg.get("logger")) or False,
         callbacks=_instantiate_all(cfg.get("callbacks")), default_root_dir=str(out_dir), **trainer_kwargs,
     )
+    earlier_s = 0.0
+    if ckpt:  # continuing: keep the curve logged so far and the time already spent
+        keep_earlier_curves(trainer.loggers)
+        earlier_s = earlier_wall_s(out_dir)
     for lg in trainer.loggers:
         lg.log_hyperparams(OmegaConf.to_container(cfg, resolve=True))
     _checkpoint_loader_position(datamodule, trainer)
@@ -109,7 +114,7 @@ def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
     start = time.perf_counter()
     # weights_only: Lightning's own load of the (already checked) checkpoint runs no code from it either.
     trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt, weights_only=True)
-    wall_s = time.perf_counter() - start
+    wall_s = earlier_s + time.perf_counter() - start
     if trainer.interrupted:
         log.warning("training interrupted; rerun the same command to resume from last.ckpt")
         return None
