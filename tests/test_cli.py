@@ -104,6 +104,28 @@ def test_resume_continues_global_step(cli_root):
     assert load_artifact(run / "checkpoints" / "last.ckpt").meta["trained_steps"] == 9
 
 
+def test_step_metrics_logged_only_when_a_logger_writes_them_give_the_same_csv(cli_root, monkeypatch):
+    """training_step skips self.log on the steps whose values no logger receives; the CSV a run writes is the one
+    it wrote when every step logged (same seed, same steps, same values)."""
+    from aermani.training.module import ResidualLitModule
+    from aermani.training.run import train
+
+    def run(name):
+        out = cli_root / name
+        cfg = compose_config("train", ["model=diffusion", "logger=csv", *TINY_DATA, f"data.root={cli_root}/datasets",
+                                       f"paths.output_dir={out}", "trainer.max_steps=12",
+                                       "trainer.log_every_n_steps=5", "trainer.val_check_interval=6",
+                                       "callbacks=none"])
+        train(cfg)
+        return (out / "csv" / "metrics.csv").read_text()
+
+    gated = run("log_gated")
+    monkeypatch.setattr(ResidualLitModule, "_loggers_write_this_step", lambda self: True)
+    assert run("log_every_step") == gated
+    steps = {int(line.split(",")[1]) for line in gated.splitlines()[1:] if line.split(",")[2]}
+    assert {4, 9} <= steps  # the train/loss rows at every 5th step are there
+
+
 def test_last_checkpoint_is_the_newest_even_without_improvement(cli_root):
     """With lr = 0 (and no spectral-norm power iteration, which moves the weights even then) the validation score
     never improves after the first check; last.ckpt must still hold the final step (Lightning's save_last on the

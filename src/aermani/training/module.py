@@ -109,10 +109,19 @@ class ResidualLitModule(L.LightningModule):
         if not self.model.trainable:
             return None
         losses = self.model.loss(batch["frames"], batch["H"])
-        for key, value in losses.items():
-            self.log(f"train/{key}", value, prog_bar=key == "loss", on_step=True, on_epoch=False)
-        self.log("train/lr", self.optimizers().param_groups[0]["lr"], on_step=True, on_epoch=False)
+        if self._loggers_write_this_step():
+            for key, value in losses.items():
+                self.log(f"train/{key}", value, prog_bar=key == "loss", on_step=True, on_epoch=False)
+            self.log("train/lr", self.optimizers().param_groups[0]["lr"], on_step=True, on_epoch=False)
         return losses["loss"]
+
+    def _loggers_write_this_step(self) -> bool:
+        """Lightning hands step metrics to the loggers only every log_every_n_steps (and on a stop); a self.log call
+        costs about 5% of a fused training step on the CPU, so the steps whose values no logger receives skip it.
+        The condition is the logger connector's, at the same step count (tests/test_cli.py keeps the CSV equal)."""
+        t = self.trainer
+        every = t.log_every_n_steps
+        return bool(t.fast_dev_run) or t.should_stop or (every > 0 and (self.global_step + 1) % every == 0)
 
     def on_train_batch_end(self, outputs, batch, batch_idx) -> None:
         if self.ema is None:
