@@ -44,6 +44,8 @@ class ResidualModel(nn.Module):
     is_diffusion: bool = False  # True: a denoiser + scheduler the runtime's fast sampler can run
     trainable: bool = True  # False: fitted in closed form by prepare(); no optimizer steps
     use_ema: bool = False  # evaluate with an exponential moving average of the weights
+    # config keys that choose how the same function is computed, not which one: a run may resume with another value
+    execution_keys: tuple[str, ...] = ()
 
     def __init__(self, spec: WindowSpec, **config):
         super().__init__()

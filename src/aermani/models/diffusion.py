@@ -39,6 +39,7 @@ class _DiffusionResidual(ResidualModel):
     probabilistic = True
     is_diffusion = True
     use_ema = True
+    execution_keys = ("train_path",)  # the reference and fused layers compute the same loss and gradients
     uses_encoder = False
 
     def __init__(

@@ -40,14 +40,16 @@ def _plain(v):
     return v
 
 
-def differences(art: dict, history: int, horizon: int, model_name: str, model_config: dict) -> list[str]:
-    """'key: checkpoint value vs this run's value' for every setting that must match to continue training."""
+def differences(art: dict, history: int, horizon: int, model_name: str, model_config: dict,
+                execution_keys: tuple[str, ...] = ()) -> list[str]:
+    """'key: checkpoint value vs this run's value' for every setting that must match to continue training (the
+    model's execution_keys need not: they choose how, not what, it computes)."""
     spec, meta = art.get("spec", {}), art.get("meta", {})
     pairs = [("window.history", spec.get("history"), history), ("window.horizon", spec.get("horizon"), horizon),
              ("model.name", art.get("model_name"), model_name), ("data schema", meta.get("schema"), DATA_SCHEMA)]
     if art.get("model_name") == model_name:  # another model's config differs everywhere; its name says enough
         stored = art.get("model_config", {})
-        for k in sorted(set(stored) | set(model_config)):
+        for k in sorted((set(stored) | set(model_config)) - set(execution_keys)):
             pairs.append((f"model.config.{k}", stored.get(k), model_config.get(k)))
     return [f"{k}={_plain(a)!r} in the checkpoint, {_plain(b)!r} in this run" for k, a, b in pairs
             if _plain(a) != _plain(b)]
@@ -61,7 +63,7 @@ def check_resume(path: str, cfg, model) -> None:
         raise UserError(f"cannot resume from {path}: not a Lightning checkpoint (a predictor.pt holds no training "
                         "state); pass a checkpoints/*.ckpt of a training run")
     diff = differences(artifact_entry(raw, path), int(cfg.window.history), int(cfg.window.horizon),
-                       str(cfg.model.name), dict(model.config))
+                       str(cfg.model.name), dict(model.config), model.execution_keys)
     if diff:
         fresh = ("pass the ckpt_path of a run with these settings, or ckpt_path=null to start fresh"
                  if cfg.get("ckpt_path") else
