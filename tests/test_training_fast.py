@@ -137,6 +137,30 @@ def test_ema_update_is_the_warmed_up_lerp_of_every_weight():
     assert not torch.equal(before[0], next(module.ema.parameters()))
 
 
+def test_the_diffusion_models_fused_adam_takes_the_foreach_steps():
+    """conf/model/diffusion.yaml's fused Adam (one kernel per update) moves the weights as the multi-tensor one."""
+    import yaml
+
+    opt_cfg = yaml.safe_load((ROOT / "conf" / "model" / "diffusion.yaml").read_text())["optimizer"]
+    assert opt_cfg.get("fused") is True
+    torch.manual_seed(0)
+    models = [build_model("regime_diffusion", SPEC, **SMALL) for _ in range(2)]
+    models[1].load_state_dict(models[0].state_dict())
+    start = [p.clone() for p in models[0].parameters()]
+    opts = [torch.optim.Adam(m.parameters(), lr=1e-2, **kind) for m, kind in zip(models, ({"fused": True},
+                                                                                       {"foreach": True}))]
+    frames, H = torch.randn(32, 11, 24), torch.randn(32, 8, 8)
+    for step in range(5):
+        for m, opt in zip(models, opts):
+            torch.manual_seed(step)
+            opt.zero_grad()
+            m.loss(frames, H, "reference")["loss"].backward()
+            opt.step()
+    for (name, a), b in zip(models[0].named_parameters(), models[1].parameters()):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6, msg=name)
+    assert not torch.allclose(next(models[0].parameters()), start[0])  # five steps moved the weights
+
+
 def test_validation_settings_are_checked():
     with pytest.raises(ValueError, match="val_samples must be >= 1"):
         ResidualLitModule("diffusion", SMALL, SPEC.as_dict(), val_samples=0)
