@@ -162,7 +162,8 @@ def main(argv=None):
             if not a.no_fly:
                 (e_on, f_on), (e_off, f_off) = (fly(cfg, ckpt, g, a.trials, *a.cell) for g in (True, False))
                 fly_txt = f"guards {e_on:.3f} m ({f_on} fail), none {e_off:.3f} m ({f_off} fail)"
-            name = pred.artifact.model_name
+            folder, name = Path(ckpt).parent.name, pred.artifact.model_name
+            name = folder if name in folder else name  # the run's name tells linear_frame_s0 from linear_window_s0
             print(f"{name:<22} " + " ".join(f"{v:>7.3f}" for v in rep["model_diag"]) + f" {rep['rel_dist']:>10.2f}  "
                   + fly_txt)
         print(f"{'physics I - Mbar M^-1':<22} " + " ".join(f"{v:>7.3f}" for v in rep["physical_diag"]))
