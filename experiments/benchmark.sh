@@ -161,4 +161,7 @@ if [ "$stage" = all ]; then
 fi
 $PY experiments/tables.py --open "$OUT/open_loop" --closed "$OUT/closed_loop" \
   --out experiments/results/benchmark_tables.md
+# the README's headline table, with each model's training steps
+$PY experiments/tables.py --open "$OUT/open_loop" --closed "$OUT/closed_loop" --train "$OUT/train" --summary \
+  > experiments/results/benchmark_summary.md
 echo "benchmark ($stage): $(( $(date +%s) - t0 )) s"

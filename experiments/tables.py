@@ -148,21 +148,36 @@ def table2(folder: Path) -> str:
     return _md(["method", *cells, "failures", "latency p50/p99 [ms]"], rows)
 
 
-def summary(open_folder: Path, closed_folder: Path) -> str:
+def trained_steps(train_folder: Path | None) -> dict[str, str]:
+    """Method name -> its training budget from the training runs' metrics.json: the steps (a range where its seeds
+    differ), 'fit' for a closed-form model (0 optimizer steps)."""
+    steps: dict[str, set[int]] = {}
+    for p in sorted(train_folder.glob("*/metrics.json")) if train_folder else ():
+        m = SEEDED.match(p.parent.name)
+        steps.setdefault(m["name"] if m else p.parent.name, set()).add(int(json.loads(p.read_text())["train/steps"]))
+    return {name: "fit" if s == {0} else "-".join(str(v) for v in sorted({min(s), max(s)})) for name, s in
+            steps.items()}
+
+
+def summary(open_folder: Path, closed_folder: Path, train_folder: Path | None = None) -> str:
     """The headline table: per method Table I's mean at the step the closed loop flies (H^1 for diffusion), the
-    windows after events, the controller-shift flight, and Table II's cells, each mean ± std over training seeds."""
+    windows after events, the controller-shift flight, and Table II's cells, each mean ± std over training seeds;
+    with train_folder, each method's training steps."""
     opened, closed = _runs(open_folder), _runs(closed_folder)
+    budgets = trained_steps(train_folder)
     cells = _cells(closed)
     rows = []
     for name in dict.fromkeys([*closed, *opened]):
         o, c = opened.get(name, {}), closed.get(name, {"@seeds": 0})
         step = "_step1" if "open_loop_step1/rmse_norm" in o else ""
         row = [LABEL.get(name, name), str(max(o.get("@seeds", 0), c["@seeds"]))]
+        row += [budgets.get(name, "n/a")] if train_folder else []
         row += [_pm(o, f"{p}{step}/rmse_norm") if o else "n/a"
                 for p in ("open_loop", "open_loop_events_post", "open_loop_shift")]
         row += [_pm(c, f"closed_loop/{cell}/rmse_mean") if c["@seeds"] else "n/a" for cell in cells]
         rows.append(row)
-    return _md(["method", "seeds", "Table I mean", "after events", "ctrl shift", *cells], rows)
+    return _md(["method", "seeds", *(["steps"] if train_folder else []), "Table I mean", "after events", "ctrl shift",
+                *cells], rows)
 
 
 def main() -> None:
@@ -170,10 +185,11 @@ def main() -> None:
     ap.add_argument("--open", type=Path)
     ap.add_argument("--closed", type=Path)
     ap.add_argument("--out", type=Path)
+    ap.add_argument("--train", type=Path, help="the training runs' folder: a steps column in the summary")
     ap.add_argument("--summary", action="store_true", help="print only the headline table (needs --open, --closed)")
     a = ap.parse_args()
     if a.summary:
-        print(summary(a.open, a.closed))
+        print(summary(a.open, a.closed, a.train))
         return
     parts = []
     if a.open:

@@ -241,6 +241,20 @@ def test_tables_merge_training_seeds_into_mean_std_and_summed_failures(tmp_path)
     assert "0.070 ± 0.020 [0.010] (1 failed)" in row and "1/15" in row
 
 
+def test_summary_states_each_methods_training_steps(tmp_path):
+    tables = _tables_module()
+    for name, steps in (("mlp_s0", 3000), ("gpt2_s0", 6000), ("gpt2_s1", 12000), ("sysid_s0", 0)):
+        for kind, metrics in (("train", {"train/steps": steps}), ("open", {"open_loop/rmse_norm": 0.2}),
+                              ("closed", {"closed_loop/p300_v0.5/rmse_mean": 0.05})):
+            (tmp_path / kind / name).mkdir(parents=True)
+            (tmp_path / kind / name / "metrics.json").write_text(json.dumps(metrics))
+    text = tables.summary(tmp_path / "open", tmp_path / "closed", tmp_path / "train")
+    rows = {r.split(" | ")[0][2:]: r.split(" | ")[2] for r in text.splitlines()[2:]}
+    assert rows == {"SysID": "fit", "DNN": "3000", "GPT-2": "6000-12000"}
+    assert " | steps | " in text.splitlines()[0]
+    assert " steps " not in tables.summary(tmp_path / "open", tmp_path / "closed").splitlines()[0]
+
+
 def test_lr_choice_takes_the_lowest_final_score_ties_to_the_smaller_rate(tmp_path, capsys):
     lr_choice = _experiment("lr_choice")
     for name, score in (("mlp_lr0.001", 0.30), ("mlp_lr0.003", 0.25), ("mlp_lr0.01", 0.25),
