@@ -29,3 +29,5 @@ predictor:
   n_samples: 1
   backend: auto
   lowering: null
+  inference: null        # diffusion: null (the checkpoint's sampler) | ddpm | ddim, the same weights
+  inference_steps: null  # diffusion: null (the checkpoint's, K) | 1..K reverse steps, e.g. ddim with 5

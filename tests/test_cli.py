@@ -60,6 +60,23 @@ def test_open_loop_eval_of_each_fast_dev_run_checkpoint(zoo_sweep, cli_root, mod
     assert ("open_loop/crps" in metrics) == (model in ("regime_diffusion", "diffusion", "gp"))
 
 
+def test_open_loop_scores_the_same_checkpoint_with_another_sampler(zoo_sweep, cli_root):
+    from aermani.eval.cli import evaluate
+
+    scores = {}
+    for name, sampler in (("ddpm", []), ("ddim5", ["predictor.inference=ddim", "predictor.inference_steps=5"])):
+        cfg = compose_config("eval", ["eval=open_loop", f"ckpt_path={zoo_sweep / 'diffusion' / 'predictor.pt'}",
+                                      *TINY_DATA, f"data.root={cli_root}/datasets", "eval.n_samples=2",
+                                      "eval.point_samples=2", "eval.benchmark=false", "eval.plots=false",
+                                      f"paths.output_dir={cli_root / ('sampler_' + name)}", "logger=none", *sampler])
+        scores[name] = evaluate(cfg)["open_loop/rmse_norm"]
+    assert scores["ddim5"] > 0 and scores["ddim5"] != scores["ddpm"]
+    bad = compose_config("eval", ["eval=open_loop", f"ckpt_path={zoo_sweep / 'mlp' / 'predictor.pt'}",
+                                  "predictor.inference=ddim", "logger=none", f"paths.output_dir={cli_root / 'bad'}"])
+    with pytest.raises(Exception, match="diffusion-only"):
+        evaluate(bad)
+
+
 def test_closed_loop_cli_flies_a_checkpoint_and_the_controller_alone(zoo_sweep, cli_root):
     short = ["eval=closed_loop", "eval.trials=1", "eval.payloads_g=[300]", "eval.speeds=[1.0]", "eval.workers=1",
              "eval.plots=false", "mission.return_and_land=false", "logger=csv"]

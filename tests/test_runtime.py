@@ -89,6 +89,30 @@ def test_online_predictor_refuses_bad_width_and_diffusion_only_options(tmp_path)
     assert np.all(ZeroPredictor().estimate() == 0)
 
 
+def test_another_sampler_for_the_same_weights(tmp_path):
+    """predictor.inference / inference_steps: DDIM with 5 steps from a K = 20 checkpoint, the same weights; the
+    batch and online predictors take it; a model without a reverse process and a step count beyond K refuse."""
+    from aermani.errors import UserError
+    from aermani.runtime.batch import BatchPredictor
+
+    _, _, path = _artifact(tmp_path, "regime_diffusion")
+    art = load_artifact(path)
+    ddim = art.with_inference("ddim", 5)
+    assert type(ddim.model.scheduler).__name__ == "DDIMScheduler" and len(ddim.model.scheduler.timesteps) == 5
+    assert art.with_inference() is art and len(art.model.scheduler.timesteps) == 20
+    for (k, a), b in zip(art.model.state_dict().items(), ddim.model.state_dict().values()):
+        assert torch.equal(a, b), k
+    frames = np.random.default_rng(0).normal(size=(4, SPEC.history + 1, FRAME_DIM))
+    draws = {name: BatchPredictor(path, seed=3, backend="eager", **kw).sample_batch(frames, 2)
+             for name, kw in (("ddpm", {}), ("ddim", dict(inference="ddim", inference_steps=5)))}
+    assert draws["ddim"].shape == draws["ddpm"].shape and not np.allclose(draws["ddim"], draws["ddpm"])
+    assert OnlinePredictor(path, inference="ddim", inference_steps=5).artifact.model.config["inference"] == "ddim"
+    with pytest.raises(UserError, match="inference_steps must be in"):
+        art.with_inference("ddim", 50)
+    with pytest.raises(UserError, match="diffusion-only"):
+        load_artifact(_artifact(tmp_path, "mlp")[2]).with_inference("ddim")
+
+
 def test_online_predictor_lowerings_agree(tmp_path):
     """The same seed through the dense lowering, the tap lowering and the C++ loop gives the same H_hat (the noise
     order is shared)."""

@@ -204,6 +204,8 @@ def test_steps_page_reports_latency_per_k_over_seeds(tmp_path):
     study = tmp_path / "steps"
     for seed, (ms, ddim) in enumerate(((10.0, 3.0), (14.0, 5.0))):
         folder = _fake_run(study, f"K20_s{seed}", {"open_loop/rmse_norm": 1.0 + seed})
+        (folder / "open_loop_ddim5").mkdir()  # the same checkpoint drawn by DDIM-5: its keys do not clash
+        (folder / "open_loop_ddim5" / "metrics.json").write_text(json.dumps({"open_loop/rmse_norm": 2.0 + 2 * seed}))
         (folder / "bench").mkdir()
         rows = [{"path": "eager", "sched": "ddpm", "batch": 1, "p50_ms": ms},
                 {"path": "eager", "sched": "ddim", "batch": 1, "p50_ms": ddim},
@@ -214,7 +216,7 @@ def test_steps_page_reports_latency_per_k_over_seeds(tmp_path):
     proc = _script("aggregate", str(study), "--out-dir", str(out))
     assert proc.returncode == 0, proc.stderr
     md = (out / "study_steps.md").read_text()
-    assert "| K20 | 12.000 ± 2.828 (2) | 4.000 ± 1.414 (2) | 1.500 ± 0.707 (2) |" in md
+    assert "| K20 | 12.000 ± 2.828 (2) | 1.500 ± 0.707 (2) | 4.000 ± 1.414 (2) | 3.000 ± 1.414 (2) |" in md
     assert (out / "study_steps_cost.png").stat().st_size > 1000
 
 
@@ -234,6 +236,8 @@ def test_runner_executes_each_step_once_in_parallel_then_links(tmp_path, monkeyp
             (folder / "metrics.json").write_text(json.dumps({"train/steps": 5}))
         elif label == "bench":
             (folder / "bench" / "latency.jsonl").write_text("{}\n")
+        elif label == "open_loop_ddim5":
+            (out / "metrics.json").write_text(json.dumps({"open_loop/rmse_norm": 1.0}))
         else:
             (out / "metrics.json").write_text(json.dumps({"closed_loop/trials": 1}))
         return True
@@ -244,10 +248,12 @@ def test_runner_executes_each_step_once_in_parallel_then_links(tmp_path, monkeyp
     assert run.main(argv) == 1
     assert ("K50_s1", "closed_loop") not in calls and ("K50_s1", "open_loop") in calls
     assert sorted(c for c in calls if c[0] == "K5_s0") == [("K5_s0", s) for s in
-                                                            ("bench", "closed_loop", "open_loop", "train")]
+                                                            ("bench", "closed_loop", "open_loop", "open_loop_ddim5",
+                                                             "train")]
     assert len(calls) == len(set(calls))
     assert (tmp_path / "steps" / "K20_s0").resolve() == (tmp_path / "history" / "L10_s0").resolve()
     calls.clear()
     monkeypatch.setattr(run, "_execute", lambda label, cmd, folder, name="": calls.append((name, label)) or True)
     run.main(argv)
-    assert calls == [("K50_s1", "open_loop"), ("K50_s1", "closed_loop"), ("K50_s1", "bench")]  # only what was left
+    assert calls == [("K50_s1", "open_loop"), ("K50_s1", "closed_loop"), ("K50_s1", "bench"),
+                     ("K50_s1", "open_loop_ddim5")]  # only what was left

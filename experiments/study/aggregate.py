@@ -126,34 +126,37 @@ def latencies(study_dir: Path, path_name: str) -> dict[str, dict[str, tuple]]:
     return {s: {k: mean_std(v) for k, v in d.items()} for s, d in per.items()}
 
 
+ACCURACY = {"ddpm": "open_loop/rmse_norm", "ddim": "ddim5/open_loop/rmse_norm"}  # each sampler's Table I mean
+
+
 def cost_section(st: dict, lat: dict, settings: list[str], path_name: str, png: Path) -> str:
-    rows = ["| setting | DDPM p50 [ms] | DDIM-5 p50 [ms] | `open_loop/rmse_norm` |", "|---|---|---|---|"]
+    none = (math.nan, math.nan, 0)
+    rows = ["| setting | DDPM p50 [ms] | `open_loop/rmse_norm` | DDIM-5 p50 [ms] | DDIM-5 `open_loop/rmse_norm` |",
+            "|---|---|---|---|---|"]
     for s in settings:
         if s in lat:
-            rows.append(f"| {s} | {_cell(lat[s].get('ddpm', (math.nan, math.nan, 0)))} | "
-                        f"{_cell(lat[s].get('ddim', (math.nan, math.nan, 0)))} | "
-                        f"{_cell(st.get(s, {}).get('open_loop/rmse_norm', (math.nan, math.nan, 0)))} |")
+            rows.append("| " + " | ".join([s] + [_cell(v) for sched in ACCURACY for v in (
+                lat[s].get(sched, none), st.get(s, {}).get(ACCURACY[sched], none))]) + " |")
     plt = pyplot()
-    fig, ax = plt.subplots(figsize=(5, 3.6))
-    for s in settings:
-        acc = st.get(s, {}).get("open_loop/rmse_norm")
-        d = lat.get(s, {}).get("ddpm")
-        if acc and d and acc[2] and d[2]:
-            ax.errorbar(d[0], acc[0], xerr=d[1], yerr=acc[1], fmt="o", capsize=3,
-                        color="tab:red" if s == ZERO else "tab:blue")
-            ax.annotate(s, (d[0], acc[0]), textcoords="offset points", xytext=(4, 4), fontsize=8)
-        ddim = lat.get(s, {}).get("ddim")
-        if ddim and ddim[2]:
-            ax.axvline(ddim[0], color="tab:green", ls=":", lw=0.8)
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for sched, marker, color in (("ddpm", "o", "tab:blue"), ("ddim", "s", "tab:green")):
+        for s in settings:
+            acc, d = st.get(s, {}).get(ACCURACY[sched]), lat.get(s, {}).get(sched)
+            if acc and d and acc[2] and d[2]:
+                ax.errorbar(d[0], acc[0], xerr=d[1], yerr=acc[1], fmt=marker, capsize=3,
+                            color="tab:red" if s == ZERO else color)
+                ax.annotate(s if sched == "ddpm" else f"{s} DDIM-5", (d[0], acc[0]), textcoords="offset points",
+                            xytext=(4, 4), fontsize=7)
     ax.set_xscale("log")
-    ax.set_xlabel(f"latency per call, batch 1, {path_name} [ms] (dotted: DDIM-5 of each run)")
+    ax.set_xlabel(f"latency per call, batch 1, {path_name} [ms]")
     ax.set_ylabel("open_loop/rmse_norm")
-    ax.set_title("accuracy against cost (DDPM with K steps)", fontsize=9)
+    ax.set_title("accuracy against cost: DDPM with K steps (o), DDIM with 5 (s)", fontsize=9)
     fig.tight_layout()
     save_figure(fig, png)
     return ("## Latency per K\n\n`experiments/bench_inference.py --checkpoint <run>/predictor.pt` (one thread, "
-            f"batch 1, path `{path_name}`), mean ± std over seeds. DDIM-5 is the same checkpoint sampled with 5 "
-            "DDIM steps; its accuracy is not scored (evaluate.py has no sampler override).\n\n"
+            f"batch 1, path `{path_name}`), mean ± std over seeds. DDIM-5 is the same checkpoint drawn by DDIM "
+            "with 5 steps, scored by `evaluate.py eval=open_loop predictor.inference=ddim "
+            "predictor.inference_steps=5` (`<run>/open_loop_ddim5`).\n\n"
             + "\n".join(rows) + f"\n\n![accuracy against cost]({png.name})\n")
 
 

@@ -33,6 +33,9 @@ from provenance import git_commit, write_json  # noqa: E402
 ROOT = Path(__file__).resolve().parents[2]
 CELL = ("eval.payloads_g=[500]", "eval.speeds=[1.0]")  # Table II's hardest cell: 500 g at 1.0 m/s
 BENCH = "experiments/bench_inference.py"
+# The K study also scores each checkpoint drawn by DDIM with 5 steps (the same weights, another reverse process),
+# into <run>/open_loop_ddim5: accuracy beside the latency bench_inference measures for the same sampler.
+DDIM5 = ("open_loop_ddim5", ("predictor.inference=ddim", "predictor.inference_steps=5"))
 
 
 def _metrics(path: Path) -> dict:
@@ -68,16 +71,18 @@ class Steps:
                 f"hydra.run.dir={self.dir}", *_wandb(self.run, "train", self.run.name, self.commit),
                 *a.override, *a.train_override]
 
-    def evaluate(self, kind: str) -> list[str]:
+    def evaluate(self, kind: str, folder: str | None = None, sampler: tuple[str, ...] = ()) -> list[str]:
+        """evaluate.py eval=<kind> into <run>/<folder> (default: the kind's name), the sampler overrides added."""
         a, r = self.args, self.run
+        folder = folder or kind
         model = ["model=none"] if r.model == "none" else [f"ckpt_path={self.dir / 'predictor.pt'}"]
         cell = [*CELL, f"eval.trials={a.trials}"] if kind == "closed_loop" else []
         # evaluate.py logs metrics only: the W&B run's config says what was evaluated
         wb_config = (f"++logger.wandb.config={{git_commit:{self.commit},study:{r.study},setting:{r.setting},"
-                     f"seed:{r.seed},model:{r.model},eval:{kind},trials:{a.trials if cell else 0}}}")
-        return [sys.executable, "evaluate.py", f"eval={kind}", *model, f"seed={r.seed}", *cell,
-                f"task_name=study_{r.study}", f"hydra.run.dir={self.dir / kind}",
-                *_wandb(r, "eval", f"{r.name}_{kind}", self.commit), wb_config, *a.override, *a.eval_override,
+                     f"seed:{r.seed},model:{r.model},eval:{folder},trials:{a.trials if cell else 0}}}")
+        return [sys.executable, "evaluate.py", f"eval={kind}", *model, f"seed={r.seed}", *cell, *sampler,
+                f"task_name=study_{r.study}", f"hydra.run.dir={self.dir / folder}",
+                *_wandb(r, "eval", f"{r.name}_{folder}", self.commit), wb_config, *a.override, *a.eval_override,
                 *(a.open_loop_override if kind == "open_loop" else a.closed_loop_override)]
 
     def bench(self) -> list[str]:
@@ -107,6 +112,8 @@ class Steps:
         out.append(("closed_loop", self.evaluate("closed_loop"), lambda: self._evaluated("closed_loop")))
         if timed and self.run.model != "none":
             out.append(("bench", self.bench(), lambda: (self.dir / "bench" / "latency.jsonl").is_file()))
+            folder, sampler = DDIM5
+            out.append((folder, self.evaluate("open_loop", folder, sampler), lambda: self._evaluated(folder)))
         return out
 
 

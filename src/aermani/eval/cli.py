@@ -69,7 +69,8 @@ def open_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
     # refuses a bad checkpoint first; diffusion draws through predictor.backend, as the closed loop flies
     opts = _plain(cfg.get("predictor"))
     predictor = (BatchPredictor(ckpt, seed=cfg.seed, backend=opts.get("backend") or "auto",
-                                lowering=opts.get("lowering")) if ckpt else None)
+                                lowering=opts.get("lowering"), inference=opts.get("inference"),
+                                inference_steps=opts.get("inference_steps")) if ckpt else None)
     spec = predictor.artifact.spec if predictor else None
     if spec is None:
         from aermani.models.base import WindowSpec

@@ -45,6 +45,24 @@ class Artifact:
     def model_name(self) -> str:
         return self.model.name
 
+    def with_inference(self, inference: str | None = None, inference_steps: int | None = None) -> Artifact:
+        """The same weights drawn by another reverse process (diffusion models): inference "ddpm" or "ddim",
+        inference_steps in [1, K]; None keeps the checkpoint's. Training fixed K; only the sampler changes."""
+        if inference is None and inference_steps is None:
+            return self
+        if not self.model.is_diffusion:
+            raise UserError(f"inference={inference!r}, inference_steps={inference_steps!r}: diffusion-only "
+                            f"options; model {self.model_name!r} takes null for both")
+        config = dict(self.model.config)
+        config.update({k: v for k, v in (("inference", inference), ("inference_steps", inference_steps))
+                       if v is not None})
+        try:
+            model = build_model(self.model_name, self.spec, **config).eval()
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
+        model.load_state_dict(self.model.state_dict())
+        return Artifact(model, self.normalizer, self.spec, self.meta)
+
     def check_compatible(self, spec: WindowSpec | None = None, schema: str | None = None) -> None:
         """Refuse data whose window shape or schema differs from what the model was trained on."""
         if schema is not None and self.meta.get("schema") != schema:

@@ -29,8 +29,10 @@ class BatchPredictor:
     chunk of windows (CHAINS_PER_CALL), which fixes the noise layout."""
 
     def __init__(self, artifact, seed: int = 0, chunk: int = 4096, backend: str = "auto",
-                 lowering: str | None = None, chains: int | None = None):
-        self.artifact = artifact if isinstance(artifact, Artifact) else load_artifact(artifact)
+                 lowering: str | None = None, chains: int | None = None, inference: str | None = None,
+                 inference_steps: int | None = None):
+        artifact = artifact if isinstance(artifact, Artifact) else load_artifact(artifact)
+        self.artifact = artifact.with_inference(inference, inference_steps)
         self.model = self.artifact.model.eval()
         self.normalizer = self.artifact.normalizer
         self.probabilistic = self.model.probabilistic

@@ -46,13 +46,16 @@ class OnlinePredictor:
         clip_frames_std: None, or clip every normalized frame feature to +-this many training std before the model
             sees it (an input guard: closed-loop commands can lie far outside the training distribution).
         clip_h_std: None, or clip H_hat to the training mean +- this many std per row (an output guard).
+        inference, inference_steps: diffusion only; another reverse process for the same weights ("ddpm" or
+            "ddim", steps in [1, K]); None keeps the checkpoint's (Artifact.with_inference).
     """
 
     def __init__(self, artifact, output_step: int | None = None, n_samples: int = 1, seed: int = 0,
                  backend: str = "auto", clip_frames_std: float | None = None, clip_h_std: float | None = None,
-                 lowering: str | None = None):
+                 lowering: str | None = None, inference: str | None = None, inference_steps: int | None = None):
         if not isinstance(artifact, Artifact):
             artifact = load_artifact(artifact)
+        artifact = artifact.with_inference(inference, inference_steps)
         self.artifact = artifact
         self.model = artifact.model.eval()
         self.normalizer = artifact.normalizer
