@@ -54,6 +54,7 @@ def test_dry_run_plans_every_setting_and_seed_with_the_zero_point(tmp_path):
     assert f"--regime {tmp_path}/history/L10_s0/predictor.pt" in figures
     assert f"--plain {tmp_path}/history/no_encoder_s0/predictor.pt" in figures and "asmc_s0/closed_loop" in figures
     assert sum(ln.startswith(("[aggregate_history]", "[dashboard_history]")) for ln in proc.stdout.splitlines()) == 2
+    assert next(ln for ln in proc.stdout.splitlines() if ln.startswith("[aggregate_history]")).endswith("--wandb")
     assert not (tmp_path / "history").exists()  # a dry run writes nothing
 
 
@@ -134,6 +135,19 @@ def test_aggregator_mean_and_std_over_seeds(tmp_path):
     assert "wall time: 40 s" in md  # 3 trainings of 10 s, 2 closed loops of 5 s and "budget: 50 training steps" in md
     assert "does not beat the no-encoder" not in md.split("open_loop/rmse_norm`: best")[1].split("\n")[0]
     assert (out / "study_history.png").stat().st_size > 1000
+
+
+def test_aggregator_logs_page_table_and_figures_to_an_offline_wandb_run(tmp_path):
+    study = tmp_path / "embed"
+    for seed in (0, 1):
+        _fake_run(study, f"E8_s{seed}", {"open_loop/rmse_norm": 1.0 + seed})
+    proc = _script("aggregate", str(study), "--out-dir", str(tmp_path / "results"), "--wandb")
+    assert proc.returncode == 0, proc.stderr
+    run = next((study / "wandb").glob("offline-run-*"))
+    media = {p.name.split("_")[0] for p in (run / "files" / "media").rglob("*") if p.is_file()}
+    assert {"results", "study", "page"} <= media  # the table, the figure and the page
+    record = next(run.glob("run-*.wandb")).read_bytes()  # the run's name and job type, as W&B will show them
+    assert b"embed_results" in record and b"aggregate" in record
 
 
 def test_aggregator_refuses_a_folder_that_is_not_a_study(tmp_path):

@@ -171,7 +171,8 @@ def report(args, studies: list[str]) -> list[tuple[str, list[str]]]:
     cmds = []
     for s in studies:
         cmds.append((f"aggregate_{s}", [sys.executable, str(here / "aggregate.py"), str(args.root / s), "--out-dir",
-                                        str(out), "--latency-path", args.bench_backends.split(",")[0]]))
+                                        str(out), "--latency-path", args.bench_backends.split(",")[0],
+                                        "--wandb"]))  # the page, table and figures as media of an offline run
         cmds.append((f"dashboard_{s}", [sys.executable, str(here / "dashboard.py"), str(args.root / s), "--out",
                                         str(out / f"dashboard_{s}.png")]))
     first = {r.setting: canonical(r).folder(args.root) for r in plan(studies[:1], args.seeds[:1])}
