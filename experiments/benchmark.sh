@@ -66,8 +66,9 @@ lr_jobs() {  # one line per search run: <model>_lr<value> <train.py overrides...
 
 lr_search() {  # lr_search <run> <train.py overrides...>
   name=$1; shift
-  finished "$OUT/lr_search/$name" || step "lr search $name" "$OUT/lr_search/$name" $PY train.py "$@" seed=0 threads=1 trainer.max_steps="$LR_STEPS" \
-    trainer.val_check_interval=250 task_name=benchmark run_name="lr_$name" logger=csv || true
+  finished "$OUT/lr_search/$name" || step "lr search $name" "$OUT/lr_search/$name" $PY train.py "$@" seed=0 \
+    threads=1 trainer.max_steps="$LR_STEPS" trainer.val_check_interval=250 task_name=benchmark run_name="lr_$name" \
+    logger=csv || true
 }
 
 lr_of() {  # lr_of <model>: the searched learning rate as an override (nothing for closed-form models)

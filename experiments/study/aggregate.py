@@ -19,7 +19,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from plan import ASMC, PAPER, STUDIES, ZERO, parse_folder  # noqa: E402
+from plan import ASMC, DDIM5, PAPER, STUDIES, ZERO, parse_folder  # noqa: E402
 from provenance import header, pyplot, save_figure, write_text  # noqa: E402
 from readout import PLOTTED, TABLE_ONLY, collect, load_run, matching, mean_std, order, stats  # noqa: E402
 from tables import PAPER_T1, PAPER_T2  # noqa: E402
@@ -126,7 +126,7 @@ def latencies(study_dir: Path, path_name: str) -> dict[str, dict[str, tuple]]:
     return {s: {k: mean_std(v) for k, v in d.items()} for s, d in per.items()}
 
 
-ACCURACY = {"ddpm": "open_loop/rmse_norm", "ddim": "ddim5/open_loop/rmse_norm"}  # each sampler's Table I mean
+ACCURACY = {"ddpm": "open_loop/rmse_norm", "ddim": f"{DDIM5.prefix}open_loop/rmse_norm"}  # each sampler's Table I mean
 
 
 def cost_section(st: dict, lat: dict, settings: list[str], path_name: str, png: Path) -> str:
@@ -155,8 +155,8 @@ def cost_section(st: dict, lat: dict, settings: list[str], path_name: str, png: 
     save_figure(fig, png)
     return ("## Latency per K\n\n`experiments/bench_inference.py --checkpoint <run>/predictor.pt` (one thread, "
             f"batch 1, path `{path_name}`), mean ± std over seeds. DDIM-5 is the same checkpoint drawn by DDIM "
-            "with 5 steps, scored by `evaluate.py eval=open_loop predictor.inference=ddim "
-            "predictor.inference_steps=5` (`<run>/open_loop_ddim5`).\n\n"
+            f"with 5 steps, scored by `evaluate.py eval=open_loop {' '.join(DDIM5.overrides)}` "
+            f"(`<run>/{DDIM5.folder}`).\n\n"
             + "\n".join(rows) + f"\n\n![accuracy against cost]({png.name})\n")
 
 

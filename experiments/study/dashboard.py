@@ -3,7 +3,8 @@
     python experiments/study/dashboard.py outputs/study/<study> [--out experiments/results/dashboard_<study>.png]
 
 Top: learning curves (train/loss and val/rmse_norm against step) of every run, one colour per setting, read from
-the CSV logger's csv/metrics.csv (and a resumed run's earlier segments), or from the TensorBoard event files under tensorboard/ where a run has no CSV.
+the CSV logger's csv/metrics.csv (and a resumed run's earlier segments), or from the TensorBoard event files under
+tensorboard/ where a run has no CSV.
 Bottom: the final scores per setting (mean +- std over seeds) from the runs' metrics.json (readout.PLOTTED).
 """
 

@@ -20,6 +20,20 @@ ASMC = "asmc"
 
 
 @dataclass(frozen=True)
+class Resampled:
+    """An open-loop scoring of the same checkpoint drawn by another sampler: its folder under the run, the prefix
+    its metric keys get when read (readout.load_run), and the evaluate.py overrides that choose the sampler."""
+    folder: str
+    prefix: str
+    overrides: tuple
+
+
+# The K study also scores each checkpoint drawn by DDIM with 5 steps, beside the latency bench_inference measures
+# for the same sampler.
+DDIM5 = Resampled("open_loop_ddim5", "ddim5/", ("predictor.inference=ddim", "predictor.inference_steps=5"))
+
+
+@dataclass(frozen=True)
 class Study:
     name: str
     symbol: str          # setting prefix and the PAPER key

@@ -9,7 +9,8 @@ prefix are picked up without a code change. The plotted ones, one panel each for
     open_loop_shift*/rmse_norm          the same RMSE on the flight flown by another controller
     closed_loop/p500_v1.0/rmse_mean     Table II cell: 500 g at 1.0 m/s, mean tracking RMSE over the trials [m]
 
-The table also shows the keys of TABLE_ONLY (ddim5/...: the K study's DDIM-5 scoring of the same checkpoint). Per-component keys (…/H1) never match: the globs end at the score.
+The table also shows the keys of TABLE_ONLY (ddim5/...: the K study's DDIM-5 scoring of the same checkpoint).
+Per-component keys (…/H1) never match: the globs end at the score.
 A wildcard does not pick the diffusion H^1 variants (`*_step1/...`): they are named explicitly where shown.
 """
 
@@ -20,17 +21,16 @@ import math
 from fnmatch import fnmatchcase
 from pathlib import Path
 
-from plan import ASMC, STUDIES, ZERO, parse_folder
+from plan import ASMC, DDIM5, STUDIES, ZERO, parse_folder
 
 PLOTTED = ("open_loop/rmse_norm", "open_loop/crps", "open_loop_events*/rmse_norm", "open_loop_shift*/rmse_norm",
            "closed_loop/p500_v1.0/rmse_mean")
 TABLE_ONLY = ("open_loop/coverage90", "open_loop_step1/rmse_norm", "open_loop_events*/crps",
-              "closed_loop/p500_v1.0/failures", "ddim5/open_loop/rmse_norm", "val/rmse_norm",
+              "closed_loop/p500_v1.0/failures", f"{DDIM5.prefix}open_loop/rmse_norm", "val/rmse_norm",
               "train/wall_s")
 NOT_BY_WILDCARD = "*_step[0-9]*"
 EVALS = ("open_loop", "closed_loop")  # sub-folders of a run that hold an evaluation's metrics.json
-# sub-folders scoring the same checkpoint with another sampler: their keys get the prefix (ddim5/open_loop/...)
-RESAMPLED = {"open_loop_ddim5": "ddim5/"}
+RESAMPLED = (DDIM5,)  # sub-folders scoring the same checkpoint with another sampler, keys under their prefix
 
 
 def load_run(folder: Path) -> dict:
@@ -38,7 +38,7 @@ def load_run(folder: Path) -> dict:
     resampled evaluation's keys carry its RESAMPLED prefix)."""
     out = {}
     sources = [(folder / "metrics.json", ""), *((folder / e / "metrics.json", "") for e in EVALS),
-               *((folder / sub / "metrics.json", prefix) for sub, prefix in RESAMPLED.items())]
+               *((folder / r.folder / "metrics.json", r.prefix) for r in RESAMPLED)]
     for path, prefix in sources:
         if path.is_file():
             try:

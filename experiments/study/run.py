@@ -27,15 +27,12 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from plan import ASMC, PAPER, STUDIES, ZERO, Run, canonical, check_choice, plan  # noqa: E402
+from plan import ASMC, DDIM5, PAPER, STUDIES, ZERO, Run, canonical, check_choice, plan  # noqa: E402
 from provenance import git_commit, write_json  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
 CELL = ("eval.payloads_g=[500]", "eval.speeds=[1.0]")  # Table II's hardest cell: 500 g at 1.0 m/s
 BENCH = "experiments/bench_inference.py"
-# The K study also scores each checkpoint drawn by DDIM with 5 steps (the same weights, another reverse process),
-# into <run>/open_loop_ddim5: accuracy beside the latency bench_inference measures for the same sampler.
-DDIM5 = ("open_loop_ddim5", ("predictor.inference=ddim", "predictor.inference_steps=5"))
 
 
 def _metrics(path: Path) -> dict:
@@ -112,8 +109,8 @@ class Steps:
         out.append(("closed_loop", self.evaluate("closed_loop"), lambda: self._evaluated("closed_loop")))
         if timed and self.run.model != "none":
             out.append(("bench", self.bench(), lambda: (self.dir / "bench" / "latency.jsonl").is_file()))
-            folder, sampler = DDIM5
-            out.append((folder, self.evaluate("open_loop", folder, sampler), lambda: self._evaluated(folder)))
+            out.append((DDIM5.folder, self.evaluate("open_loop", DDIM5.folder, DDIM5.overrides),
+                        lambda: self._evaluated(DDIM5.folder)))
         return out
 
 

@@ -7,6 +7,7 @@ window, model or data schema (which would write a predictor labelled with the ne
 
 from __future__ import annotations
 
+import json
 import logging
 from pathlib import Path
 
@@ -90,6 +91,4 @@ def earlier_wall_s(out_dir: Path) -> float:
     path = Path(out_dir) / "metrics.json"
     if not path.is_file():
         return 0.0
-    import json
-
     return float(json.loads(path.read_text()).get("train/wall_s", 0.0))
