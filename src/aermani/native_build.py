@@ -42,18 +42,19 @@ def compiler(what: str) -> str:
     return cxx
 
 
-def load(source: Path, what: str) -> ctypes.CDLL:
+def load(source: Path, what: str, extra_flags: tuple[str, ...] = ()) -> ctypes.CDLL:
     """`source` compiled (once per source/flags/compiler/CPU, then from the cache) and loaded."""
     cxx = compiler(what)
+    flags = [*FLAGS, *extra_flags]
     version = subprocess.run([cxx, "--version"], capture_output=True, text=True, check=False).stdout
-    key = hashlib.sha256(source.read_bytes() + " ".join(FLAGS).encode() + version.encode()
+    key = hashlib.sha256(source.read_bytes() + " ".join(flags).encode() + version.encode()
                          + _cpu_identity().encode()).hexdigest()[:16]
     so = _cache_dir() / f"{source.stem}-{key}.so"
     if not so.exists():
         so.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=so.parent) as tmp:
             out = Path(tmp) / so.name
-            r = subprocess.run([cxx, *FLAGS, str(source), "-o", str(out)], capture_output=True, text=True,
+            r = subprocess.run([cxx, *flags, str(source), "-o", str(out)], capture_output=True, text=True,
                                check=False)
             if r.returncode != 0:
                 raise RuntimeError(f"building {source.name} with {cxx} failed:\n{r.stderr[-2000:]}")

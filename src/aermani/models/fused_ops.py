@@ -40,7 +40,8 @@ def library() -> ctypes.CDLL:
     """The compiled kernels (aermani.native_build: built once, cached); RuntimeError where they cannot be built."""
     global _LIB
     if _LIB is None:
-        lib = native_build.load(SOURCE, "train_path='fused'")
+        # -fopenmp: the kernels' threads are torch's OpenMP pool (torch is imported, so libgomp.so.1 is its copy)
+        lib = native_build.load(SOURCE, "train_path='fused'", extra_flags=("-fopenmp",))
         p, i = ctypes.c_void_p, ctypes.c_int64
         for sfx in _SUFFIX.values():
             getattr(lib, f"aermani_gn_act_forward_{sfx}").argtypes = [p] * 11 + [i] * 4 + [ctypes.c_double, i, i]

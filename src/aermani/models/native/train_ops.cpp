@@ -14,7 +14,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
-#include <thread>
+#include <omp.h>
 #include <vector>
 
 namespace {
@@ -377,18 +377,19 @@ void backward(const T* gout, const T* h, const T* act, const T* dact, const T* b
 }
 
 // The batch split into `threads` parts run side by side (samples are independent but for the parameter gradients'
-// sums, which each part keeps apart until the join); fn(b0, b1, part). Threads are started per call: a few tens of
-// microseconds against a pass of several hundred at batch 256; small batches run on the calling thread.
+// sums, which each part keeps apart until the join); fn(b0, b1, part). The parts run on OpenMP's thread pool, which
+// is torch's own (this library is built with -fopenmp and loaded into a process where torch's libgomp.so.1 is
+// already loaded, so the soname resolves to it): threads started per call, or a second pool, would wait for the
+// cores torch's spinning workers hold. Small batches run on the calling thread.
 inline int64_t parts(int64_t B, int64_t threads, int64_t work) {
   return std::max<int64_t>(1, std::min<int64_t>({threads, B, work / 16384 + 1}));
 }
 
 template <class F> void parallel_for(int64_t B, int64_t threads, int64_t work, F fn) {
   threads = parts(B, threads, work);
-  std::vector<std::thread> pool;
-  for (int64_t p = 1; p < threads; ++p) pool.emplace_back(fn, B * p / threads, B * (p + 1) / threads, p);
-  fn(0, B / threads, 0);
-  for (auto& t : pool) t.join();
+  if (threads == 1) return fn(0, B, 0);
+#pragma omp parallel for num_threads(threads) schedule(static, 1)
+  for (int64_t p = 0; p < threads; ++p) fn(B * p / threads, B * (p + 1) / threads, p);
 }
 
 template <class T>
