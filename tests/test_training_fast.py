@@ -131,6 +131,7 @@ def test_ema_update_is_the_warmed_up_lerp_of_every_weight():
         for p in module.model.parameters():
             p.add_(torch.randn_like(p))  # the live weights move away from the EMA copy
     before = [p.clone() for p in module.ema.parameters()]
+    module.on_train_start()  # lists the tensors once, as the Trainer calls it
     module.on_train_batch_end(None, None, 0)  # global_step 0: decay = min(0.999, 1 / 10)
     for old, new, live in zip(before, module.ema.parameters(), module.model.parameters()):
         assert torch.equal(new, old.lerp(live, 1.0 - 0.1))

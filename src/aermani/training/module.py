@@ -123,15 +123,22 @@ class ResidualLitModule(L.LightningModule):
         every = t.log_every_n_steps
         return bool(t.fast_dev_run) or t.should_stop or (every > 0 and (self.global_step + 1) % every == 0)
 
+    def on_train_start(self) -> None:
+        # The tensors the EMA update walks, listed once the weights are on their device: listing them every step
+        # costs about 1 ms, 5% of a fused step on the CPU.
+        if self.ema is not None:
+            self._ema_tensors = (list(self.ema.parameters()), list(self.model.parameters()),
+                                 list(zip(self.ema.buffers(), self.model.buffers())))
+
     def on_train_batch_end(self, outputs, batch, batch_idx) -> None:
         if self.ema is None:
             return
         step = self.global_step
         decay = min(self.hparams.ema_decay, (1 + step) / (10 + step))  # warm-up: early EMA follows fast
+        ema_params, params, buffers = self._ema_tensors
         with torch.no_grad():  # one multi-tensor lerp (the per-tensor lerp_'s math) instead of 67 small calls
-            torch._foreach_lerp_(list(self.ema.parameters()), [p.detach() for p in self.model.parameters()],
-                                 1.0 - decay)
-            for b_ema, b in zip(self.ema.buffers(), self.model.buffers()):
+            torch._foreach_lerp_(ema_params, params, 1.0 - decay)
+            for b_ema, b in buffers:
                 b_ema.copy_(b)
 
     # -- validation --------------------------------------------------------------------------
