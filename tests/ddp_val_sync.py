@@ -1,5 +1,6 @@
 """Helper of tests/test_training_fast.py (not a test): a few steps of `trainer=ddp` on two CPU processes (gloo);
-every rank writes the val/rmse_norm it logged and its own share of the validation windows to <out>/rank<r>.json.
+every rank writes the val/rmse_norm it logged, its own share of the validation windows and a digest of the random
+state its first training step draws from to <out>/rank<r>.json.
 
     python tests/ddp_val_sync.py <out dir> <data root>
 """
@@ -21,14 +22,18 @@ ROOT = Path(__file__).resolve().parents[1]
 
 class RankReport(L.Callback):
     def __init__(self, out: Path):
-        self.out = out
+        self.out, self.rng = out, None
+
+    def on_train_batch_start(self, trainer, module, batch, batch_idx):
+        if self.rng is None:  # the generator the first step's diffusion noise comes from
+            self.rng = torch.get_rng_state().sum().item()
 
     def on_validation_end(self, trainer, module):
         err = module.val_err  # the local states (torchmetrics restores them after the synced compute)
         local = (err.sq / err.n.clamp_min(1)).sqrt().mean()
         report = {"rank": trainer.global_rank, "world": trainer.world_size,
                   "val/rmse_norm": float(trainer.callback_metrics["val/rmse_norm"]),
-                  "local_n": int(err.n), "local_rmse_norm": float(local)}
+                  "local_n": int(err.n), "local_rmse_norm": float(local), "rng": self.rng}
         (self.out / f"rank{trainer.global_rank}.json").write_text(json.dumps(report))
 
 

@@ -170,7 +170,7 @@ def test_validation_settings_are_checked():
 
 
 @pytest.mark.slow
-def test_ddp_ranks_log_the_same_synced_validation_score(tmp_path):
+def test_ddp_ranks_log_one_synced_validation_score_and_draw_their_own_noise(tmp_path):
     env = {**os.environ, "WANDB_MODE": "offline", "OMP_NUM_THREADS": "1", "AERMANI_ROOT": str(tmp_path)}
     proc = subprocess.run([sys.executable, str(ROOT / "tests" / "ddp_val_sync.py"), str(tmp_path),
                            str(tmp_path / "datasets")], cwd=ROOT, env=env, capture_output=True, text=True,
@@ -181,3 +181,4 @@ def test_ddp_ranks_log_the_same_synced_validation_score(tmp_path):
     assert r0["val/rmse_norm"] == pytest.approx(r1["val/rmse_norm"], abs=1e-6)
     assert r0["local_n"] > 0 and r1["local_n"] > 0  # each rank scored its own share of the windows
     assert r0["local_rmse_norm"] != pytest.approx(r1["local_rmse_norm"], abs=1e-6)
+    assert r0["rng"] != r1["rng"]  # the ranks draw different diffusion noise

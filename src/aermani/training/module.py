@@ -124,6 +124,11 @@ class ResidualLitModule(L.LightningModule):
         return bool(t.fast_dev_run) or t.should_stop or (every > 0 and (self.global_step + 1) % every == 0)
 
     def on_train_start(self) -> None:
+        # Every DDP rank ran seed_everything(seed) and would draw the same diffusion noise and timesteps for its
+        # share of the batch; each rank after the first continues from a seed of its own (initial weights are
+        # rank 0's, broadcast by DDP).
+        if self.global_rank > 0:
+            torch.manual_seed(torch.initial_seed() + 1_000_003 * self.global_rank)
         # The tensors the EMA update walks, listed once the weights are on their device: listing them every step
         # costs about 1 ms, 5% of a fused step on the CPU.
         if self.ema is not None:
