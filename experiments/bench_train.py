@@ -6,7 +6,8 @@ interleaved in the same run (every repeat runs every path once), medians over th
     python experiments/bench_train.py [--model regime_diffusion] [--steps 60] [--repeats 3] [--threads 1 2]
         [--paths reference fast fused] [--loops bare lightning]
 
-Per (threads, train path, loop): samples/s, steps/s, the projected wall of 50k steps (no validation), and the
+Per (threads, train path, loop): samples/s, steps/s, the projected wall of 50k steps (no validation), the
+Lightning loop's overhead over the bare loop (of the medians, and as the median of each repeat's own ratio), and the
 FLOP rate reached against a 2048x192x64 float32 matmul timed in the same run (the GEMM shape of the model's
 convolutions). FLOPs per step are counted once by torch.utils.flop_counter on the reference step.
 Also the process's CPU time per step ("cpu ms"; under load from other jobs the steadier figure, since wall time
@@ -196,7 +197,8 @@ def main() -> None:
                          "gflop_per_step": round(flops / 1e9, 3),
                          "gflop_per_s": round(flops * args.steps / med / 1e9, 1),
                          "matmul_gflop_per_s": round(mm / 1e9, 1),
-                         "share_of_matmul_rate": round(flops * args.steps / med / mm, 3)})
+                         "share_of_matmul_rate": round(flops * args.steps / med / mm, 3),
+                         "_walls": [w for w, _ in v]})
     print(f"\n{args.model}: batch {batch}, {args.steps} steps x {args.repeats} repeats, "
           f"{flops / 1e9:.3f} GFLOP per step")
     print(f"{'threads':<8}{'path':<11}{'loop':<11}{'samples/s':>10}{'steps/s':>9}{'50k min':>9}{'GFLOP/s':>9}"
@@ -214,7 +216,15 @@ def main() -> None:
                        and b["loop"] == "bare"), None)
         if bare_r is not None:
             r["lightning_overhead"] = round(bare_r["samples_per_s"] / r["samples_per_s"] - 1.0, 4)
-        print(json.dumps(r))
+            # the same, as the median of each repeat's own ratio: the VM's drift between repeats cancels
+            r["lightning_overhead_paired"] = round(statistics.median(
+                a / b - 1.0 for a, b in zip(r["_walls"], bare_r["_walls"])), 4)
+        print(json.dumps({k: v for k, v in r.items() if k != "_walls"}))
+    overheads = [f"{r['threads']} threads {r['train_path']}: {r['lightning_overhead']:+.1%} of medians, "
+                 f"{r['lightning_overhead_paired']:+.1%} paired" for r in rows if r["loop"] == "lightning"
+                 and "lightning_overhead_paired" in r]
+    if overheads:
+        print("Lightning + data over the bare loop: " + "; ".join(overheads))
 
 
 if __name__ == "__main__":

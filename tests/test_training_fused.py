@@ -1,10 +1,12 @@
 """train_path="fused" (models/fused_ops, C++ kernels) against the reference layers: each fused layer, the whole
 loss with every parameter gradient, a float64 gradcheck of the kernels, a Lightning run whose checkpoint the
-reference path loads, and the fall-back where no C++ compiler builds the kernels."""
+reference path loads, the fall-backs where no C++ compiler builds the kernels or none builds them with OpenMP, and
+the one OpenMP runtime they share with torch."""
 
 import copy
 import logging
 import shutil
+from pathlib import Path
 
 import lightning as L
 import pytest
@@ -13,6 +15,7 @@ import torch.nn.functional as F
 from omegaconf import OmegaConf
 from torch import nn
 
+from aermani import native_build
 from aermani.data.datamodule import FlightDataModule
 from aermani.models import fused_ops
 from aermani.models.base import WindowSpec, build_model
@@ -178,3 +181,28 @@ def test_fused_kernels_refuse_other_dtypes_by_name():
     conv, norm = nn.Conv1d(4, 8, 3, padding=1).bfloat16(), nn.GroupNorm(2, 8).bfloat16()
     with pytest.raises(TypeError, match=r"float32 or float64 tensors, got torch.bfloat16"):
         fused_ops.conv_gn_act(torch.randn(2, 5, 4, dtype=torch.bfloat16), conv, norm, "mish")
+
+
+def test_a_compiler_without_openmp_builds_the_same_kernels_for_one_thread(tmp_path, monkeypatch, caplog):
+    cxx = native_build.compiler("this test")
+    fake = tmp_path / "cxx-without-openmp"  # refuses -fopenmp as Apple's clang does, else the real compiler
+    fake.write_text(f'#!/bin/sh\nfor a in "$@"; do [ "$a" = -fopenmp ] && {{ echo "unsupported option" >&2; '
+                    f'exit 1; }}; done\nexec {cxx} "$@"\n')
+    fake.chmod(0o755)
+    x, conv, norm = torch.randn(64, 8, 32), nn.Conv1d(32, 32, 3, padding=1), nn.GroupNorm(8, 32)
+    want = fused_ops.conv_gn_act(x, conv, norm, "mish")
+    monkeypatch.setattr(fused_ops, "_LIB", None)
+    monkeypatch.setenv("CXX", str(fake))
+    monkeypatch.setenv("AERMANI_NATIVE_CACHE", str(tmp_path / "cache"))
+    with caplog.at_level(logging.WARNING, logger=fused_ops.__name__):
+        got = fused_ops.conv_gn_act(x, conv, norm, "mish")
+    assert any("-fopenmp failed" in r.getMessage() for r in caplog.records)
+    assert list((tmp_path / "cache").rglob("train_ops-*.so"))  # built afresh, without OpenMP
+    torch.testing.assert_close(got, want, rtol=0, atol=0)  # the same parts and sums, on one thread
+
+
+@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="reads the process's mapped libraries (Linux)")
+def test_the_fused_kernels_run_on_torchs_openmp_runtime_not_a_second_one():
+    fused_ops.library()
+    mapped = {line.split()[-1] for line in Path("/proc/self/maps").read_text().splitlines() if "libgomp" in line}
+    assert len(mapped) == 1, mapped  # one pool: a second would spin against torch's for the same cores

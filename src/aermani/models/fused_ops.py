@@ -40,8 +40,13 @@ def library() -> ctypes.CDLL:
     """The compiled kernels (aermani.native_build: built once, cached); RuntimeError where they cannot be built."""
     global _LIB
     if _LIB is None:
-        # -fopenmp: the kernels' threads are torch's OpenMP pool (torch is imported, so libgomp.so.1 is its copy)
-        lib = native_build.load(SOURCE, "train_path='fused'", extra_flags=("-fopenmp",))
+        native_build.compiler("train_path='fused'")  # none: RuntimeError, and the reference layers run
+        try:  # -fopenmp: the kernels' threads are torch's OpenMP pool (torch is loaded, so libgomp.so.1 is its copy)
+            lib = native_build.load(SOURCE, "train_path='fused'", extra_flags=("-fopenmp",))
+        except RuntimeError as e:  # a compiler without OpenMP (Apple's clang): the same kernels on one thread
+            log.warning("train_path=fused: building with -fopenmp failed, its kernels run on one thread: %s",
+                        str(e).splitlines()[0])
+            lib = native_build.load(SOURCE, "train_path='fused'")
         p, i = ctypes.c_void_p, ctypes.c_int64
         for sfx in _SUFFIX.values():
             getattr(lib, f"aermani_gn_act_forward_{sfx}").argtypes = [p] * 11 + [i] * 4 + [ctypes.c_double, i, i]

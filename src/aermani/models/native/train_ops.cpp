@@ -14,7 +14,6 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
-#include <omp.h>
 #include <vector>
 
 namespace {
@@ -380,7 +379,8 @@ void backward(const T* gout, const T* h, const T* act, const T* dact, const T* b
 // sums, which each part keeps apart until the join); fn(b0, b1, part). The parts run on OpenMP's thread pool, which
 // is torch's own (this library is built with -fopenmp and loaded into a process where torch's libgomp.so.1 is
 // already loaded, so the soname resolves to it): threads started per call, or a second pool, would wait for the
-// cores torch's spinning workers hold. Small batches run on the calling thread.
+// cores torch's spinning workers hold. Small batches run on the calling thread, and so does everything where the
+// compiler has no OpenMP (the pragma is then ignored; the parts and their sums stay the same).
 inline int64_t parts(int64_t B, int64_t threads, int64_t work) {
   return std::max<int64_t>(1, std::min<int64_t>({threads, B, work / 16384 + 1}));
 }
