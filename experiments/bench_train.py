@@ -147,7 +147,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default="regime_diffusion")
     ap.add_argument("--steps", type=int, default=60)
-    ap.add_argument("--warmup", type=int, default=5)
+    # 40: steady state, as a 50k-step run sees it; the first steps after Lightning's start-up (the dataset loaded
+    # again in prepare_data, the allocator and OpenMP pool warming) ran about 5% slower at 5
+    ap.add_argument("--warmup", type=int, default=40)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--paths", nargs="+", default=list(TRAIN_PATHS), choices=TRAIN_PATHS,
