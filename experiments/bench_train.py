@@ -147,8 +147,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default="regime_diffusion")
     ap.add_argument("--steps", type=int, default=60)
-    # 40: steady state, as a 50k-step run sees it; the first steps after Lightning's start-up (the dataset loaded
-    # again in prepare_data, the allocator and OpenMP pool warming) ran about 5% slower at 5
+    # 40: steady state, as a 50k-step run sees it. The first steps run slower (allocator and OpenMP pool warming,
+    # and after Lightning's start-up the dataset just loaded again): with 5, the code measured 31 against
+    # 36-41 steps/s at 2 threads, and the Lightning loop's start-up read as overhead
     ap.add_argument("--warmup", type=int, default=40)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])

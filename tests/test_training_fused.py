@@ -4,6 +4,7 @@ reference path loads, the fall-backs where no C++ compiler builds the kernels or
 the one OpenMP runtime they share with torch."""
 
 import copy
+import ctypes
 import logging
 import shutil
 from pathlib import Path
@@ -201,8 +202,11 @@ def test_a_compiler_without_openmp_builds_the_same_kernels_for_one_thread(tmp_pa
     torch.testing.assert_close(got, want, rtol=0, atol=0)  # the same parts and sums, on one thread
 
 
-@pytest.mark.skipif(not Path("/proc/self/maps").exists(), reason="reads the process's mapped libraries (Linux)")
+TORCH_CPU = Path(torch.__file__).parent / "lib" / "libtorch_cpu.so"
+
+
+@pytest.mark.skipif(not TORCH_CPU.exists(), reason="torch's CPU library under another name (not Linux)")
 def test_the_fused_kernels_run_on_torchs_openmp_runtime_not_a_second_one():
-    fused_ops.library()
-    mapped = {line.split()[-1] for line in Path("/proc/self/maps").read_text().splitlines() if "libgomp" in line}
-    assert len(mapped) == 1, mapped  # one pool: a second would spin against torch's for the same cores
+    ours, torchs = fused_ops.library(), ctypes.CDLL(str(TORCH_CPU))  # torch's: the handle already loaded
+    entry = [ctypes.cast(lib.GOMP_parallel, ctypes.c_void_p).value for lib in (ours, torchs)]
+    assert entry[0] == entry[1]  # one pool: a second runtime would spin against torch's for the same cores
