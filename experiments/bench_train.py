@@ -52,12 +52,14 @@ class _StepTimer(L.Callback):
         self.end = _clocks()
 
 
-def _clocks() -> tuple[float, float]:
-    """(wall, this process's CPU time): on a loaded machine the CPU time is the steadier measure of the work."""
-    return time.perf_counter(), time.process_time()
+def _clocks() -> tuple[float, float, float]:
+    """(wall, this process's CPU time, the main thread's CPU time): on a loaded machine the CPU times are the
+    steadier measures of the work. The main thread's excludes the OpenMP workers (their spinning too) and the
+    time the VM's vCPU was taken away, so Lightning's extra work, all on the main thread, shows in it."""
+    return time.perf_counter(), time.process_time(), time.thread_time()
 
 
-def _since(start: tuple[float, float]) -> tuple[float, float]:
+def _since(start: tuple[float, float, float]) -> tuple[float, float, float]:
     return tuple(b - a for a, b in zip(start, _clocks()))
 
 
@@ -84,7 +86,7 @@ def _model_and_opt(cfg, dm):
     return model, module.optimizer_factory(params=model.parameters())
 
 
-def bare(cfg, dm, steps: int, warmup: int) -> tuple[float, float]:
+def bare(cfg, dm, steps: int, warmup: int) -> tuple[float, float, float]:
     model, opt = _model_and_opt(cfg, dm)
     loader = iter(dm.train_dataloader())
     batches = [next(loader) for _ in range(8)]  # pre-assembled: no data pipeline in this loop
@@ -130,7 +132,7 @@ def matmul_rate(repeats: int = 200) -> float:
     return 2 * 2048 * 192 * 64 * repeats / (time.perf_counter() - start)
 
 
-def lightning(cfg, dm, steps: int, warmup: int) -> tuple[float, float]:
+def lightning(cfg, dm, steps: int, warmup: int) -> tuple[float, float, float]:
     module = build_module(cfg, dm.spec)
     timer = _StepTimer(warmup)
     trainer = L.Trainer(accelerator="cpu", devices=1, max_steps=warmup + steps, logger=False,
@@ -190,10 +192,11 @@ def main() -> None:
                     times[(p, loop)].append(LOOPS[loop](cfgs[p], dm, args.steps, args.warmup))
         mm = statistics.median(rates)
         for (p, loop), v in times.items():
-            med, cpu = (statistics.median(x) for x in zip(*v))
+            med, cpu, main = (statistics.median(x) for x in zip(*v))
             rows.append({"bench": "train_throughput", "model": args.model, "threads": threads, "train_path": p,
                          "loop": loop, "batch": batch, "steps": args.steps, "median_s": round(med, 4),
                          "cpu_ms_per_step": round(1e3 * cpu / args.steps, 2),
+                         "main_thread_cpu_ms_per_step": round(1e3 * main / args.steps, 2),
                          "samples_per_s": round(batch * args.steps / med, 1),
                          "steps_per_s": round(args.steps / med, 2),
                          "projected_50k_steps_min": round(50000 * med / args.steps / 60, 1),
@@ -201,7 +204,7 @@ def main() -> None:
                          "gflop_per_s": round(flops * args.steps / med / 1e9, 1),
                          "matmul_gflop_per_s": round(mm / 1e9, 1),
                          "share_of_matmul_rate": round(flops * args.steps / med / mm, 3),
-                         "_walls": [w for w, _ in v]})
+                         "_walls": [w for w, *_ in v]})
     print(f"\n{args.model}: batch {batch}, {args.steps} steps x {args.repeats} repeats, "
           f"{flops / 1e9:.3f} GFLOP per step")
     print(f"{'threads':<8}{'path':<11}{'loop':<11}{'samples/s':>10}{'steps/s':>9}{'50k min':>9}{'GFLOP/s':>9}"
@@ -223,9 +226,11 @@ def main() -> None:
             r["lightning_overhead_paired"] = round(statistics.median(
                 a / b - 1.0 for a, b in zip(r["_walls"], bare_r["_walls"])), 4)
         print(json.dumps({k: v for k, v in r.items() if k != "_walls"}))
+    bare_of = {(r["threads"], r["train_path"]): r for r in rows if r["loop"] == "bare"}
     overheads = [f"{r['threads']} threads {r['train_path']}: {r['lightning_overhead']:+.1%} of medians, "
-                 f"{r['lightning_overhead_paired']:+.1%} paired" for r in rows if r["loop"] == "lightning"
-                 and "lightning_overhead_paired" in r]
+                 f"{r['lightning_overhead_paired']:+.1%} paired, main-thread CPU "
+                 f"{r['main_thread_cpu_ms_per_step'] - b['main_thread_cpu_ms_per_step']:+.2f} ms a step"
+                 for r in rows if r["loop"] == "lightning" and (b := bare_of.get((r["threads"], r["train_path"])))]
     if overheads:
         print("Lightning + data over the bare loop: " + "; ".join(overheads))
 
