@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import pytest
 import torch
 
@@ -123,6 +125,26 @@ def test_gpt2_autoregressive_predict_matches_teacher_forcing_on_its_own_outputs(
         pred = model.predict(frames)
         forced = model._teacher_forced(frames, pred)
     torch.testing.assert_close(pred, forced, atol=1e-5, rtol=1e-4)
+
+
+def test_gpt2_fused_gelu_has_gpt2s_gelu_new_loss_and_gradients():
+    from transformers.activations import NewGELUActivation
+
+    model = _gpt2()
+    original = copy.deepcopy(model)
+    for block in original.transformer.h:  # GPT-2's own activation, the formula written out elementwise
+        block.mlp.act = NewGELUActivation()
+    frames, H = _frames(16), torch.randn(16, SPEC.horizon, SPEC.h_dim)
+    out = []
+    for m in (model, original):
+        loss = m.loss(frames, H)["loss"]
+        out.append((loss, torch.autograd.grad(loss, [p for p in m.parameters() if p.requires_grad],
+                                              allow_unused=True)))
+    torch.testing.assert_close(out[0][0], out[1][0], rtol=1e-6, atol=1e-7)
+    for a, b in zip(out[0][1], out[1][1]):
+        if a is not None:
+            torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-7)
+    assert type(model.transformer.h[0].mlp.act).__name__ != "NewGELUActivation"
 
 
 def test_gpt2_builds_without_any_download(monkeypatch):
