@@ -403,3 +403,12 @@ def test_resume_after_kill_9_ends_within_the_documented_bound(tmp_path):
     print(f"resume after kill -9: val/rmse_norm {a['val/rmse_norm']!r} vs {b['val/rmse_norm']!r}")
     val = sorted(k for k in a if k.startswith("val/"))
     assert val and [a[k] for k in val] == [b[k] for k in val]  # the same floats, not merely close
+
+
+@pytest.mark.parametrize("args, named", [(["no-such-commit"], "COMMIT=no-such-commit"),
+                                         (["HEAD", "0"], "PAIRS=0"), (["HEAD", "1", "two"], "THREADS=two")])
+def test_bench_train_against_refuses_a_bad_argument_before_any_work(args, named):
+    proc = subprocess.run(["bash", str(ROOT / "experiments" / "bench_train_against.sh"), *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.startswith("error: ") and named in proc.stderr and len(proc.stderr.splitlines()) == 1
