@@ -8,7 +8,7 @@ torch.mm (MKL) on the (B*T, k*C_in) buffer, col2im backward. Then one C++ pass f
 statistics + affine + Mish or tanh (+ FiLM, + the residual add), which also writes the activation's derivative;
 backward, one C++ pass pair (the exact derivative: dL/dz and its group sums, then through the normalization).
 Upsampling and downsampling convolutions (no norm) are im2col + GEMM. The C++ work splits the batch over
-torch.get_num_threads() threads, as the GEMMs use them.
+torch.get_num_threads() threads of torch's own OpenMP pool (built with -fopenmp; without OpenMP on one thread).
 
 Without a C++ compiler, or off CPU, the fused path falls back to the reference layers with one warning (usable()):
 the three paths compute the same function, so a fused default must not stop training where it cannot run.
