@@ -14,7 +14,6 @@ import argparse
 import copy
 import json
 import statistics
-import time
 
 import torch
 from omegaconf import OmegaConf
@@ -23,7 +22,7 @@ from transformers.activations import NewGELUActivation
 from aermani import console
 from aermani.data.datamodule import FlightDataModule
 from aermani.models.base import WindowSpec
-from bench_train import _compose, _model_and_opt, _step
+from bench_train import _compose, _model_and_opt, ready_batches, timed_steps
 
 
 def main() -> None:
@@ -47,8 +46,7 @@ def main() -> None:
     for block in written_out.transformer.h:
         block.mlp.act = NewGELUActivation()
     models = {"gelu_pytorch_tanh": fused, "gelu_new": written_out}
-    loader = iter(dm.train_dataloader())
-    batches = [next(loader) for _ in range(8)]
+    batches = ready_batches(dm)
 
     grads = {}
     for name, m in models.items():
@@ -62,11 +60,8 @@ def main() -> None:
     rates = {name: [] for name in models}
     for _ in range(args.repeats):
         for name, m in models.items():
-            for i in range(args.warmup + args.steps):
-                if i == args.warmup:
-                    start = time.perf_counter()
-                _step(m, opts[name], batches[i % len(batches)])
-            rates[name].append(args.steps / (time.perf_counter() - start))
+            wall = timed_steps(m, opts[name], batches, args.steps, args.warmup)[0]
+            rates[name].append(args.steps / wall)
     med = {name: statistics.median(v) for name, v in rates.items()}
     print(f"gpt2, batch {dm.batch_size}, {args.threads} thread(s), {args.steps} steps x {args.repeats} repeats")
     for name, r in med.items():

@@ -88,8 +88,17 @@ def _model_and_opt(cfg, dm):
 
 def bare(cfg, dm, steps: int, warmup: int) -> tuple[float, float, float]:
     model, opt = _model_and_opt(cfg, dm)
+    return timed_steps(model, opt, ready_batches(dm), steps, warmup)
+
+
+def ready_batches(dm, n: int = 8) -> list[dict]:
+    """n training batches assembled beforehand: the bare loop runs no data pipeline."""
     loader = iter(dm.train_dataloader())
-    batches = [next(loader) for _ in range(8)]  # pre-assembled: no data pipeline in this loop
+    return [next(loader) for _ in range(n)]
+
+
+def timed_steps(model, opt, batches, steps: int, warmup: int) -> tuple[float, float, float]:
+    """_clocks() over `steps` bare training steps after `warmup` untimed ones, cycling through `batches`."""
     for i in range(warmup + steps):
         if i == warmup:
             start = _clocks()
@@ -203,8 +212,14 @@ def main() -> None:
                          "gflop_per_step": round(flops / 1e9, 3),
                          "gflop_per_s": round(flops * args.steps / med / 1e9, 1),
                          "matmul_gflop_per_s": round(mm / 1e9, 1),
-                         "share_of_matmul_rate": round(flops * args.steps / med / mm, 3),
-                         "_walls": [w for w, *_ in v]})
+                         "share_of_matmul_rate": round(flops * args.steps / med / mm, 3)})
+            bare_v = times.get((p, "bare"))
+            if bare_v is not None:  # the loop over the bare loop, of the medians and as the median of each
+                # repeat's own ratio (the VM's drift between repeats cancels)
+                walls, bare_walls = ([w for w, *_ in x] for x in (v, bare_v))
+                rows[-1]["lightning_overhead"] = round(med / statistics.median(bare_walls) - 1.0, 4)
+                rows[-1]["lightning_overhead_paired"] = round(statistics.median(
+                    a / b - 1.0 for a, b in zip(walls, bare_walls)), 4)
     print(f"\n{args.model}: batch {batch}, {args.steps} steps x {args.repeats} repeats, "
           f"{flops / 1e9:.3f} GFLOP per step")
     print(f"{'threads':<8}{'path':<11}{'loop':<11}{'samples/s':>10}{'steps/s':>9}{'50k min':>9}{'GFLOP/s':>9}"
@@ -218,14 +233,7 @@ def main() -> None:
               f"{r['steps_per_s']:>9.1f}{r['projected_50k_steps_min']:>9.1f}{r['gflop_per_s']:>9.1f}"
               f"{r['share_of_matmul_rate']:>7.1%}{ratio:>7.2f}x{r['cpu_ms_per_step']:>8.1f}{cpu_ratio:>10.2f}x")
     for r in rows:
-        bare_r = next((b for b in rows if b["threads"] == r["threads"] and b["train_path"] == r["train_path"]
-                       and b["loop"] == "bare"), None)
-        if bare_r is not None:
-            r["lightning_overhead"] = round(bare_r["samples_per_s"] / r["samples_per_s"] - 1.0, 4)
-            # the same, as the median of each repeat's own ratio: the VM's drift between repeats cancels
-            r["lightning_overhead_paired"] = round(statistics.median(
-                a / b - 1.0 for a, b in zip(r["_walls"], bare_r["_walls"])), 4)
-        print(json.dumps({k: v for k, v in r.items() if k != "_walls"}))
+        print(json.dumps(r))
     bare_of = {(r["threads"], r["train_path"]): r for r in rows if r["loop"] == "bare"}
     overheads = [f"{r['threads']} threads {r['train_path']}: {r['lightning_overhead']:+.1%} of medians, "
                  f"{r['lightning_overhead_paired']:+.1%} paired, main-thread CPU "

@@ -20,6 +20,10 @@ from pathlib import Path
 FLAGS = ["-O3", "-march=native", "-fno-math-errno", "-std=c++17", "-shared", "-fPIC"]
 
 
+class BuildError(RuntimeError):
+    """The compiler ran and refused the source or its flags (a missing compiler is a plain RuntimeError)."""
+
+
 def _cache_dir() -> Path:
     root = os.environ.get("AERMANI_NATIVE_CACHE") or Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
     return Path(root) / "aermani" / "native"
@@ -57,6 +61,6 @@ def load(source: Path, what: str, extra_flags: tuple[str, ...] = ()) -> ctypes.C
             r = subprocess.run([cxx, *flags, str(source), "-o", str(out)], capture_output=True, text=True,
                                check=False)
             if r.returncode != 0:
-                raise RuntimeError(f"building {source.name} with {cxx} failed:\n{r.stderr[-2000:]}")
+                raise BuildError(f"building {source.name} with {cxx} failed:\n{r.stderr[-2000:]}")
             os.replace(out, so)
     return ctypes.CDLL(str(so))

@@ -40,10 +40,9 @@ def library() -> ctypes.CDLL:
     """The compiled kernels (aermani.native_build: built once, cached); RuntimeError where they cannot be built."""
     global _LIB
     if _LIB is None:
-        native_build.compiler("train_path='fused'")  # none: RuntimeError, and the reference layers run
         try:  # -fopenmp: the kernels' threads are torch's OpenMP pool (torch is loaded, so libgomp.so.1 is its copy)
             lib = native_build.load(SOURCE, "train_path='fused'", extra_flags=("-fopenmp",))
-        except RuntimeError as e:  # a compiler without OpenMP (Apple's clang): the same kernels on one thread
+        except native_build.BuildError as e:  # a compiler without OpenMP (Apple's clang): the kernels on one thread
             log.warning("train_path=fused: building with -fopenmp failed, its kernels run on one thread: %s",
                         str(e).splitlines()[0])
             lib = native_build.load(SOURCE, "train_path='fused'")
