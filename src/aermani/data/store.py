@@ -32,6 +32,7 @@ one member per field, all with the same leading length N (samples at log_hz):
     trajectory_family (N,)   int64    0 random sinusoids, 1 lemniscate, 2 hover, -1 unknown/real log
     motor_thrusts   (N, 4)   float64  rotor thrusts [N]
     ee_pos          (N, 3)   float64  end-effector position [m]
+    vbat            (N,)     float64  battery voltage [V] (real logs)
 
 meta.json: {"schema", "generator_version", "package_version", "git_commit", "cache_key", "config"
 (the full resolved data config, sim parameters included), "rates" {log_hz, control_hz, physics_hz},
@@ -93,6 +94,7 @@ OPTIONAL = {
     "trajectory_family": ((), "i"),
     "motor_thrusts": ((4,), "f"),
     "ee_pos": ((3,), "f"),
+    "vbat": ((), "f"),
 }
 SCHEMA_FIELDS = {**REQUIRED, **OPTIONAL}
 _DTYPES = {"f": np.float64, "i": np.int64, "b": np.bool_}
