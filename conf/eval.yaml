@@ -5,6 +5,7 @@ defaults:
   - _self_
   - paths: default
   - sim: default
+  - vehicle: arm     # the platform (conf/vehicle): chi's joints, Mbar, nominal actuation
   - data: sim
   - window: default
   - eval: open_loop

@@ -21,7 +21,6 @@ from transformers.activations import NewGELUActivation
 
 from aermani import console
 from aermani.data.datamodule import FlightDataModule
-from aermani.models.base import WindowSpec
 from bench_train import _compose, _model_and_opt, ready_batches, timed_steps
 
 
@@ -39,7 +38,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     cfg = _compose("gpt2", [])
     dm = FlightDataModule(OmegaConf.to_container(cfg.data, resolve=True),
-                          WindowSpec(history=cfg.window.history, horizon=cfg.window.horizon))
+                          {"history": int(cfg.window.history), "horizon": int(cfg.window.horizon)})
     dm.setup()
     fused, _ = _model_and_opt(cfg, dm)
     written_out = copy.deepcopy(fused)

@@ -27,6 +27,7 @@ from torch.utils.flop_counter import FlopCounterMode
 from aermani.models.base import WindowSpec, build_model
 from aermani.models.diffusion import reference_loop
 from aermani.runtime.sampler import FastDiffusionSampler
+from aermani.vehicle import arm_vehicle
 
 
 def latencies(fn, calls: int, warmup: int = 30, pace_hz: float = 0.0) -> tuple[float, float]:
@@ -74,7 +75,7 @@ def build(ckpt, **overrides):
         m = build_model(art.model.name, art.spec, **{**art.model.config, **overrides})
         m.load_state_dict(art.model.state_dict())
         return m.eval()
-    return build_model("regime_diffusion", WindowSpec(), **overrides).eval()
+    return build_model("regime_diffusion", WindowSpec(**arm_vehicle().window_dims()), **overrides).eval()
 
 
 def two_core_scaling(model, batch: int = 5, rounds: int = 8, seconds: float = 0.5) -> tuple[float, float]:

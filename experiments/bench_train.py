@@ -31,7 +31,6 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from aermani import console
 from aermani.data.datamodule import FlightDataModule
-from aermani.models.base import WindowSpec
 from aermani.models.diffusion import TRAIN_PATHS
 from aermani.training.run import build_module
 
@@ -177,8 +176,9 @@ def main() -> None:
     console.setup()  # Lightning's tips and known-harmless warnings stay out of the figures
     cfgs = {p: _compose(args.model, [*args.overrides, f"model.config.train_path={p}"]) for p in args.paths}
     cfg0 = cfgs[args.paths[0]]
-    spec = WindowSpec(history=cfg0.window.history, horizon=cfg0.window.horizon)
-    dm = FlightDataModule(OmegaConf.to_container(cfg0.data, resolve=True), spec)
+    dm = FlightDataModule(OmegaConf.to_container(cfg0.data, resolve=True),  # widths: the data's vehicle
+                          {"history": int(cfg0.window.history), "horizon": int(cfg0.window.horizon)})
+    spec = dm.spec
     dm.setup()
     batch = dm.batch_size
     if args.profile:

@@ -20,9 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from aermani.conventions import CHI_DIM, MBAR, euler_rate_matrix
+from aermani.conventions import euler_rate_matrix
+from aermani.vehicle import arm_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
+CHI_DIM, MBAR = arm_vehicle().chi_dim, arm_vehicle().mbar_array  # the simulated arm's feedback path
 TAU = slice(2 * CHI_DIM, 3 * CHI_DIM)  # tau_{t-1} in a frame
 ROWS = ("x", "y", "z", "roll", "pitch", "yaw", "a1", "a2")
 

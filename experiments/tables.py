@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from aermani.eval.open_loop import TABLE1_HEADERS, table1_rows
+from aermani.eval.open_loop import TABLE1_SUMMARY, metrics_h_dim, table1_headers, table1_rows
 
 ORDER = ["none", "asmc_integral", "linear_frame", "linear_window", "linear", "sysid", "mlp", "gp", "gpt2", "diffusion",
          "regime_diffusion"]
@@ -84,23 +84,25 @@ def _md(headers, rows) -> str:
 
 
 def table1(folder: Path) -> str:
-    rows, n = [], set()
+    rows, n, h_dim = [], set(), 8
     for name, m in _runs(folder).items():
+        h_dim = metrics_h_dim(m) or h_dim
         label = "H_hat = 0" if name == "none" else LABEL.get(name, name)
         rows += _with_seed_spread(table1_rows(m, label + _seeds(m)), m)
         n.update(v for k, v in m.items() if k.endswith("/point_samples"))
         if name in PAPER_T1:
             paper = PAPER_T1[name]
             rows.append([f"_paper: {LABEL[name]}_"] + [f"_{v:.3f}_" for v in paper] + [f"_{sum(paper) / 8:.3f}_"]
-                        + [""] * (len(TABLE1_HEADERS) - 10))
+                        + [""] * (len(TABLE1_SUMMARY) - 1))
     note = (f"Point estimate of probabilistic models: mean of {', '.join(str(int(v)) for v in sorted(n)) or 'n/a'} "
             "samples; '1 sample': one draw. Diffusion: H^0 and H^1 rows; the closed loop flies H^1 by default.\n\n")
-    return note + _md(TABLE1_HEADERS, rows)
+    return note + _md(table1_headers(h_dim), rows)
 
 
-SUMMARY_COLUMNS = {9: "open_loop{step}/rmse_norm", 10: "open_loop{step}/rmse_norm_1sample",
-                   11: "open_loop_events{step}/rmse_norm", 12: "open_loop_events_post{step}/rmse_norm",
-                   13: "open_loop_shift{step}/rmse_norm"}
+# Table I's summary columns after the method and the D components: offset -> metric
+SUMMARY_COLUMNS = {1: "open_loop{step}/rmse_norm", 2: "open_loop{step}/rmse_norm_1sample",
+                   3: "open_loop_events{step}/rmse_norm", 4: "open_loop_events_post{step}/rmse_norm",
+                   5: "open_loop_shift{step}/rmse_norm"}
 
 
 def _seeds(m: dict) -> str:
@@ -110,9 +112,10 @@ def _seeds(m: dict) -> str:
 def _with_seed_spread(rows: list[list[str]], m: dict) -> list[list[str]]:
     """The summary columns of table1_rows' rows (H^0 first, then H^1 where scored) as mean ± std over seeds."""
     steps = ["", "_step1"][:len(rows)]
+    h_dim = metrics_h_dim(m)
     for row, step in zip(rows, steps):
-        for col, key in SUMMARY_COLUMNS.items():
-            row[col] = _pm(m, key.format(step=step))
+        for offset, key in SUMMARY_COLUMNS.items():
+            row[h_dim + offset] = _pm(m, key.format(step=step))
     return rows
 
 

@@ -8,8 +8,11 @@ import pytest
 import torch
 
 from aermani.models.base import WindowSpec, build_model
+from aermani.vehicle import arm_vehicle
 
-SPEC = WindowSpec()
+ARM = arm_vehicle()
+
+SPEC = WindowSpec(**ARM.window_dims())
 
 
 pytestmark = pytest.mark.usefixtures("one_thread")

@@ -11,6 +11,9 @@ import torch
 from aermani.data import benchmark
 from aermani.data import config as dcfg
 from aermani.eval.open_loop import run_open_loop
+from aermani.vehicle import arm_vehicle
+
+ARM = arm_vehicle()
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 
@@ -70,21 +73,21 @@ def test_subsets_rescore_the_same_predictions_and_steps_get_their_prefix():
 
 
 def test_diffusion_h0_and_h1_come_from_one_chain(tmp_path):
-    from aermani.conventions import DATA_SCHEMA, FRAME_DIM, H_DIM
+    from aermani.conventions import DATA_SCHEMA
     from aermani.data.normalization import Normalizer
     from aermani.models.base import WindowSpec, build_model
     from aermani.runtime.artifact import save_artifact
     from aermani.runtime.batch import BatchPredictor
 
-    spec = WindowSpec()
+    spec = WindowSpec(**ARM.window_dims())
     torch.manual_seed(0)
     model = build_model("diffusion", spec, down_dims=[16, 32], num_train_timesteps=5).eval()
     rng = np.random.default_rng(0)
-    norm = Normalizer(rng.normal(size=FRAME_DIM), rng.uniform(0.5, 2, FRAME_DIM), rng.normal(size=H_DIM),
-                      rng.uniform(0.5, 2, H_DIM))
+    norm = Normalizer(rng.normal(size=ARM.frame_dim), rng.uniform(0.5, 2, ARM.frame_dim), rng.normal(size=ARM.h_dim),
+                      rng.uniform(0.5, 2, ARM.h_dim))
     path = save_artifact(tmp_path / "d.pt", model, norm, spec, {"schema": DATA_SCHEMA, "trained_steps": 1})
     bp = BatchPredictor(path, seed=3, chunk=7)
-    frames = rng.normal(size=(10, spec.history + 1, FRAME_DIM))
+    frames = rng.normal(size=(10, spec.history + 1, ARM.frame_dim))
     steps = bp.sample_steps(frames, 3)
     assert bp.steps == (0, 1) and steps[0].shape == steps[1].shape == (3, 10, 8)
     assert np.allclose(steps[0], bp.sample_batch(frames, 3), atol=1e-5)  # H^0 = the full chain, same noise
@@ -172,15 +175,15 @@ def test_short_benchmark_flights_fly_their_events_and_the_asmc(tmp_path):
 
 
 def test_table1_rows_give_diffusion_an_h1_row_and_mark_missing_scores():
-    from aermani.eval.open_loop import TABLE1_HEADERS, table1_rows
+    from aermani.eval.open_loop import table1_headers, table1_rows
 
     y = np.random.default_rng(3).normal(size=(50, 8))
     m = run_open_loop(NoisySampler(y), np.zeros((50, 11, 24)), y, np.ones(8), n_samples=4, point_samples=4)
     m.update({f"open_loop_step1/{k.split('/', 1)[1]}": v for k, v in m.items() if k.startswith("open_loop/")})
     rows = table1_rows(m, "diffusion")
     assert [r[0] for r in rows] == ["diffusion H^0", "diffusion H^1 (closed loop)"]
-    assert all(len(r) == len(TABLE1_HEADERS) for r in rows)
-    col = TABLE1_HEADERS.index
+    assert all(len(r) == len(table1_headers(8)) for r in rows)
+    col = table1_headers(8).index
     assert rows[0][col("mean")] == f"{m['open_loop/rmse_norm']:.3f}"
     assert rows[0][col("1 sample")] == f"{m['open_loop/rmse_norm_1sample']:.3f}"
     assert rows[0][col("events")] == rows[0][col("ctrl shift")] == "n/a"  # no benchmark flights scored

@@ -22,11 +22,12 @@ SCHEMAS = [
     ("eval/closed_loop.yaml", ClosedLoopConfig, {"name"}, {"controller", "mission", "sim"}),
     ("controller/asmc.yaml", ASMCConfig, set(), set()),
     ("mission/pick_place.yaml", MissionConfig, set(), set()),
-    # data.sim is the sim group (${sim}); path, validation_path are data/csv.yaml's; benchmark_flights is written by
-    # data/benchmark.py, never configured
-    ("data/sim.yaml", DataConfig, {"sim"}, {"sim", "path", "validation_path", "benchmark_flights"}),
+    # data.sim and data.vehicle are the sim and vehicle groups (${sim}, ${vehicle}); path, validation_path are
+    # data/csv.yaml's; benchmark_flights is written by data/benchmark.py, never configured
+    ("data/sim.yaml", DataConfig, {"sim", "vehicle"}, {"sim", "vehicle", "path", "validation_path",
+                                                     "benchmark_flights"}),
     ("sim/default.yaml", SimParams, set(), set()),
-    ("window/default.yaml", WindowSpec, set(), {"frame_dim", "h_dim"}),  # fixed by the data schema
+    ("window/default.yaml", WindowSpec, set(), {"frame_dim", "h_dim"}),  # the vehicle's widths
 ]
 
 

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from aermani.control.trajectories import LemniscateTrajectory, RandomSinusoidTrajectory
-from aermani.conventions import GRAVITY, MBAR
+from aermani.conventions import GRAVITY
 from aermani.data import sim_source, sources, store
 from aermani.data.datamodule import FlightDataModule
 from aermani.data.labels import differentiate, residual_labels
@@ -19,8 +19,11 @@ from aermani.data.sim_source import load_or_generate
 from aermani.data.store import DatasetError, load_dataset, write_dataset
 from aermani.data.windows import frame_array, gather_windows, window_starts
 from aermani.models.base import WindowSpec
+from aermani.vehicle import arm_vehicle
 
-SPEC = WindowSpec(history=10, horizon=8)
+ARM = arm_vehicle()
+
+SPEC = WindowSpec(history=10, horizon=8, **ARM.window_dims())
 
 
 def synthetic(c: dict):
@@ -40,7 +43,8 @@ def synthetic(c: dict):
                     "flight": np.full(n, f), "payload_mass": np.full(n, grams / 1000), "attached": np.ones(n, bool)})
     train = {k: np.concatenate([o[k] for o in out]) for k in out[0]}
     d = c["derivative"]
-    train["H"], _ = residual_labels(train["tau"], train["chi_dot"], train["segment"], 1 / c["log_hz"], d["method"])
+    train["H"], _ = residual_labels(train["tau"], train["chi_dot"], train["segment"], 1 / c["log_hz"], d["method"],
+                                   mbar=ARM.mbar)
     val = {k: v[: int(c["validation"]["duration_s"] * c["log_hz"])].copy() for k, v in train.items()}
     val["segment"] = np.zeros(len(val["t"]), dtype=np.int64)
     val["flight"] = np.zeros(len(val["t"]), dtype=np.int64)
@@ -84,8 +88,8 @@ def test_labels_savgol_central_and_no_cross_segment_smoothing():
     y = np.where(t[:, None] < 2.0, 0.0, 5.0) * np.ones((1, 8))
     seg2 = (t >= 2.0).astype(np.int64)
     assert np.abs(differentiate(y, seg2, dt, "savgol")).max() < 1e-9
-    H, acc = residual_labels(np.ones((400, 8)), x, seg, dt)
-    assert np.allclose(H, 1 - MBAR * acc)
+    H, acc = residual_labels(np.ones((400, 8)), x, seg, dt, mbar=ARM.mbar)
+    assert np.allclose(H, 1 - ARM.mbar_array * acc)
     with pytest.raises(ValueError, match="method"):
         differentiate(x, seg, dt, "spline")
 
@@ -152,7 +156,8 @@ def test_dataset_deterministic_and_seed_changes(tmp_path):
     assert (a.path / "train.npz").read_bytes() == (b.path / "train.npz").read_bytes()
     assert not np.array_equal(a.train["chi"], c.train["chi"]) and a.path.name != c.path.name
     meta = a.meta
-    assert meta["schema"] == "aermani-flight/1" and meta["rates"]["log_hz"] == 100 and meta["MBAR"] == MBAR.tolist()
+    assert meta["schema"] == "aermani-flight/1" and meta["rates"]["log_hz"] == 100 and meta["MBAR"] == list(ARM.mbar)
+    assert meta["vehicle"] == ARM.as_dict() and a.vehicle == ARM
     assert meta["arrays"]["train"]["chi"]["shape"] == [4000, 8] and "sim" in meta["config"]
     # Serving keys do not change the cache entry.
     assert sim_source.dataset_path(cfg(tmp_path, batch_size=7)) == sim_source.dataset_path(cfg(tmp_path))
@@ -238,7 +243,7 @@ def test_csv_round_trip_and_missing_column(tmp_path):
     folder.mkdir()
     for f in (0, 1):
         m = tr["flight"] == f
-        write_csv(folder / f"flight{f}.csv", {k: v[m] for k, v in tr.items()})
+        write_csv(folder / f"flight{f}.csv", {k: v[m] for k, v in tr.items()}, ARM)
     got = load_csv_dataset(cfg(tmp_path, source="csv", path=str(folder))).train
     for k in ("t", "chi", "chi_dot", "tau", "H", "segment", "flight", "payload_mass", "attached"):
         assert np.array_equal(got[k], tr[k]), k
@@ -250,7 +255,7 @@ def test_csv_round_trip_and_missing_column(tmp_path):
     m = tr["flight"] == 0
     one = {k: v[m] for k, v in tr.items()}
     one["t"] = one["t"] + (one["t"] >= 10.0) * 5.0  # a 5 s gap at 10 s
-    write_csv(tmp_path / "gap.csv", one, include_segment=False)
+    write_csv(tmp_path / "gap.csv", one, ARM, include_segment=False)
     g = load_csv_dataset(cfg(tmp_path, source="csv", path=str(tmp_path / "gap.csv"), segment_s=3.0)).train
     assert g["segment"][999] != g["segment"][1000] and len(np.unique(g["segment"])) == 6
     text = (tmp_path / "gap.csv").read_text().replace("tau_yaw", "tau_psi", 1)
@@ -262,7 +267,7 @@ def test_csv_round_trip_and_missing_column(tmp_path):
 def test_sources_pick_the_module_by_data_source(tmp_path):
     sim = sources.load(cfg(tmp_path), generator=synthetic)
     assert sim.path == sim_source.dataset_path(cfg(tmp_path))
-    write_csv(tmp_path / "f.csv", {k: v[sim.train["flight"] == 0] for k, v in sim.train.items()})
+    write_csv(tmp_path / "f.csv", {k: v[sim.train["flight"] == 0] for k, v in sim.train.items()}, ARM)
     csv = cfg(tmp_path, source="csv", path=str(tmp_path / "f.csv"))
     got = sources.load(csv, generator=synthetic)  # the generator is the simulator's stand-in: unused here
     assert got.path is None and np.array_equal(got.train["chi"], sim.train["chi"][sim.train["flight"] == 0])

@@ -11,10 +11,14 @@ import torch
 from aermani.data.normalization import Normalizer
 from aermani.models.base import WindowSpec, build_model
 from aermani.models.diffusion import reference_loop
+from aermani.runtime.artifact import Artifact
 from aermani.runtime.export import export_artifact, main as export_main
 from aermani.runtime.sampler import FastDiffusionSampler
+from aermani.vehicle import arm_vehicle
 
-SPEC = WindowSpec(history=10, horizon=8)
+ARM = arm_vehicle()
+
+SPEC = WindowSpec(history=10, horizon=8, **ARM.window_dims())
 SMALL = dict(down_dims=[16, 32], cond_dim=32, time_dim=16)
 
 
@@ -74,7 +78,7 @@ def test_bad_arguments():
     with pytest.raises(ValueError, match="embed_dim"):
         build_model("regime_diffusion", SPEC, embed_dim=0)
     with pytest.raises(ValueError, match=r"S=6 .*allowed S"):
-        build_model("diffusion", WindowSpec(horizon=6), down_dims=[16, 32, 64])
+        build_model("diffusion", WindowSpec(horizon=6, **ARM.window_dims()), down_dims=[16, 32, 64])
     with pytest.raises(ValueError, match="inference_steps"):
         build_model("diffusion", SPEC, inference_steps=21)
     with pytest.raises(ValueError, match="inference must be"):
@@ -298,11 +302,6 @@ def test_regime_conditioning_beats_state_only():
     assert rmse["diffusion"] > 0.7, rmse
 
 
-class _Art:
-    def __init__(self, model, normalizer, meta):
-        self.model, self.normalizer, self.spec, self.meta = model, normalizer, model.spec, meta
-
-
 def _normalizer():
     g = torch.Generator().manual_seed(0)
     return Normalizer(torch.randn(24, generator=g), 1 + torch.rand(24, generator=g),
@@ -311,7 +310,7 @@ def _normalizer():
 
 def test_torchscript_export_matches_package(trained, tmp_path):
     m, norm = trained["regime_diffusion"], _normalizer()
-    out = export_artifact(_Art(m, norm, {"trained_steps": 60}), tmp_path / "m.pt")
+    out = export_artifact(Artifact(m, norm, m.spec, {"trained_steps": 60}), tmp_path / "m.pt")
     frames = norm.frame_mean + norm.frame_std * regime_batch(3, torch.Generator().manual_seed(1))[0]
     noise = torch.randn(20, 3, 8, 8, generator=torch.Generator().manual_seed(2))
     with torch.no_grad():
@@ -335,14 +334,14 @@ def test_torchscript_export_matches_package(trained, tmp_path):
 def test_export_refuses_untrained_and_non_diffusion(trained, tmp_path):
     m, norm = trained["diffusion"], _normalizer()
     with pytest.raises(ValueError, match="untrained"):
-        export_artifact(_Art(m, norm, {"trained_steps": 0}), tmp_path / "a.pt")
+        export_artifact(Artifact(m, norm, m.spec, {"trained_steps": 0}), tmp_path / "a.pt")
     with pytest.raises(ValueError, match="untrained"):
-        export_artifact(_Art(m, norm, {}), tmp_path / "a.pt")
+        export_artifact(Artifact(m, norm, m.spec, {}), tmp_path / "a.pt")
 
     class NotDiffusion(torch.nn.Module):
         name = "mlp"
 
-    other = _Art(m, norm, {"trained_steps": 5})
+    other = Artifact(m, norm, m.spec, {"trained_steps": 5})
     other.model = NotDiffusion()
     with pytest.raises(ValueError, match="diffusion models"):
         export_artifact(other, tmp_path / "a.pt")
@@ -362,7 +361,7 @@ def test_export_cli_on_saved_artifact(trained, tmp_path, capsys):
 def test_onnx_export_runs_without_the_package(trained, tmp_path):
     pytest.importorskip("onnxruntime")
     m, norm = trained["regime_diffusion"], _normalizer()
-    out = export_artifact(_Art(m, norm, {"trained_steps": 60}), tmp_path / "m.onnx", output_step=1)
+    out = export_artifact(Artifact(m, norm, m.spec, {"trained_steps": 60}), tmp_path / "m.onnx", output_step=1)
     frames = norm.frame_mean + norm.frame_std * regime_batch(5, torch.Generator().manual_seed(1))[0]
     noise = torch.randn(20, 5, 8, 8, generator=torch.Generator().manual_seed(2))  # another batch than traced (2)
     with torch.no_grad():
@@ -381,5 +380,5 @@ def test_onnx_export_runs_without_the_package(trained, tmp_path):
     assert meta["n_noise"] == "20" and meta["output_step"] == "1" and meta["horizon"] == "8"
     torch.testing.assert_close(got, want, atol=1e-4, rtol=1e-5)
     with pytest.raises(ValueError, match="output_step"):
-        export_artifact(_Art(m, norm, {"trained_steps": 60}), tmp_path / "bad.onnx", output_step=2)
+        export_artifact(Artifact(m, norm, m.spec, {"trained_steps": 60}), tmp_path / "bad.onnx", output_step=2)
     assert not (tmp_path / "bad.onnx").exists()

@@ -7,8 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-from aermani.conventions import MBAR
+
 from conftest import ROOT
+from aermani.vehicle import arm_vehicle
+
+ARM = arm_vehicle()
 
 
 def _fp():
@@ -34,9 +37,9 @@ def test_vehicle_mass_matrix_at_hover():
     # yawed base: the world-frame translational block is still m I (the body-to-world map is applied)
     assert np.allclose(M0[:3, :3], p.nominal_total_mass * np.eye(3), atol=1e-9)
     assert np.allclose(np.diag(M)[:3], p.nominal_total_mass + 0.1)  # the payload adds its mass to each axis
-    S = np.eye(8) - np.diag(MBAR) @ np.linalg.inv(M)
+    S = np.eye(8) - np.diag(ARM.mbar_array) @ np.linalg.inv(M)
     # the arm couples z with pitch, so the vehicle is lighter than m along z alone: S_zz <= 1 - Mbar_z / m
-    assert 0 < S[2, 2] <= 1 - MBAR[2] / (p.nominal_total_mass + 0.1) + 1e-9
+    assert 0 < S[2, 2] <= 1 - ARM.mbar_array[2] / (p.nominal_total_mass + 0.1) + 1e-9
     assert np.abs(M[2, 3:]).max() > 1e-3
 
 
@@ -48,7 +51,7 @@ def test_model_slope_recovers_a_fitted_linear_system(tmp_path):
     from aermani.runtime.artifact import save_artifact
     from aermani.runtime.batch import BatchPredictor
 
-    spec = WindowSpec(history=3, horizon=2)
+    spec = WindowSpec(history=3, horizon=2, **ARM.window_dims())
     rng = np.random.default_rng(0)
     frames = rng.normal(0.0, 2.0, size=(400, 4, 24))
     A = rng.normal(size=(8, 8))

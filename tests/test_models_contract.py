@@ -13,8 +13,11 @@ import pytest
 import torch
 
 from aermani.models.base import MODEL_REGISTRY, ResidualModel, WindowSpec, build_model, model_class
+from aermani.vehicle import arm_vehicle
 
-SPEC = WindowSpec()  # the defaults L=10, S=8: architectures may rely on them (e.g. U-Net strides)
+ARM = arm_vehicle()
+
+SPEC = WindowSpec(**ARM.window_dims())  # the defaults L=10, S=8: architectures may rely on them (e.g. U-Net strides)
 B = 16
 
 

@@ -24,11 +24,14 @@ import pytest
 import torch
 
 from conftest import ROOT, TINY_DATA, conf_yaml
-from aermani.conventions import DATA_SCHEMA, FRAME_DIM, H_DIM
+from aermani.conventions import DATA_SCHEMA
 from aermani.data.normalization import Normalizer
 from aermani.errors import UserError
 from aermani.models.base import WindowSpec, build_model
 from aermani.runtime.artifact import artifact_dict, load_artifact, save_artifact
+from aermani.vehicle import arm_vehicle
+
+ARM = arm_vehicle()
 
 PY = sys.executable
 
@@ -48,9 +51,9 @@ def _tree_hashes(root: Path) -> dict:
 def _mlp_artifact(history: int = 10) -> dict:
     """The artifact dict of an untrained mlp with conf/model/mlp.yaml's config."""
     torch.manual_seed(0)
-    spec = WindowSpec(history=history, horizon=8)
+    spec = WindowSpec(history=history, horizon=8, **ARM.window_dims())
     model = build_model("mlp", spec, **conf_yaml("model/mlp.yaml")["config"]).eval()
-    norm = Normalizer(np.zeros(FRAME_DIM), np.ones(FRAME_DIM), np.zeros(H_DIM), np.ones(H_DIM))
+    norm = Normalizer(np.zeros(ARM.frame_dim), np.ones(ARM.frame_dim), np.zeros(ARM.h_dim), np.ones(ARM.h_dim))
     return artifact_dict(model, norm, spec, {"schema": DATA_SCHEMA, "trained_steps": 3, "prepared": True})
 
 
@@ -102,7 +105,7 @@ def _csv(path: Path, fault: str) -> Path:
         a["chi"][7, 0] = np.nan  # data row 8, line 9 (line 1 is the header)
     else:
         a["t"][[20, 21]] = a["t"][[21, 20]]  # data row 22 goes back in time
-    return write_csv(path, a)
+    return write_csv(path, a, ARM)
 
 
 def _readonly_dir(base: Path) -> Path | None:

@@ -3,6 +3,9 @@
 from aermani.conventions import DATA_SCHEMA
 from aermani.models.base import WindowSpec, build_model
 from aermani.training.resume import differences
+from aermani.vehicle import arm_vehicle
+
+ARM = arm_vehicle()
 
 
 def _checkpoint_of(model) -> dict:
@@ -11,7 +14,7 @@ def _checkpoint_of(model) -> dict:
 
 
 def test_a_run_may_resume_on_another_train_path_but_not_with_another_model_setting():
-    spec = WindowSpec(history=10, horizon=16)
+    spec = WindowSpec(history=10, horizon=16, **ARM.window_dims())
     trained = build_model("regime_diffusion", spec, train_path="reference")
     ckpt = _checkpoint_of(trained)
     fused = build_model("regime_diffusion", spec, train_path="fused")

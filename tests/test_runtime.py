@@ -10,15 +10,18 @@ import numpy as np
 import pytest
 import torch
 
-from aermani.conventions import DATA_SCHEMA, FRAME_DIM, H_DIM
+from aermani.conventions import DATA_SCHEMA
 from aermani.data.normalization import Normalizer
 from aermani.models.base import MODEL_REGISTRY, WindowSpec, build_model
 from aermani.runtime.artifact import load_artifact, save_artifact
 from aermani.runtime import backends
 from aermani.runtime.online import OnlinePredictor, ZeroPredictor
 from aermani.runtime.sampler import LOWERINGS, FastDiffusionSampler
+from aermani.vehicle import arm_vehicle
 
-SPEC = WindowSpec()
+ARM = arm_vehicle()
+
+SPEC = WindowSpec(**ARM.window_dims())
 SMALL = {"mlp": {"hidden": [16, 16]}, "gp": {"num_inducing": 8}, "gpt2": {"n_layer": 1, "n_embd": 16, "n_head": 2},
          "regime_diffusion": {"down_dims": [16, 32]}, "diffusion": {"down_dims": [16, 32]}}
 
@@ -26,14 +29,14 @@ SMALL = {"mlp": {"hidden": [16, 16]}, "gp": {"num_inducing": 8}, "gpt2": {"n_lay
 def _artifact(tmp_path, name):
     torch.manual_seed(0)
     model = build_model(name, SPEC, **SMALL.get(name, {}))
-    frames = torch.randn(64, SPEC.history + 1, FRAME_DIM)
-    H = torch.randn(64, SPEC.horizon, H_DIM)
+    frames = torch.randn(64, SPEC.history + 1, ARM.frame_dim)
+    H = torch.randn(64, SPEC.horizon, ARM.h_dim)
     model.prepare(frames, H, num_train=64)
     if model.trainable:  # one objective evaluation, as training does (initializes lazy state, e.g. the GP's)
         model.loss(frames, H)
     rng = np.random.default_rng(0)
-    norm = Normalizer(rng.normal(size=FRAME_DIM), rng.uniform(0.5, 2, FRAME_DIM), rng.normal(size=H_DIM),
-                      rng.uniform(0.5, 2, H_DIM))
+    norm = Normalizer(rng.normal(size=ARM.frame_dim), rng.uniform(0.5, 2, ARM.frame_dim), rng.normal(size=ARM.h_dim),
+                      rng.uniform(0.5, 2, ARM.h_dim))
     path = save_artifact(tmp_path / f"{name}.pt", model.eval(), norm, SPEC, {"schema": DATA_SCHEMA, "trained_steps": 1})
     return model, norm, path
 
@@ -43,7 +46,7 @@ def test_artifact_round_trip_gives_identical_predictions(tmp_path, name):
     model, norm, path = _artifact(tmp_path, name)
     art = load_artifact(path)
     assert art.model_name == name and art.spec == SPEC and art.meta["schema"] == DATA_SCHEMA
-    frames = torch.randn(5, SPEC.history + 1, FRAME_DIM)
+    frames = torch.randn(5, SPEC.history + 1, ARM.frame_dim)
     with torch.no_grad():
         a = model.predict(frames, torch.Generator().manual_seed(3))
         b = art.model.predict(frames, torch.Generator().manual_seed(3))
@@ -57,13 +60,13 @@ def test_online_predictor_zero_until_buffer_full_then_matches_batch(tmp_path, na
     _, _, path = _artifact(tmp_path, name)
     pred = OnlinePredictor(path, seed=1) if name == "mlp" else OnlinePredictor(path, seed=1, output_step=0)
     rng = np.random.default_rng(0)
-    frames = rng.normal(size=(SPEC.history + 1, FRAME_DIM))
+    frames = rng.normal(size=(SPEC.history + 1, ARM.frame_dim))
     for j, f in enumerate(frames):
         assert not pred.ready and np.all(pred.estimate() == 0)
         pred.push(f[:8], f[8:16], f[16:])
     assert pred.ready
     h = pred.estimate()
-    assert h.shape == (H_DIM,) and np.all(np.isfinite(h)) and np.any(h != 0)
+    assert h.shape == (ARM.h_dim,) and np.all(np.isfinite(h)) and np.any(h != 0)
     if name == "mlp":  # deterministic: equals the batch path on the same window
         art = load_artifact(path)
         x = art.normalizer.normalize_frames(torch.as_tensor(frames, dtype=torch.float32))[None]
@@ -86,7 +89,7 @@ def test_online_predictor_refuses_bad_width_and_diffusion_only_options(tmp_path)
     with pytest.raises(ValueError, match="diffusion-only"):
         OnlinePredictor(path, backend="native")
     assert OnlinePredictor(path, backend="auto")._sampler is None  # the default backend: every model takes it
-    assert np.all(ZeroPredictor().estimate() == 0)
+    assert np.all(ZeroPredictor(ARM.h_dim).estimate() == 0)
 
 
 def test_another_sampler_for_the_same_weights(tmp_path):
@@ -102,7 +105,7 @@ def test_another_sampler_for_the_same_weights(tmp_path):
     assert art.with_inference() is art and len(art.model.scheduler.timesteps) == 20
     for (k, a), b in zip(art.model.state_dict().items(), ddim.model.state_dict().values()):
         assert torch.equal(a, b), k
-    frames = np.random.default_rng(0).normal(size=(4, SPEC.history + 1, FRAME_DIM))
+    frames = np.random.default_rng(0).normal(size=(4, SPEC.history + 1, ARM.frame_dim))
     draws = {name: BatchPredictor(path, seed=3, backend="eager", **kw).sample_batch(frames, 2)
              for name, kw in (("ddpm", {}), ("ddim", dict(inference="ddim", inference_steps=5)))}
     assert draws["ddim"].shape == draws["ddpm"].shape and not np.allclose(draws["ddim"], draws["ddpm"])
@@ -121,7 +124,7 @@ def test_online_predictor_lowerings_agree(tmp_path):
     if shutil.which("c++") or shutil.which("g++"):
         paths.append(dict(backend="native"))
     preds = [OnlinePredictor(path, seed=4, **kw) for kw in paths]
-    frames = np.random.default_rng(1).normal(size=(SPEC.history + 3, FRAME_DIM))
+    frames = np.random.default_rng(1).normal(size=(SPEC.history + 3, ARM.frame_dim))
     for f in frames:
         for p in preds:
             p.push(f[:8], f[8:16], f[16:])
@@ -141,7 +144,7 @@ def test_load_artifact_errors_name_the_file(tmp_path):
     _, _, path = _artifact(tmp_path, "mlp")
     art = load_artifact(path)
     with pytest.raises(ValueError, match="history=10 does not match the data's history=5"):
-        art.check_compatible(WindowSpec(history=5), DATA_SCHEMA)
+        art.check_compatible(WindowSpec(history=5, **ARM.window_dims()), DATA_SCHEMA)
     with pytest.raises(ValueError, match="schema"):
         art.check_compatible(SPEC, "other-schema/9")
 
@@ -173,10 +176,10 @@ def test_a_new_backend_is_one_registry_line(tmp_path, monkeypatch):
     """The seam: a registry entry naming a Backend subclass is all the sampler needs."""
     model, _, _ = _artifact(tmp_path, "regime_diffusion")
     monkeypatch.setitem(backends.BACKENDS, "eager_copy", "aermani.runtime.backends.eager:EagerBackend")
-    frames = torch.randn(2, SPEC.history + 1, FRAME_DIM)
+    frames = torch.randn(2, SPEC.history + 1, ARM.frame_dim)
     a = FastDiffusionSampler(model, batch=2, backend="eager_copy", lowering="taps")
     b = FastDiffusionSampler(model, batch=2, backend="eager", lowering="taps")
-    noise = torch.randn(a.n_noise, 2, SPEC.horizon, H_DIM)
+    noise = torch.randn(a.n_noise, 2, SPEC.horizon, ARM.h_dim)
     assert a.backend == "eager_copy" and torch.equal(a(frames, noise=noise), b(frames, noise=noise))
 
 

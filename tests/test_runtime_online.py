@@ -8,8 +8,11 @@ from aermani.data.normalization import Normalizer
 from aermani.models.base import WindowSpec, build_model
 from aermani.runtime.artifact import save_artifact
 from aermani.runtime.online import OnlinePredictor
+from aermani.vehicle import arm_vehicle
 
-SPEC = WindowSpec(history=10, horizon=8)
+ARM = arm_vehicle()
+
+SPEC = WindowSpec(history=10, horizon=8, **ARM.window_dims())
 
 
 @pytest.fixture(scope="module")

@@ -11,15 +11,18 @@ import pytest
 import torch
 from torch import nn
 
-from aermani.conventions import H_NAMES
+
 from aermani.data.datamodule import evenly_spaced
 from aermani.models import fast_ops
 from aermani.models.base import WindowSpec, build_model
 from aermani.training.module import ResidualLitModule
 
 from conftest import ROOT
+from aermani.vehicle import arm_vehicle
 
-SPEC = WindowSpec(history=10, horizon=8)
+ARM = arm_vehicle()
+
+SPEC = WindowSpec(history=10, horizon=8, **ARM.window_dims())
 SMALL = dict(down_dims=[16, 32], cond_dim=32, time_dim=16)
 
 
@@ -113,7 +116,7 @@ def test_validation_scores_the_mean_of_n_draws(one_thread):
     torch.testing.assert_close(module.val_err.compute(), want, rtol=1e-4, atol=1e-6)
     torch.testing.assert_close(module.val_err_1.compute(), single, rtol=1e-4, atol=1e-6)
     assert float(single.mean()) > 1.1 * float(want.mean())  # one draw would score worse: the test can fail
-    assert module.val_err.compute().shape == (len(H_NAMES),)
+    assert module.val_err.compute().shape == (len(ARM.h_names),)
 
 
 def test_validation_draws_through_the_fast_sampler_are_the_reference_loops(one_thread):

@@ -30,7 +30,7 @@ validation:                     # open-loop validation flight: lemniscate, paylo
       trajectory: null          # null = validation.trajectory
       prior: nominal            # ASMC's H_hat: nominal (first-principles prior, the controller-alone row) | zero
       controller: {}            # ASMCConfig overrides (control/asmc.py); control_hz = the data control_hz
-derivative:                     # chi_ddot for H = tau - MBAR chi_ddot, per segment (labels.py)
+derivative:                     # chi_ddot for H = tau - Mbar chi_ddot, per segment (labels.py; Mbar the vehicle's)
   method: savgol                # savgol | central
   window: 21                    # 0.21 s at 100 Hz; see labels.py for the measured label noise
   order: 3
@@ -47,6 +47,7 @@ trajectory:                     # control/trajectories.py RandomSinusoidTrajecto
   min_speed_bound: 1.8
 pid: {}                         # PIDCascade kwargs (control/pid.py defaults)
 sim: ${sim}                      # the sim config group (conf/sim); null = SimParams defaults
+vehicle: ${vehicle}              # the vehicle group (conf/vehicle); the simulator flies the arm only
 val_fraction: 0.2               # (serving) share of training segments held out for validation
 split_seed: null                # (serving) null = seed
 batch_size: 256                 # (serving)

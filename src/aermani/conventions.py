@@ -1,11 +1,13 @@
 """Conventions shared by every stage (docs/design.md §2). Plain Python and numpy only.
 
-chi    (8)  : x, y, z [m] world, z up; roll, pitch, yaw [rad] Z-Y-X Euler; alpha1, alpha2 [rad]
-chi_dot(8)  : time derivative of chi (Euler-angle rates, not body rates)
-tau    (8)  : world force [N] (3), torques conjugate to the Euler angles [N m] (3), joint torques [N m] (2)
-zeta   (16) : (chi, chi_dot)
-frame  (24) : what is known at control time j: (zeta_j, tau_{j-1}). A history window is L+1 frames.
-H      (8)  : residual H = tau - MBAR chi_ddot (paper eq. 4)
+chi    (6+n): x, y, z [m] world, z up; roll, pitch, yaw [rad] Z-Y-X Euler; the vehicle's n joint coordinates
+              (aermani.vehicle: n = 2 for the simulated arm, alpha1 and alpha2 [rad]; 0 for a bare quadrotor)
+chi_dot(6+n): time derivative of chi (Euler-angle rates, not body rates)
+tau    (6+n): world force [N] (3), torques conjugate to the Euler angles [N m] (3), joint torques [N m] (n)
+zeta   (2(6+n)) : (chi, chi_dot)
+frame  (3(6+n)) : what is known at control time j: (zeta_j, tau_{j-1}). A history window is L+1 frames.
+H      (6+n): residual H = tau - Mbar chi_ddot (paper eq. 4), Mbar the vehicle's
+The widths belong to the vehicle (aermani.vehicle.Vehicle), recorded by every dataset and checkpoint.
 """
 
 from __future__ import annotations
@@ -13,17 +15,6 @@ from __future__ import annotations
 import numpy as np
 
 GRAVITY = 9.81
-CHI_DIM = 8
-ZETA_DIM = 2 * CHI_DIM
-TAU_DIM = 8
-FRAME_DIM = ZETA_DIM + TAU_DIM
-H_DIM = 8
-
-CHI_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "alpha1", "alpha2")
-H_NAMES = tuple(f"H{i + 1}" for i in range(H_DIM))
-
-# Nominal inertia of eq. (4)/(10), paper Table III.
-MBAR = np.array([2.0, 2.0, 2.0, 0.02, 0.02, 0.02, 0.05, 0.05])
 
 # Data-collection schema tag; a checkpoint records it and refuses data of another schema.
 DATA_SCHEMA = "aermani-flight/1"

@@ -44,7 +44,12 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from aermani.conventions import CHI_DIM, MBAR, dataclass_from_dict
+from aermani.conventions import dataclass_from_dict
+from aermani.vehicle import arm_vehicle
+
+# This module serves the simulated arm only (it flies that vehicle): its widths and Mbar are that vehicle's.
+CHI_DIM = arm_vehicle().chi_dim
+MBAR = arm_vehicle().mbar_array
 
 ROBUST_MODES = ("paper", "per_row", "scaled")
 GAIN_UNITS = ("normalized", "si")

@@ -30,7 +30,11 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from aermani.conventions import CHI_DIM, dataclass_from_dict
+from aermani.conventions import dataclass_from_dict
+from aermani.vehicle import arm_vehicle
+
+# This module serves the simulated arm only (it flies that vehicle): its widths and Mbar are that vehicle's.
+CHI_DIM = arm_vehicle().chi_dim
 
 DEG = np.pi / 180.0
 PHASES = ("ground", "takeoff", "to_A", "grasp", "carry", "release", "return", "land")

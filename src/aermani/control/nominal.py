@@ -14,7 +14,11 @@ from __future__ import annotations
 import numpy as np
 
 from aermani.control.attitude import rotation_zyx
-from aermani.conventions import CHI_DIM, MBAR
+from aermani.vehicle import arm_vehicle
+
+# This module serves the simulated arm only (it flies that vehicle): its widths and Mbar are that vehicle's.
+CHI_DIM = arm_vehicle().chi_dim
+MBAR = arm_vehicle().mbar_array
 
 
 class NominalResidual:

@@ -35,9 +35,13 @@ import time
 import numpy as np
 
 from aermani import console
-from aermani.conventions import CHI_DIM, MBAR
 from aermani.data.labels import differentiate, residual_labels
 from aermani.orphans import exit_with_parent
+from aermani.vehicle import arm_vehicle
+
+# This module serves the simulated arm only (it flies that vehicle): its widths and Mbar are that vehicle's.
+CHI_DIM = arm_vehicle().chi_dim
+MBAR = arm_vehicle().mbar_array
 
 FAMILY = {"random": 0, "lemniscate": 1, "hover": 2}
 DEG = np.pi / 180.0
@@ -248,7 +252,7 @@ def add_labels(log: dict, c: dict, segment_start: int) -> dict:
     log["segment"] = segment_start + np.minimum(np.arange(n) // seg_len, n_seg - 1).astype(np.int64)
     d = c["derivative"]
     log["H"], log["chi_ddot"] = residual_labels(log["tau"], log["chi_dot"], log["segment"], 1.0 / float(c["log_hz"]),
-                                                d["method"], d.get("window", 21), d.get("order", 3))
+                                                d["method"], d.get("window", 21), d.get("order", 3), mbar=MBAR)
     # Noise-free reference label: central difference of the *true* chi_dot at log_hz (cheaper than
     # querying sim.true_accel() every sample, and it is exactly what the labels estimate).
     log["chi_ddot_true"] = differentiate(log["chi_dot_true"], log["segment"], 1.0 / float(c["log_hz"]), "central")

@@ -17,6 +17,7 @@ from typing import Any, Dict, List, Optional, Union
 
 from aermani.conventions import DATA_SCHEMA, check_rate_divides
 from aermani.data.labels import check_derivative_cfg
+from aermani.vehicle import arm_vehicle, vehicle_from_config
 
 # Bump when the generator's output changes for the same config (invalidates caches).
 GENERATOR_VERSION = 2
@@ -107,6 +108,8 @@ class DataConfig:
     regenerate: bool = False
     path: Optional[str] = None
     validation_path: Optional[str] = None
+    # The vehicle group (conf/vehicle, ${vehicle} in the YAML), a shipped vehicle's name, or null: the simulated arm.
+    vehicle: Any = None
     # Set by data/benchmark.py only: the resolved benchmark flights whose own cache this config keys.
     benchmark_flights: Optional[Dict[str, Any]] = None
 
@@ -192,11 +195,20 @@ def resolve(cfg) -> dict:
         raise ValueError(f"events.hold_s must satisfy 0 < low <= high, got {c['events']['hold_s']}")
     if c["source"] == "csv" and not c["path"]:
         raise ValueError("data source 'csv' needs path= (a CSV file or a folder of CSV files)")
+    vehicle = vehicle_from_config(c["vehicle"], "data.vehicle")
+    if c["source"] == "sim" and vehicle != arm_vehicle():
+        raise ValueError(f"vehicle={vehicle.name}: the simulator flies the arm vehicle only (conf/vehicle/arm.yaml); "
+                         f"data of another vehicle come from its logs (data sources: {', '.join(SOURCES)})")
+    c["vehicle"] = vehicle.as_dict()
     return c
 
 
 def generating_part(c: dict) -> dict:
     out = {k: v for k, v in c.items() if k not in NON_GENERATING}
+    # The simulator flies the arm only (resolve refuses another vehicle), so the vehicle adds nothing to its key and
+    # the simulated datasets keep theirs; sim_source.load_cached refuses an entry written with another arm Mbar.
+    if out.get("source") == "sim":
+        out.pop("vehicle", None)
     # The benchmark flights are cached on their own (data/benchmark.py): the training set keeps its key.
     if isinstance(out.get("validation"), dict):
         out["validation"] = {k: v for k, v in out["validation"].items() if k != "benchmark"}

@@ -7,6 +7,8 @@
 - Batches: frames and H of every sample are normalized once into float32 tensors; a window batch is
   one fancy-index gather (ends[:, None] + offsets). The DataLoader gets a BatchSampler and
   batch_size=None, so the Dataset's __getitem__ receives the whole index batch.
+- Widths: the data config's vehicle (``data.vehicle``) fixes them; a spec given without frame_dim/h_dim takes
+  them from it, and a dataset of another vehicle than the spec's widths is refused in setup().
 - Validation flight: ``validation_flight_windows()`` returns the windows of the held-out 100 g
   flight in physical units; if the dataset has none (CSV without validation_path), the held-out
   segments' windows are returned instead (``validation_source`` tells which).
@@ -29,6 +31,8 @@ from aermani.conventions import DATA_SCHEMA
 from aermani.data import config as dcfg
 from aermani.data.normalization import Normalizer
 from aermani.data.windows import covered_mask, frame_array, gather_windows, window_starts
+from aermani.errors import UserError
+from aermani.vehicle import vehicle_from_config
 
 
 class WindowBatches(Dataset):
@@ -71,8 +75,10 @@ class FlightDataModule(_Base):
         self.cfg = dcfg.resolve({**dcfg.to_plain(data_cfg), **over})  # all config errors raise here
         from aermani.models.base import WindowSpec
 
+        self.vehicle = vehicle_from_config(self.cfg["vehicle"], "data.vehicle")
         if not isinstance(spec, WindowSpec):  # a dict or any object with history/horizon: WindowSpec checks it
-            spec = WindowSpec(**spec) if isinstance(spec, dict) else WindowSpec(spec.history, spec.horizon)
+            d = dict(spec) if isinstance(spec, dict) else {"history": spec.history, "horizon": spec.horizon}
+            spec = WindowSpec(**{**self.vehicle.window_dims(), **d})
         L, S = int(spec.history), int(spec.horizon)
         self.spec, self.L, self.S = spec, L, S
         self.batch_size = int(self.cfg["batch_size"])
@@ -105,6 +111,12 @@ class FlightDataModule(_Base):
         ds = getattr(self, "_loaded", None) or load(self.cfg, generator=self._generator)
         self._loaded = None
         self.dataset, self.dataset_meta = ds, ds.meta
+        self.vehicle = ds.vehicle
+        dims = self.vehicle.window_dims()
+        if dims != {"frame_dim": self.spec.frame_dim, "h_dim": self.spec.h_dim}:
+            raise UserError(f"the data are vehicle {self.vehicle.name}'s (frame_dim={dims['frame_dim']}, "
+                            f"h_dim={dims['h_dim']}); the window spec has frame_dim={self.spec.frame_dim}, "
+                            f"h_dim={self.spec.h_dim}")
         tr = ds.train
         segs = np.unique(tr["segment"])
         rng = np.random.default_rng(self.split_seed)
@@ -165,7 +177,7 @@ class FlightDataModule(_Base):
         return "validation_flight" if len(self.dataset.validation.get("t", ())) else "heldout_segments"
 
     def validation_flight_windows(self) -> tuple[np.ndarray, np.ndarray]:
-        """(frames (n, L+1, 24), H (n, S, 8)) float64 physical, every valid window of the validation flight."""
+        """(frames (n, L+1, frame_dim), H (n, S, h_dim)) float64 physical, every valid window of the validation flight."""
         self.setup()
         v = self.dataset.validation
         if self.validation_source == "validation_flight":

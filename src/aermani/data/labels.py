@@ -1,4 +1,4 @@
-"""Residual labels H = tau - MBAR * chi_ddot (paper eq. 4).
+"""Residual labels H = tau - Mbar * chi_ddot (paper eq. 4), Mbar the vehicle's (aermani.vehicle).
 
 chi_ddot is not measured: it is differentiated from the *logged* (noisy) chi_dot, per segment, so
 no smoothing window ever mixes samples from two segments (a segment boundary may be a gap in a real
@@ -21,8 +21,6 @@ A segment shorter than the Savitzky-Golay window falls back to ``central`` for t
 from __future__ import annotations
 
 import numpy as np
-
-from aermani.conventions import MBAR
 
 METHODS = ("savgol", "central")
 
@@ -78,7 +76,10 @@ def differentiate(x: np.ndarray, segment: np.ndarray, dt: float, method: str = "
 
 
 def residual_labels(tau: np.ndarray, chi_dot: np.ndarray, segment: np.ndarray, dt: float, method: str = "savgol",
-                    window: int = 21, order: int = 3) -> tuple[np.ndarray, np.ndarray]:
-    """Return (H, chi_ddot_est): H = tau - MBAR * d/dt chi_dot, per segment."""
+                    window: int = 21, order: int = 3, *, mbar) -> tuple[np.ndarray, np.ndarray]:
+    """Return (H, chi_ddot_est): H = tau - mbar * d/dt chi_dot, per segment; mbar (D,) the diagonal of Mbar."""
     chi_ddot = differentiate(chi_dot, segment, dt, method, window, order)
-    return np.asarray(tau, dtype=np.float64) - MBAR * chi_ddot, chi_ddot
+    mbar = np.asarray(mbar, dtype=np.float64)
+    if mbar.shape != chi_ddot.shape[1:]:
+        raise ValueError(f"mbar has shape {mbar.shape}, the velocities {chi_ddot.shape[1:]}: one entry per coordinate")
+    return np.asarray(tau, dtype=np.float64) - mbar * chi_ddot, chi_ddot

@@ -1,12 +1,13 @@
 """Real-vehicle flight logs as plain CSV, trained through the same pipeline (``data=csv path=...``).
 
 One flight per file; ``path`` is a file or a folder (every ``*.csv`` in it, sorted by name). A header
-row names the columns (any order; extra columns are ignored; '#' lines are comments):
+row names the columns (any order; extra columns are ignored; '#' lines are comments). The coordinate names are
+the vehicle's (``data.vehicle``, conf/vehicle: x y z roll pitch yaw and its joints; the arm's shown here):
 
     t                                   time [s], increasing, uniform at log_hz (default 100 Hz)
-    x y z roll pitch yaw alpha1 alpha2  chi: measured coordinates [m, rad], Euler Z-Y-X
-    x_dot ... alpha2_dot                chi_dot: Euler-angle rates and joint rates (8 columns)
-    tau_x ... tau_alpha2                tau: the command sent at this sample [N, N m] (8 columns):
+    x y z roll pitch yaw alpha1 alpha2  chi: measured coordinates [m, rad], Euler Z-Y-X, then the joints
+    x_dot ... alpha2_dot                chi_dot: Euler-angle rates and joint rates (one per coordinate)
+    tau_x ... tau_alpha2                tau: the command sent at this sample [N, N m] (one per coordinate):
                                         world force, torques conjugate to the Euler angles, joint torques
   optional:
     payload_mass                        attached payload [kg] (analysis only; default 0)
@@ -15,7 +16,7 @@ row names the columns (any order; extra columns are ignored; '#' lines are comme
                                         a new segment at every time gap (> 1.5/log_hz) and every
                                         ``segment_s`` seconds.
 
-H is computed here by labels.py (``derivative`` of the data config), per segment, from chi_dot.
+H is computed here by labels.py (``derivative`` of the data config, the vehicle's Mbar), per segment, from chi_dot.
 The training set is ``path``; the open-loop validation flight is ``validation_path`` when given,
 otherwise empty (the DataModule then scores open loop on its held-out segments).
 """
@@ -26,16 +27,23 @@ from pathlib import Path
 
 import numpy as np
 
-from aermani.conventions import CHI_NAMES
 from aermani.data import config as dcfg
 from aermani.data.labels import residual_labels, segment_bounds
 from aermani.data.store import FlightDataset, base_meta, coerce, verify_arrays
+from aermani.vehicle import Vehicle, vehicle_from_config
 
-CHI_COLS = list(CHI_NAMES)
-CHI_DOT_COLS = [f"{n}_dot" for n in CHI_NAMES]
-TAU_COLS = [f"tau_{n}" for n in CHI_NAMES]
-REQUIRED_COLS = ["t", *CHI_COLS, *CHI_DOT_COLS, *TAU_COLS]
 OPTIONAL_COLS = ["payload_mass", "attached", "segment"]
+
+
+def columns(vehicle: Vehicle) -> dict[str, list[str]]:
+    """The vehicle's column names: {"chi": [x, ..], "chi_dot": [x_dot, ..], "tau": [tau_x, ..]}."""
+    names = vehicle.chi_names
+    return {"chi": list(names), "chi_dot": [f"{n}_dot" for n in names], "tau": [f"tau_{n}" for n in names]}
+
+
+def required_columns(vehicle: Vehicle) -> list[str]:
+    cols = columns(vehicle)
+    return ["t", *cols["chi"], *cols["chi_dot"], *cols["tau"]]
 
 
 def csv_files(path) -> list[Path]:
@@ -50,9 +58,10 @@ def csv_files(path) -> list[Path]:
     return [p]
 
 
-def read_csv(path) -> dict[str, np.ndarray]:
+def read_csv(path, vehicle: Vehicle) -> dict[str, np.ndarray]:
     """Columns of one CSV file as float arrays; raises ValueError naming a missing column."""
     path = Path(path)
+    required = required_columns(vehicle)
     with open(path) as f:
         header = None
         for line in f:
@@ -61,9 +70,9 @@ def read_csv(path) -> dict[str, np.ndarray]:
                 break
     if header is None:
         raise ValueError(f"{path}: empty CSV (no header row)")
-    missing = [c for c in REQUIRED_COLS if c not in header]
+    missing = [c for c in required if c not in header]
     if missing:
-        raise ValueError(f"{path}: missing column(s) {missing}; required: {REQUIRED_COLS}")
+        raise ValueError(f"{path}: missing column(s) {missing}; required for vehicle {vehicle.name!r}: {required}")
     try:
         data = np.loadtxt(path, delimiter=",", comments="#", skiprows=_header_line(path) + 1, ndmin=2)
     except ValueError as e:
@@ -71,7 +80,7 @@ def read_csv(path) -> dict[str, np.ndarray]:
     if data.shape[1] != len(header):
         raise ValueError(f"{path}: {data.shape[1]} values per row but {len(header)} header columns")
     cols = {h: data[:, i] for i, h in enumerate(header)}
-    for c in REQUIRED_COLS:
+    for c in required:
         if not np.isfinite(cols[c]).all():
             i = int(np.flatnonzero(~np.isfinite(cols[c]))[0])
             raise ValueError(f"{path}: column {c!r} holds {cols[c][i]} at {_where(path, i)}; every value of the "
@@ -106,7 +115,9 @@ def _header_line(path: Path) -> int:
 
 
 def flight_from_csv(path, c: dict, flight: int, segment_start: int) -> dict:
-    cols = read_csv(path)
+    vehicle = vehicle_from_config(c["vehicle"], "data.vehicle")
+    cols = read_csv(path, vehicle)
+    names = columns(vehicle)
     n = len(cols["t"])
     t = cols["t"]
     dt = 1.0 / float(c["log_hz"])
@@ -135,9 +146,7 @@ def flight_from_csv(path, c: dict, flight: int, segment_start: int) -> dict:
             nxt += k
     out = {
         "t": t,
-        "chi": np.stack([cols[k] for k in CHI_COLS], 1),
-        "chi_dot": np.stack([cols[k] for k in CHI_DOT_COLS], 1),
-        "tau": np.stack([cols[k] for k in TAU_COLS], 1),
+        **{key: np.stack([cols[k] for k in names[key]], 1) for key in ("chi", "chi_dot", "tau")},
         "segment": segment_start + seg.astype(np.int64),
         "flight": np.full(n, flight, dtype=np.int64),
         "payload_mass": cols.get("payload_mass", np.zeros(n)),
@@ -145,7 +154,7 @@ def flight_from_csv(path, c: dict, flight: int, segment_start: int) -> dict:
     out["attached"] = (cols["attached"] > 0.5) if "attached" in cols else out["payload_mass"] > 0
     d = c["derivative"]
     out["H"], out["chi_ddot"] = residual_labels(out["tau"], out["chi_dot"], out["segment"], dt, d["method"],
-                                                d.get("window", 21), d.get("order", 3))
+                                                d.get("window", 21), d.get("order", 3), mbar=vehicle.mbar)
     out["trajectory_family"] = np.full(n, -1, dtype=np.int64)
     return out
 
@@ -163,11 +172,12 @@ def load_flights(path, c: dict) -> dict:
 def load_csv_dataset(data_cfg):
     """FlightDataset from CSV logs (not cached: the CSV files are the source of truth)."""
     c = dcfg.resolve(data_cfg)
+    vehicle = vehicle_from_config(c["vehicle"], "data.vehicle")
     train = coerce(load_flights(c["path"], c), "csv train")
-    verify_arrays(train, f"csv {c['path']}")
+    verify_arrays(train, f"csv {c['path']}", vehicle)
     if c.get("validation_path"):
         val = coerce(load_flights(c["validation_path"], c), "csv validation")
-        verify_arrays(val, f"csv {c['validation_path']}")
+        verify_arrays(val, f"csv {c['validation_path']}", vehicle)
     else:
         val = {k: v[:0] for k, v in train.items()}
     meta = base_meta(c)
@@ -175,11 +185,14 @@ def load_csv_dataset(data_cfg):
     return FlightDataset(train, val, meta, None)
 
 
-def write_csv(path, arrays: dict, include_segment: bool = True) -> Path:
+def write_csv(path, arrays: dict, vehicle: Vehicle, include_segment: bool = True) -> Path:
     """Write one flight's arrays in this schema (full float precision, so a round trip is exact)."""
     path = Path(path)
     cols = {"t": arrays["t"]}
-    for key, names in (("chi", CHI_COLS), ("chi_dot", CHI_DOT_COLS), ("tau", TAU_COLS)):
+    for key, names in columns(vehicle).items():
+        if arrays[key].shape[1:] != (len(names),):
+            raise ValueError(f"{key} has shape {arrays[key].shape}; vehicle {vehicle.name!r} has {len(names)} "
+                             f"coordinates {names}")
         for i, n in enumerate(names):
             cols[n] = arrays[key][:, i]
     if "payload_mass" in arrays:

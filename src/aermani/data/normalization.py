@@ -19,7 +19,7 @@ class Normalizer(torch.nn.Module):
 
     @classmethod
     def fit(cls, frames: np.ndarray, H: np.ndarray) -> "Normalizer":
-        """frames: (N, FRAME_DIM) per-sample frames; H: (N, H_DIM)."""
+        """frames: (N, frame_dim) per-sample frames; H: (N, h_dim)."""
         return cls(frames.mean(0), frames.std(0), H.mean(0), H.std(0))
 
     def normalize_frames(self, frames):

@@ -17,6 +17,7 @@ from pathlib import Path
 from aermani.data import config as dcfg
 from aermani.data.store import DatasetError, FlightDataset, base_meta, load_dataset, remove_stale_tmp, write_dataset
 from aermani.errors import UserError
+from aermani.vehicle import arm_vehicle
 
 
 def dataset_path(data_cfg) -> Path:
@@ -67,10 +68,15 @@ def check_before_work(data_cfg) -> None:
 def load_cached(path) -> FlightDataset:
     """load_dataset for the cache: a damaged entry says how to rebuild it."""
     try:
-        return load_dataset(path)
+        ds = load_dataset(path)
     except DatasetError as e:
         raise DatasetError(f"{e}; the cached dataset is damaged: rerun with data.regenerate=true to rebuild it") \
             from None
+    arm = arm_vehicle()
+    if ds.vehicle.mbar != arm.mbar:
+        raise DatasetError(f"{path}: labelled with Mbar {list(ds.vehicle.mbar)}, the arm vehicle's is now "
+                           f"{list(arm.mbar)} (conf/vehicle/arm.yaml): rerun with data.regenerate=true to relabel")
+    return ds
 
 
 def check_writable(folder: Path) -> None:

@@ -12,20 +12,20 @@ one member per field, all with the same leading length N (samples at log_hz):
 
     field           shape    dtype    meaning
     t               (N,)     float64  time since the start of its flight [s]
-    chi             (N, 8)   float64  *measured* generalized coordinates (sensor noise on)
-    chi_dot         (N, 8)   float64  measured generalized velocities (Euler rates)
-    tau             (N, 8)   float64  command computed at sample j, held until j+1
-    H               (N, 8)   float64  label tau - MBAR chi_ddot, chi_ddot from chi_dot (labels.py)
+    chi             (N, D)   float64  *measured* generalized coordinates (sensor noise on); D = 6+n, the vehicle's
+    chi_dot         (N, D)   float64  measured generalized velocities (Euler rates)
+    tau             (N, D)   float64  command computed at sample j, held until j+1
+    H               (N, D)   float64  label tau - Mbar chi_ddot, chi_ddot from chi_dot (labels.py)
     segment         (N,)     int64    contiguous segment id, unique across the file; windows never cross it
     flight          (N,)     int64    flight id (0.. per file)
     payload_mass    (N,)     float64  payload attached at this sample [kg] (0 when none)
     attached        (N,)     bool     payload attached
   optional (analysis only; never a model input; checked when present):
-    chi_ddot        (N, 8)   float64  the differentiated chi_dot used for H
-    chi_true, chi_dot_true (N, 8) float64  simulator ground truth (no sensor noise)
-    chi_ddot_true   (N, 8)   float64  central difference of chi_dot_true (per segment, noise-free)
-    H_true          (N, 8)   float64  tau - MBAR chi_ddot_true
-    chi_d, chi_dot_d, chi_ddot_d (N, 8) float64  reference
+    chi_ddot        (N, D)   float64  the differentiated chi_dot used for H
+    chi_true, chi_dot_true (N, D) float64  simulator ground truth (no sensor noise)
+    chi_ddot_true   (N, D)   float64  central difference of chi_dot_true (per segment, noise-free)
+    H_true          (N, D)   float64  tau - Mbar chi_ddot_true
+    chi_d, chi_dot_d, chi_ddot_d (N, D) float64  reference
     condition_mass  (N,)     float64  the flight's payload condition [kg]
     arm_pose_class  (N,)     int64    0 tucked/compact, 1 forward (alpha1 < -15 deg), 2 back (> 15 deg)
     speed_class     (N,)     int64    0 < 0.5 m/s, 1 0.5-1.0 m/s, 2 > 1.0 m/s (reference speed)
@@ -36,7 +36,9 @@ one member per field, all with the same leading length N (samples at log_hz):
 
 meta.json: {"schema", "generator_version", "package_version", "git_commit", "cache_key", "config"
 (the full resolved data config, sim parameters included), "rates" {log_hz, control_hz, physics_hz},
-"MBAR", "seeds", "flights" (per-flight info), "derivative", "arrays" {split: {field: {shape, dtype}}},
+"MBAR", "vehicle" (aermani.vehicle.Vehicle.as_dict(): name, joint_names, mbar, actuation; a dataset without it is
+the simulated arm's, with its "MBAR"), "seeds", "flights" (per-flight info), "derivative",
+"arrays" {split: {field: {shape, dtype}}},
 "files" {name: {bytes, members: {field: [start, end) byte range}}}, "created_unix"}.
 
 Writing: everything goes to ``<parent>/.tmp-<name>-<pid>-<rand>/``, each file fsynced, then the
@@ -61,33 +63,35 @@ from pathlib import Path
 
 import numpy as np
 
-from aermani.conventions import CHI_DIM, DATA_SCHEMA, H_DIM, MBAR, TAU_DIM
+from aermani.conventions import DATA_SCHEMA
 from aermani.data import config as dcfg
 from aermani.errors import UserError
 from aermani.files import naming_full_disk
+from aermani.vehicle import DEFAULT_VEHICLE, Vehicle, arm_vehicle, vehicle_from_config
 
 SPLITS = ("train", "validation")
+D = "D"  # a trailing width of the vehicle's chi_dim (6+n)
 # field -> (trailing shape, dtype kind) ; kind: "f" float64, "i" int64, "b" bool
 REQUIRED = {
     "t": ((), "f"),
-    "chi": ((CHI_DIM,), "f"),
-    "chi_dot": ((CHI_DIM,), "f"),
-    "tau": ((TAU_DIM,), "f"),
-    "H": ((H_DIM,), "f"),
+    "chi": ((D,), "f"),
+    "chi_dot": ((D,), "f"),
+    "tau": ((D,), "f"),
+    "H": ((D,), "f"),
     "segment": ((), "i"),
     "flight": ((), "i"),
     "payload_mass": ((), "f"),
     "attached": ((), "b"),
 }
 OPTIONAL = {
-    "chi_ddot": ((CHI_DIM,), "f"),
-    "chi_true": ((CHI_DIM,), "f"),
-    "chi_dot_true": ((CHI_DIM,), "f"),
-    "chi_ddot_true": ((CHI_DIM,), "f"),
-    "H_true": ((H_DIM,), "f"),
-    "chi_d": ((CHI_DIM,), "f"),
-    "chi_dot_d": ((CHI_DIM,), "f"),
-    "chi_ddot_d": ((CHI_DIM,), "f"),
+    "chi_ddot": ((D,), "f"),
+    "chi_true": ((D,), "f"),
+    "chi_dot_true": ((D,), "f"),
+    "chi_ddot_true": ((D,), "f"),
+    "H_true": ((D,), "f"),
+    "chi_d": ((D,), "f"),
+    "chi_dot_d": ((D,), "f"),
+    "chi_ddot_d": ((D,), "f"),
     "condition_mass": ((), "f"),
     "arm_pose_class": ((), "i"),
     "speed_class": ((), "i"),
@@ -112,6 +116,19 @@ class FlightDataset:
     path: Path | None = None
     extra: dict = field(default_factory=dict)
 
+    @property
+    def vehicle(self) -> Vehicle:
+        return dataset_vehicle(self.meta)
+
+
+def dataset_vehicle(meta: dict, where: str = "meta.json") -> Vehicle:
+    """The vehicle a dataset's meta records; one written before vehicles were recorded is the simulated arm's, with
+    the Mbar its "MBAR" field holds."""
+    if meta.get("vehicle") is not None:
+        return vehicle_from_config(meta["vehicle"], where=f"{where}: field 'vehicle'")
+    arm = arm_vehicle()
+    return Vehicle(DEFAULT_VEHICLE, arm.joint_names, tuple(meta.get("MBAR") or arm.mbar), arm.actuation)
+
 
 # ----------------------------------------------------------------------------------- arrays --
 def coerce(arrays: dict, where: str = "arrays") -> dict:
@@ -126,8 +143,8 @@ def coerce(arrays: dict, where: str = "arrays") -> dict:
     return out
 
 
-def verify_arrays(arrays: dict, where: str, expected: dict | None = None) -> None:
-    """Schema check: required fields, shapes consistent, dtypes, finite values."""
+def verify_arrays(arrays: dict, where: str, vehicle: Vehicle, expected: dict | None = None) -> None:
+    """Schema check: required fields, shapes consistent (the widths of ``vehicle``), dtypes, finite values."""
     for k in REQUIRED:
         if k not in arrays:
             raise DatasetError(f"{where}: required field {k!r} missing")
@@ -136,8 +153,10 @@ def verify_arrays(arrays: dict, where: str, expected: dict | None = None) -> Non
         if k not in SCHEMA_FIELDS:
             raise DatasetError(f"{where}: field {k!r} is not in schema {DATA_SCHEMA}")
         trail, kind = SCHEMA_FIELDS[k]
-        if a.shape != (n, *trail):
-            raise DatasetError(f"{where}: field {k!r} has shape {a.shape}, expected {(n, *trail)}")
+        shape = (n, *(vehicle.chi_dim if w == D else w for w in trail))
+        if a.shape != shape:
+            names = f" (vehicle {vehicle.name!r}: chi = {', '.join(vehicle.chi_names)})" if D in trail else ""
+            raise DatasetError(f"{where}: field {k!r} has shape {a.shape}, expected {shape}{names}")
         if a.dtype != _DTYPES[kind]:
             raise DatasetError(f"{where}: field {k!r} has dtype {a.dtype}, expected {np.dtype(_DTYPES[kind])}")
         if kind == "f" and not np.isfinite(a).all():
@@ -222,6 +241,7 @@ def _package_version() -> str:
 
 
 def base_meta(c: dict) -> dict:
+    vehicle = vehicle_from_config(c.get("vehicle"), "data.vehicle")
     return {
         "schema": DATA_SCHEMA,
         "generator_version": dcfg.GENERATOR_VERSION,
@@ -230,7 +250,8 @@ def base_meta(c: dict) -> dict:
         "cache_key": dcfg.cache_key(c),
         "config": c,
         "rates": {k: float(c[k]) for k in ("log_hz", "control_hz", "physics_hz")},
-        "MBAR": MBAR.tolist(),
+        "MBAR": list(vehicle.mbar),
+        "vehicle": vehicle.as_dict(),
         "derivative": c["derivative"],
         "created_unix": time.time(),
     }
@@ -260,9 +281,10 @@ def write_dataset(path, train: dict, validation: dict, meta: dict, overwrite: bo
     try:
         meta = dict(meta)
         meta["arrays"], meta["files"] = {}, {}
+        vehicle = dataset_vehicle(meta)
         for split, arrays in (("train", train), ("validation", validation)):
             arrays = coerce(arrays, f"{split}.npz")
-            verify_arrays(arrays, f"{split}.npz")
+            verify_arrays(arrays, f"{split}.npz", vehicle)
             with naming_full_disk(path / f"{split}.npz", kept):
                 meta["files"][f"{split}.npz"] = _write_npz(tmp / f"{split}.npz", arrays)
             meta["arrays"][split] = {k: {"shape": list(a.shape), "dtype": str(a.dtype)} for k, a in arrays.items()}
@@ -307,11 +329,15 @@ def load_dataset(path) -> FlightDataset:
         raise DatasetError(f"{mpath}: unreadable JSON ({e})") from None
     if meta.get("schema") != DATA_SCHEMA:
         raise DatasetError(f"{mpath}: field 'schema' is {meta.get('schema')!r}, expected {DATA_SCHEMA!r}")
+    try:
+        vehicle = dataset_vehicle(meta, str(mpath))
+    except ValueError as e:
+        raise DatasetError(str(e)) from None
     splits = {}
     for split in SPLITS:
         fname = f"{split}.npz"
         arrays = _read_npz(path / fname, meta.get("files", {}).get(fname))
-        verify_arrays(arrays, str(path / fname), meta.get("arrays", {}).get(split))
+        verify_arrays(arrays, str(path / fname), vehicle, meta.get("arrays", {}).get(split))
         splits[split] = arrays
     return FlightDataset(splits["train"], splits["validation"], meta, path)
 

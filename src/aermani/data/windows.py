@@ -1,6 +1,6 @@
 """History/horizon windows over flight arrays (docs/design.md §2, §4), fully vectorized.
 
-Frame j = (chi_j, chi_dot_j, tau_{j-1}) (24,). A window ending at t holds frames t-L..t and targets
+Frame j = (chi_j, chi_dot_j, tau_{j-1}) (3 (6+n),: the vehicle's widths, from the arrays). A window ending at t holds frames t-L..t and targets
 H_t..H_{t+S-1}. It is valid when every sample it touches, tau_{t-L-1} through H_{t+S-1}, lies in one
 contiguous segment run: t-L-1 >= segment start and t+S-1 <= segment end.
 """
@@ -8,8 +8,6 @@ contiguous segment run: t-L-1 >= segment start and t+S-1 <= segment end.
 from __future__ import annotations
 
 import numpy as np
-
-from aermani.conventions import FRAME_DIM
 
 
 def _check_LS(L: int, S: int) -> None:
@@ -33,18 +31,18 @@ def window_starts(segment: np.ndarray, L: int, S: int) -> np.ndarray:
 
 
 def frame_array(arrays: dict) -> np.ndarray:
-    """Per-sample frames (N, 24): row j = (chi_j, chi_dot_j, tau_{j-1}); row 0's tau part is zero
+    """Per-sample frames (N, 3 D), D = chi's width: row j = (chi_j, chi_dot_j, tau_{j-1}); row 0's tau part is zero
     (never used by a valid window)."""
     chi, chi_dot, tau = (np.asarray(arrays[k]) for k in ("chi", "chi_dot", "tau"))
     tau_prev = np.zeros_like(tau)
     tau_prev[1:] = tau[:-1]
-    out = np.concatenate([chi, chi_dot, tau_prev], axis=1)
-    assert out.shape[1] == FRAME_DIM
-    return out
+    if not chi.shape[1:] == chi_dot.shape[1:] == tau.shape[1:]:
+        raise ValueError(f"chi {chi.shape}, chi_dot {chi_dot.shape} and tau {tau.shape} must have one width")
+    return np.concatenate([chi, chi_dot, tau_prev], axis=1)
 
 
 def gather_windows(arrays: dict, t_idx: np.ndarray, L: int, S: int, frames: np.ndarray | None = None):
-    """frames (n, L+1, 24) and H (n, S, 8) for window ends t_idx, in the arrays' units and dtype.
+    """frames (n, L+1, 3 D) and H (n, S, D) for window ends t_idx, in the arrays' units and dtype.
     Pass a precomputed ``frames`` (from frame_array) to avoid rebuilding it."""
     _check_LS(L, S)
     t_idx = np.asarray(t_idx, dtype=np.int64)

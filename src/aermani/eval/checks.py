@@ -26,12 +26,18 @@ def check_evaluation(cfg: DictConfig) -> None:
             from aermani.eval.closed_loop import ClosedLoopConfig, validate
 
             validate(ClosedLoopConfig.from_dict(cli.closed_loop_config(cfg)))
+            if art is not None:
+                cli.check_flies_in_sim(art)
             return
         from aermani.data.sources import check_before_work
         from aermani.models.base import WindowSpec
 
+        from aermani.vehicle import vehicle_from_config
+
+        data = OmegaConf.to_container(cfg.data, resolve=True)
+        vehicle = vehicle_from_config(data.get("vehicle"), "data.vehicle")
         if art is not None:
-            art.check_compatible(None, DATA_SCHEMA)
+            art.check_compatible(None, DATA_SCHEMA, vehicle)
         else:
-            WindowSpec(history=int(cfg.window.history), horizon=int(cfg.window.horizon))
-        check_before_work(OmegaConf.to_container(cfg.data, resolve=True))
+            WindowSpec(history=int(cfg.window.history), horizon=int(cfg.window.horizon), **vehicle.window_dims())
+        check_before_work(data)

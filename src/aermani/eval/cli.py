@@ -33,12 +33,12 @@ def _checkpoint(cfg: DictConfig) -> str | None:
 
 
 def _table1(metrics: dict, method: str, point_samples: int) -> str:
-    from aermani.eval.open_loop import TABLE1_HEADERS, table1_rows
+    from aermani.eval.open_loop import metrics_h_dim, table1_headers, table1_rows
 
     note = (f"Normalized RMSE of H_t. Probabilistic models: point estimate = mean of {point_samples} samples "
             "(eval.point_samples); '1 sample' scores one draw. events: the grasp/release flight (after events: "
             "windows within eval.event_window_s of an event); ctrl shift: the lemniscate flown by the ASMC.\n\n")
-    return note + markdown_table(TABLE1_HEADERS, table1_rows(metrics, method))
+    return note + markdown_table(table1_headers(metrics_h_dim(metrics)), table1_rows(metrics, method))
 
 
 def _benchmark_metrics(cfg: DictConfig, scorer, h_std, spec, score_kw: dict) -> dict:
@@ -75,7 +75,7 @@ def open_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
     if spec is None:
         from aermani.models.base import WindowSpec
 
-        spec = WindowSpec(history=cfg.window.history, horizon=cfg.window.horizon)
+        spec = {"history": int(cfg.window.history), "horizon": int(cfg.window.horizon)}  # widths: the data's vehicle
     point_samples = int(cfg.eval.get("point_samples", 16))
     if point_samples < 1:
         raise ValueError(f"eval.point_samples must be >= 1, got {point_samples}")
@@ -84,7 +84,7 @@ def open_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
         raise ValueError(f"eval.event_window_s must be > 0 s, got {window_s}")
     dm = FlightDataModule(_plain(cfg.data), spec)
     if predictor:
-        predictor.artifact.check_compatible(spec, dm.schema)
+        predictor.artifact.check_compatible(spec, dm.schema, dm.vehicle)
     frames, H = dm.validation_flight_windows()
     dm.setup()
     h_std = predictor.h_std if predictor else dm.normalizer.h_std.numpy()
@@ -115,6 +115,16 @@ def open_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
     return metrics
 
 
+def check_flies_in_sim(artifact) -> None:
+    """The closed loop flies the simulated arm: a model of another vehicle has nothing to predict there."""
+    from aermani.errors import UserError
+    from aermani.vehicle import arm_vehicle
+
+    if artifact.vehicle != arm_vehicle():
+        raise UserError(f"eval=closed_loop flies the simulated arm vehicle; this checkpoint is vehicle "
+                        f"{artifact.vehicle.name!r}'s (score it with eval=open_loop on its data)")
+
+
 def closed_loop_config(cfg: DictConfig) -> dict:
     """The closed-loop runner's config (ClosedLoopConfig fields) from the composed eval config."""
     cl = {k: v for k, v in _plain(cfg.eval).items() if k not in ("name", "n_samples")}
@@ -132,7 +142,7 @@ def closed_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
     if ckpt:
         from aermani.runtime.artifact import load_artifact
 
-        load_artifact(ckpt)  # a missing, corrupt or foreign checkpoint fails here, before flying
+        check_flies_in_sim(load_artifact(ckpt))  # a missing, corrupt, foreign or other vehicle's: before flying
     metrics = run_closed_loop(cl, predictor=ckpt, out_dir=out_dir)
     table = out_dir / "closed_loop_table.md"
     if table.exists():

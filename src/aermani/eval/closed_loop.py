@@ -171,8 +171,9 @@ def _make_predictor(spec, options: dict):
         return None
     if isinstance(spec, (str, Path)):
         from aermani.runtime.online import make_predictor
+        from aermani.vehicle import arm_vehicle
 
-        return make_predictor(str(spec), **options)
+        return make_predictor(str(spec), arm_vehicle().h_dim, **options)  # the simulator flies the arm
     if callable(spec) and not hasattr(spec, "estimate"):
         return spec()
     return spec  # already a predictor-like object (in-process runs)

@@ -26,7 +26,10 @@ import math
 
 import numpy as np
 
-from aermani.conventions import CHI_DIM
+from aermani.vehicle import arm_vehicle
+
+# This module serves the simulated arm only (it flies that vehicle): its widths and Mbar are that vehicle's.
+CHI_DIM = arm_vehicle().chi_dim
 
 PRIORS = ("auto", "none", "nominal")
 PREFILLS = ("zero", "nominal")

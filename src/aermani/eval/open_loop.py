@@ -1,16 +1,16 @@
 """Open-loop scoring of a residual predictor on held-out windows (paper Table I, docs/design.md §8).
 
-The predictor sees physical frames (N, L+1, 24) and returns H_hat_t (N, 8) physical (the first element of its
-horizon, the one handed to the controller). RMSE is reported in physical units and normalized by h_std, the
-*training-set* standard deviation of H stored in the checkpoint's Normalizer, so the eight components can be
+The predictor sees physical frames (N, L+1, 3 D) and returns H_hat_t (N, D) physical, D = 6+n the vehicle's (the
+first element of its horizon, the one handed to the controller). RMSE is reported in physical units and normalized by
+h_std, the *training-set* standard deviation of H stored in the checkpoint's Normalizer, so the D components can be
 averaged.
 
 Point estimates. A deterministic predictor is scored on ``predict_batch``. A probabilistic one (with
-``sample_batch(frames, n) -> (n, N, 8)``) is scored on the mean of its first ``point_samples`` draws (one draw's
+``sample_batch(frames, n) -> (n, N, D)``) is scored on the mean of its first ``point_samples`` draws (one draw's
 error carries the sampler's spread: about sqrt 2 times the mean's for a calibrated sampler), and the first draw
 alone is scored as ``rmse_norm_1sample``; it also gets the sample CRPS (normalized units, mean over components)
 and the coverage of the 5-95 % sample interval over ``n_samples`` draws. One set of max(n_samples, point_samples)
-draws serves all of these. A predictor with ``sample_steps(frames, n) -> {step: (n, N, 8)}`` (diffusion: H^0 and
+draws serves all of these. A predictor with ``sample_steps(frames, n) -> {step: (n, N, D)}`` (diffusion: H^0 and
 H^1) is scored per step: step 0 under ``prefix``, step k under ``{prefix}_step{k}``.
 
 Subsets: ``subsets={name: boolean mask over the windows}`` scores the same predictions on those windows again under
@@ -23,16 +23,16 @@ from __future__ import annotations
 import numpy as np
 
 from aermani import console
-from aermani.conventions import H_DIM, H_NAMES
 from aermani.eval.metrics import coverage, crps_samples, rmse
+from aermani.vehicle import h_names
 
 
 def _target(H) -> np.ndarray:
     H = np.asarray(H, float)
-    if H.ndim == 3:  # (N, S, 8) horizon targets: score H_t
+    if H.ndim == 3:  # (N, S, D) horizon targets: score H_t
         H = H[:, 0]
-    if H.ndim != 2 or H.shape[1] != H_DIM:
-        raise ValueError(f"H must have shape (N, 8) or (N, S, 8), got {H.shape}")
+    if H.ndim != 2 or H.shape[1] < 6:
+        raise ValueError(f"H must have shape (N, D) or (N, S, D) with D = 6+n >= 6 components, got {H.shape}")
     return H
 
 
@@ -60,7 +60,7 @@ def is_probabilistic(predictor) -> bool:
 
 
 def draw(predictor, frames, n: int, batch_size: int) -> dict:
-    """{step: (n, N, 8)} physical draws; step 0 only unless the predictor has ``sample_steps``."""
+    """{step: (n, N, D)} physical draws; step 0 only unless the predictor has ``sample_steps``."""
     if hasattr(predictor, "sample_steps"):
         return _batched_steps(lambda f: predictor.sample_steps(f, n), frames, batch_size)
     return {0: _batched(lambda f: predictor.sample_batch(f, n), frames, batch_size, axis=1)}
@@ -70,15 +70,15 @@ def _rmse_keys(out: dict, prefix: str, key: str, pred, y, std, physical: bool) -
     r_phys = rmse(pred, y, axis=0)
     r_norm = r_phys / std
     out[f"{prefix}/{key}"] = float(np.mean(r_norm))
-    for i, name in enumerate(H_NAMES):
+    for i, name in enumerate(h_names(len(r_norm))):
         out[f"{prefix}/{key}/{name}"] = float(r_norm[i])
         if physical:
             out[f"{prefix}/rmse/{name}"] = float(r_phys[i])
 
 
 def score(prefix: str, y, std, point, single=None, samples=None) -> dict:
-    """Flat metrics of one set of predictions: point (N, 8), optionally the single draw (N, 8) and the draws
-    (n, N, 8) for CRPS and coverage. A deterministic predictor's single draw is its point estimate."""
+    """Flat metrics of one set of predictions: point (N, D), optionally the single draw (N, D) and the draws
+    (n, N, D) for CRPS and coverage. A deterministic predictor's single draw is its point estimate."""
     out = {f"{prefix}/n_windows": int(len(y))}
     _rmse_keys(out, prefix, "rmse_norm", point, y, std, physical=True)
     _rmse_keys(out, prefix, "rmse_norm_1sample", point if single is None else single, y, std, physical=False)
@@ -87,7 +87,7 @@ def score(prefix: str, y, std, point, single=None, samples=None) -> dict:
         cov = coverage(samples, y, 0.05, 0.95)
         out[f"{prefix}/crps"] = float(np.mean(c))
         out[f"{prefix}/coverage90"] = float(np.mean(cov))
-        for i, name in enumerate(H_NAMES):
+        for i, name in enumerate(h_names(len(c))):
             out[f"{prefix}/crps/{name}"] = float(c[i])
             out[f"{prefix}/coverage90/{name}"] = float(cov[i])
     return out
@@ -95,22 +95,22 @@ def score(prefix: str, y, std, point, single=None, samples=None) -> dict:
 
 def run_open_loop(predictor, frames, H, h_std, n_samples: int = 32, point_samples: int = 16, batch_size: int = 2048,
                   prefix: str = "open_loop", subsets: dict | None = None) -> dict:
-    """Score ``predictor`` (``.predict_batch(frames) -> (N, 8)``, optional ``.sample_batch(frames, n)``,
+    """Score ``predictor`` (``.predict_batch(frames) -> (N, D)``, optional ``.sample_batch(frames, n)``,
     optional ``.sample_steps(frames, n)``) as the module docstring says.
 
-    frames: (N, L+1, 24) physical; H: (N, 8) or (N, S, 8) physical; h_std: (8,) training-set std of H.
-    Returns flat metrics: {prefix}/rmse_norm, {prefix}/rmse_norm/H1..H8, {prefix}/rmse/H1..H8,
+    frames: (N, L+1, 3 D) physical; H: (N, D) or (N, S, D) physical (D = 6+n, the vehicle's); h_std: (D,)
+    training-set std of H. Returns flat metrics: {prefix}/rmse_norm, {prefix}/rmse_norm/H1..HD, {prefix}/rmse/H1..HD,
     {prefix}/rmse_norm_1sample (and per component), {prefix}/n_windows, and {prefix}/crps, {prefix}/coverage90
     (and per component), {prefix}/point_samples for probabilistic predictors."""
     frames = np.asarray(frames)
     y = _target(H)
-    if frames.ndim != 3 or len(frames) != len(y):
-        raise ValueError(f"frames must be (N, L+1, 24) with N = {len(y)} windows, got {frames.shape}")
+    if frames.ndim != 3 or len(frames) != len(y) or frames.shape[2] != 3 * y.shape[1]:
+        raise ValueError(f"frames must be (N, L+1, {3 * y.shape[1]}) with N = {len(y)} windows, got {frames.shape}")
     if len(y) == 0:
         raise ValueError("no windows to score (N = 0)")
     std = np.asarray(h_std, float).reshape(-1)
-    if std.shape != (H_DIM,) or np.any(~np.isfinite(std)) or np.any(std <= 0):
-        raise ValueError(f"h_std must be 8 positive numbers, got {h_std}")
+    if std.shape != (y.shape[1],) or np.any(~np.isfinite(std)) or np.any(std <= 0):
+        raise ValueError(f"h_std must be {y.shape[1]} positive numbers (one per H component), got {h_std}")
     for name, v in (("n_samples", n_samples), ("point_samples", point_samples)):
         if int(v) < 1:
             raise ValueError(f"{name} must be >= 1, got {v}")
@@ -167,10 +167,24 @@ class ZeroBatchPredictor:
     probabilistic = False
 
     def predict_batch(self, frames):
-        return np.zeros((len(frames), H_DIM))
+        frames = np.asarray(frames)
+        return np.zeros((len(frames), frames.shape[-1] // 3))
 
 
-TABLE1_HEADERS = ["method", *H_NAMES, "mean", "1 sample", "events", "after events", "ctrl shift", "CRPS", "cov90"]
+TABLE1_SUMMARY = ["mean", "1 sample", "events", "after events", "ctrl shift", "CRPS", "cov90"]
+
+
+def table1_headers(h_dim: int) -> list[str]:
+    """Table I's columns for a vehicle with h_dim = 6+n residual components."""
+    return ["method", *h_names(h_dim), *TABLE1_SUMMARY]
+
+
+def metrics_h_dim(metrics: dict, prefix: str = "open_loop") -> int:
+    """How many H components a run's metrics score (H1..HD under {prefix}/rmse_norm/)."""
+    d = 0
+    while f"{prefix}/rmse_norm/H{d + 1}" in metrics or f"{prefix}_step1/rmse_norm/H{d + 1}" in metrics:
+        d += 1
+    return d
 
 
 def table1_rows(metrics: dict, method: str) -> list[list[str]]:
@@ -183,7 +197,7 @@ def table1_rows(metrics: dict, method: str) -> list[list[str]]:
         if f"open_loop{step}/rmse_norm" not in metrics:
             continue
         get = lambda key: metrics.get(key)  # noqa: E731
-        cells = [get(f"open_loop{step}/rmse_norm/{h}") for h in H_NAMES]
+        cells = [get(f"open_loop{step}/rmse_norm/{h}") for h in h_names(metrics_h_dim(metrics))]
         cells += [get(f"open_loop{step}/rmse_norm"), get(f"open_loop{step}/rmse_norm_1sample")]
         cells += [get(f"{p}{step}/rmse_norm") for p in ("open_loop_events", "open_loop_events_post", "open_loop_shift")]
         cells += [get(f"open_loop{step}/crps"), get(f"open_loop{step}/coverage90")]

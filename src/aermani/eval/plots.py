@@ -75,8 +75,12 @@ def plot_residuals(t, H, H_hat, path, lo=None, hi=None, title: str = "") -> Path
     """H (black) vs H_hat (blue) per component, with the predictive band [lo, hi] shaded when given."""
     plt = _plt()
     t, H, H_hat = np.asarray(t), np.asarray(H), np.asarray(H_hat)
-    fig, axs = plt.subplots(4, 2, figsize=(10, 8), sharex=True)
+    rows = -(-H.shape[1] // 2)  # two columns, the components down each in turn (4 x 2 for the arm's 8)
+    fig, axs = plt.subplots(rows, 2, figsize=(10, 2 * rows), sharex=True, squeeze=False)
     for i, ax in enumerate(axs.T.ravel()):
+        if i >= H.shape[1]:
+            ax.set_visible(False)
+            continue
         if lo is not None and hi is not None:
             ax.fill_between(t, np.asarray(lo)[:, i], np.asarray(hi)[:, i], color="tab:blue", alpha=0.25, lw=0)
         ax.plot(t, H[:, i], "k", lw=0.8, label="H")

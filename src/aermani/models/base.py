@@ -3,33 +3,42 @@
 All tensors here are in *normalized* units; the Normalizer travels beside the model in every
 checkpoint and the predictor (aermani.runtime) converts to physical units.
 
-frames : (B, L+1, FRAME_DIM)  frame j = (zeta_j, tau_{j-1}); the last frame is "now" (zeta_t, tau_{t-1})
-H      : (B, S, H_DIM)        H_t .. H_{t+S-1}
+frames : (B, L+1, frame_dim)  frame j = (zeta_j, tau_{j-1}); the last frame is "now" (zeta_t, tau_{t-1})
+H      : (B, S, h_dim)        H_t .. H_{t+S-1}
+The widths are the vehicle's (aermani.vehicle: frame_dim = 3(6+n), h_dim = 6+n), carried by the WindowSpec.
 """
 
 from __future__ import annotations
 
 import importlib
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import torch
 from torch import nn
 
-from aermani.conventions import FRAME_DIM, H_DIM
+from aermani.vehicle import BASE_DIM
 
 
 @dataclass(frozen=True)
 class WindowSpec:
     history: int = 10  # L: the window holds L+1 frames
     horizon: int = 8  # S
-    frame_dim: int = FRAME_DIM
-    h_dim: int = H_DIM
+    # The vehicle's widths (Vehicle.window_dims()): no default, a model is built for the data it will see.
+    frame_dim: int = field(kw_only=True)  # 3 (6+n): chi, chi_dot, tau_prev
+    h_dim: int = field(kw_only=True)  # 6+n
 
     def __post_init__(self):
         if int(self.history) < 1:
             raise ValueError(f"history L must be >= 1, got L={self.history}")
         if int(self.horizon) < 1:
             raise ValueError(f"horizon S must be >= 1, got S={self.horizon}")
+        if int(self.h_dim) < BASE_DIM or int(self.frame_dim) != 3 * int(self.h_dim):
+            raise ValueError(f"frame_dim={self.frame_dim}, h_dim={self.h_dim}: need h_dim = 6+n >= 6 (chi's width) "
+                             f"and frame_dim = 3 h_dim (chi, chi_dot, tau_prev)")
+
+    @property
+    def chi_dim(self) -> int:
+        return int(self.h_dim)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -67,15 +76,15 @@ class ResidualModel(nn.Module):
 
     # -- inference --------------------------------------------------------------------------
     def predict(self, frames: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        """Point estimate of H over the horizon: (B, S, H_DIM)."""
+        """Point estimate of H over the horizon: (B, S, h_dim)."""
         raise NotImplementedError
 
     def sample(self, frames: torch.Tensor, n: int, generator: torch.Generator | None = None) -> torch.Tensor:
-        """n draws of the horizon: (n, B, S, H_DIM). Deterministic models repeat predict()."""
+        """n draws of the horizon: (n, B, S, h_dim). Deterministic models repeat predict()."""
         return self.predict(frames, generator).unsqueeze(0).expand(n, -1, -1, -1)
 
     def predictive_std(self, frames: torch.Tensor) -> torch.Tensor | None:
-        """Analytic predictive std (B, S, H_DIM) where the model has one (GP), else None."""
+        """Analytic predictive std (B, S, h_dim) where the model has one (GP), else None."""
         return None
 
 

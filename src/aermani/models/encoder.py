@@ -15,7 +15,6 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from aermani.conventions import FRAME_DIM
 from aermani.models import fast_ops, fused_ops
 
 POOLS = ("mean", "last")
@@ -24,7 +23,7 @@ POOLS = ("mean", "last")
 class TCNEncoder(nn.Module):
     def __init__(
         self,
-        frame_dim: int = FRAME_DIM,
+        frame_dim: int,  # the vehicle's 3 (6+n)
         *,  # embed_dim, channels, pool come from the model's config (conf/model/regime_diffusion.yaml)
         embed_dim: int,
         channels: int,

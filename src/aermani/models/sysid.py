@@ -5,7 +5,8 @@ frame (zeta_t, tau_{t-1}), fitted once in prepare() by sequentially thresholded 
 given, not a derivative to estimate). Predict evaluates the same library in torch; the
 coefficients live in a buffer so the state_dict carries the fitted law. H_t is repeated over S.
 
-Trig terms act on the angles (roll, pitch, yaw, alpha1, alpha2). Frames arrive normalized, so
+Trig terms act on the angles: roll, pitch, yaw and the vehicle's (revolute) joints, chi[3:] (alpha1, alpha2 on
+the simulated arm; none beyond the Euler angles on a bare quadrotor). Frames arrive normalized, so
 call ``set_frame_stats(normalizer.frame_mean, normalizer.frame_std)`` before prepare() to take
 sin/cos of physical radians (the stats are persistent buffers: they travel in the state_dict);
 without it sin/cos act on the normalized values, still a valid but less physical basis.
@@ -19,11 +20,19 @@ import warnings
 import numpy as np
 import torch
 
-from aermani.conventions import CHI_NAMES, FRAME_DIM
 from aermani.models.base import ResidualModel, WindowSpec
+from aermani.vehicle import BASE_NAMES
 
-ANGLE_IDX = (3, 4, 5, 6, 7)  # frame indices of roll, pitch, yaw, alpha1, alpha2
-FRAME_NAMES = (*CHI_NAMES, *(f"d{c}" for c in CHI_NAMES), *(f"tau{i + 1}" for i in range(8)))
+
+def angle_idx(spec: WindowSpec) -> tuple[int, ...]:
+    """Frame indices of the angles: roll, pitch, yaw and every joint coordinate (chi[3:])."""
+    return tuple(range(3, spec.chi_dim))
+
+
+def frame_names(spec: WindowSpec) -> tuple[str, ...]:
+    """Feature names of a frame: chi (joints as q1..qn: a model knows widths, not the vehicle), d chi, tau."""
+    chi = (*BASE_NAMES, *(f"q{i + 1}" for i in range(spec.chi_dim - len(BASE_NAMES))))
+    return (*chi, *(f"d{c}" for c in chi), *(f"tau{i + 1}" for i in range(spec.chi_dim)))
 
 
 def _monomials(dim: int, degree: int) -> list[tuple[int, ...]]:
@@ -49,12 +58,11 @@ class SysIDResidual(ResidualModel):
         if threshold < 0 or alpha < 0 or int(max_iter) < 1:
             raise ValueError(f"need threshold>=0, alpha>=0, max_iter>=1; got threshold={threshold}, "
                              f"alpha={alpha}, max_iter={max_iter}")
-        if spec.frame_dim != FRAME_DIM:
-            raise ValueError(f"sysid library is defined on {FRAME_DIM}-D frames, got frame_dim={spec.frame_dim}")
         super().__init__(spec, degree=int(degree), threshold=float(threshold), alpha=float(alpha),
                          max_iter=int(max_iter), trig=bool(trig))
         self._monos = _monomials(spec.frame_dim, int(degree))
-        n_feat = 1 + len(self._monos) + (2 * len(ANGLE_IDX) if trig else 0)
+        self._angles = angle_idx(spec)
+        n_feat = 1 + len(self._monos) + (2 * len(self._angles) if trig else 0)
         self.register_buffer("coef", torch.zeros(n_feat, spec.h_dim))
         self.register_buffer("fitted", torch.tensor(False))
         # One (n_monomials, degree) gather table, padded with a column of ones, to build the library fast.
@@ -64,31 +72,32 @@ class SysIDResidual(ResidualModel):
             table[r, : len(m)] = torch.tensor(m)
         self.register_buffer("_table", table, persistent=False)
         # Physical angle = normalized * std + mean; identity until set_frame_stats() is called.
-        self.register_buffer("angle_mean", torch.zeros(len(ANGLE_IDX)))
-        self.register_buffer("angle_std", torch.ones(len(ANGLE_IDX)))
+        self.register_buffer("angle_mean", torch.zeros(len(self._angles)))
+        self.register_buffer("angle_std", torch.ones(len(self._angles)))
 
     def set_frame_stats(self, frame_mean, frame_std) -> None:
-        """Take the Normalizer's per-feature frame statistics (24,) so trig terms see radians."""
+        """Take the Normalizer's per-feature frame statistics (frame_dim,) so trig terms see radians."""
         mean, std = torch.as_tensor(frame_mean).flatten(), torch.as_tensor(frame_std).flatten()
         if mean.numel() != self.spec.frame_dim or std.numel() != self.spec.frame_dim:
             raise ValueError(f"frame stats must have {self.spec.frame_dim} entries, got {mean.numel()} and {std.numel()}")
         if bool(self.fitted):
             raise ValueError("set_frame_stats() must come before prepare(): the fitted law depends on them")
-        self.angle_mean.copy_(mean[list(ANGLE_IDX)])
-        self.angle_std.copy_(std[list(ANGLE_IDX)])
+        self.angle_mean.copy_(mean[list(self._angles)])
+        self.angle_std.copy_(std[list(self._angles)])
 
     def feature_names(self) -> list[str]:
-        names = ["1"] + ["*".join(FRAME_NAMES[i] for i in m) for m in self._monos]
+        frame = frame_names(self.spec)
+        names = ["1"] + ["*".join(frame[i] for i in m) for m in self._monos]
         if self.config["trig"]:
-            names += [f"{f}({FRAME_NAMES[i]})" for f in ("sin", "cos") for i in ANGLE_IDX]
+            names += [f"{f}({frame[i]})" for f in ("sin", "cos") for i in self._angles]
         return names
 
     def library(self, x: torch.Tensor) -> torch.Tensor:
-        """Theta(x): (N, n_features) for current frames x (N, 24)."""
+        """Theta(x): (N, n_features) for current frames x (N, frame_dim)."""
         padded = torch.cat([x, torch.ones_like(x[:, :1])], dim=1)
         cols = [torch.ones_like(x[:, :1]), padded[:, self._table].prod(-1)]
         if self.config["trig"]:
-            ang = x[:, list(ANGLE_IDX)] * self.angle_std.to(x) + self.angle_mean.to(x)
+            ang = x[:, list(self._angles)] * self.angle_std.to(x) + self.angle_mean.to(x)
             cols += [torch.sin(ang), torch.cos(ang)]
         return torch.cat(cols, dim=1)
 
@@ -102,7 +111,7 @@ class SysIDResidual(ResidualModel):
         with warnings.catch_warnings():  # "eliminated all coefficients" for an H component is a valid outcome
             warnings.simplefilter("ignore", UserWarning)
             opt.fit(theta, y)
-        coef = np.asarray(opt.coef_).T  # (n_features, 8)
+        coef = np.asarray(opt.coef_).T  # (n_features, h_dim)
         self.coef.copy_(torch.as_tensor(coef, dtype=self.coef.dtype))
         self.fitted.fill_(True)
 

@@ -7,7 +7,8 @@ An artifact is a plain dict (tensors, lists, numbers, strings):
     spec        WindowSpec as a dict (L, S, frame and H widths)
     normalizer  Normalizer.to_dict() (training-set statistics)
     state_dict  weights to evaluate with (the EMA weights where the model uses EMA)
-    meta        data schema, trained_steps, package version, ...
+    meta        data schema, vehicle (Vehicle.as_dict(); an artifact without one is the simulated arm's),
+                trained_steps, package version, ...
 It is stored standalone (``predictor.pt`` in every run folder) and inside every Lightning checkpoint under
 the key ``"aermani"``, so ``load_artifact`` accepts either file.
 
@@ -29,6 +30,7 @@ from aermani.data.normalization import Normalizer
 from aermani.errors import MissingFileError, UserError
 from aermani.files import atomic_write
 from aermani.models.base import ResidualModel, WindowSpec, build_model
+from aermani.vehicle import Vehicle, arm_vehicle, vehicle_from_config
 
 ARTIFACT_FORMAT = "aermani-predictor/1"
 CHECKPOINT_KEY = "aermani"
@@ -44,6 +46,10 @@ class Artifact:
     @property
     def model_name(self) -> str:
         return self.model.name
+
+    @property
+    def vehicle(self) -> Vehicle:
+        return artifact_vehicle(self.meta)
 
     def with_inference(self, inference: str | None = None, inference_steps: int | None = None) -> Artifact:
         """The same weights drawn by another reverse process (diffusion models): inference "ddpm" or "ddim",
@@ -63,16 +69,30 @@ class Artifact:
         model.load_state_dict(self.model.state_dict())
         return Artifact(model, self.normalizer, self.spec, self.meta)
 
-    def check_compatible(self, spec: WindowSpec | None = None, schema: str | None = None) -> None:
-        """Refuse data whose window shape or schema differs from what the model was trained on."""
+    def check_compatible(self, spec: WindowSpec | None = None, schema: str | None = None,
+                         vehicle: Vehicle | None = None) -> None:
+        """Refuse data whose window shape, schema or vehicle differs from what the model was trained on."""
         if schema is not None and self.meta.get("schema") != schema:
             raise UserError(f"checkpoint data schema {self.meta.get('schema')!r} does not match the data's {schema!r}")
+        if vehicle is not None and vehicle != self.vehicle:
+            raise UserError(f"checkpoint vehicle {self.vehicle.name!r} (chi = {', '.join(self.vehicle.chi_names)}, "
+                            f"Mbar {list(self.vehicle.mbar)}) does not match the data's {vehicle.name!r} "
+                            f"(chi = {', '.join(vehicle.chi_names)}, Mbar {list(vehicle.mbar)})")
         if spec is None:
             return
         for field in ("history", "horizon", "frame_dim", "h_dim"):
             mine, theirs = getattr(self.spec, field), getattr(spec, field)
             if mine != theirs:
                 raise UserError(f"checkpoint {field}={mine} does not match the data's {field}={theirs}")
+
+
+def artifact_vehicle(meta: dict) -> Vehicle:
+    """The vehicle an artifact's meta records; one written before vehicles were recorded is the simulated arm's."""
+    v = meta.get("vehicle")
+    try:
+        return arm_vehicle() if v is None else vehicle_from_config(v, "checkpoint meta 'vehicle'")
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
 
 
 def artifact_dict(model: ResidualModel, normalizer: Normalizer, spec: WindowSpec, meta: dict) -> dict:
@@ -102,6 +122,10 @@ def artifact_from_dict(d: dict) -> Artifact:
     if missing:
         raise UserError(f"artifact ({ARTIFACT_FORMAT}) lacks the field(s) {missing}: not written by aermani")
     spec = WindowSpec(**d["spec"])
+    vehicle = artifact_vehicle(d["meta"])
+    if vehicle.window_dims() != {"frame_dim": spec.frame_dim, "h_dim": spec.h_dim}:
+        raise UserError(f"artifact spec frame_dim={spec.frame_dim}, h_dim={spec.h_dim} does not fit its vehicle "
+                        f"{vehicle.name!r} ({vehicle.window_dims()})")
     model = build_model(d["model_name"], spec, **d["model_config"])
     # eval() first: a model may refresh internal state on the train->eval switch (mlp's spectral-norm
     # power iteration); the saved state must be what is evaluated.

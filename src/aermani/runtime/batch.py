@@ -21,7 +21,7 @@ CHAINS_PER_CALL = 8192
 
 
 class BatchPredictor:
-    """Physical frames (N, L+1, 24) in, physical H_t (N, 8) out, in chunks so memory stays flat.
+    """Physical frames (N, L+1, 3 D) in, physical H_t (N, D) out (D = 6+n, the vehicle's), in chunks so memory stays flat.
 
     ``steps``: the reverse-process iterates ``sample_steps`` returns: (0, 1) for a diffusion model with at least two
     inference steps (H^0 and the H^1 the closed loop flies by default), else (0,). ``backend``, ``lowering``:
@@ -88,11 +88,11 @@ class BatchPredictor:
 
     @torch.inference_mode()
     def sample_batch(self, frames: np.ndarray, n: int) -> np.ndarray:
-        """(n, N, 8) draws; H^0 for diffusion."""
+        """(n, N, D) draws; H^0 for diffusion."""
         return self._denormalized(frames, n, (0,))[0]
 
     @torch.inference_mode()
     def sample_steps(self, frames: np.ndarray, n: int) -> dict:
-        """{step: (n, N, 8)} draws of H_t at each of ``self.steps``; for diffusion H^0 and H^1 come from the same
+        """{step: (n, N, D)} draws of H_t at each of ``self.steps``; for diffusion H^0 and H^1 come from the same
         chains (H^0 is the last denoising step applied to H^1), so step 0 equals ``sample_batch``."""
         return self._denormalized(frames, n, self.steps)

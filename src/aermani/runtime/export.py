@@ -2,12 +2,12 @@
 
     python -m aermani.runtime.export <checkpoint> <out.pt | out.onnx> [--output-step 1]   (script: aermani-export)
 
-The file holds the encoder, the dense-lowered denoiser, the sampler constants and the normalizer. A ``.pt`` file is
-loaded with plain ``torch.jit.load`` (no aermani needed):
+The file holds the encoder, the dense-lowered denoiser, the sampler constants, the normalizer and (in meta_json)
+the vehicle whose chi it reads. A ``.pt`` file is loaded with plain ``torch.jit.load`` (no aermani needed):
 
     m = torch.jit.load("out.pt")
     noise = torch.randn(m.n_noise, B, m.horizon, m.h_dim)      # H^K and the per-step draws
-    H = m(frames, noise, 1)   # frames (B, L+1, 24) physical -> H (B, S, 8) physical; 1 = H^1, 0 = H^0
+    H = m(frames, noise, 1)   # frames (B, L+1, 3 D) physical -> H (B, S, D) physical (D = 6+n); 1 = H^1, 0 = H^0
 
 A ``.onnx`` file needs only onnxruntime (e.g. on a Jetson); the output step is fixed at export, the batch is free,
 and the sizes are in the model's metadata (n_noise, horizon, history, h_dim, output_step):
@@ -69,7 +69,7 @@ def export_artifact(artifact, out, output_step: int = 1) -> Path:
     if output_step not in (0, 1):
         raise ValueError(f"output_step must be 0 (H^0) or 1 (H^1), got {output_step}")
     meta = {"model_name": name, "model_config": artifact.model.config, "spec": artifact.spec.as_dict(),
-            "trained_steps": steps}
+            "vehicle": artifact.vehicle.as_dict(), "trained_steps": steps}
     module = ExportedDiffusion(artifact.model.eval(), artifact.normalizer, json.dumps(meta))
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

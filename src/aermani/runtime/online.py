@@ -1,6 +1,7 @@
 """The online residual predictor the controller calls (paper Algorithm 1, docs/design.md §7).
 
-A rolling buffer of the last L+1 frames (chi_j, chi_dot_j, tau_{j-1}) in physical units feeds the model;
+A rolling buffer of the last L+1 frames (chi_j, chi_dot_j, tau_{j-1}) in physical units feeds the model (widths:
+the checkpoint's vehicle, 6+n each);
 ``estimate()`` returns the first element H_t of the predicted horizon, zeros until the buffer is full.
 No Lightning or Hydra here: this is the hot path.
 """
@@ -12,16 +13,18 @@ import time
 import numpy as np
 import torch
 
-from aermani.conventions import CHI_DIM, FRAME_DIM, H_DIM, TAU_DIM
 from aermani.runtime.artifact import Artifact, load_artifact
 from aermani.runtime.sampler import FastDiffusionSampler
 
 
 class ZeroPredictor:
-    """H_hat = 0 always: the paper's "ASMC" row (model=none)."""
+    """H_hat = 0 always: the paper's "ASMC" row (model=none). h_dim: the controlled vehicle's 6+n."""
 
     ready = True
     last_latency_s = 0.0
+
+    def __init__(self, h_dim: int):
+        self.h_dim = int(h_dim)
 
     def reset(self) -> None:
         pass
@@ -30,7 +33,7 @@ class ZeroPredictor:
         pass
 
     def estimate(self) -> np.ndarray:
-        return np.zeros(H_DIM)
+        return np.zeros(self.h_dim)
 
 
 class OnlinePredictor:
@@ -79,7 +82,8 @@ class OnlinePredictor:
         self._seed = int(seed)
         self._sampler = (FastDiffusionSampler(self.model, batch=self.n_samples, backend=backend,
                                               final_step=self.output_step, lowering=lowering) if is_diffusion else None)
-        self._buffer = np.zeros((self.window, FRAME_DIM), dtype=np.float32)
+        self.chi_dim = artifact.spec.chi_dim
+        self._buffer = np.zeros((self.window, artifact.spec.frame_dim), dtype=np.float32)
         self._count = 0
         self.last_latency_s = 0.0
 
@@ -96,10 +100,11 @@ class OnlinePredictor:
         frame = np.concatenate([np.asarray(chi, dtype=np.float32).ravel(),
                                 np.asarray(chi_dot, dtype=np.float32).ravel(),
                                 np.asarray(tau_prev, dtype=np.float32).ravel()])
-        if frame.shape[0] != FRAME_DIM:
+        if frame.shape[0] != self._buffer.shape[1]:
+            d = self.chi_dim
             raise ValueError(
-                f"frame width {frame.shape[0]} does not match the expected {FRAME_DIM} "
-                f"(chi {CHI_DIM} + chi_dot {CHI_DIM} + tau {TAU_DIM})"
+                f"frame width {frame.shape[0]} does not match the expected {self._buffer.shape[1]} "
+                f"(chi {d} + chi_dot {d} + tau {d}: vehicle {self.artifact.vehicle.name!r})"
             )
         self._buffer[:-1] = self._buffer[1:]
         self._buffer[-1] = frame
@@ -108,7 +113,7 @@ class OnlinePredictor:
     @torch.inference_mode()
     def estimate(self) -> np.ndarray:
         if not self.ready:
-            return np.zeros(H_DIM)
+            return np.zeros(self.chi_dim)
         start = time.perf_counter()
         frames = self.normalizer.normalize_frames(torch.from_numpy(self._buffer)).unsqueeze(0)
         if self.clip_frames_std is not None:
@@ -127,6 +132,7 @@ class OnlinePredictor:
         return H_t
 
 
-def make_predictor(ckpt_path: str | None, **options):
-    """The evaluator's one door: no checkpoint means the controller alone (H_hat = 0)."""
-    return ZeroPredictor() if ckpt_path in (None, "", "none") else OnlinePredictor(ckpt_path, **options)
+def make_predictor(ckpt_path: str | None, h_dim: int, **options):
+    """The evaluator's one door: no checkpoint means the controller alone (H_hat = 0 of the controlled vehicle's
+    h_dim components)."""
+    return ZeroPredictor(h_dim) if ckpt_path in (None, "", "none") else OnlinePredictor(ckpt_path, **options)

@@ -18,9 +18,9 @@ import lightning as L
 import torch
 from torchmetrics import Metric
 
-from aermani.conventions import H_NAMES
 from aermani.models.base import WindowSpec, build_model
 from aermani.runtime.artifact import CHECKPOINT_KEY, artifact_dict
+from aermani.vehicle import h_names
 
 
 class SquaredErrorSum(Metric):
@@ -67,8 +67,8 @@ class ResidualLitModule(L.LightningModule):
         self.normalizer = None  # set in setup() from the datamodule (training statistics)
         self.register_buffer("prepared", torch.zeros((), dtype=torch.bool))
         self.automatic_optimization = self.model.trainable
-        self.val_err = SquaredErrorSum(len(H_NAMES))
-        self.val_err_1 = SquaredErrorSum(len(H_NAMES))
+        self.val_err = SquaredErrorSum(self.spec.h_dim)
+        self.val_err_1 = SquaredErrorSum(self.spec.h_dim)
         self._fast_draws = None  # runtime FastDraws over this validation's EMA weights
         self._val_losses = []
 
@@ -78,6 +78,7 @@ class ResidualLitModule(L.LightningModule):
         if self.normalizer is None:
             self.normalizer = copy.deepcopy(dm.normalizer)
         self.data_schema = dm.schema
+        self.vehicle = dm.vehicle
         dm.val_windows = self.hparams.val_windows
 
     def on_fit_start(self) -> None:
@@ -186,7 +187,7 @@ class ResidualLitModule(L.LightningModule):
         rmse_1 = self.val_err_1.compute()
         rmse = rmse_norm * self.normalizer.h_std.to(rmse_norm)
         metrics = {"val/rmse_norm_1sample": rmse_1.mean()}
-        for i, name in enumerate(H_NAMES):
+        for i, name in enumerate(h_names(self.spec.h_dim)):
             metrics[f"val/rmse_norm/{name}"] = rmse_norm[i]
             metrics[f"val/rmse/{name}"] = rmse[i]
         if self._val_losses:
@@ -197,7 +198,7 @@ class ResidualLitModule(L.LightningModule):
 
     # -- checkpoint --------------------------------------------------------------------------
     def artifact(self) -> dict:
-        meta = {"schema": self.data_schema, "trained_steps": int(self.global_step),
+        meta = {"schema": self.data_schema, "vehicle": self.vehicle.as_dict(), "trained_steps": int(self.global_step),
                 "prepared": bool(self.prepared)}
         return artifact_dict(self.eval_model, self.normalizer, self.spec, meta)
 

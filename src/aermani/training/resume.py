@@ -2,7 +2,7 @@
 
 A checkpoint is opened weights-only (runtime.artifact.read_checkpoint) and compared with the run's config before
 Lightning sees it: a crafted file never reaches Lightning's own loader, and a run is never continued with another
-window, model or data schema (which would write a predictor labelled with the new config, half trained on the old).
+window, model, data schema or vehicle (which would write a predictor labelled with the new config, half trained on the old).
 """
 
 from __future__ import annotations
@@ -13,7 +13,8 @@ from pathlib import Path
 
 from aermani.conventions import DATA_SCHEMA
 from aermani.errors import MissingFileError, UserError
-from aermani.runtime.artifact import artifact_entry, read_checkpoint
+from aermani.runtime.artifact import artifact_entry, artifact_vehicle, read_checkpoint
+from aermani.vehicle import Vehicle
 
 log = logging.getLogger(__name__)
 
@@ -42,12 +43,14 @@ def _plain(v):
 
 
 def differences(art: dict, history: int, horizon: int, model_name: str, model_config: dict,
-                execution_keys: tuple[str, ...] = ()) -> list[str]:
+                execution_keys: tuple[str, ...] = (), vehicle: Vehicle | None = None) -> list[str]:
     """'key: checkpoint value vs this run's value' for every setting that must match to continue training (the
     model's execution_keys need not: they choose how, not what, it computes)."""
     spec, meta = art.get("spec", {}), art.get("meta", {})
     pairs = [("window.history", spec.get("history"), history), ("window.horizon", spec.get("horizon"), horizon),
              ("model.name", art.get("model_name"), model_name), ("data schema", meta.get("schema"), DATA_SCHEMA)]
+    if vehicle is not None:
+        pairs.append(("vehicle", artifact_vehicle(meta).as_dict(), vehicle.as_dict()))
     if art.get("model_name") == model_name:  # another model's config differs everywhere; its name says enough
         stored = art.get("model_config", {})
         for k in sorted((set(stored) | set(model_config)) - set(execution_keys)):
@@ -56,7 +59,7 @@ def differences(art: dict, history: int, horizon: int, model_name: str, model_co
             if _plain(a) != _plain(b)]
 
 
-def check_resume(path: str, cfg, model) -> None:
+def check_resume(path: str, cfg, model, vehicle: Vehicle) -> None:
     """Refuse (UserError) a checkpoint that is not a Lightning checkpoint of an aermani run, or whose window, model
     or data schema differs from this run's; `model` is the model this config builds (for its full config)."""
     raw = read_checkpoint(path)
@@ -64,7 +67,7 @@ def check_resume(path: str, cfg, model) -> None:
         raise UserError(f"cannot resume from {path}: not a Lightning checkpoint (a predictor.pt holds no training "
                         "state); pass a checkpoints/*.ckpt of a training run")
     diff = differences(artifact_entry(raw, path), int(cfg.window.history), int(cfg.window.horizon),
-                       str(cfg.model.name), dict(model.config), model.execution_keys)
+                       str(cfg.model.name), dict(model.config), model.execution_keys, vehicle)
     if diff:
         fresh = ("pass the ckpt_path of a run with these settings, or ckpt_path=null to start fresh"
                  if cfg.get("ckpt_path") else

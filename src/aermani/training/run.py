@@ -46,14 +46,22 @@ def check_run(cfg: DictConfig):
         raise UserError(f"model={name} lacks the training option(s) {', '.join(missing)}; a trainable model's YAML "
                         f"states every one of {', '.join(MODULE_OPTIONS)} (see conf/model/mlp.yaml)")
     with user_input():
-        spec = WindowSpec(history=int(cfg.window.history), horizon=int(cfg.window.horizon))
+        vehicle = data_vehicle(cfg)
+        spec = WindowSpec(history=int(cfg.window.history), horizon=int(cfg.window.horizon), **vehicle.window_dims())
         model = build_model(name, spec, **OmegaConf.to_container(cfg.model.config, resolve=True))
     ckpt = resume_path(cfg, Path(cfg.paths.output_dir))
     if ckpt:
-        check_resume(ckpt, cfg, model)
+        check_resume(ckpt, cfg, model, vehicle)
     with user_input():
         check_before_work(OmegaConf.to_container(cfg.data, resolve=True))
     return spec, ckpt
+
+
+def data_vehicle(cfg: DictConfig):
+    """The vehicle of the run's data (data.vehicle: the vehicle group, ${vehicle}): it fixes every width."""
+    from aermani.vehicle import vehicle_from_config
+
+    return vehicle_from_config(OmegaConf.to_container(cfg.data, resolve=True).get("vehicle"), "data.vehicle")
 
 
 def build_module(cfg: DictConfig, spec):
