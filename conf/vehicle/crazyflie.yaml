@@ -29,6 +29,8 @@ actuation:
   #                                 measured near full battery: at lower voltage a PWM value gives less thrust
   pwm_to_speed: [380.8359, 0.04076521]   # [rad/s] rotor speed omega(u) [F15]
   thrust_to_torque: [1.563383e-5, 0.005964552]  # [N m] per motor yaw reaction torque q(f) = c0 + c1 f [F15]
+  motor_yaw_sign: [-1, 1, -1, 1]  # sign of each rotor's reaction torque about body +z, M1..M4: from the NanoBench
+  #                                 logs' yaw acceleration (docs/decisions.md, "Nominal actuation")
   kT: 1.28192e-8                  # [N/(rad/s)^2] f = kT omega^2 [BC simulation]; [F15]'s own f(u)/omega(u)^2
   #                                 ranges 1.7e-8 .. 2.1e-8 over the PWM range: the PWM map, not kT, gives tau
   kQ: 7.64607e-11                 # [N m/(rad/s)^2] q = kQ omega^2 = kT * 0.005964552 ([F15] torque/thrust slope)

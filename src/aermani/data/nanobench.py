@@ -52,6 +52,7 @@ from aermani.data import config as dcfg
 from aermani.data import nanobench_splits
 from aermani.data.labels import differentiate, segment_bounds
 from aermani.data.store import DatasetError, FlightDataset, base_meta, coerce, verify_arrays
+from aermani.vehicle import vehicle_from_config
 
 log = logging.getLogger(__name__)
 
@@ -431,8 +432,9 @@ def load_nanobench_dataset(data_cfg) -> FlightDataset:
     test = _concat([(keys.index(k), flights[k][0]) for k in present["test"]])
     held_ids = [keys.index(k) for k in present["validation"]]
     train, test = coerce(train, "nanobench train"), coerce(test, "nanobench test")
-    verify_arrays(train, f"nanobench {c['path']} train")
-    verify_arrays(test, f"nanobench {c['path']} test")
+    v = vehicle_from_config(vehicle(), "the NanoBench vehicle")
+    verify_arrays(train, f"nanobench {c['path']} train", v)
+    verify_arrays(test, f"nanobench {c['path']} test", v)
     meta = base_meta(c)
     meta.update(
         MBAR=list(vehicle()["mbar"]), vehicle=vehicle(),
