@@ -7,9 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-
-from conftest import ROOT
 from aermani.vehicle import arm_vehicle
+from conftest import ROOT
 
 ARM = arm_vehicle()
 

@@ -13,8 +13,8 @@ from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.override_parser.overrides_parser import OverridesParser
 
 from aermani.apps import CONF_DIR
-from conftest import ROOT
 from aermani.vehicle import arm_vehicle
+from conftest import ROOT
 
 ARM = arm_vehicle()
 

@@ -11,14 +11,13 @@ import pytest
 import torch
 from torch import nn
 
-
 from aermani.data.datamodule import evenly_spaced
 from aermani.models import fast_ops
 from aermani.models.base import WindowSpec, build_model
 from aermani.training.module import ResidualLitModule
+from aermani.vehicle import arm_vehicle
 
 from conftest import ROOT
-from aermani.vehicle import arm_vehicle
 
 ARM = arm_vehicle()
 

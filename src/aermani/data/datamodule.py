@@ -177,7 +177,8 @@ class FlightDataModule(_Base):
         return "validation_flight" if len(self.dataset.validation.get("t", ())) else "heldout_segments"
 
     def validation_flight_windows(self) -> tuple[np.ndarray, np.ndarray]:
-        """(frames (n, L+1, frame_dim), H (n, S, h_dim)) float64 physical, every valid window of the validation flight."""
+        """(frames (n, L+1, frame_dim), H (n, S, h_dim)) float64 physical: every valid window of the validation
+        flight."""
         self.setup()
         v = self.dataset.validation
         if self.validation_source == "validation_flight":

@@ -107,7 +107,8 @@ def main(argv: list[str] | None = None) -> int:
         one = select_flight(arrays, args.flight)
         out = args.out or Path(where) / f"{args.split}_flight{args.flight}.png"
         mass = 1000 * float(one.get("condition_mass", one["payload_mass"]).max())
-        p = plot_flight(one, out, vehicle, f"{args.split} flight {args.flight} ({mass:.0f} g condition, {one['t'][-1]:.0f} s)")
+        title = f"{args.split} flight {args.flight} ({mass:.0f} g condition, {one['t'][-1]:.0f} s)"
+        p = plot_flight(one, out, vehicle, title)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -1,8 +1,8 @@
 """History/horizon windows over flight arrays (docs/design.md §2, §4), fully vectorized.
 
-Frame j = (chi_j, chi_dot_j, tau_{j-1}) (3 (6+n),: the vehicle's widths, from the arrays). A window ending at t holds frames t-L..t and targets
-H_t..H_{t+S-1}. It is valid when every sample it touches, tau_{t-L-1} through H_{t+S-1}, lies in one
-contiguous segment run: t-L-1 >= segment start and t+S-1 <= segment end.
+Frame j = (chi_j, chi_dot_j, tau_{j-1}), 3 (6+n) wide (the vehicle's widths, read from the arrays). A window ending
+at t holds frames t-L..t and targets H_t..H_{t+S-1}. It is valid when every sample it touches, tau_{t-L-1} through
+H_{t+S-1}, lies in one contiguous segment run: t-L-1 >= segment start and t+S-1 <= segment end.
 """
 
 from __future__ import annotations

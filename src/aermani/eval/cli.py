@@ -72,10 +72,8 @@ def open_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
                                 lowering=opts.get("lowering"), inference=opts.get("inference"),
                                 inference_steps=opts.get("inference_steps")) if ckpt else None)
     spec = predictor.artifact.spec if predictor else None
-    if spec is None:
-        from aermani.models.base import WindowSpec
-
-        spec = {"history": int(cfg.window.history), "horizon": int(cfg.window.horizon)}  # widths: the data's vehicle
+    if spec is None:  # the controller alone: the window config's L and S, the data's vehicle's widths
+        spec = {"history": int(cfg.window.history), "horizon": int(cfg.window.horizon)}
     point_samples = int(cfg.eval.get("point_samples", 16))
     if point_samples < 1:
         raise ValueError(f"eval.point_samples must be >= 1, got {point_samples}")

@@ -21,7 +21,8 @@ CHAINS_PER_CALL = 8192
 
 
 class BatchPredictor:
-    """Physical frames (N, L+1, 3 D) in, physical H_t (N, D) out (D = 6+n, the vehicle's), in chunks so memory stays flat.
+    """Physical frames (N, L+1, 3 D) in, physical H_t (N, D) out (D = 6+n, the vehicle's), in chunks so memory stays
+    flat.
 
     ``steps``: the reverse-process iterates ``sample_steps`` returns: (0, 1) for a diffusion model with at least two
     inference steps (H^0 and the H^1 the closed loop flies by default), else (0,). ``backend``, ``lowering``:

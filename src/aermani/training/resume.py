@@ -2,7 +2,8 @@
 
 A checkpoint is opened weights-only (runtime.artifact.read_checkpoint) and compared with the run's config before
 Lightning sees it: a crafted file never reaches Lightning's own loader, and a run is never continued with another
-window, model, data schema or vehicle (which would write a predictor labelled with the new config, half trained on the old).
+window, model, data schema or vehicle (which would write a predictor labelled with the new config, half trained on
+the old).
 """
 
 from __future__ import annotations
