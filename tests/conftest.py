@@ -38,6 +38,24 @@ def cli_root(tmp_path_factory) -> Path:
     return tmp_path_factory.mktemp("aermani_cli")
 
 
+@pytest.fixture(autouse=True)
+def same_global_state():
+    """Every test starts from the same global RNG states and leaves torch's thread count as it found it, so no
+    result depends on which tests ran before (tests seed their own inputs too; this is the net under them: an
+    in-process train() seeds every global RNG, a backend may set threads)."""
+    import random
+
+    import numpy as np
+    import torch
+
+    threads = torch.get_num_threads()
+    random.seed(0)
+    np.random.seed(0)
+    torch.manual_seed(0)
+    yield
+    torch.set_num_threads(threads)
+
+
 @pytest.fixture
 def one_thread():
     """Tiny models (GPyTorch's many small ops above all) run ~10x slower under intra-op threading on a

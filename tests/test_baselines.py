@@ -10,6 +10,8 @@ import torch
 from aermani.models.base import WindowSpec, build_model
 from aermani.vehicle import arm_vehicle
 
+from reference64 import error_ratio, float32_bound
+
 ARM = arm_vehicle()
 
 SPEC = WindowSpec(**ARM.window_dims())
@@ -97,6 +99,9 @@ def test_gp_needs_num_train_and_validates_config():
 
 
 # -- gpt2 -----------------------------------------------------------------------------------
+GPT2_STEPS = 16  # the float32 bound's floor: a few roundings per op of the two blocks, forward and backward
+
+
 def _gpt2():
     torch.manual_seed(0)
     return build_model("gpt2", SPEC, n_layer=2, n_embd=32, n_head=2).eval()
@@ -122,12 +127,13 @@ def test_gpt2_is_causal_over_frames_and_horizon_tokens():
 
 
 def test_gpt2_autoregressive_predict_matches_teacher_forcing_on_its_own_outputs():
-    model = _gpt2()
-    frames = _frames(3)
+    """An identity of the algorithm, so checked in float64 (to ~1e-15, float32 rounding would blur it)."""
+    model = _gpt2().double()
+    frames = _frames(3).double()
     with torch.no_grad():
         pred = model.predict(frames)
         forced = model._teacher_forced(frames, pred)
-    torch.testing.assert_close(pred, forced, atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(pred, forced, atol=1e-12, rtol=1e-12)
 
 
 def test_gpt2_fused_gelu_has_gpt2s_gelu_new_loss_and_gradients():
@@ -138,15 +144,16 @@ def test_gpt2_fused_gelu_has_gpt2s_gelu_new_loss_and_gradients():
     for block in original.transformer.h:  # GPT-2's own activation, the formula written out elementwise
         block.mlp.act = NewGELUActivation()
     frames, H = _frames(16), torch.randn(16, SPEC.horizon, SPEC.h_dim)
-    out = []
-    for m in (model, original):
-        loss = m.loss(frames, H)["loss"]
-        out.append((loss, torch.autograd.grad(loss, [p for p in m.parameters() if p.requires_grad],
-                                              allow_unused=True)))
-    torch.testing.assert_close(out[0][0], out[1][0], rtol=1e-6, atol=1e-7)
-    for a, b in zip(out[0][1], out[1][1]):
-        if a is not None:
-            torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-7)
+    out = []  # the fused model's and gelu_new's loss and gradients, then gelu_new's in float64
+    for m in (model, original, copy.deepcopy(original).double()):
+        dtype = next(m.parameters()).dtype
+        loss = m.loss(frames.to(dtype), H.to(dtype))["loss"]
+        out.append([loss, *torch.autograd.grad(loss, [p for p in m.parameters() if p.requires_grad],
+                                               allow_unused=True)])
+    for fused, new, ref64 in zip(*out):  # each within the float32 bound of float64 (tests/reference64.py)
+        if fused is not None:
+            bound = float32_bound(ref64, new, GPT2_STEPS, scale=float(ref64.abs().max()))
+            assert max(error_ratio(fused, ref64, bound), error_ratio(new, ref64, bound)) <= 1.0
     assert type(model.transformer.h[0].mlp.act).__name__ != "NewGELUActivation"
 
 

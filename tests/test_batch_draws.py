@@ -14,6 +14,8 @@ from aermani.runtime.batch import BatchPredictor
 from aermani.runtime.draws import FastDraws, eager_draws
 from aermani.vehicle import arm_vehicle
 
+from reference64 import error_ratio, float32_bound, last_step, reverse_process
+
 ARM = arm_vehicle()
 
 SPEC = WindowSpec(history=4, horizon=4, **ARM.window_dims())
@@ -41,46 +43,69 @@ def artifact(tmp_path):
     return save_artifact(tmp_path / "d.pt", _model("ddpm"), norm, SPEC, {"schema": DATA_SCHEMA, "trained_steps": 1})
 
 
+def _windows(n, seed):
+    return torch.randn(n, SPEC.history + 1, ARM.frame_dim, generator=torch.Generator().manual_seed(seed))
+
+
 @pytest.mark.parametrize("kind", sorted(MODELS))
 @pytest.mark.parametrize("backend", ["auto", "eager"])  # eager here: the sampler's lowered core, op by op
 def test_fast_draws_are_the_reference_loops_for_the_same_generator(kind, backend):
+    """H^0 and H^1 of the fast path (from the same chains, and H^0 alone), and of the reference loop, each
+    against the loop in float64 within the float32 bound of tests/reference64.py; 2 seeds x 16 windows x 3."""
     model = _model(kind)
-    f = torch.randn(5, SPEC.history + 1, ARM.frame_dim)
     fast = FastDraws(model, backend)
-    with torch.inference_mode():
-        got = fast(f, 3, torch.Generator().manual_seed(4), (0, 1))
-        want = eager_draws(model, f, 3, torch.Generator().manual_seed(4), (0, 1))
-        alone = fast(f, 3, torch.Generator().manual_seed(4), (0,))
-    for k in (0, 1):
-        assert got[k].shape == (3, 5, SPEC.horizon, ARM.h_dim)
-        torch.testing.assert_close(got[k], want[k], atol=2e-5, rtol=1e-4)
-    torch.testing.assert_close(alone[0], got[0], atol=2e-5, rtol=1e-4)  # H^0 from H^1 = the full chain
-    assert not torch.allclose(got[0], got[1])
+    K = len(model.scheduler.timesteps)
+    for seed in (4, 5):
+        f = _windows(16, seed)
+        with torch.inference_mode():
+            got = fast(f, 3, torch.Generator().manual_seed(seed), (0, 1))
+            want = eager_draws(model, f, 3, torch.Generator().manual_seed(seed), (0, 1))
+            alone = fast(f, 3, torch.Generator().manual_seed(seed), (0,))
+        for k, also in ((0, alone[0]), (1, got[1])):  # H^0 alone: the full chain in one sampler
+            assert got[k].shape == (3, 16, SPEC.horizon, ARM.h_dim)
+            ref64 = reverse_process(model, f, 3, seed, final_step=k)
+            bound = float32_bound(ref64, want[k], steps=K - k)
+            for impl in (got[k], want[k], also):
+                assert error_ratio(impl, ref64, bound) <= 1.0, k
+        assert not torch.allclose(got[0], got[1])
 
 
 @pytest.mark.parametrize("kind", sorted(MODELS))
 def test_fast_h0_is_the_last_denoising_step_applied_to_h1(kind):
+    """One step from the fast path's own H^1: against that step in float64, within one step's float32 bound."""
     model = _model(kind)
-    f = torch.randn(4, SPEC.history + 1, ARM.frame_dim)
-    with torch.inference_mode():
-        d = FastDraws(model, "auto")(f, 2, torch.Generator().manual_seed(1), (0, 1))
-        x = d[1].reshape(-1, SPEC.horizon, ARM.h_dim)
-        t = model.scheduler.timesteps[-1]
-        eps = model.denoiser(x, t, model.condition(f).repeat(2, 1))
-        h0 = model.scheduler.step(eps, t, x).prev_sample
-    torch.testing.assert_close(d[0], h0.view_as(d[0]), atol=2e-5, rtol=1e-4)
+    for seed in (1, 2):
+        f = _windows(16, seed)
+        with torch.inference_mode():
+            d = FastDraws(model, "auto")(f, 2, torch.Generator().manual_seed(seed), (0, 1))
+        ref64 = last_step(model, f, d[1])
+        bound = float32_bound(ref64, last_step(model, f, d[1], torch.float32), steps=1)
+        assert error_ratio(d[0], ref64, bound) <= 1.0
 
 
 @pytest.mark.parametrize("chains", [None, 24])  # the default chunk, and 6 windows per chunk (the last 5)
 def test_batch_predictor_fast_and_eager_give_the_same_draws(artifact, chains):
+    """Both predictors' physical draws (n = 4) against the reference loop in float64 on the same normalized
+    chunks and generator, denormalized in float64, within the float32 bound (the chain's error, plus the floor
+    that covers the float32 normalization's roundings)."""
     frames = _frames(23)
     fast = BatchPredictor(artifact, seed=2, backend="auto", chains=chains)
     eager = BatchPredictor(artifact, seed=2, backend="eager", chains=chains)
     assert fast.backend != "eager" and eager.backend == "eager"
+    norm, K = eager.normalizer, len(eager.model.scheduler.timesteps)
+
+    def physical64(n, k):
+        g = torch.Generator().manual_seed(2)  # H^0 and H^1 draw the same noise: the last step adds none
+        h = [reverse_process(eager.model, f, n, g, final_step=k)[:, :, 0] for f in eager._chunks(frames, n)]
+        return torch.cat(h, dim=1) * norm.h_std.double() + norm.h_mean.double()
+
     a, b = fast.sample_steps(frames, 4), eager.sample_steps(frames, 4)
-    for k in (0, 1):
-        np.testing.assert_allclose(a[k], b[k], atol=1e-4, rtol=1e-4)
-    np.testing.assert_allclose(fast.predict_batch(frames), eager.predict_batch(frames), atol=1e-4, rtol=1e-4)
+    outs = [(a[k], b[k], physical64(4, k), K - k) for k in (0, 1)]
+    outs.append((fast.predict_batch(frames), eager.predict_batch(frames), physical64(1, 0).mean(0), K))  # 1 draw
+    for got, want, ref64, steps in outs:
+        bound = float32_bound(ref64, torch.from_numpy(want), steps)
+        assert error_ratio(torch.from_numpy(got), ref64, bound) <= 1.0
+        assert error_ratio(torch.from_numpy(want), ref64, bound) <= 1.0
 
 
 def test_the_cut_into_sampler_calls_changes_no_draw():

@@ -15,6 +15,8 @@ from aermani.vehicle import arm_vehicle
 
 ARM = arm_vehicle()
 
+from reference64 import error_ratio, float32_bound, reverse_process
+
 pytestmark = pytest.mark.usefixtures("one_thread")
 
 
@@ -90,12 +92,16 @@ def test_diffusion_h0_and_h1_come_from_one_chain(tmp_path):
     frames = rng.normal(size=(10, spec.history + 1, ARM.frame_dim))
     steps = bp.sample_steps(frames, 3)
     assert bp.steps == (0, 1) and steps[0].shape == steps[1].shape == (3, 10, 8)
-    assert np.allclose(steps[0], bp.sample_batch(frames, 3), atol=1e-5)  # H^0 = the full chain, same noise
-    x = norm.normalize_frames(torch.as_tensor(frames, dtype=torch.float32))
-    g = torch.Generator().manual_seed(3)
-    with torch.no_grad():
-        h1 = torch.cat([bp.model.sample(x[i:i + 7], 3, g, final_step=1) for i in range(0, 10, 7)], dim=1)
-    assert np.allclose(steps[1], norm.denormalize_h(h1[:, :, 0]).double().numpy(), atol=1e-5)
+    # H^0 = the full chain and H^1 the chain one step short, same noise: each within the float32 bound of the
+    # reference loop in float64 on the same chunks of 7 windows and generator (tests/reference64.py)
+    for k, got in ((0, steps[0]), (0, bp.sample_batch(frames, 3)), (1, steps[1])):
+        refs = {}
+        for dtype in (torch.float64, torch.float32):
+            g = torch.Generator().manual_seed(3)  # the last step adds no noise: H^0 and H^1 draw the same
+            h = torch.cat([reverse_process(bp.model, x, 3, g, dtype, k) for x in bp._chunks(frames, 3)], dim=1)
+            refs[dtype] = norm.denormalize_h(h[:, :, 0].double())
+        bound = float32_bound(refs[torch.float64], refs[torch.float32], steps=5 - k)
+        assert error_ratio(torch.from_numpy(got), refs[torch.float64], bound) <= 1.0, k
     assert not np.allclose(steps[0], steps[1])
 
 

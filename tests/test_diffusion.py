@@ -16,6 +16,8 @@ from aermani.runtime.export import export_artifact, main as export_main
 from aermani.runtime.sampler import FastDiffusionSampler
 from aermani.vehicle import arm_vehicle
 
+from reference64 import assert_within_float32_bound
+
 ARM = arm_vehicle()
 
 SPEC = WindowSpec(history=10, horizon=8, **ARM.window_dims())
@@ -58,6 +60,7 @@ def trained():
 
 @pytest.mark.parametrize("name", ["regime_diffusion", "diffusion"])
 def test_shapes_and_config_roundtrip(name):
+    torch.manual_seed(0)
     m = build_model(name, SPEC, **SMALL).eval()
     f = torch.randn(3, 11, 24)
     g = torch.Generator().manual_seed(0)
@@ -86,6 +89,7 @@ def test_bad_arguments():
 
 
 def test_loss_reaches_encoder():
+    torch.manual_seed(0)
     m = build_model("regime_diffusion", SPEC, **SMALL)
     f, H = regime_batch(16, torch.Generator().manual_seed(0))
     m.loss(f, H)["loss"].backward()
@@ -120,28 +124,23 @@ def test_fast_sampler_matches_reference(trained, kw, path):
         m2 = build_model("regime_diffusion", SPEC, **{**m.config, **kw}).eval()
         m2.load_state_dict(m.state_dict())
         m = m2
-    f, _ = regime_batch(5, torch.Generator().manual_seed(3))
-    with torch.no_grad():
-        ref = _reference(m, f, 7)
     fs = FastDiffusionSampler(m, batch=5, **path)
     assert fs.n_noise == (1 if kw.get("inference") == "ddim" else 20)
-    out = fs(f, noise=_noise_like_reference(fs, 7))
-    assert ref.abs().max() > 0.5  # not all zeros
-    # unclipped DDPM at K=20 amplifies eps errors of a barely trained net (see diffusion.py): compare relative
-    atol = 1e-5 * max(1.0, float(ref.abs().max()))
-    torch.testing.assert_close(out, ref, atol=atol, rtol=0)
-    out_g = fs(f, generator=torch.Generator().manual_seed(7))  # generator path: same draw order
-    torch.testing.assert_close(out_g, ref, atol=atol, rtol=0)
+    for seed in (7, 8):  # unclipped DDPM at K=20 amplifies eps errors of a barely trained net: so does the bound
+        f, _ = regime_batch(5, torch.Generator().manual_seed(seed - 4))
+        out = fs(f, noise=_noise_like_reference(fs, seed))
+        out_g = fs(f, generator=torch.Generator().manual_seed(seed))  # generator path: same draw order
+        assert out.abs().max() > 0.5  # not all zeros
+        assert_within_float32_bound({"noise": out, "generator": out_g}, m, f, 1, seed)
 
 
 @pytest.mark.parametrize("path", PATHS)
 def test_state_model_fast_sampler(trained, path):
     m = trained["diffusion"]
-    f, _ = regime_batch(2, torch.Generator().manual_seed(3))
-    with torch.no_grad():
-        ref = _reference(m, f, 1)
-    out = FastDiffusionSampler(m, batch=2, **path)(f, generator=torch.Generator().manual_seed(1))
-    torch.testing.assert_close(out, ref, atol=1e-5, rtol=0)
+    fs = FastDiffusionSampler(m, batch=2, **path)
+    for seed in (1, 2):
+        f, _ = regime_batch(2, torch.Generator().manual_seed(seed + 2))
+        assert_within_float32_bound({"fast": fs(f, generator=torch.Generator().manual_seed(seed))}, m, f, 1, seed)
 
 
 @pytest.mark.parametrize("path", PATHS)
@@ -153,12 +152,10 @@ def test_fast_sampler_deeper_unet(path):
                     cond_dim=16, time_dim=8, num_train_timesteps=6, clip_sample=False, encoder_channels=24,
                     encoder_pool="last").eval()
     f, _ = regime_batch(2, torch.Generator().manual_seed(6))
-    with torch.no_grad():
-        ref = _reference(m, f, 4)
-    assert ref.std() > 0.5
     fs = FastDiffusionSampler(m, batch=2, **path)
-    atol = 1e-5 * max(1.0, float(ref.abs().max()))
-    torch.testing.assert_close(fs(f, noise=_noise_like_reference(fs, 4)), ref, atol=atol, rtol=0)
+    out = fs(f, noise=_noise_like_reference(fs, 4))
+    assert out.std() > 0.5
+    assert_within_float32_bound({"fast": out}, m, f, 1, 4)
 
 
 @NATIVE
@@ -171,7 +168,7 @@ def test_native_batch_split_and_strided_noise(trained):
     f, _ = regime_batch(3, torch.Generator().manual_seed(8))
     one, three = NativeCore(m, 3, threads=1), NativeCore(m, 3, threads=3)
     assert len(three.bounds) == 4  # one sample per part
-    noise = torch.randn(one.n_noise, 3, 8, 8)
+    noise = torch.randn(one.n_noise, 3, 8, 8, generator=torch.Generator().manual_seed(0))
     with torch.inference_mode():
         a, b = one(f, noise), three(f, noise)
         strided = noise.transpose(2, 3).contiguous().transpose(2, 3)  # same values, other strides
@@ -187,7 +184,7 @@ def test_native_rejects_wrong_shapes_before_running(trained):
 
     nc = NativeCore(trained["regime_diffusion"], 2)
     f, _ = regime_batch(2, torch.Generator().manual_seed(8))
-    noise = torch.randn(nc.n_noise, 2, 8, 8)
+    noise = torch.randn(nc.n_noise, 2, 8, 8, generator=torch.Generator().manual_seed(0))
     with pytest.raises(ValueError, match=r"frames must have shape \(2, 11, 24\).*got \(2, 11, 23\)"):
         nc(f[..., :23], noise)
     with pytest.raises(ValueError, match=r"noise must have shape .*got \(1, 2, 8, 8\)"):
@@ -216,9 +213,9 @@ def test_final_step_one_is_iterate_before_last(trained):
     assert (h0 - h1).abs().max() > 1e-4
     torch.testing.assert_close(s1, h1)
     fs = FastDiffusionSampler(m, batch=4, final_step=1)
-    torch.testing.assert_close(fs(f, generator=torch.Generator().manual_seed(2)), h1, atol=1e-5, rtol=0)
-    torch.testing.assert_close(fs(f, generator=torch.Generator().manual_seed(2), final_step=0), h0,
-                               atol=1e-5, rtol=0)
+    for step in (1, 0):
+        out = fs(f, generator=torch.Generator().manual_seed(2), final_step=step)
+        assert_within_float32_bound({"fast": out}, m, f, 1, 2, final_step=step)
 
 
 def test_seeded_generator_is_deterministic(trained):
@@ -235,8 +232,8 @@ def test_torchscript_backend_matches_eager(trained, name):
     m = trained[name]
     f, _ = regime_batch(2, torch.Generator().manual_seed(0))
     eager, ts = FastDiffusionSampler(m, batch=2), FastDiffusionSampler(m, batch=2, backend="torchscript")
-    noise = torch.randn(eager.n_noise, 2, 8, 8)
-    torch.testing.assert_close(ts(f, noise=noise), eager(f, noise=noise), atol=1e-5, rtol=0)
+    noise = _noise_like_reference(eager, 3)
+    assert_within_float32_bound({"torchscript": ts(f, noise=noise), "eager": eager(f, noise=noise)}, m, f, 1, 3)
     with pytest.raises(ValueError, match="backend"):
         FastDiffusionSampler(m, backend="tensorrt")
     with pytest.raises(ValueError, match="lowering must be one of"):
@@ -263,11 +260,9 @@ def test_onnx_backend_matches_reference(trained, kw):
     tensors = [t for v in vars(fs.core).values() for t in (v if isinstance(v, list) else [v]) if torch.is_tensor(t)]
     weight_bytes = 4 * sum(t.numel() for t in tensors + list(fs.core.buffers()))
     assert len(fs._fn.session_bytes(1)) < 1.5 * weight_bytes
-    with torch.no_grad():
-        for step in (1, 0):
-            ref = _reference(m, f, 9, step)
-            out = fs(f, noise=_noise_like_reference(fs, 9), final_step=step)
-            torch.testing.assert_close(out, ref, atol=1e-5 * max(1.0, float(ref.abs().max())), rtol=0)
+    for step in (1, 0):
+        out = fs(f, noise=_noise_like_reference(fs, 9), final_step=step)
+        assert_within_float32_bound({"onnx": out}, m, f, 1, 9, final_step=step)
 
 
 @pytest.mark.slow
@@ -277,9 +272,7 @@ def test_compile_backend_matches_reference(trained, lowering):
     m = trained["regime_diffusion"]
     f, _ = regime_batch(2, torch.Generator().manual_seed(5))
     fs = FastDiffusionSampler(m, batch=2, backend="compile", final_step=1, lowering=lowering)
-    with torch.no_grad():
-        ref = _reference(m, f, 3, 1)
-    torch.testing.assert_close(fs(f, noise=_noise_like_reference(fs, 3)), ref, atol=1e-5, rtol=0)
+    assert_within_float32_bound({"compile": fs(f, noise=_noise_like_reference(fs, 3))}, m, f, 1, 3, final_step=1)
 
 
 @pytest.mark.slow
@@ -312,10 +305,8 @@ def test_torchscript_export_matches_package(trained, tmp_path):
     m, norm = trained["regime_diffusion"], _normalizer()
     out = export_artifact(Artifact(m, norm, m.spec, {"trained_steps": 60}), tmp_path / "m.pt")
     frames = norm.frame_mean + norm.frame_std * regime_batch(3, torch.Generator().manual_seed(1))[0]
-    noise = torch.randn(20, 3, 8, 8, generator=torch.Generator().manual_seed(2))
-    with torch.no_grad():
-        fs = FastDiffusionSampler(m, batch=3)
-        want = {k: norm.denormalize_h(fs(norm.normalize_frames(frames), noise=noise, final_step=k)) for k in (0, 1)}
+    fs = FastDiffusionSampler(m, batch=3)
+    noise = _noise_like_reference(fs, 2)
     torch.save({"frames": frames, "noise": noise}, tmp_path / "io.pt")
     # load and run in a fresh interpreter where importing aermani is impossible
     code = (
@@ -327,8 +318,9 @@ def test_torchscript_export_matches_package(trained, tmp_path):
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
     got0, got1, n_noise = torch.load(tmp_path / "res.pt")
     assert n_noise == 20
-    torch.testing.assert_close(got0, want[0], atol=1e-4, rtol=1e-5)
-    torch.testing.assert_close(got1, want[1], atol=1e-4, rtol=1e-5)
+    for step, got in ((0, got0), (1, got1)):  # physical units: the references denormalized in float64
+        assert_within_float32_bound({"exported": got}, m, norm.normalize_frames(frames), 1, 2, step,
+                                    transform=norm.denormalize_h)
 
 
 def test_export_refuses_untrained_and_non_diffusion(trained, tmp_path):
@@ -363,10 +355,7 @@ def test_onnx_export_runs_without_the_package(trained, tmp_path):
     m, norm = trained["regime_diffusion"], _normalizer()
     out = export_artifact(Artifact(m, norm, m.spec, {"trained_steps": 60}), tmp_path / "m.onnx", output_step=1)
     frames = norm.frame_mean + norm.frame_std * regime_batch(5, torch.Generator().manual_seed(1))[0]
-    noise = torch.randn(20, 5, 8, 8, generator=torch.Generator().manual_seed(2))  # another batch than traced (2)
-    with torch.no_grad():
-        sampler = FastDiffusionSampler(m, batch=5)
-        want = norm.denormalize_h(sampler(norm.normalize_frames(frames), noise=noise, final_step=1))
+    noise = _noise_like_reference(FastDiffusionSampler(m, batch=5), 2)  # another batch than traced (2)
     torch.save({"frames": frames, "noise": noise}, tmp_path / "io.pt")
     code = (
         "import sys, torch, onnxruntime as ort; sys.modules['aermani'] = None\n"
@@ -378,7 +367,7 @@ def test_onnx_export_runs_without_the_package(trained, tmp_path):
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
     got, meta = torch.load(tmp_path / "res.pt")
     assert meta["n_noise"] == "20" and meta["output_step"] == "1" and meta["horizon"] == "8"
-    torch.testing.assert_close(got, want, atol=1e-4, rtol=1e-5)
+    assert_within_float32_bound({"onnx": got}, m, norm.normalize_frames(frames), 1, 2, 1, transform=norm.denormalize_h)
     with pytest.raises(ValueError, match="output_step"):
         export_artifact(Artifact(m, norm, m.spec, {"trained_steps": 60}), tmp_path / "bad.onnx", output_step=2)
     assert not (tmp_path / "bad.onnx").exists()

@@ -19,6 +19,8 @@ from aermani.runtime.online import OnlinePredictor, ZeroPredictor
 from aermani.runtime.sampler import LOWERINGS, FastDiffusionSampler
 from aermani.vehicle import arm_vehicle
 
+from reference64 import assert_within_float32_bound
+
 ARM = arm_vehicle()
 
 SPEC = WindowSpec(**ARM.window_dims())
@@ -46,7 +48,7 @@ def test_artifact_round_trip_gives_identical_predictions(tmp_path, name):
     model, norm, path = _artifact(tmp_path, name)
     art = load_artifact(path)
     assert art.model_name == name and art.spec == SPEC and art.meta["schema"] == DATA_SCHEMA
-    frames = torch.randn(5, SPEC.history + 1, ARM.frame_dim)
+    frames = torch.randn(5, SPEC.history + 1, ARM.frame_dim, generator=torch.Generator().manual_seed(2))
     with torch.no_grad():
         a = model.predict(frames, torch.Generator().manual_seed(3))
         b = art.model.predict(frames, torch.Generator().manual_seed(3))
@@ -118,20 +120,25 @@ def test_another_sampler_for_the_same_weights(tmp_path):
 
 def test_online_predictor_lowerings_agree(tmp_path):
     """The same seed through the dense lowering, the tap lowering and the C++ loop gives the same H_hat (the noise
-    order is shared)."""
+    order is shared): each within the float32 bound of the reference loop in float64 on the same window and
+    generator state (tests/reference64.py), denormalized in float64."""
     _, _, path = _artifact(tmp_path, "regime_diffusion")
     paths = [dict(backend="eager", lowering="dense"), dict(backend="eager", lowering="taps")]
     if shutil.which("c++") or shutil.which("g++"):
         paths.append(dict(backend="native"))
     preds = [OnlinePredictor(path, seed=4, **kw) for kw in paths]
+    model, norm = preds[0].model, preds[0].normalizer
     frames = np.random.default_rng(1).normal(size=(SPEC.history + 3, ARM.frame_dim))
     for f in frames:
         for p in preds:
             p.push(f[:8], f[8:16], f[16:])
-        a, *others = (p.estimate() for p in preds)
-        for b in others:
-            assert np.allclose(a, b, atol=1e-4 * max(1.0, float(np.abs(a).max())))
-    assert np.any(a != 0)
+        state = preds[0].generator.get_state()  # every predictor's: the same seed, the same draws so far
+        window = norm.normalize_frames(torch.from_numpy(preds[0]._buffer)).unsqueeze(0)
+        estimates = {str(kw): torch.from_numpy(p.estimate()) for kw, p in zip(paths, preds)}
+        if preds[0].ready:
+            assert_within_float32_bound(estimates, model, window, 1, torch.Generator().set_state(state), 1,
+                                        transform=lambda h: norm.denormalize_h(h[0, 0, 0]))
+    assert all(np.any(e.numpy() != 0) for e in estimates.values())
 
 
 def test_load_artifact_errors_name_the_file(tmp_path):
@@ -176,10 +183,10 @@ def test_a_new_backend_is_one_registry_line(tmp_path, monkeypatch):
     """The seam: a registry entry naming a Backend subclass is all the sampler needs."""
     model, _, _ = _artifact(tmp_path, "regime_diffusion")
     monkeypatch.setitem(backends.BACKENDS, "eager_copy", "aermani.runtime.backends.eager:EagerBackend")
-    frames = torch.randn(2, SPEC.history + 1, ARM.frame_dim)
+    frames = torch.randn(2, SPEC.history + 1, ARM.frame_dim, generator=torch.Generator().manual_seed(0))
     a = FastDiffusionSampler(model, batch=2, backend="eager_copy", lowering="taps")
     b = FastDiffusionSampler(model, batch=2, backend="eager", lowering="taps")
-    noise = torch.randn(a.n_noise, 2, SPEC.horizon, ARM.h_dim)
+    noise = torch.randn(a.n_noise, 2, SPEC.horizon, ARM.h_dim, generator=torch.Generator().manual_seed(1))
     assert a.backend == "eager_copy" and torch.equal(a(frames, noise=noise), b(frames, noise=noise))
 
 

@@ -1,6 +1,7 @@
 """The fast training path (models/fast_ops) against the reference layers, and the validation score: a fixed
 evenly spaced subset, the mean of N draws as the point estimate, synced across DDP ranks."""
 
+import copy
 import json
 import os
 import subprocess
@@ -18,6 +19,7 @@ from aermani.training.module import ResidualLitModule
 from aermani.vehicle import arm_vehicle
 
 from conftest import ROOT
+from reference64 import error_ratio, float32_bound, float32_normals, reverse_process
 
 ARM = arm_vehicle()
 
@@ -38,16 +40,30 @@ MODEL_CASES = [
 ]
 
 
+# floor of the gradients' float32 bound: a few roundings per layer, forward and backward, through ~10 layers
+GRAD_STEPS = 32
+
+
+def grads64(model, frames, H):
+    """The reference path's loss and gradients in float64 (a copy of the model; the float32 run's noise)."""
+    with float32_normals():
+        return _grads(copy.deepcopy(model).double(), frames.double(), H.double(), "reference")
+
+
 def assert_path_matches_reference(name: str, kw: dict, path: str) -> None:
-    """The loss and every parameter gradient of `path` equal the reference path's for the same batch and noise."""
+    """The loss and every parameter gradient of `path` and of the reference path, for the same batch and noise,
+    within the float32 bound (tests/reference64.py) of the reference path in float64."""
     torch.manual_seed(0)
     model = build_model(name, SPEC, **{**SMALL, **kw}).train()
     frames, H = 2 * torch.randn(64, 11, 24), 2 * torch.randn(64, 8, 8)
     loss_ref, g_ref = _grads(model, frames, H, "reference")
     loss, g = _grads(model, frames, H, path)
-    torch.testing.assert_close(loss, loss_ref, rtol=1e-5, atol=1e-6)
-    for (pname, _), a, b in zip(model.named_parameters(), g, g_ref):
-        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5 * float(b.abs().max()), msg=pname)
+    loss64, g64 = grads64(model, frames, H)
+    bound = float32_bound(loss64, loss_ref, GRAD_STEPS, scale=float(loss64.abs()))
+    assert max(error_ratio(loss, loss64, bound), error_ratio(loss_ref, loss64, bound)) <= 1.0
+    for (pname, _), a, b, r in zip(model.named_parameters(), g, g_ref, g64):
+        bound = float32_bound(r, b, GRAD_STEPS, scale=float(r.abs().max()))
+        assert max(error_ratio(a, r, bound), error_ratio(b, r, bound)) <= 1.0, pname
     other = build_model(name, SPEC, **{**SMALL, **kw}).train()  # another init: the comparison can fail
     assert not torch.allclose(_grads(other, frames, H, path)[0], loss_ref)
 
@@ -105,6 +121,7 @@ def test_validation_subset_is_evenly_spaced_and_fixed():
 
 def test_validation_scores_the_mean_of_n_draws(one_thread):
     n = 8
+    torch.manual_seed(0)
     module = ResidualLitModule("regime_diffusion", SMALL, SPEC.as_dict(), val_samples=n, val_backend="eager")
     frames, H = torch.randn(32, 11, 24), torch.randn(32, 8, 8)
     module.on_validation_epoch_start()
@@ -118,16 +135,26 @@ def test_validation_scores_the_mean_of_n_draws(one_thread):
     assert module.val_err.compute().shape == (len(ARM.h_names),)
 
 
-def test_validation_draws_through_the_fast_sampler_are_the_reference_loops(one_thread):
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_validation_draws_through_the_fast_sampler_are_the_reference_loops(one_thread, seed):
+    """The fast sampler's draws (native where it builds) and the reference loop's, each against the same loop in
+    float64 within the float32 bound of tests/reference64.py (K = 20 chained steps), on 32 windows x 3 draws."""
+    torch.manual_seed(seed)
     module = ResidualLitModule("regime_diffusion", SMALL, SPEC.as_dict(), val_samples=3, val_backend="auto")
-    frames = torch.randn(5, 11, 24)
+    frames = torch.randn(32, 11, 24, generator=torch.Generator().manual_seed(100 + seed))
     module.on_validation_epoch_start()
-    got = module.draws(frames, torch.Generator().manual_seed(7))
-    want = module.ema.sample(frames, 3, torch.Generator().manual_seed(7))
-    torch.testing.assert_close(got, want, atol=1e-4, rtol=1e-4)
+    got = module.draws(frames, torch.Generator().manual_seed(seed))
+    want = module.ema.sample(frames, 3, torch.Generator().manual_seed(seed))
+    assert torch.equal(reverse_process(module.ema, frames, 3, seed, torch.float32), want)  # the same noise
+    ref64 = reverse_process(module.ema, frames, 3, seed)
+    bound = float32_bound(ref64, want, steps=20)
+    assert error_ratio(got, ref64, bound) <= 1.0
+    assert error_ratio(want, ref64, bound) <= 1.0
+    assert error_ratio(module.ema.sample(frames, 3, torch.Generator().manual_seed(seed + 1)), ref64, bound) > 1.0
 
 
 def test_ema_update_is_the_warmed_up_lerp_of_every_weight():
+    torch.manual_seed(0)
     module = ResidualLitModule("regime_diffusion", SMALL, SPEC.as_dict(), ema_decay=0.999)
     with torch.no_grad():
         for p in module.model.parameters():
@@ -149,18 +176,23 @@ def test_the_diffusion_models_fused_adam_takes_the_foreach_steps():
     torch.manual_seed(0)
     models = [build_model("regime_diffusion", SPEC, **SMALL) for _ in range(2)]
     models[1].load_state_dict(models[0].state_dict())
+    models.append(copy.deepcopy(models[1]).double())  # the multi-tensor steps in float64: the reference
     start = [p.clone() for p in models[0].parameters()]
     opts = [torch.optim.Adam(m.parameters(), lr=1e-2, **kind) for m, kind in zip(models, ({"fused": True},
+                                                                                       {"foreach": True},
                                                                                        {"foreach": True}))]
     frames, H = torch.randn(32, 11, 24), torch.randn(32, 8, 8)
     for step in range(5):
         for m, opt in zip(models, opts):
+            dtype = next(m.parameters()).dtype
             torch.manual_seed(step)
             opt.zero_grad()
-            m.loss(frames, H, "reference")["loss"].backward()
+            with float32_normals():
+                m.loss(frames.to(dtype), H.to(dtype), "reference")["loss"].backward()
             opt.step()
-    for (name, a), b in zip(models[0].named_parameters(), models[1].parameters()):
-        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6, msg=name)
+    for (name, a), b, r in zip(models[0].named_parameters(), models[1].parameters(), models[2].parameters()):
+        bound = float32_bound(r.detach(), b, steps=5)  # 5 steps of float32 roundings of the weights
+        assert max(error_ratio(a, r, bound), error_ratio(b, r, bound)) <= 1.0, name
     assert not torch.allclose(next(models[0].parameters()), start[0])  # five steps moved the weights
 
 

@@ -6,6 +6,7 @@ the one OpenMP runtime they share with torch."""
 import copy
 import ctypes
 import logging
+import platform
 import shutil
 from pathlib import Path
 
@@ -18,12 +19,15 @@ from torch import nn
 
 from aermani import native_build
 from aermani.data.datamodule import FlightDataModule
+from aermani.errors import UserError
 from aermani.models import fused_ops
 from aermani.models.base import WindowSpec, build_model
 from aermani.training.run import build_module
 
 from conftest import TINY_DATA, compose_config
-from test_training_fast import MODEL_CASES, SMALL, SPEC, _grads, assert_path_matches_reference
+from reference64 import error_ratio, float32_bound
+from test_training_fast import (GRAD_STEPS, MODEL_CASES, SMALL, SPEC, _grads, assert_path_matches_reference,
+                                grads64)
 from aermani.vehicle import arm_vehicle
 
 ARM = arm_vehicle()
@@ -68,17 +72,38 @@ CASES = [  # (c_in, c_out, k, dilation, groups, pad, film, res, act): the U-Net'
 ]
 
 
+def _layer_reference64(conv, norm, act, pad, x, f, r, g):
+    """The reference layer in float64 on the same values: its output and the gradients of <output, g> by x, the
+    weights, f and r; and the float32 bound's floor, one rounding per term of the longest sum (c_in * k)."""
+    conv64, norm64 = copy.deepcopy(conv).double(), copy.deepcopy(norm).double()
+    x64, f64, r64 = (None if t is None else t.detach().double().requires_grad_(True) for t in (x, f, r))
+    y = _reference_layer(x64, conv64, norm64, act, pad, f64, r64)
+    inputs = [x64, conv64.weight, conv64.bias, norm64.weight, norm64.bias] + [t for t in (f64, r64) if t is not None]
+    return y.detach(), torch.autograd.grad(y, inputs, g.double()), conv.in_channels * conv.kernel_size[0]
+
+
+def _assert_layers_within_bound(got: list, want: list, ref64: list, steps: int) -> None:
+    """Each tensor of `got` (the fused layer's output, then its gradients) within the float32 bound of ref64,
+    measured on the reference layer's `want`."""
+    for i, (a, b, r) in enumerate(zip(got, want, ref64)):
+        bound = float32_bound(r, b, steps, scale=float(r.abs().max()))
+        assert max(error_ratio(a, r, bound), error_ratio(b, r, bound)) <= 1.0, i
+
+
 @pytest.mark.parametrize("c_in, c_out, k, dilation, groups, pad, film, res, act", CASES)
 def test_fused_layer_matches_the_reference_layer(c_in, c_out, k, dilation, groups, pad, film, res, act):
-    torch.manual_seed(0)
-    conv, norm, x, f, r = _layer_case(c_in, c_out, k, dilation, groups, pad, film, res, torch.float32)
-    want = _reference_layer(x, conv, norm, act, pad, f, r)
-    got = fused_ops.conv_gn_act(x, conv, norm, act, pad=pad, film=f, res=r)
-    torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
-    g = torch.randn_like(want)
-    inputs = [x, conv.weight, conv.bias, norm.weight, norm.bias] + [t for t in (f, r) if t is not None]
-    for a, b in zip(torch.autograd.grad(got, inputs, g), torch.autograd.grad(want, inputs, g)):
-        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5 * float(b.abs().max()))
+    """Output and every gradient of the fused layer and of the reference layer within the float32 bound of the
+    reference layer in float64 (tests/reference64.py), for two seeds."""
+    for seed in (0, 1):
+        torch.manual_seed(seed)
+        conv, norm, x, f, r = _layer_case(c_in, c_out, k, dilation, groups, pad, film, res, torch.float32)
+        want = _reference_layer(x, conv, norm, act, pad, f, r)
+        got = fused_ops.conv_gn_act(x, conv, norm, act, pad=pad, film=f, res=r)
+        g = torch.randn_like(want)
+        inputs = [x, conv.weight, conv.bias, norm.weight, norm.bias] + [t for t in (f, r) if t is not None]
+        y64, grads64, steps = _layer_reference64(conv, norm, act, pad, x, f, r, g)
+        _assert_layers_within_bound([got, *torch.autograd.grad(got, inputs, g)],
+                                    [want, *torch.autograd.grad(want, inputs, g)], [y64, *grads64], steps)
 
 
 @pytest.mark.parametrize("case", [CASES[0], CASES[5], CASES[6], CASES[8]])
@@ -87,7 +112,7 @@ def test_the_batch_split_over_threads_gives_the_same_layer(case):
     c_in, c_out, k, dilation, groups, pad, film, res, act = case
     torch.manual_seed(3)
     conv, norm, x, f, r = _layer_case(c_in, c_out, k, dilation, groups, pad, film, res, torch.float32, B=160, T=16)
-    inputs = [x, conv.weight, norm.weight] + [t for t in (f, r) if t is not None]
+    inputs = [x, conv.weight, conv.bias, norm.weight, norm.bias] + [t for t in (f, r) if t is not None]
     n = torch.get_num_threads()
     out = {}
     try:
@@ -97,9 +122,11 @@ def test_the_batch_split_over_threads_gives_the_same_layer(case):
             out[threads] = [y, *torch.autograd.grad(y, inputs, torch.ones_like(y))]
     finally:
         torch.set_num_threads(n)
-    for a, b in zip(out[2], out[1]):
-        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-5 * float(b.abs().max()))
-    torch.testing.assert_close(out[1][0], _reference_layer(x, conv, norm, act, pad, f, r), rtol=1e-5, atol=1e-5)
+    want = _reference_layer(x, conv, norm, act, pad, f, r)
+    want = [want, *torch.autograd.grad(want, inputs, torch.ones_like(want))]
+    y64, grads64, steps = _layer_reference64(conv, norm, act, pad, x, f, r, torch.ones_like(want[0]))
+    for threads in (1, 2):  # the parts' sums of the weight gradients run in another order: both within the bound
+        _assert_layers_within_bound(out[threads], want, [y64, *grads64], steps)
 
 
 @pytest.mark.parametrize("case", [CASES[0], CASES[2], CASES[5]])
@@ -149,7 +176,9 @@ def test_lightning_run_on_the_fused_path_writes_a_checkpoint_the_reference_loads
     batch = next(iter(dm.train_dataloader()))
     loss_ref, _ = _grads(ref.model.train(), batch["frames"], batch["H"], "reference")
     loss_fused, _ = _grads(module.model.train(), batch["frames"], batch["H"], "fused")
-    torch.testing.assert_close(loss_fused, loss_ref, rtol=1e-5, atol=1e-6)
+    loss64, _ = grads64(ref.model.train(), batch["frames"], batch["H"])
+    bound = float32_bound(loss64, loss_ref, GRAD_STEPS, scale=float(loss64))
+    assert max(error_ratio(loss_fused, loss64, bound), error_ratio(loss_ref, loss64, bound)) <= 1.0
 
 
 def test_without_a_compiler_the_fused_path_falls_back_to_the_reference_once(tmp_path, monkeypatch, caplog):
@@ -193,6 +222,7 @@ def test_a_compiler_without_openmp_builds_the_same_kernels_for_one_thread(tmp_pa
     fake.write_text(f'#!/bin/sh\nfor a in "$@"; do [ "$a" = -fopenmp ] && {{ echo "unsupported option" >&2; '
                     f'exit 1; }}; done\nexec {cxx} "$@"\n')
     fake.chmod(0o755)
+    torch.manual_seed(0)
     x, conv, norm = torch.randn(64, 8, 32), nn.Conv1d(32, 32, 3, padding=1), nn.GroupNorm(8, 32)
     want = fused_ops.conv_gn_act(x, conv, norm, "mish")
     monkeypatch.setattr(fused_ops, "_LIB", None)
@@ -213,3 +243,20 @@ def test_the_fused_kernels_run_on_torchs_openmp_runtime_not_a_second_one():
     ours, torchs = fused_ops.library(), ctypes.CDLL(str(TORCH_CPU))  # torch's: the handle already loaded
     entry = [ctypes.cast(lib.GOMP_parallel, ctypes.c_void_p).value for lib in (ours, torchs)]
     assert entry[0] == entry[1]  # one pool: a second runtime would spin against torch's for the same cores
+
+
+@pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="x86-64 targets")
+def test_native_march_builds_for_the_named_target_into_its_own_cache_entry(tmp_path, monkeypatch):
+    """AERMANI_NATIVE_MARCH=x86-64-v2 builds for that target (no AVX, whatever this CPU has) into its own cache
+    entry; a value that is no target name is refused naming the variable before any compiler runs."""
+    source = tmp_path / "avx.cpp"
+    source.write_text('extern "C" int aermani_has_avx() {\n#ifdef __AVX__\nreturn 1;\n#else\nreturn 0;\n#endif\n}\n')
+    monkeypatch.setenv("AERMANI_NATIVE_CACHE", str(tmp_path / "cache"))
+    this_cpu_has_avx = " avx " in Path("/proc/cpuinfo").read_text().replace("\n", " ")
+    for target, avx in (("", this_cpu_has_avx), ("native", this_cpu_has_avx), ("x86-64-v2", False)):
+        monkeypatch.setenv(native_build.MARCH_ENV, target)
+        assert bool(native_build.load(source, "this test").aermani_has_avx()) == avx, target
+    assert len(list((tmp_path / "cache").rglob("avx-*.so"))) == 2  # unset and native: one entry; v2 its own
+    monkeypatch.setenv(native_build.MARCH_ENV, "x86-64 -O0")
+    with pytest.raises(UserError, match=r"AERMANI_NATIVE_MARCH='x86-64 -O0' is not a -march target"):
+        native_build.load(source, "this test")

@@ -2,6 +2,10 @@
 torch or Python headers). Used by runtime/backends/native.py (the reverse process) and models/fused_ops.py (the
 fused training kernels). The cache key covers the source, the flags, the compiler's version and the CPU, so a
 changed source or another machine builds afresh; a build goes to a temporary name first, so a .so is never partial.
+
+The kernels are built for this CPU (-march=native). AERMANI_NATIVE_MARCH=<target> (e.g. x86-64-v2, any value
+the compiler's -march takes) builds them for that target instead: a machine shared by CPUs of several kinds, and
+the test suite's proof that its float32 tolerances hold for another instruction set (README, tests).
 """
 
 from __future__ import annotations
@@ -12,12 +16,25 @@ import os
 import platform
 import shutil
 import subprocess
+import re
 import tempfile
 from pathlib import Path
 
+from aermani.errors import UserError
+
 # no -ffast-math: a shared object linked with it sets flush-to-zero for the loading thread, changing torch's
 # results too (test_native_library_leaves_denormals_alone); the kernels' exp is written out instead
-FLAGS = ["-O3", "-march=native", "-fno-math-errno", "-std=c++17", "-shared", "-fPIC"]
+FLAGS = ["-O3", "-fno-math-errno", "-std=c++17", "-shared", "-fPIC"]
+MARCH_ENV = "AERMANI_NATIVE_MARCH"
+
+
+def march() -> str:
+    """The -march target: $AERMANI_NATIVE_MARCH, else native; a value that is no target name is refused."""
+    value = os.environ.get(MARCH_ENV, "").strip() or "native"
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.+-]*", value):
+        raise UserError(f"{MARCH_ENV}={value!r} is not a -march target: use native or one the compiler knows, "
+                        f"e.g. x86-64-v2, x86-64-v3, skylake-avx512")
+    return value
 
 
 class BuildError(RuntimeError):
@@ -49,7 +66,7 @@ def compiler(what: str) -> str:
 def load(source: Path, what: str, extra_flags: tuple[str, ...] = ()) -> ctypes.CDLL:
     """`source` compiled (once per source/flags/compiler/CPU, then from the cache) and loaded."""
     cxx = compiler(what)
-    flags = [*FLAGS, *extra_flags]
+    flags = [*FLAGS, f"-march={march()}", *extra_flags]
     version = subprocess.run([cxx, "--version"], capture_output=True, text=True, check=False).stdout
     key = hashlib.sha256(source.read_bytes() + " ".join(flags).encode() + version.encode()
                          + _cpu_identity().encode()).hexdigest()[:16]

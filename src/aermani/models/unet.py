@@ -25,11 +25,12 @@ from torch import nn
 from aermani.models import fast_ops, fused_ops
 
 
-def sinusoidal_embedding(k: torch.Tensor, dim: int) -> torch.Tensor:
-    """Fixed sinusoidal features of the (float) diffusion step k (B,) -> (B, dim)."""
+def sinusoidal_embedding(k: torch.Tensor, dim: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """Fixed sinusoidal features of the (float) diffusion step k (B,) -> (B, dim), in `dtype` (the tests' float64
+    reference runs the whole network in float64)."""
     half = dim // 2
-    freqs = torch.exp(-math.log(10000.0) * torch.arange(half, dtype=torch.float32, device=k.device) / max(half - 1, 1))
-    arg = k.float()[:, None] * freqs[None]
+    freqs = torch.exp(-math.log(10000.0) * torch.arange(half, dtype=dtype, device=k.device) / max(half - 1, 1))
+    arg = k.to(dtype)[:, None] * freqs[None]
     return torch.cat([arg.sin(), arg.cos()], dim=-1)
 
 
@@ -140,7 +141,7 @@ class ConditionalUNet1D(nn.Module):
         return out + [b for level in self.up for b in level]
 
     def time_features(self, k: torch.Tensor) -> torch.Tensor:
-        return F.mish(self.time_mlp(sinusoidal_embedding(k, self.time_dim)))
+        return F.mish(self.time_mlp(sinusoidal_embedding(k, self.time_dim, self.time_mlp[0].weight.dtype)))
 
     def cond_features(self, cond: torch.Tensor) -> torch.Tensor:
         return F.mish(self.cond_mlp(cond))
