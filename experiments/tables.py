@@ -25,11 +25,12 @@ import numpy as np
 from aermani.eval.open_loop import TABLE1_SUMMARY, metrics_h_dim, table1_headers, table1_rows
 
 ORDER = ["none", "asmc_integral", "linear_frame", "linear_window", "linear", "sysid", "mlp", "gp", "gpt2", "diffusion",
-         "regime_diffusion"]
+         "regime_diffusion", "oracle_mlp", "oracle_diffusion"]
 LABEL = {"none": "ASMC (controller alone)", "asmc_integral": "ASMC + integral (controller alone)",
          "linear_frame": "Linear (frame)", "linear_window": "Linear (window)", "linear": "Linear", "sysid": "SysID",
          "mlp": "DNN", "gp": "GP", "gpt2": "GPT-2", "diffusion": "Diffusion",
-         "regime_diffusion": "Proposed (regime diffusion)"}
+         "regime_diffusion": "Proposed (regime diffusion)", "oracle_mlp": "Oracle: DNN + true regime",
+         "oracle_diffusion": "Oracle: Diffusion + true regime"}
 PAPER_T1 = {"sysid": [0.125, 0.133, 0.179, 0.175, 0.178, 0.182, 0.190, 0.198],
             "mlp": [0.081, 0.082, 0.087, 0.118, 0.131, 0.149, 0.107, 0.112],
             "gp": [0.076, 0.075, 0.077, 0.109, 0.124, 0.132, 0.101, 0.110],
@@ -90,7 +91,7 @@ def table1(folder: Path) -> str:
         label = "H_hat = 0" if name == "none" else LABEL.get(name, name)
         rows += _with_seed_spread(table1_rows(m, label + _seeds(m)), m)
         n.update(v for k, v in m.items() if k.endswith("/point_samples"))
-        if name in PAPER_T1:
+        if name in PAPER_T1 and h_dim == len(PAPER_T1[name]):  # the paper's rows are the simulated arm's
             paper = PAPER_T1[name]
             rows.append([f"_paper: {LABEL[name]}_"] + [f"_{v:.3f}_" for v in paper] + [f"_{sum(paper) / 8:.3f}_"]
                         + [""] * (len(TABLE1_SUMMARY) - 1))

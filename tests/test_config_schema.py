@@ -23,11 +23,11 @@ SCHEMAS = [
     ("controller/asmc.yaml", ASMCConfig, set(), set()),
     ("mission/pick_place.yaml", MissionConfig, set(), set()),
     # data.sim and data.vehicle are the sim and vehicle groups (${sim}, ${vehicle}); path, validation_path are
-    # data/csv.yaml's; benchmark_flights is written by data/benchmark.py, never configured
-    ("data/sim.yaml", DataConfig, {"sim", "vehicle"}, {"sim", "vehicle", "path", "validation_path",
+    # data/csv.yaml's, split data/nanobench.yaml's; benchmark_flights is written by data/benchmark.py, never configured
+    ("data/sim.yaml", DataConfig, {"sim", "vehicle"}, {"sim", "vehicle", "path", "validation_path", "split",
                                                      "benchmark_flights"}),
     ("sim/default.yaml", SimParams, set(), set()),
-    ("window/default.yaml", WindowSpec, set(), {"frame_dim", "h_dim"}),  # the vehicle's widths
+    ("window/default.yaml", WindowSpec, set(), {"frame_dim", "h_dim", "extra_dim"}),  # the data config's widths
 ]
 
 

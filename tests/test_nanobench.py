@@ -4,6 +4,7 @@ refusals, the nominal actuation model, the rows kept, strict causality of every 
 from __future__ import annotations
 
 import gzip
+import json
 import logging
 import shutil
 from pathlib import Path
@@ -24,8 +25,8 @@ CFG = {"log_hz": 100, "derivative": {"method": "savgol", "window": 21, "order": 
 
 
 def _flight(path: Path) -> tuple[dict, dict]:
-    v = nb.vehicle()
-    return nb.flight_arrays(Path(path), CFG, v["actuation"], np.asarray(v["mbar"]))
+    v = nb.crazyflie()
+    return nb.flight_arrays(Path(path), CFG, v.actuation, v.mbar_array)
 
 
 def _rows(path: Path) -> tuple[list[str], list[list[str]]]:
@@ -84,11 +85,27 @@ def test_plain_csv_reads_like_gzip(tmp_path):
 
 def test_a_log_that_never_flies_is_skipped_with_one_warning(caplog):
     assert _flight(GROUNDED)[0] is None
+    nb._LAST_READ.clear()
     with caplog.at_level(logging.WARNING, logger="aermani.data.nanobench"):
         flights = nb.read_flights(EXCERPT, CFG)
+        assert nb.read_flights(EXCERPT, CFG) is flights  # read once per run: the check before work, then the load
     assert sorted(flights) == ["mellinger/B9_trefoil_slow_rep2", "pid/B2_circle_slow_rep3"]
     warned = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
     assert len(warned) == 1 and "B7_oval_slow_rep1" in warned[0] and "never fly" in warned[0]
+
+
+def test_a_changed_log_is_read_again(tmp_path):
+    root = tmp_path / "logs"
+    root.mkdir()
+    shutil.copy(CIRCLE, root / CIRCLE.name)
+    first = nb.read_flights(root, CFG)
+    header, rows = _rows(CIRCLE)
+    for r in rows[200:]:
+        r[header.index("pz")] = repr(float(r[header.index("pz")]) + 0.01)
+    _write(root / CIRCLE.name, header, rows)
+    again = nb.read_flights(root, CFG)
+    assert again is not first
+    assert not np.array_equal(again["pid/B2_circle_slow_rep3"][0]["chi"], first["pid/B2_circle_slow_rep3"][0]["chi"])
 
 
 # ----------------------------------------------------------------------------------------------- refusals --
@@ -126,8 +143,8 @@ def test_non_increasing_time_and_wrong_rate_are_refused(tmp_path):
     with pytest.raises(nb.NanoBenchLogError, match="column 't' must increase, but data row 11"):
         _flight(_write(tmp_path / "a.csv.gz", header, rows))
     with pytest.raises(nb.NanoBenchLogError, match="not the 1/log_hz"):
-        v = nb.vehicle()
-        nb.flight_arrays(CIRCLE, {**CFG, "log_hz": 200}, v["actuation"], np.asarray(v["mbar"]))
+        v = nb.crazyflie()
+        nb.flight_arrays(CIRCLE, {**CFG, "log_hz": 200}, v.actuation, v.mbar_array)
 
 
 def test_missing_folder_and_empty_folder_are_refused(tmp_path):
@@ -139,7 +156,7 @@ def test_missing_folder_and_empty_folder_are_refused(tmp_path):
 
 # ------------------------------------------------------------------------------------------------ physics --
 def test_equal_motors_level_give_pure_vertical_force():
-    act = nb.vehicle()["actuation"]
+    act = nb.crazyflie().actuation
     pwm = np.full((1, 4), 40000.0)
     tau = nb.nominal_tau(pwm, np.zeros((1, 3)), act)
     f = nb.motor_thrusts(pwm, act)[0, 0]
@@ -150,7 +167,7 @@ def test_equal_motors_level_give_pure_vertical_force():
 
 def test_motor_geometry_signs():
     """Left motors (M3, M4) up: +roll; back motors (M2, M3) up: nose up (+pitch about y-left); M2, M4 up: +yaw."""
-    act = nb.vehicle()["actuation"]
+    act = nb.crazyflie().actuation
     base = np.full(4, 40000.0)
     for motors, axis in (((2, 3), 3), ((1, 2), 4), ((1, 3), 5)):
         pwm = base.copy()
@@ -162,7 +179,7 @@ def test_motor_geometry_signs():
 def test_tilted_thrust_points_along_body_z_and_torques_are_w_transpose_m():
     from aermani.conventions import euler_rate_matrix
 
-    act = nb.vehicle()["actuation"]
+    act = nb.crazyflie().actuation
     eta = np.array([[0.3, -0.2, 1.0]])
     pwm = np.array([[41000.0, 39000.0, 40500.0, 40000.0]])
     tau = nb.nominal_tau(pwm, eta, act)[0]
@@ -198,7 +215,7 @@ def test_causal_derivative_is_exact_on_a_quadratic_and_one_sided():
 
 def test_labels_follow_eq4_with_the_vehicle_mbar():
     a, _ = _flight(CIRCLE)
-    mbar = np.asarray(nb.vehicle()["mbar"])
+    mbar = nb.crazyflie().mbar_array
     np.testing.assert_allclose(a["H"], a["tau"] - mbar * a["chi_ddot"], rtol=0, atol=1e-15)
     # Real-data sanity: the vehicle holds its height on average, so the mean vertical H is the nominal thrust minus
     # nothing but gravity's share of it: positive, and within the map's range (it over-states thrust at low voltage).
@@ -290,3 +307,148 @@ def test_committed_tables_are_what_render_writes():
     text = (ROOT / "src" / "aermani" / "data" / "nanobench_splits.py").read_text()
     infos = [i for i in _infos() if i["controller"] == "mellinger" or i["key"] in sp.VBAT_MEAN]
     assert sp.render(sp.derive(infos), infos) in text
+
+
+def test_frames_are_the_windows_layout():
+    from aermani.data.windows import frame_array
+
+    a, _ = _flight(CIRCLE)
+    mine = _frames(a)
+    ok = ~np.isnan(mine).any(1)
+    assert ok.sum() > len(ok) - 5
+    np.testing.assert_array_equal(mine[ok], frame_array(a)[ok])
+
+
+# ------------------------------------------------------------------------------------------- the dataset --
+def _release_like(tmp_path: Path) -> Path:
+    """The excerpt plus a copy of its circle under the name of a validation flight of the controller split."""
+    root = tmp_path / "release"
+    shutil.copytree(EXCERPT, root)
+    held = sp.SPLITS["controller"]["validation"][1]
+    assert held == "pid/B2_circle_slow_rep2"
+    shutil.copy(CIRCLE, root / "B2_circle_slow_rep2.csv.gz")
+    return root
+
+
+def test_dataset_holds_validation_flights_out_whole_and_scores_the_test_flights(tmp_path):
+    from aermani.data.datamodule import FlightDataModule
+    from aermani.data.sources import load
+
+    root = _release_like(tmp_path)
+    cfg = {"source": "nanobench", "path": str(root), "split": "controller", "vehicle": "crazyflie",
+           "batch_size": 32}
+    ds = load(cfg)
+    names = {f["key"]: i for i, f in enumerate(ds.meta["flights"])}
+    assert set(np.unique(ds.train["flight"])) == {names["pid/B2_circle_slow_rep2"], names["pid/B2_circle_slow_rep3"]}
+    assert set(np.unique(ds.validation["flight"])) == {names["mellinger/B9_trefoil_slow_rep2"]}
+    assert ds.meta["heldout_flights"] == ["pid/B2_circle_slow_rep2"] and ds.vehicle.name == "crazyflie"
+    assert ds.train["chi"].shape[1] == 6 and "vbat" in ds.train
+    dm = FlightDataModule(cfg, {"history": 10, "horizon": 8})
+    dm.setup()
+    held = names["pid/B2_circle_slow_rep2"]
+    assert (ds.train["flight"][dm.val_ends] == held).all() and len(dm.val_ends) > 100
+    assert not (ds.train["flight"][dm.train_ends] == held).any()
+    frames, H = dm.validation_flight_windows()  # the open loop's windows: the test flight's
+    assert frames.shape[1:] == (11, 18) and H.shape[1:] == (8, 6) and len(frames) > 300
+
+
+def test_split_with_none_of_its_test_flights_is_refused():
+    from aermani.data.sources import load
+
+    with pytest.raises(nb.NanoBenchLogError, match="data.split='path': none of its test flights is under"):
+        load({"source": "nanobench", "path": str(EXCERPT), "split": "path", "vehicle": "crazyflie"})
+
+
+def test_a_vehicle_with_joints_is_refused():
+    from aermani.data.sources import load
+
+    with pytest.raises(ValueError, match="data=nanobench needs a quadrotor vehicle .* vehicle 'arm' has joints"):
+        load({"source": "nanobench", "path": str(EXCERPT), "split": "controller", "vehicle": "arm"})
+
+
+def test_train_and_evaluate_open_loop_through_the_cli(tmp_path):
+    from conftest import cli
+
+    data = ["data=nanobench", f"data.path={EXCERPT}", "data.split=controller", "data.batch_size=32"]
+    run = tmp_path / "train"
+    cli("train.py", "model=mlp", *data, "trainer.max_steps=12", "trainer.val_check_interval=6", "logger=csv",
+        f"hydra.run.dir={run}", root=tmp_path)
+    m = json.loads((run / "metrics.json").read_text())
+    assert m["train/steps"] == 12 and "val/rmse_norm/H6" in m and "val/rmse_norm/H7" not in m
+    out = tmp_path / "eval"
+    cli("evaluate.py", "eval=open_loop", f"ckpt_path={run / 'predictor.pt'}", *data, "eval.n_samples=4",
+        "eval.window_stride=3", "logger=csv", f"hydra.run.dir={out}", root=tmp_path)
+    e = json.loads((out / "metrics.json").read_text())
+    assert e["open_loop/rmse_norm"] > 0 and "open_loop/rmse_norm/H6" in e
+    from aermani.data.datamodule import FlightDataModule
+
+    dm = FlightDataModule({"source": "nanobench", "path": str(EXCERPT), "split": "controller",
+                           "vehicle": "crazyflie"}, {"history": 10, "horizon": 8})
+    n_all = len(dm.validation_flight_windows()[0])
+    assert e["open_loop/n_windows"] == -(-n_all // 3)  # every third window of the test flight
+    assert "| mlp |" in (out / "table.md").read_text()
+    bad = cli("train.py", "model=mlp", "data=nanobench", f"data.path={EXCERPT}", "data.split=path", root=tmp_path,
+              check=False)
+    assert bad.returncode == 2 and "none of its test flights" in bad.stderr.strip().splitlines()[-1]
+
+
+def test_the_sources_are_one_tuple():
+    from aermani.data.sources import READERS
+
+    assert set(READERS) | {"sim"} == set(SOURCES) and len(SOURCES) == len(set(SOURCES))
+
+
+# ------------------------------------------------------------------------------------------ oracle inputs --
+def test_oracle_inputs_widen_every_frame_by_the_true_regime(tmp_path):
+    from aermani.data.datamodule import FlightDataModule
+    from aermani.errors import UserError
+
+    cfg = {"source": "nanobench", "path": str(_release_like(tmp_path)), "split": "controller",
+           "vehicle": "crazyflie", "batch_size": 32}
+    dm = FlightDataModule({**cfg, "oracle_inputs": ["vbat"]}, {"history": 10, "horizon": 8})
+    dm.setup()
+    assert (dm.spec.frame_dim, dm.spec.extra_dim) == (19, 1)
+    frames, _ = dm.validation_flight_windows()
+    v = dm.dataset.validation["vbat"]
+    assert frames.shape[2] == 19 and set(np.round(frames[:, -1, -1], 9)) <= set(np.round(v, 9))
+    plain = FlightDataModule(cfg, dm.spec)  # a spec of another width than the data's is refused
+    with pytest.raises(UserError, match="0 oracle input.*extra_dim=1"):
+        plain.setup()
+    with pytest.raises(ValueError, match=r"data.oracle_inputs=\['voltage'\]: each at most once, from vbat"):
+        FlightDataModule({**cfg, "oracle_inputs": ["voltage"]}, {"history": 10, "horizon": 8})
+
+
+def test_an_oracle_model_cannot_fly(tmp_path):
+    import torch
+
+    from aermani.conventions import DATA_SCHEMA
+    from aermani.data.normalization import Normalizer
+    from aermani.errors import UserError
+    from aermani.models.base import WindowSpec, build_model
+    from aermani.runtime.artifact import save_artifact
+    from aermani.runtime.online import OnlinePredictor
+
+    spec = WindowSpec(history=2, horizon=1, frame_dim=19, h_dim=6, extra_dim=1)
+    model = build_model("linear", spec)
+    norm = Normalizer(torch.zeros(19), torch.ones(19), torch.zeros(6), torch.ones(6))
+    meta = {"schema": DATA_SCHEMA, "trained_steps": 0, "vehicle": nb.crazyflie().as_dict()}
+    path = save_artifact(tmp_path / "o.pt", model, norm, spec, meta)
+    with pytest.raises(UserError, match="1 oracle input.*not a predictor a vehicle can fly"):
+        OnlinePredictor(path)
+
+
+@pytest.mark.slow
+def test_oracle_run_trains_and_scores_through_the_cli_and_needs_its_inputs_at_evaluation(tmp_path):
+    from conftest import cli
+
+    data = ["data=nanobench", f"data.path={EXCERPT}", "data.split=controller", "data.batch_size=32"]
+    run = tmp_path / "train"
+    cli("train.py", "model=mlp", *data, "data.oracle_inputs=[vbat]", "trainer.max_steps=6", "logger=csv",
+        f"hydra.run.dir={run}", root=tmp_path)
+    out = tmp_path / "eval"
+    cli("evaluate.py", "eval=open_loop", f"ckpt_path={run / 'predictor.pt'}", *data, "data.oracle_inputs=[vbat]",
+        "eval.n_samples=2", "logger=csv", f"hydra.run.dir={out}", root=tmp_path)
+    assert json.loads((out / "metrics.json").read_text())["open_loop/rmse_norm"] > 0
+    bad = cli("evaluate.py", "eval=open_loop", f"ckpt_path={run / 'predictor.pt'}", *data, "eval.n_samples=2",
+              f"hydra.run.dir={tmp_path / 'bad'}", root=tmp_path, check=False)
+    assert bad.returncode == 2 and "oracle input" in bad.stderr.strip().splitlines()[-1]

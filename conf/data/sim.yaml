@@ -48,6 +48,8 @@ trajectory:                     # control/trajectories.py RandomSinusoidTrajecto
 pid: {}                         # PIDCascade kwargs (control/pid.py defaults)
 sim: ${sim}                      # the sim config group (conf/sim); null = SimParams defaults
 vehicle: ${vehicle}              # the vehicle group (conf/vehicle); the simulator flies the arm only
+oracle_inputs: []               # (serving) per-sample fields given to the model as extra frame inputs: vbat (real
+                                # logs), payload_mass, attached (the regime outright: reference rows, open loop only)
 val_fraction: 0.2               # (serving) share of training segments held out for validation
 split_seed: null                # (serving) null = seed
 batch_size: 256                 # (serving)

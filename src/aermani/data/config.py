@@ -21,8 +21,12 @@ from aermani.vehicle import arm_vehicle, vehicle_from_config
 
 # Bump when the generator's output changes for the same config (invalidates caches).
 GENERATOR_VERSION = 2
-SOURCES = ("sim", "csv")
-NON_GENERATING = ("root", "batch_size", "num_workers", "val_fraction", "split_seed", "processes", "regenerate")
+SOURCES = ("sim", "csv", "nanobench")
+NON_GENERATING = ("root", "batch_size", "num_workers", "val_fraction", "split_seed", "processes", "regenerate",
+                  "oracle_inputs")
+# Per-sample fields a data config may hand a model as extra frame inputs (oracle_inputs): the regime, which the
+# paper's models must infer, given outright, for reference rows only.
+ORACLE_FIELDS = ("vbat", "payload_mass", "attached")
 # Numbers keep the type they are written with (300 vs 300.0): the cache key hashes them as given.
 Num = Union[int, float]
 
@@ -108,6 +112,8 @@ class DataConfig:
     regenerate: bool = False
     path: Optional[str] = None
     validation_path: Optional[str] = None
+    split: Optional[str] = None  # nanobench.yaml's: which of data/nanobench_splits.py
+    oracle_inputs: List[str] = field(default_factory=list)
     # The vehicle group (conf/vehicle, ${vehicle} in the YAML), a shipped vehicle's name, or null: the simulated arm.
     vehicle: Any = None
     # Set by data/benchmark.py only: the resolved benchmark flights whose own cache this config keys.
@@ -195,12 +201,30 @@ def resolve(cfg) -> dict:
         raise ValueError(f"events.hold_s must satisfy 0 < low <= high, got {c['events']['hold_s']}")
     if c["source"] == "csv" and not c["path"]:
         raise ValueError("data source 'csv' needs path= (a CSV file or a folder of CSV files)")
+    if c["source"] == "nanobench":
+        if not c["path"]:
+            raise ValueError("data source 'nanobench' needs path= (a folder of NanoBench logs, *.csv or *.csv.gz)")
+        from aermani.data.nanobench_splits import check
+
+        check(c["split"])
+    bad = [k for k in c["oracle_inputs"] if k not in ORACLE_FIELDS]
+    if bad or len(set(c["oracle_inputs"])) != len(c["oracle_inputs"]):
+        raise ValueError(f"data.oracle_inputs={list(c['oracle_inputs'])}: each at most once, from "
+                         f"{', '.join(ORACLE_FIELDS)}")
     vehicle = vehicle_from_config(c["vehicle"], "data.vehicle")
     if c["source"] == "sim" and vehicle != arm_vehicle():
         raise ValueError(f"vehicle={vehicle.name}: the simulator flies the arm vehicle only (conf/vehicle/arm.yaml); "
                          f"data of another vehicle come from its logs (data sources: {', '.join(SOURCES)})")
     c["vehicle"] = vehicle.as_dict()
     return c
+
+
+def window_dims(c: dict) -> dict:
+    """The WindowSpec widths of a resolved data config: its vehicle's, each frame one column wider per oracle
+    input (appended after tau_prev)."""
+    d = vehicle_from_config(c["vehicle"], "data.vehicle").window_dims()
+    k = len(c.get("oracle_inputs") or ())
+    return {"frame_dim": d["frame_dim"] + k, "h_dim": d["h_dim"], "extra_dim": k}
 
 
 def generating_part(c: dict) -> dict:

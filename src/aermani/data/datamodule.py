@@ -2,7 +2,8 @@
 
 - Split: by segment. The training file's segment ids are permuted with ``split_seed`` (default: the
   data seed) and ``val_fraction`` of them (at least one when > 0) are held out, so overlapping
-  windows never straddle train/val.
+  windows never straddle train/val. A source that names its own held-out segments (dataset meta
+  ``heldout_segments``: the NanoBench split's validation flights, whole) replaces that draw.
 - Normalization: Normalizer.fit on the per-sample frames and H covered by *training* windows only.
 - Batches: frames and H of every sample are normalized once into float32 tensors; a window batch is
   one fancy-index gather (ends[:, None] + offsets). The DataLoader gets a BatchSampler and
@@ -78,7 +79,7 @@ class FlightDataModule(_Base):
         self.vehicle = vehicle_from_config(self.cfg["vehicle"], "data.vehicle")
         if not isinstance(spec, WindowSpec):  # a dict or any object with history/horizon: WindowSpec checks it
             d = dict(spec) if isinstance(spec, dict) else {"history": spec.history, "horizon": spec.horizon}
-            spec = WindowSpec(**{**self.vehicle.window_dims(), **d})
+            spec = WindowSpec(**{**dcfg.window_dims(self.cfg), **d})
         L, S = int(spec.history), int(spec.horizon)
         self.spec, self.L, self.S = spec, L, S
         self.batch_size = int(self.cfg["batch_size"])
@@ -112,17 +113,26 @@ class FlightDataModule(_Base):
         self._loaded = None
         self.dataset, self.dataset_meta = ds, ds.meta
         self.vehicle = ds.vehicle
-        dims = self.vehicle.window_dims()
-        if dims != {"frame_dim": self.spec.frame_dim, "h_dim": self.spec.h_dim}:
-            raise UserError(f"the data are vehicle {self.vehicle.name}'s (frame_dim={dims['frame_dim']}, "
-                            f"h_dim={dims['h_dim']}); the window spec has frame_dim={self.spec.frame_dim}, "
-                            f"h_dim={self.spec.h_dim}")
+        dims = {**dcfg.window_dims(self.cfg), **self.vehicle.window_dims()}
+        dims["frame_dim"] += dims["extra_dim"]
+        if dims != {k: getattr(self.spec, k) for k in dims}:
+            raise UserError(f"the data are vehicle {self.vehicle.name}'s with {dims['extra_dim']} oracle input(s) "
+                            f"(frame_dim={dims['frame_dim']}, h_dim={dims['h_dim']}); the window spec has "
+                            f"frame_dim={self.spec.frame_dim}, h_dim={self.spec.h_dim}, extra_dim={self.spec.extra_dim}")
+        self.oracle = tuple(self.cfg["oracle_inputs"])
+        lacking = [k for k in self.oracle if k not in ds.train or k not in ds.validation]
+        if lacking:
+            raise UserError(f"data.oracle_inputs names {lacking}, which this dataset does not hold per sample "
+                            f"(source {self.cfg['source']!r}); allowed: {', '.join(dcfg.ORACLE_FIELDS)} where held")
         tr = ds.train
         segs = np.unique(tr["segment"])
-        rng = np.random.default_rng(self.split_seed)
-        vf = float(self.cfg["val_fraction"])
-        n_val = 0 if vf == 0 or len(segs) < 2 else min(len(segs) - 1, max(1, int(round(vf * len(segs)))))
-        self.val_segments = np.sort(rng.permutation(segs)[:n_val])
+        if "heldout_segments" in ds.meta:  # the source holds out whole flights (nanobench: the split's own)
+            self.val_segments = np.asarray(ds.meta["heldout_segments"], dtype=np.int64)
+        else:
+            rng = np.random.default_rng(self.split_seed)
+            vf = float(self.cfg["val_fraction"])
+            n_val = 0 if vf == 0 or len(segs) < 2 else min(len(segs) - 1, max(1, int(round(vf * len(segs)))))
+            self.val_segments = np.sort(rng.permutation(segs)[:n_val])
         self.train_segments = np.setdiff1d(segs, self.val_segments)
         ends = window_starts(tr["segment"], self.L, self.S)
         in_val = np.isin(tr["segment"][ends], self.val_segments)
@@ -130,7 +140,7 @@ class FlightDataModule(_Base):
         if len(self.train_ends) == 0:
             raise ValueError(f"no training windows: segments too short for L={self.L}, S={self.S} "
                              f"(segment_s={self.cfg['segment_s']}, log_hz={self.cfg['log_hz']})")
-        F = frame_array(tr)
+        F = frame_array(tr, self.oracle)
         n = len(F)
         fmask = covered_mask(n, self.train_ends, -self.L, 0)
         hmask = covered_mask(n, self.train_ends, 0, self.S - 1)
@@ -182,7 +192,7 @@ class FlightDataModule(_Base):
         self.setup()
         v = self.dataset.validation
         if self.validation_source == "validation_flight":
-            return gather_windows(v, window_starts(v["segment"], self.L, self.S), self.L, self.S)
+            return gather_windows(v, window_starts(v["segment"], self.L, self.S), self.L, self.S, extra=self.oracle)
         return gather_windows(self.dataset.train, self.val_ends, self.L, self.S, frames=self._F_phys)
 
     def validation_flight_arrays(self) -> dict:

@@ -14,7 +14,7 @@ What each sample holds (vehicle: conf/vehicle/crazyflie.yaml, n = 0, chi in R^6)
             (``causal_derivative``: a one-sided Savitzky-Golay differentiator), so no input reaches past t. The release's vx vy vz are a centred filter of the position (they reach past t)
             and are not read.
 - tau_t     the world force [N] and the torques conjugate to the Euler angles [N m] that the four motor PWMs of row
-            t give through the vehicle's nominal model (per-motor thrust f(u), yaw torque q(f), motor positions),
+            t give through the vehicle's nominal model (``actuation`` of conf/vehicle/crazyflie.yaml) (per-motor thrust f(u), yaw torque q(f), motor positions),
             rotated with the attitude of row t: F = R(eta) (0, 0, sum f), tau_eta = W(eta)^T M_body.
 - H_t       tau_t - Mbar chi_ddot_t (paper eq. 4), chi_ddot by the simulator's rule (data config ``derivative``,
             labels.differentiate: Savitzky-Golay 21/3 by default) applied to a centred velocity of chi (the same
@@ -52,7 +52,7 @@ from aermani.data import config as dcfg
 from aermani.data import nanobench_splits
 from aermani.data.labels import differentiate, segment_bounds
 from aermani.data.store import DatasetError, FlightDataset, base_meta, coerce, verify_arrays
-from aermani.vehicle import vehicle_from_config
+from aermani.vehicle import load_vehicle, vehicle_from_config
 
 log = logging.getLogger(__name__)
 
@@ -349,33 +349,40 @@ def flight_arrays(path: Path, c: dict, actuation: dict, mbar: np.ndarray) -> tup
 
 
 # ------------------------------------------------------------------------------------------------------ vehicle --
-# Stand-in for conf/vehicle/crazyflie.yaml until the vehicle-generic core provides it (same keys and values).
-_CRAZYFLIE = {
-    "name": "crazyflie",
-    "mbar": [0.027, 0.027, 0.027, 1.6571710e-5, 1.6655602e-5, 2.9261652e-5],
-    "actuation": {
-        "pwm_to_thrust": [5.484560e-4, 1.032633e-6, 2.130295e-11],
-        "thrust_to_torque": [1.563383e-5, 0.005964552],
-        "motor_positions": [[0.0325269, -0.0325269], [-0.0325269, -0.0325269], [-0.0325269, 0.0325269],
-                            [0.0325269, 0.0325269]],
-        "motor_yaw_sign": [-1, 1, -1, 1],
-    },
-}
+ACTUATION_KEYS = ("pwm_to_thrust", "thrust_to_torque", "motor_positions", "motor_yaw_sign")
 
 
-def vehicle() -> dict:
-    return _CRAZYFLIE
+def crazyflie(data_vehicle=None):
+    """The vehicle whose nominal model turns the PWMs into tau: the data config's (conf/data/nanobench.yaml sets
+    crazyflie); refused in one line when it has joints or lacks one of ACTUATION_KEYS."""
+    v = load_vehicle("crazyflie") if data_vehicle is None else vehicle_from_config(data_vehicle, "data.vehicle")
+    missing = [k for k in ACTUATION_KEYS if k not in (v.actuation or {})]
+    if v.n_joints or missing:
+        why = f"joints {list(v.joint_names)}" if v.n_joints else f"no actuation key(s) {missing}"
+        raise ValueError(f"data=nanobench needs a quadrotor vehicle with a nominal actuation model "
+                         f"(data.vehicle=crazyflie); vehicle {v.name!r} has {why}")
+    return v
 
 
 # ------------------------------------------------------------------------------------------------------ dataset --
+_LAST_READ: dict = {}  # the last read_flights result, keyed by its files' (name, size, mtime) and the config
+
+
 def read_flights(path, c: dict) -> dict[str, tuple[dict, dict]]:
     """{key: (arrays, info)} of every log under ``path`` that flies; the ones that never fly are skipped with one
-    warning naming them."""
-    v = vehicle()
-    mbar = np.asarray(v["mbar"], dtype=np.float64)
+    warning naming them. A second call on unchanged files with the same settings returns the first's result (a run
+    checks its data before any work, then loads it: the files are read once)."""
+    import json
+
+    v = crazyflie(c.get("vehicle"))
+    files = log_files(path)
+    key = json.dumps([[(str(f), f.stat().st_size, f.stat().st_mtime_ns) for f in files], c.get("log_hz"),
+                      c.get("derivative"), v.as_dict()], sort_keys=True, default=str)
+    if _LAST_READ.get("key") == key:
+        return _LAST_READ["flights"]
     flights, skipped = {}, []
-    for f in log_files(path):
-        arrays, info = flight_arrays(f, c, v["actuation"], mbar)
+    for f in files:
+        arrays, info = flight_arrays(f, c, v.actuation, v.mbar_array)
         if arrays is None:
             skipped.append(info["name"])
             continue
@@ -388,6 +395,7 @@ def read_flights(path, c: dict) -> dict[str, tuple[dict, dict]]:
                     "z above %g m): %s", len(skipped), MIN_FLIGHT_S, PWM_ON, AIRBORNE_Z_M, ", ".join(skipped))
     if not flights:
         raise NanoBenchLogError(f"data.path={str(path)!r}: no log under it flies")
+    _LAST_READ.update(key=key, flights=flights)
     return flights
 
 
@@ -432,12 +440,11 @@ def load_nanobench_dataset(data_cfg) -> FlightDataset:
     test = _concat([(keys.index(k), flights[k][0]) for k in present["test"]])
     held_ids = [keys.index(k) for k in present["validation"]]
     train, test = coerce(train, "nanobench train"), coerce(test, "nanobench test")
-    v = vehicle_from_config(vehicle(), "the NanoBench vehicle")
+    v = crazyflie(c["vehicle"])
     verify_arrays(train, f"nanobench {c['path']} train", v)
     verify_arrays(test, f"nanobench {c['path']} test", v)
     meta = base_meta(c)
     meta.update(
-        MBAR=list(vehicle()["mbar"]), vehicle=vehicle(),
         flights=[flights[k][1] for k in keys],
         split={"name": c["split"], **present},
         heldout_flights=present["validation"],

@@ -30,23 +30,26 @@ def window_starts(segment: np.ndarray, L: int, S: int) -> np.ndarray:
     return t[run[t - L - 1] == run[t + S - 1]]
 
 
-def frame_array(arrays: dict) -> np.ndarray:
-    """Per-sample frames (N, 3 D), D = chi's width: row j = (chi_j, chi_dot_j, tau_{j-1}); row 0's tau part is zero
-    (never used by a valid window)."""
+def frame_array(arrays: dict, extra: tuple = ()) -> np.ndarray:
+    """Per-sample frames (N, 3 D + len(extra)), D = chi's width: row j = (chi_j, chi_dot_j, tau_{j-1}, then the
+    per-sample fields ``extra`` names at j: the oracle inputs); row 0's tau part is zero (never used by a valid
+    window)."""
     chi, chi_dot, tau = (np.asarray(arrays[k]) for k in ("chi", "chi_dot", "tau"))
     tau_prev = np.zeros_like(tau)
     tau_prev[1:] = tau[:-1]
     if not chi.shape[1:] == chi_dot.shape[1:] == tau.shape[1:]:
         raise ValueError(f"chi {chi.shape}, chi_dot {chi_dot.shape} and tau {tau.shape} must have one width")
-    return np.concatenate([chi, chi_dot, tau_prev], axis=1)
+    cols = [np.asarray(arrays[k], dtype=np.float64).reshape(len(chi), 1) for k in extra]  # oracle inputs at j
+    return np.concatenate([chi, chi_dot, tau_prev, *cols], axis=1)
 
 
-def gather_windows(arrays: dict, t_idx: np.ndarray, L: int, S: int, frames: np.ndarray | None = None):
+def gather_windows(arrays: dict, t_idx: np.ndarray, L: int, S: int, frames: np.ndarray | None = None,
+                   extra: tuple = ()):
     """frames (n, L+1, 3 D) and H (n, S, D) for window ends t_idx, in the arrays' units and dtype.
     Pass a precomputed ``frames`` (from frame_array) to avoid rebuilding it."""
     _check_LS(L, S)
     t_idx = np.asarray(t_idx, dtype=np.int64)
-    F = frame_array(arrays) if frames is None else frames
+    F = frame_array(arrays, extra) if frames is None else frames
     H = np.asarray(arrays["H"])
     return F[t_idx[:, None] + np.arange(-L, 1)], H[t_idx[:, None] + np.arange(S)]
 

@@ -29,6 +29,7 @@ def check_evaluation(cfg: DictConfig) -> None:
             if art is not None:
                 cli.check_flies_in_sim(art)
             return
+        from aermani.data.config import resolve, window_dims
         from aermani.data.sources import check_before_work
         from aermani.models.base import WindowSpec
 
@@ -39,5 +40,6 @@ def check_evaluation(cfg: DictConfig) -> None:
         if art is not None:
             art.check_compatible(None, DATA_SCHEMA, vehicle)
         else:
-            WindowSpec(history=int(cfg.window.history), horizon=int(cfg.window.horizon), **vehicle.window_dims())
+            WindowSpec(history=int(cfg.window.history), horizon=int(cfg.window.horizon),
+                       **window_dims(resolve(data)))
         check_before_work(data)

@@ -75,6 +75,9 @@ def open_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
     if spec is None:  # the controller alone: the window config's L and S, the data's vehicle's widths
         spec = {"history": int(cfg.window.history), "horizon": int(cfg.window.horizon)}
     point_samples = int(cfg.eval.get("point_samples", 16))
+    stride = int(cfg.eval.get("window_stride", 1))
+    if stride < 1:
+        raise ValueError(f"eval.window_stride must be >= 1, got {stride}")
     if point_samples < 1:
         raise ValueError(f"eval.point_samples must be >= 1, got {point_samples}")
     window_s = float(cfg.eval.get("event_window_s", 2.0))
@@ -84,6 +87,7 @@ def open_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
     if predictor:
         predictor.artifact.check_compatible(spec, dm.schema, dm.vehicle)
     frames, H = dm.validation_flight_windows()
+    frames, H = frames[::stride], H[::stride]
     dm.setup()
     h_std = predictor.h_std if predictor else dm.normalizer.h_std.numpy()
     scorer = predictor if predictor else ZeroBatchPredictor()

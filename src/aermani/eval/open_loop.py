@@ -98,14 +98,15 @@ def run_open_loop(predictor, frames, H, h_std, n_samples: int = 32, point_sample
     """Score ``predictor`` (``.predict_batch(frames) -> (N, D)``, optional ``.sample_batch(frames, n)``,
     optional ``.sample_steps(frames, n)``) as the module docstring says.
 
-    frames: (N, L+1, 3 D) physical; H: (N, D) or (N, S, D) physical (D = 6+n, the vehicle's); h_std: (D,)
+    frames: (N, L+1, 3 D + oracle inputs) physical; H: (N, D) or (N, S, D) physical (D = 6+n, the vehicle's); h_std: (D,)
     training-set std of H. Returns flat metrics: {prefix}/rmse_norm, {prefix}/rmse_norm/H1..HD, {prefix}/rmse/H1..HD,
     {prefix}/rmse_norm_1sample (and per component), {prefix}/n_windows, and {prefix}/crps, {prefix}/coverage90
     (and per component), {prefix}/point_samples for probabilistic predictors."""
     frames = np.asarray(frames)
     y = _target(H)
-    if frames.ndim != 3 or len(frames) != len(y) or frames.shape[2] != 3 * y.shape[1]:
-        raise ValueError(f"frames must be (N, L+1, {3 * y.shape[1]}) with N = {len(y)} windows, got {frames.shape}")
+    if frames.ndim != 3 or len(frames) != len(y) or frames.shape[2] < 3 * y.shape[1]:  # + any oracle inputs
+        raise ValueError(f"frames must be (N, L+1, {3 * y.shape[1]} + oracle inputs) with N = {len(y)} windows, "
+                         f"got {frames.shape}")
     if len(y) == 0:
         raise ValueError("no windows to score (N = 0)")
     std = np.asarray(h_std, float).reshape(-1)

@@ -26,15 +26,20 @@ class WindowSpec:
     # The vehicle's widths (Vehicle.window_dims()): no default, a model is built for the data it will see.
     frame_dim: int = field(kw_only=True)  # 3 (6+n): chi, chi_dot, tau_prev
     h_dim: int = field(kw_only=True)  # 6+n
+    # Oracle inputs appended to each frame (data.oracle_inputs: the regime given outright, for reference rows); 0
+    # for every model that must infer the regime.
+    extra_dim: int = field(default=0, kw_only=True)
 
     def __post_init__(self):
         if int(self.history) < 1:
             raise ValueError(f"history L must be >= 1, got L={self.history}")
         if int(self.horizon) < 1:
             raise ValueError(f"horizon S must be >= 1, got S={self.horizon}")
-        if int(self.h_dim) < BASE_DIM or int(self.frame_dim) != 3 * int(self.h_dim):
-            raise ValueError(f"frame_dim={self.frame_dim}, h_dim={self.h_dim}: need h_dim = 6+n >= 6 (chi's width) "
-                             f"and frame_dim = 3 h_dim (chi, chi_dot, tau_prev)")
+        if (int(self.h_dim) < BASE_DIM or int(self.extra_dim) < 0
+                or int(self.frame_dim) != 3 * int(self.h_dim) + int(self.extra_dim)):
+            raise ValueError(f"frame_dim={self.frame_dim}, h_dim={self.h_dim}, extra_dim={self.extra_dim}: need "
+                             f"h_dim = 6+n >= 6 (chi's width) and frame_dim = 3 h_dim + extra_dim (chi, chi_dot, "
+                             f"tau_prev, then the oracle inputs)")
 
     @property
     def chi_dim(self) -> int:

@@ -80,7 +80,7 @@ class Artifact:
                             f"(chi = {', '.join(vehicle.chi_names)}, Mbar {list(vehicle.mbar)})")
         if spec is None:
             return
-        for field in ("history", "horizon", "frame_dim", "h_dim"):
+        for field in ("history", "horizon", "frame_dim", "h_dim", "extra_dim"):
             mine, theirs = getattr(self.spec, field), getattr(spec, field)
             if mine != theirs:
                 raise UserError(f"checkpoint {field}={mine} does not match the data's {field}={theirs}")
@@ -123,7 +123,7 @@ def artifact_from_dict(d: dict) -> Artifact:
         raise UserError(f"artifact ({ARTIFACT_FORMAT}) lacks the field(s) {missing}: not written by aermani")
     spec = WindowSpec(**d["spec"])
     vehicle = artifact_vehicle(d["meta"])
-    if vehicle.window_dims() != {"frame_dim": spec.frame_dim, "h_dim": spec.h_dim}:
+    if vehicle.window_dims() != {"frame_dim": spec.frame_dim - spec.extra_dim, "h_dim": spec.h_dim}:
         raise UserError(f"artifact spec frame_dim={spec.frame_dim}, h_dim={spec.h_dim} does not fit its vehicle "
                         f"{vehicle.name!r} ({vehicle.window_dims()})")
     model = build_model(d["model_name"], spec, **d["model_config"])

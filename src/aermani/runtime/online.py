@@ -13,6 +13,7 @@ import time
 import numpy as np
 import torch
 
+from aermani.errors import UserError
 from aermani.runtime.artifact import Artifact, load_artifact
 from aermani.runtime.sampler import FastDiffusionSampler
 
@@ -59,6 +60,10 @@ class OnlinePredictor:
         if not isinstance(artifact, Artifact):
             artifact = load_artifact(artifact)
         artifact = artifact.with_inference(inference, inference_steps)
+        if artifact.spec.extra_dim:
+            raise UserError(f"this checkpoint's model reads {artifact.spec.extra_dim} oracle input(s) per frame "
+                            "(data.oracle_inputs): a reference for open-loop scoring, not a predictor a vehicle can "
+                            "fly (no flight measures them)")
         self.artifact = artifact
         self.model = artifact.model.eval()
         self.normalizer = artifact.normalizer

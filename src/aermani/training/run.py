@@ -33,6 +33,7 @@ def _instantiate_all(node) -> list:
 def check_run(cfg: DictConfig):
     """Refuse a run that cannot succeed (UserError, one line at the entry point) before anything is generated,
     trained or logged. Returns (WindowSpec, checkpoint to resume from or None)."""
+    from aermani.data.config import resolve, window_dims
     from aermani.data.sources import check_before_work
     from aermani.models.base import MODEL_REGISTRY, WindowSpec, build_model
     from aermani.training.resume import check_resume, resume_path
@@ -47,7 +48,8 @@ def check_run(cfg: DictConfig):
                         f"states every one of {', '.join(MODULE_OPTIONS)} (see conf/model/mlp.yaml)")
     with user_input():
         vehicle = data_vehicle(cfg)
-        spec = WindowSpec(history=int(cfg.window.history), horizon=int(cfg.window.horizon), **vehicle.window_dims())
+        spec = WindowSpec(history=int(cfg.window.history), horizon=int(cfg.window.horizon),
+                          **window_dims(resolve(OmegaConf.to_container(cfg.data, resolve=True))))
         model = build_model(name, spec, **OmegaConf.to_container(cfg.model.config, resolve=True))
     ckpt = resume_path(cfg, Path(cfg.paths.output_dir))
     if ckpt:

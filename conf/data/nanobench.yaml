@@ -1,0 +1,14 @@
+# NanoBench Crazyflie 2.1 flights (BSD-3; src/aermani/data/nanobench.py): python train.py data=nanobench
+#   data.path=<a copy of the release: a folder of its CSVs, gzip or plain, with their *_metadata.yaml> data.split=path
+# Every log under path is one flight; the split (data/nanobench_splits.py) names its training flights, the ones held
+# out of them for validation, and the test flights that evaluate.py eval=open_loop scores.
+defaults:
+  - sim
+  - _self_
+source: nanobench
+path: ???                       # a folder of NanoBench logs
+split: path                     # path | speed | controller | battery
+log_hz: 100                     # the Vicon rows' rate (the loader checks every flight against it)
+control_hz: 100
+physics_hz: 400
+vehicle: crazyflie              # the logs are a Crazyflie's: its nominal model (conf/vehicle) turns PWM into tau
