@@ -23,7 +23,7 @@ from aermani.vehicle import arm_vehicle, vehicle_from_config
 GENERATOR_VERSION = 2
 SOURCES = ("sim", "csv", "nanobench")
 NON_GENERATING = ("root", "batch_size", "num_workers", "val_fraction", "split_seed", "processes", "regenerate",
-                  "oracle_inputs")
+                  "oracle_inputs", "split")
 # Per-sample fields a data config may hand a model as extra frame inputs (oracle_inputs): the regime, which the
 # paper's models must infer, given outright, for reference rows only.
 ORACLE_FIELDS = ("vbat", "payload_mass", "attached")
