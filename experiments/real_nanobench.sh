@@ -4,8 +4,8 @@
 #
 #   DATA=<your copy of the NanoBench release> bash experiments/real_nanobench.sh        search, train, score, tables
 #   DATA=... bash experiments/real_nanobench.sh tables                                  only redraw the tables
-#   SPLITS="path speed controller battery" SEEDS="0 1 2" STEPS=600 MAX_STEPS=2400 JOBS=2 OUT=outputs/real_nanobench
-#   LR_STEPS=300 LR_FACTORS="1 3 10"
+#   SPLITS="path speed controller battery" SEEDS="0 1 2" SLOW_SEEDS="0 1 2" STEPS=600 MAX_STEPS=2400 JOBS=2
+#   LR_STEPS=300 LR_FACTORS="1 3 10" EVAL_STRIDE=5 OUT=outputs/real_nanobench
 #
 # The protocol of experiments/benchmark.sh at the size of this data (about 130k airborne samples in all): each model
 # with an optimizer is first trained at its config's lr times each of LR_FACTORS (seed 0, LR_STEPS steps, on the
@@ -17,7 +17,9 @@
 # only, so no test flight of any split decides anything. Oracle rows: the unconditioned diffusion model and the MLP
 # given the true battery voltage as one more frame input (data.oracle_inputs=[vbat]). Scores: evaluate.py
 # eval=open_loop on the split's test flights, diffusion and GP on the mean of 16 draws, CRPS beside it. Runs
-# resume and finished steps are skipped, as in benchmark.sh.
+# resume and finished steps are skipped, as in benchmark.sh. SLOW_SEEDS are the training seeds of gp and gpt2 (the
+# slowest to train); the closed-form fits (linear, sysid) are deterministic given the data and run on the first seed
+# only. Every EVAL_STRIDE-th test window is scored (windows 10 ms apart share 10 of their 11 frames).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 stage=${1:-all}
@@ -25,6 +27,8 @@ case $stage in all|tables) ;; *) echo "stage=$stage; choose all or tables" >&2; 
 : "${DATA:?set DATA to a folder holding the NanoBench logs (*.csv or *.csv.gz with their *_metadata.yaml)}"
 SPLITS=${SPLITS:-path speed controller battery}
 SEEDS=${SEEDS:-0 1 2}
+SLOW_SEEDS=${SLOW_SEEDS-$SEEDS}
+EVAL_STRIDE=${EVAL_STRIDE:-5}
 STEPS=${STEPS:-600}
 MAX_STEPS=${MAX_STEPS:-2400}
 VAL_EVERY=${VAL_EVERY:-100}
@@ -34,7 +38,8 @@ LR_FACTORS=${LR_FACTORS:-1 3 10}
 OUT=${OUT:-outputs/real_nanobench}
 PY=${PY:-.venv/bin/python}
 first_split=${SPLITS%% *}
-export WANDB_MODE=offline WANDB_SILENT=true OMP_NUM_THREADS=1 PY OUT DATA STEPS VAL_EVERY LR_STEPS first_split
+export WANDB_MODE=offline WANDB_SILENT=true OMP_NUM_THREADS=1 PY OUT DATA STEPS VAL_EVERY LR_STEPS first_split \
+  EVAL_STRIDE
 BUDGETS=$OUT/budgets.txt
 export BUDGETS
 
@@ -112,6 +117,10 @@ jobs() {  # one line per job: <split> <name>_s<seed> <overrides...>; the first s
     for seed in $SEEDS; do
       for entry in "${MODELS[@]}"; do
         name=${entry%%:*}
+        case $name in
+          gp|gpt2) [[ " $SLOW_SEEDS " == *" $seed "* ]] || continue ;;
+          linear_*|sysid) [ "$seed" = "${SEEDS%% *}" ] || continue ;;
+        esac
         line="$split ${name}_s$seed seed=$seed ${entry#*:} $(lr_of "$name")"
         echo "${line% }"
       done
@@ -134,7 +143,7 @@ pipeline() {  # pipeline <split> <name> <overrides...>
   fi
   finished "$OUT/$split/open_loop/$name" "$run/predictor.pt" || step "open_loop $split/$name" \
     "$OUT/$split/open_loop/$name" $PY evaluate.py eval=open_loop ckpt_path="$run/predictor.pt" $(data_args "$split") \
-    $(for o in "$@"; do case $o in data.oracle_inputs=*) echo "$o" ;; esac; done) eval.n_samples=16 "${log[@]}" || true
+    $(for o in "$@"; do case $o in data.oracle_inputs=*) echo "$o" ;; esac; done) eval.n_samples=16 eval.window_stride="$EVAL_STRIDE" "${log[@]}" || true
 }
 export -f finished step pipeline lr_search raised_budget trained_to data_args
 
