@@ -415,3 +415,11 @@ def test_bench_train_against_refuses_a_bad_argument_before_any_work(args, named)
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.startswith("error: ") and named in proc.stderr and len(proc.stderr.splitlines()) == 1
+
+
+@pytest.mark.parametrize("args, named", [(["no-such-commit"], "COMMIT=no-such-commit"), (["HEAD", "0"], "STEPS=0")])
+def test_same_numbers_against_refuses_a_bad_argument_before_any_work(args, named):
+    proc = subprocess.run(["bash", str(ROOT / "experiments" / "same_numbers_against.sh"), *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.startswith("error: ") and named in proc.stderr and len(proc.stderr.splitlines()) == 1

@@ -191,7 +191,9 @@ def test_every_model_trains_scores_runs_online_and_exports(name, v, logs, tmp_pa
 
 def test_the_command_line_trains_and_scores_the_crazyflie(logs, tmp_path):
     """train.py and evaluate.py on the n = 0 vehicle: Table I has the six columns H1..H6; a closed loop of that
-    checkpoint (the simulator flies the arm) and an arm dataset for it are refused in one line."""
+    checkpoint (the simulator flies the arm) and arm data for it are refused before any work."""
+    from aermani.errors import UserError
+    from aermani.eval.checks import check_evaluation
     from conftest import cli
 
     train, val = logs["crazyflie"]
@@ -203,13 +205,11 @@ def test_the_command_line_trains_and_scores_the_crazyflie(logs, tmp_path):
     cli("evaluate.py", f"ckpt_path={ckpt}", "eval=open_loop", *data, f"hydra.run.dir={tmp_path}/eval", root=tmp_path)
     table = (tmp_path / "eval" / "table.md").read_text()
     assert "| method | H1 | H2 | H3 | H4 | H5 | H6 | mean |" in table and "H7" not in table
-    bad = cli("evaluate.py", f"ckpt_path={ckpt}", "eval=closed_loop", f"hydra.run.dir={tmp_path}/cl", root=tmp_path,
-              check=False)
-    assert bad.returncode == 2 and "flies the simulated arm vehicle; this checkpoint is vehicle 'crazyflie'" in bad.stderr
-    arm_train, arm_val = logs["arm"]
-    bad = cli("evaluate.py", f"ckpt_path={ckpt}", "eval=open_loop", "data=csv", f"data.path={arm_train}",
-              f"hydra.run.dir={tmp_path}/e2", root=tmp_path, check=False)
-    assert bad.returncode == 2 and "checkpoint vehicle 'crazyflie'" in bad.stderr and "the data's 'arm'" in bad.stderr
+    with pytest.raises(UserError, match="flies the simulated arm vehicle; this checkpoint is vehicle 'crazyflie'"):
+        check_evaluation(compose_config("eval", [f"ckpt_path={ckpt}", "eval=closed_loop"]))
+    arm = ["data=csv", f"data.path={logs['arm'][0]}"]
+    with pytest.raises(UserError, match="checkpoint vehicle 'crazyflie' .* does not match the data's 'arm'"):
+        check_evaluation(compose_config("eval", [f"ckpt_path={ckpt}", "eval=open_loop", *arm]))
 
 
 # ------------------------------------------------------------------------------------- kernels at n = 0 --
