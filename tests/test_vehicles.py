@@ -71,6 +71,8 @@ def test_crazyflie_actuation_is_physically_consistent():
     ({"name": "v", "mbar": [1] * 6, "mass": 1}, r"unknown key\(s\) \['mass'\]"),
     ({"mbar": [1] * 6}, r"missing key\(s\) \['name'\]"),
     ({"name": "v", "mbar": [1] * 6, "actuation": [1]}, "actuation must be a mapping"),
+    ({"name": "v", "mbar": 2.0}, "mbar must be a list of numbers"),
+    ({"name": "v", "joint_names": "alpha1", "mbar": [1] * 7}, "joint_names must be a list of names"),
 ])
 def test_bad_vehicle_is_refused_in_one_line(d, match):
     with pytest.raises(ValueError, match=match):

@@ -45,6 +45,8 @@ class Vehicle:
         where = f"vehicle {self.name!r}"
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"vehicle name must be a non-empty string, got {self.name!r}")
+        if isinstance(self.joint_names, str) or not isinstance(self.joint_names, (list, tuple, type(None))):
+            raise ValueError(f"{where}: joint_names must be a list of names, got {self.joint_names!r}")
         joints = tuple(self.joint_names or ())
         if not all(isinstance(j, str) and j for j in joints):
             raise ValueError(f"{where}: joint_names must be non-empty strings, got {list(joints)}")
@@ -119,7 +121,7 @@ class Vehicle:
         if unknown or missing:
             what = f"unknown key(s) {unknown}" if unknown else f"missing key(s) {missing}"
             raise ValueError(f"{where}: {what}; allowed: {list(_KEYS)}")
-        return cls(d["name"], tuple(d.get("joint_names") or ()), tuple(d["mbar"]), d.get("actuation"))
+        return cls(d["name"], d.get("joint_names") or (), d["mbar"], d.get("actuation"))
 
     def __eq__(self, other) -> bool:
         return isinstance(other, Vehicle) and self.as_dict() == other.as_dict()
