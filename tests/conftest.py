@@ -69,18 +69,22 @@ def one_thread():
 
 
 def conf_yaml(name: str) -> dict:
-    """One file of conf/ as a dict, e.g. conf_yaml("sim/default.yaml")."""
-    import yaml
+    """One option of a config group as the commands compose it (its schema's defaults, then the file), resolved, e.g.
+    conf_yaml("sim/default.yaml")."""
+    from omegaconf import OmegaConf
 
-    return yaml.safe_load((ROOT / "conf" / name).read_text()) or {}
+    group, option = name.removesuffix(".yaml").split("/")
+    primary = "train" if group == "model" else "eval"
+    return OmegaConf.to_container(compose_config(primary, [f"{group}={option}"])[group], resolve=True)
 
 
-def compose_config(name: str, overrides: list[str] = ()):
-    """A primary config of conf/ ("train", "eval") composed by Hydra with these overrides, as the commands do."""
+def compose_config(name: str, overrides: list[str] = (), hydra: bool = False):
+    """A primary config of conf/ ("train", "eval") composed by Hydra with these overrides, as the commands do
+    (``hydra``: with the hydra node, e.g. an experiment's sweep)."""
     from hydra import compose, initialize_config_dir
 
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-        return compose(name, overrides=list(overrides))
+        return compose(name, overrides=list(overrides), return_hydra_config=hydra)
 
 
 def product_closed_loop_config(*overrides: str, **fields) -> dict:

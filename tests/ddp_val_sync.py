@@ -50,7 +50,7 @@ def main(out: str, data_root: str) -> None:
             f"data.root={data_root}", "paths.output_dir=" + out, "model.val_backend=eager", "model.val_samples=4",
             "model.config.down_dims=[16,32]", "model.config.cond_dim=32", "model.config.time_dim=16"])
     torch.set_num_threads(1)
-    spec = WindowSpec(history=cfg.window.history, horizon=cfg.window.horizon, **ARM.window_dims())
+    spec = WindowSpec.from_cfg(cfg.window, **ARM.window_dims())
     module = build_module(cfg, spec)
     dm = FlightDataModule(OmegaConf.to_container(cfg.data, resolve=True), spec)
     trainer = L.Trainer(accelerator="cpu", devices=2, strategy="ddp", max_steps=2, val_check_interval=2,

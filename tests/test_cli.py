@@ -10,7 +10,7 @@ import pytest
 import torch
 import yaml
 
-from conftest import ROOT, TINY_DATA, cli, compose_config
+from conftest import ROOT, TINY_DATA, cli, compose_config, conf_yaml
 
 MODELS = ["regime_diffusion", "diffusion", "mlp", "gp", "gpt2", "sysid"]
 
@@ -255,8 +255,7 @@ def test_installed_commands_take_a_users_config_dir(installed, tmp_path):
                         "mission=late_drop", "--cfg", "job", cwd=tmp_path)
     assert ev.returncode == 0, ev.stderr
     mission = yaml.safe_load(ev.stdout)["mission"]
-    shipped = yaml.safe_load((ROOT / "conf" / "mission" / "pick_place.yaml").read_text())
-    assert mission == {**shipped, "release_at": 0.25}
+    assert mission == {**conf_yaml("mission/pick_place.yaml"), "release_at": 0.25}
 
     (mine / "model" / "mlp.yaml").write_text("name: mlp\nconfig:\n  lipschitz: 2.0\n")
     for command in ("aermani-train", "aermani-generate"):

@@ -1,6 +1,8 @@
 """The parts of a closed-loop trial, each alone: timing plan, hand-over policy, recorder, failure checks, trial
 conditions, progress lines."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,7 @@ from aermani.eval.failures import FailureCheck, FailureConfig
 from aermani.eval.flight_progress import FlightProgress
 from aermani.eval.handover import FrameFeed, HandoverPolicy
 from aermani.eval.metrics import cell_name
-from aermani.eval.trial_conditions import TrialConditions
+from aermani.eval.trial_conditions import TrialConditions, TrialWind
 from aermani.eval.trial_record import TrialRecorder
 from aermani.eval.trial_timing import TimingPlan
 from aermani.sim.params import SimParams
@@ -111,15 +113,38 @@ def test_failure_checks_each_reason():
 
 
 def test_trial_conditions_differ_by_seed_and_repeat():
-    a, b, a2 = (TrialConditions.draw(s, 0.05, 2.0, 1.0, [0.25, 0.75]) for s in (0, 1, 0))
+    wind = TrialWind()
+    a, b, a2 = (TrialConditions.draw(s, 0.05, 2.0, wind) for s in (0, 1, 0))
     assert np.array_equal(a.wind_mean, a2.wind_mean) and a.gust_std == a2.gust_std
     assert not np.allclose(a.wind_mean, b.wind_mean) and not np.allclose(a.offset_xy, b.offset_xy)
-    speeds = [np.linalg.norm(TrialConditions.draw(s, 0.05, 2.0, 1.0, [0.25, 0.75]).wind_mean) for s in range(200)]
+    speeds = [np.linalg.norm(TrialConditions.draw(s, 0.05, 2.0, wind).wind_mean) for s in range(200)]
     assert max(speeds) <= 1.0 and np.mean(speeds) == pytest.approx(0.5, abs=0.08)
-    sim = a.apply_to_sim({"aero": {"drag_linear": [1, 1, 1]}})
-    assert sim["aero"]["wind_mean"] == a.wind_mean.tolist() and sim["aero"]["drag_linear"] == [1, 1, 1]
-    steady = a.apply_to_sim({"aero": {"wind_mean": [1.0, 0.0, 0.5]}})["aero"]
-    assert np.allclose(steady["wind_mean"], a.wind_mean + [1.0, 0.0, 0.5]) and steady["gust_std"] == a.gust_std
+    still = TrialConditions.draw(0, 0.05, 2.0, None)  # no wind: the other draws are the same
+    assert np.array_equal(still.offset_xy, a.offset_xy) and not still.wind_mean.any() and still.gust_std is None
+
+
+def test_a_trial_flies_the_sim_config_with_its_drawn_wind():
+    from aermani.eval.closed_loop import ClosedLoopConfig, trial_sim_params
+
+    cfg = ClosedLoopConfig.from_dict({"sim": {"aero": {"wind_mean": [1.0, 0.0, 0.5], "drag_linear": [1, 1, 1]}}})
+    cond = TrialConditions.draw(0, 0.05, 2.0, cfg.wind)
+    p = trial_sim_params(cfg, cond)
+    assert p.effects.wind and p.aero.gust_std == cond.gust_std and p.aero.drag_linear == (1.0, 1.0, 1.0)
+    assert np.allclose(p.aero.wind_mean, cond.wind_mean + [1.0, 0.0, 0.5])
+    calm = ClosedLoopConfig.from_dict({"wind": None})
+    assert not trial_sim_params(calm, TrialConditions.draw(0, 0.05, 2.0, None)).effects.wind
+
+
+@pytest.mark.parametrize("sim,rule", [({"aero": {"gust_std": 0.3}}, "eval.wind.gust_std_ms"),
+                                      ({"effects": {"wind": True}}, "eval.wind"),
+                                      ({"physics_hz": 800.0}, "eval.physics_hz"),
+                                      ({"effects": {"sensor_noise": False}}, "eval.sensor_noise")])
+def test_sim_settings_a_trial_would_replace_are_refused(sim, rule):
+    from aermani.eval.closed_loop import ClosedLoopConfig, check_sim_config
+
+    with pytest.raises(ValueError, match=f"not used by a closed-loop trial, which takes {re.escape(rule)}"):
+        check_sim_config(ClosedLoopConfig.from_dict({"sim": sim}))
+    check_sim_config(ClosedLoopConfig.from_dict({"sim": {"aero": {"gust_std": 0.3}}, "wind": None}))
 
 
 def test_cell_names_keep_the_full_speed():

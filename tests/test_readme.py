@@ -70,7 +70,7 @@ def test_readme_command_composes(config_name, overrides, multirun):
         for job in _jobs(overrides, multirun):
             cfg = compose(config_name=config_name, overrides=job)
             if config_name == "train":  # the model and window the line asks for build (train.py's first check)
-                spec = WindowSpec(history=int(cfg.window.history), horizon=int(cfg.window.horizon), **ARM.window_dims())
+                spec = WindowSpec.from_cfg(cfg.window, **ARM.window_dims())
                 build_model(cfg.model.name, spec, **OmegaConf.to_container(cfg.model.config, resolve=True))
 
 

@@ -1,12 +1,10 @@
 """Physics checks of the PyBullet aerial manipulator (fast: a few seconds of simulated flight each)."""
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pybullet as pb
 import pytest
-import yaml
 
 from aermani.control.attitude import desired_roll_pitch, rotation_zyx
 from aermani.control.pid import PIDCascade
@@ -167,13 +165,6 @@ def test_bad_inputs(sim):
     with pytest.raises(ValueError, match="integer multiple"):
         check_rate_divides(400, 120, "physics_hz", "log_hz")
     assert check_rate_divides(400, 100, "physics_hz", "log_hz") == 4
-
-
-def test_yaml_matches_dataclass_defaults():
-    path = Path(__file__).resolve().parents[1] / "conf" / "sim" / "default.yaml"
-    cfg = yaml.safe_load(path.read_text())
-    assert cfg == SimParams().to_dict()
-    assert SimParams.from_dict(cfg) == SimParams()
 
 
 def test_urdf_inertias_loaded_from_file(sim):

@@ -58,6 +58,24 @@ def test_dry_run_plans_every_setting_and_seed_with_the_zero_point(tmp_path):
     assert not (tmp_path / "history").exists()  # a dry run writes nothing
 
 
+@pytest.mark.parametrize("name", ["history", "steps", "embed"])
+def test_the_study_grids_are_the_ablation_experiments_sweeps(name):
+    """The plan's values and seeds are what `train.py -m experiment=ablation_<name>` sweeps, as Hydra composes it,
+    and each setting's overrides train that point of the sweep."""
+    from conftest import compose_config
+
+    plan = _module("plan")
+    study = plan.STUDIES[name]
+    sweep = compose_config("train", [f"experiment=ablation_{name}"], hydra=True).hydra.sweeper.params
+    assert set(sweep) == {"seed", study.override}
+    assert study.values == tuple(int(v) for v in sweep[study.override].split(","))
+    assert study.seeds == tuple(int(v) for v in sweep.seed.split(","))
+    for run in plan.setting_runs(study, seed=study.seeds[-1]):
+        if run.model == "regime_diffusion":
+            assert f"{study.override}={run.setting[len(study.symbol):]}" in run.train_overrides()
+    assert plan.PAPER == {"L": 10, "K": 20, "E": 32}  # the shipped defaults are the paper's choice
+
+
 def test_all_studies_train_shared_settings_once(tmp_path):
     proc = _script("run", "--study", "all", "--seeds", "0", "--root", str(tmp_path), "--dry-run")
     assert proc.returncode == 0, proc.stderr

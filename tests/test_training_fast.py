@@ -15,10 +15,9 @@ from torch import nn
 from aermani.data.datamodule import evenly_spaced
 from aermani.models import fast_ops
 from aermani.models.base import WindowSpec, build_model
-from aermani.training.module import ResidualLitModule
 from aermani.vehicle import arm_vehicle
 
-from conftest import ROOT
+from conftest import ROOT, compose_config
 from reference64 import error_ratio, float32_bound, float32_normals, reverse_process
 
 ARM = arm_vehicle()
@@ -119,10 +118,21 @@ def test_validation_subset_is_evenly_spaced_and_fixed():
         evenly_spaced(ends, 0)
 
 
+def lit_module(name: str, **options):
+    """The training module as train.py builds it from model=<name> (conf/model/_module.yaml's options), with the
+    small model config SMALL and these options changed."""
+    from aermani.training.run import build_module
+
+    cfg = compose_config("train", [f"model={name}", "seed=0"])
+    for key, value in SMALL.items():
+        cfg.model.config[key] = value
+    return build_module(cfg, SPEC, **options)
+
+
 def test_validation_scores_the_mean_of_n_draws(one_thread):
     n = 8
     torch.manual_seed(0)
-    module = ResidualLitModule("regime_diffusion", SMALL, SPEC.as_dict(), val_samples=n, val_backend="eager")
+    module = lit_module("regime_diffusion", val_samples=n, val_backend="eager")
     frames, H = torch.randn(32, 11, 24), torch.randn(32, 8, 8)
     module.on_validation_epoch_start()
     module.validation_step({"frames": frames, "H": H}, batch_idx=3)
@@ -140,7 +150,7 @@ def test_validation_draws_through_the_fast_sampler_are_the_reference_loops(one_t
     """The fast sampler's draws (native where it builds) and the reference loop's, each against the same loop in
     float64 within the float32 bound of tests/reference64.py (K = 20 chained steps), on 32 windows x 3 draws."""
     torch.manual_seed(seed)
-    module = ResidualLitModule("regime_diffusion", SMALL, SPEC.as_dict(), val_samples=3, val_backend="auto")
+    module = lit_module("regime_diffusion", val_samples=3, val_backend="auto")
     frames = torch.randn(32, 11, 24, generator=torch.Generator().manual_seed(100 + seed))
     module.on_validation_epoch_start()
     got = module.draws(frames, torch.Generator().manual_seed(seed))
@@ -155,7 +165,7 @@ def test_validation_draws_through_the_fast_sampler_are_the_reference_loops(one_t
 
 def test_ema_update_is_the_warmed_up_lerp_of_every_weight():
     torch.manual_seed(0)
-    module = ResidualLitModule("regime_diffusion", SMALL, SPEC.as_dict(), ema_decay=0.999)
+    module = lit_module("regime_diffusion", ema_decay=0.999)
     with torch.no_grad():
         for p in module.model.parameters():
             p.add_(torch.randn_like(p))  # the live weights move away from the EMA copy
@@ -198,9 +208,9 @@ def test_the_diffusion_models_fused_adam_takes_the_foreach_steps():
 
 def test_validation_settings_are_checked():
     with pytest.raises(ValueError, match="val_samples must be >= 1"):
-        ResidualLitModule("diffusion", SMALL, SPEC.as_dict(), val_samples=0)
+        lit_module("diffusion", val_samples=0)
     with pytest.raises(ValueError, match="val_windows must be >= 1 or null"):
-        ResidualLitModule("diffusion", SMALL, SPEC.as_dict(), val_windows=0)
+        lit_module("diffusion", val_windows=0)
 
 
 @pytest.mark.slow

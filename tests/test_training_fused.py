@@ -159,7 +159,7 @@ def test_lightning_run_on_the_fused_path_writes_a_checkpoint_the_reference_loads
                  "model.val_windows=32", "model.config.down_dims=[16,32]", "model.config.cond_dim=32",
                  "model.config.time_dim=16", f"paths.output_dir={tmp_path}"]
     cfg = compose_config("train", [*overrides, "model.config.train_path=fused"])
-    spec = WindowSpec(history=cfg.window.history, horizon=cfg.window.horizon, **ARM.window_dims())
+    spec = WindowSpec.from_cfg(cfg.window, **ARM.window_dims())
     module = build_module(cfg, spec)
     dm = FlightDataModule(OmegaConf.to_container(cfg.data, resolve=True), spec)
     trainer = L.Trainer(accelerator="cpu", devices=1, max_steps=3, logger=False, enable_progress_bar=False,

@@ -6,9 +6,7 @@ defaults:
   - sim
   - _self_
 source: nanobench
+# data.log_hz is the Vicon rows' rate (the loader checks every flight against it).
 path: ???                       # a folder of NanoBench logs
 split: path                     # path | speed | controller | battery
-log_hz: 100                     # the Vicon rows' rate (the loader checks every flight against it)
-control_hz: 100
-physics_hz: 400
 vehicle: crazyflie              # the logs are a Crazyflie's: its nominal model (conf/vehicle) turns PWM into tau

@@ -1,5 +1,7 @@
 """What the study trains: the ablated quantities, their values, the zero point, and where each run lives.
 
+The grids (values and seeds) are the ablation experiments' (conf/experiment/ablation_*.yaml, the sweeps that
+``train.py -m experiment=ablation_*`` runs); the paper's point is the shipped defaults (window and model schemas).
 A setting is one point of a curve: ``L10`` (window.history=10), ``K20`` (num_train_timesteps=20), ``E32``
 (embed_dim=32), ``no_encoder`` (the unconditioned ``diffusion`` model at the paper's L and K, the zero point of
 every curve) or ``asmc`` (no model: the controller alone, flown closed loop only). Every regime run passes all three
@@ -12,9 +14,17 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
-PAPER = {"L": 10, "K": 20, "E": 32}  # the paper's choice (Implementation section)
+import yaml
+
+from aermani.models.diffusion_config import RegimeDiffusionConfig
+from aermani.models.window import WindowConfig
+
+EXPERIMENTS = Path(__file__).resolve().parents[2] / "conf" / "experiment"
+# the paper's choice (Implementation section): the defaults train.py trains with
+PAPER = {"L": WindowConfig.history, "K": RegimeDiffusionConfig.num_train_timesteps, "E": RegimeDiffusionConfig.embed_dim}
 ZERO = "no_encoder"
 ASMC = "asmc"
 
@@ -38,13 +48,28 @@ class Study:
     name: str
     symbol: str          # setting prefix and the PAPER key
     label: str           # x-axis label
-    values: tuple
+    override: str        # the swept key of its experiment (conf/experiment/ablation_<name>.yaml)
+
+    @cached_property
+    def sweep(self) -> dict:
+        """The experiment's sweep, key -> its values as strings."""
+        text = (EXPERIMENTS / f"ablation_{self.name}.yaml").read_text()
+        params = yaml.safe_load(text)["hydra"]["sweeper"]["params"]
+        return {k: [v.strip() for v in str(vs).split(",")] for k, vs in params.items()}
+
+    @property
+    def values(self) -> tuple:
+        return tuple(int(v) for v in self.sweep[self.override])
+
+    @property
+    def seeds(self) -> tuple:
+        return tuple(int(v) for v in self.sweep["seed"])
 
 
 STUDIES = {
-    "history": Study("history", "L", "history length L [frames]", (1, 5, 10, 20)),
-    "steps": Study("steps", "K", "diffusion steps K", (5, 10, 20, 50)),
-    "embed": Study("embed", "E", "regime embedding size", (8, 16, 32, 64)),
+    "history": Study("history", "L", "history length L [frames]", "window.history"),
+    "steps": Study("steps", "K", "diffusion steps K", "model.config.num_train_timesteps"),
+    "embed": Study("embed", "E", "regime embedding size", "model.config.embed_dim"),
 }
 
 
@@ -70,9 +95,9 @@ class Run:
         return Path(root) / self.study / self.name
 
     def train_overrides(self) -> list[str]:
-        out = [f"model={self.model}", f"seed={self.seed}", f"window.history={self.L}",
-               f"model.config.num_train_timesteps={self.K}"]
-        return out + ([f"model.config.embed_dim={self.E}"] if self.E is not None else [])
+        value = {"L": self.L, "K": self.K, "E": self.E}
+        return [f"model={self.model}", f"seed={self.seed}",
+                *(f"{s.override}={value[s.symbol]}" for s in STUDIES.values() if value[s.symbol] is not None)]
 
 
 def setting_runs(study: Study, seed: int) -> list[Run]:

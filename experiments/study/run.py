@@ -186,7 +186,7 @@ def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--study", required=True, help=f"one of {sorted(STUDIES)} or all")
     ap.add_argument("--steps", type=int, default=3000, help="training steps per run (the paper: 50000)")
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--seeds", type=int, nargs="+", help="default: the seeds its experiment config sweeps")
     ap.add_argument("--trials", type=int, default=10, help="closed-loop trials on the 500 g, 1.0 m/s cell")
     ap.add_argument("--root", type=Path, default=Path("outputs/study"))
     ap.add_argument("--dry-run", action="store_true", help="print the planned commands and exit")
@@ -207,6 +207,8 @@ def parse_args(argv=None):
     for name in ("steps", "trials", "bench_calls", "jobs"):
         if getattr(args, name) < 1:
             raise SystemExit(f"--{name.replace('_', '-')}={getattr(args, name)} must be >= 1")
+    chosen = list(STUDIES) if args.study == "all" else [args.study]
+    args.seeds = args.seeds or sorted({seed for name in chosen for seed in STUDIES[name].seeds})
     if len(set(args.seeds)) != len(args.seeds) or min(args.seeds) < 0:
         raise SystemExit(f"--seeds {args.seeds}: give distinct seeds >= 0")
     args.root = args.root if args.root.is_absolute() else ROOT / args.root

@@ -45,6 +45,20 @@ def euler_rate_matrix(roll: float, pitch: float) -> np.ndarray:
     )
 
 
+def to_plain(cfg) -> dict:
+    """A config node (OmegaConf DictConfig, resolved) or mapping as a plain dict, a copy; None -> {}. The one
+    flattener of config nodes before they reach code that takes plain dicts."""
+    if cfg is None:
+        return {}
+    from omegaconf import DictConfig, OmegaConf
+
+    if isinstance(cfg, DictConfig):
+        return OmegaConf.to_container(cfg, resolve=True)
+    import copy
+
+    return copy.deepcopy(dict(cfg))
+
+
 def dataclass_from_dict(cls, d, where: str, drop: tuple = ()):
     """Build config dataclass ``cls`` from a plain dict, refusing unknown keys with one clear error.
     ``drop`` names keys that config files carry for Hydra only (e.g. "name")."""

@@ -83,26 +83,33 @@ def _wrap(a):
 
 @dataclass
 class ASMCConfig:
+    """The controller group's schema (conf/controller): eq. (10) with the paper's Table III gains. Why the
+    gain units, the full scale, the robust term and the rate filter are what they are: docs/decisions.md."""
+
     phi: list = field(default_factory=lambda: [1.0, 1.0, 1.5, 1.1, 1.1, 1.0, 1.2, 1.2])
     lam: list = field(default_factory=lambda: [2.0, 2.0, 3.5, 1.5, 1.5, 1.2, 3.0, 3.0])
     mbar: list = field(default_factory=lambda: MBAR.tolist())
     sigma0: float = 0.1
     nu: float = 2.0
     varpi: float = 0.1
-    robust: str = "paper"
-    gain_units: str = "normalized"  # Lambda, sigma0 in normalized actuator units ("normalized") or SI as-is ("si")
-    # SI full scale per row group [position N, roll/pitch N m, yaw N m, joints N m] for gain_units=normalized;
-    # null: the vehicle's physical actuator limits (actuator_full_scale(SimParams)).
+    robust: str = "paper"  # paper (eq. 10 exactly) | per_row | scaled (module docstring)
+    # normalized: Lambda and sigma0 in normalized actuator units (1 = full scale) times full_scale; si: Table III
+    # as SI numbers (paper-literal; it fails the mission)
+    gain_units: str = "normalized"
+    # SI per normalized unit [position N, roll/pitch N m, yaw N m, joint N m] for gain_units=normalized: roll,
+    # pitch, yaw the mixer's physical limits, position and joint chosen on the mission; null: the vehicle's
+    # physical actuator limits (actuator_full_scale(SimParams)).
     full_scale: list | None = field(default_factory=lambda: [5.0, 8.27, 0.971, 1.0])
     control_hz: float = 50.0
-    attitude_rates: str = "fd"  # desired roll/pitch rate: filtered finite difference or zero
+    attitude_rates: str = "fd"  # desired roll/pitch rate: low-pass finite difference (fd) or zero
     attitude_accels: str = "fd"  # desired roll/pitch acceleration: fd of the filtered rate, or zero
-    rate_filter_hz: float = 2.0  # first-order low-pass on the finite-difference rates (= conf/controller/asmc.yaml)
+    rate_filter_hz: float = 2.0  # first-order low-pass on the fd tilt rates (a much wider filter fails flights)
     max_tilt_deg: float = 35.0  # clamp on the desired roll/pitch (keeps the attitude reference sane)
-    # Integral action (the fair controller-alone baseline, conf/controller/asmc_integral.yaml): tau gains
-    # -Lambda Ki int(s) dt per row, its magnitude clamped to integral_limit normalized units (anti-windup).
+    # Integral action (the controller-alone row that also removes static bias, conf/controller/asmc_integral.yaml):
+    # tau gains -Lambda Ki int(s) dt per row, its magnitude clamped to integral_limit normalized (full-scale) units
+    # per row (anti-windup).
     integral: bool = False
-    ki: list = field(default_factory=lambda: [0.5] * CHI_DIM)  # [1/s], 0 leaves a row without integral action
+    ki: list = field(default_factory=lambda: [0.5] * CHI_DIM)  # [1/s] per row; 0 leaves a row without integral action
     integral_limit: float = 2.0
 
     def __post_init__(self):

@@ -162,23 +162,26 @@ class PathSegment:
 
 @dataclass
 class MissionConfig:
-    name: str = "pick_place"
-    path: str = "lemniscate"
-    speed: float = 0.5  # average speed along each path segment [m/s]
+    """The mission group's schema (conf/mission): the paper's pick-and-place scenario by default."""
+
+    name: str = "pick_place"  # the mission kind (MISSIONS)
+    path: str = "lemniscate"  # lemniscate (the paper) | vertical_eight | circle (PATHS)
+    speed: float = 0.5  # average speed along each path segment [m/s]; the closed-loop cells override it
     altitude: float = 1.5
-    point_A: list = field(default_factory=lambda: [1.0, 1.0])
+    point_A: list = field(default_factory=lambda: [1.0, 1.0])  # B is the mirror image (-x, -y)
     start_z: float | None = None  # base height at rest; None: the closed-loop runner sets the sim's rest height
     yaw_deg: float = 0.0
     arm_tucked_deg: list = field(default_factory=lambda: [0.0, 90.0])
     arm_grasp_deg: list = field(default_factory=lambda: [50.0, 50.0])
     arm_release_deg: list = field(default_factory=lambda: [-50.0, -50.0])
-    ground_s: float = 1.0
+    ground_s: float = 1.0  # on the ground first: the predictor's buffer fills before lift-off
     takeoff_speed: float = 0.5  # average vertical speed of takeoff and landing [m/s]
     arm_move_s: float = 2.0
     dwell_s: float = 1.0  # hover before and after each grasp/release event
     # Fraction of each path segment spent in each speed ramp. 0.2 minimizes the peak horizontal acceleration of
-    # the lemniscate at a given average speed (1.0 m/s: 0.4 -> 9.4 m/s^2, 0.2 -> 5.4 m/s^2; longer ramps raise the
-    # cruise speed through the lobe bends, shorter ones the ramp acceleration; experiments/mission_profile.py).
+    # the lemniscate at a given average speed (longer ramps raise the cruise speed through the lobe bends, shorter
+    # ones the ramp acceleration, and above the controller's tilt limit the vehicle fails;
+    # experiments/mission_profile.py computes the profile).
     ramp_fraction: float = 0.2
     end_rest_s: float = 1.0
     return_and_land: bool = True

@@ -1,5 +1,5 @@
-"""The data config: its schema (``DataConfig``, whose defaults conf/data/sim.yaml repeats with values a test
-keeps equal), validation, cache key.
+"""The data config: its schema (``DataConfig``, the data group's: conf/data/*.yaml state only what differs), validation,
+cache key.
 
 Everything that changes the generated arrays enters the cache key; keys that only change how the
 data are served (NON_GENERATING) do not, so e.g. a new batch size reuses the cached dataset.
@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Union
 
-from aermani.conventions import DATA_SCHEMA, check_rate_divides
+from aermani.conventions import DATA_SCHEMA, check_rate_divides, to_plain
 from aermani.data.labels import check_derivative_cfg
 from aermani.vehicle import arm_vehicle, vehicle_from_config
 
@@ -33,25 +33,30 @@ Num = Union[int, float]
 
 @dataclass
 class BenchmarkEventsFlight:
+    """The training family (trajectory: null = the data's trajectory), flown by the PID, with grasps and releases of
+    masses not in payloads_g, attached in turn."""
+
     duration_s: Num = 120
     payloads_g: List[Num] = field(default_factory=lambda: [100, 300])
-    first_s: List[Num] = field(default_factory=lambda: [3.0, 6.0])
+    first_s: List[Num] = field(default_factory=lambda: [3.0, 6.0])  # first grasp, then toggle every hold_s (uniform)
     hold_s: List[Num] = field(default_factory=lambda: [5.0, 10.0])
     trajectory: Optional[Dict[str, Any]] = None
 
 
 @dataclass
 class BenchmarkShiftFlight:
+    """The validation lemniscate with its payload, flown by the closed loop's ASMC, not the PID."""
+
     duration_s: Num = 60
-    payload_g: Optional[Num] = None
-    trajectory: Optional[Dict[str, Any]] = None
-    prior: str = "nominal"
-    controller: Dict[str, Any] = field(default_factory=dict)
+    payload_g: Optional[Num] = None  # null = validation.payload_g
+    trajectory: Optional[Dict[str, Any]] = None  # null = validation.trajectory
+    prior: str = "nominal"  # ASMC's H_hat: nominal (first-principles prior, the controller-alone row) | zero
+    controller: Dict[str, Any] = field(default_factory=dict)  # ASMCConfig overrides; control_hz = the data's
 
 
 @dataclass
 class BenchmarkFlights:
-    """data/benchmark.py; not part of the training set's cache key (generating_part)."""
+    """Extra open-loop flights (data/benchmark.py), cached apart: not part of the training set's cache key."""
 
     events: BenchmarkEventsFlight = field(default_factory=BenchmarkEventsFlight)
     shift: BenchmarkShiftFlight = field(default_factory=BenchmarkShiftFlight)
@@ -59,6 +64,8 @@ class BenchmarkFlights:
 
 @dataclass
 class ValidationFlightConfig:
+    """The open-loop validation flight: a lemniscate with the payload attached throughout."""
+
     payload_g: Num = 100
     duration_s: Num = 60
     trajectory: Dict[str, Any] = field(default_factory=lambda: {"kind": "lemniscate"})
@@ -67,71 +74,67 @@ class ValidationFlightConfig:
 
 @dataclass
 class DerivativeConfig:
-    method: str = "savgol"
-    window: int = 21
+    """chi_ddot for H = tau - MBAR chi_ddot, per segment (labels.py)."""
+
+    method: str = "savgol"  # savgol | central
+    window: int = 21  # samples (0.21 s at 100 Hz)
     order: int = 3
 
 
 @dataclass
 class EventsConfig:
+    """Pick-and-drop in the training flights: attach after first_s, then toggle every hold_s (uniform ranges)."""
+
     enabled: bool = True
     first_s: List[Num] = field(default_factory=lambda: [3.0, 10.0])
     hold_s: List[Num] = field(default_factory=lambda: [5.0, 20.0])
 
 
 def _random_trajectory() -> dict:
+    """control/trajectories.py RandomSinusoidTrajectory kwargs."""
     return {"kind": "random", "n_terms": 3, "freq_hz": [0.03, 0.25], "angle_freq_hz": [0.03, 0.2], "blend_s": 4.0,
             "min_speed_bound": 1.8}
 
 
 @dataclass
 class DataConfig:
-    """One field per key of conf/data/sim.yaml, plus csv.yaml's path and validation_path; comments in the YAML."""
+    """The data group's schema (conf/data): simulated flight data (paper "Data Collection" / "Model Validation",
+    data/{collect,dataset}.py) or real logs (source: csv). Generated on first use and cached under
+    <root>/<hash of every generating key and the sim parameters>; the keys in NON_GENERATING (marked "serving")
+    only change how the data are served and do not enter the cache key."""
 
-    source: str = "sim"
-    root: str = "outputs/datasets"
+    source: str = "sim"  # one of SOURCES
+    root: str = "outputs/datasets"  # relative: from $AERMANI_ROOT if set, else the working directory
     seed: int = 0
-    log_hz: Num = 100
-    control_hz: Num = 100
-    physics_hz: Num = 400
-    payloads_g: List[Num] = field(default_factory=lambda: [0, 200, 400])
-    flight_s: Num = 300
-    segment_s: Num = 10
-    chunks_per_flight: int = 1
-    processes: int = 2
+    log_hz: Num = 100  # samples on disk (csv: the logs' rate, checked against their t column)
+    control_hz: Num = 100  # PID cascade rate; a multiple of log_hz
+    physics_hz: Num = 400  # overrides sim.physics_hz; a multiple of control_hz
+    payloads_g: List[Num] = field(default_factory=lambda: [0, 200, 400])  # one training flight per payload
+    flight_s: Num = 300  # per payload condition (3 x 5 min at 100 Hz = 90,000 samples)
+    segment_s: Num = 10  # train/val split unit; windows never cross a segment
+    chunks_per_flight: int = 1  # >1: fly each condition as independent sub-flights (balances the pool)
+    processes: int = 2  # (serving) worker processes for the flights; results do not depend on it
     validation: ValidationFlightConfig = field(default_factory=ValidationFlightConfig)
     derivative: DerivativeConfig = field(default_factory=DerivativeConfig)
     events: EventsConfig = field(default_factory=EventsConfig)
     trajectory: Dict[str, Any] = field(default_factory=_random_trajectory)
-    pid: Dict[str, Any] = field(default_factory=dict)
-    sim: Optional[Dict[str, Any]] = None
-    val_fraction: float = 0.2
-    split_seed: Optional[int] = None
-    batch_size: int = 256
-    num_workers: int = 0
-    regenerate: bool = False
-    path: Optional[str] = None
-    validation_path: Optional[str] = None
-    split: Optional[str] = None  # nanobench.yaml's: which of data/nanobench_splits.py
+    pid: Dict[str, Any] = field(default_factory=dict)  # PIDCascade kwargs (control/pid.py defaults)
+    sim: Any = None  # (a mapping) the sim parameters (the shipped files: the sim group); null: SimParams'
+    val_fraction: float = 0.2  # (serving) share of training segments held out for validation
+    split_seed: Optional[int] = None  # (serving) null = seed
+    batch_size: int = 256  # (serving)
+    num_workers: int = 0  # (serving)
+    regenerate: bool = False  # (serving) true: rebuild the cached dataset and replace it atomically
+    path: Optional[str] = None  # source csv: a CSV file or a folder of *.csv, one flight per file
+    validation_path: Optional[str] = None  # source csv: the open-loop validation flight; null: held-out segments
+    split: Optional[str] = None  # source nanobench: which of data/nanobench_splits.py
+    # (serving) per-sample fields given to the model as extra frame inputs: vbat (real logs), payload_mass, attached
+    # (the regime outright: reference rows, open loop only)
     oracle_inputs: List[str] = field(default_factory=list)
     # The vehicle group (conf/vehicle, ${vehicle} in the YAML), a shipped vehicle's name, or null: the simulated arm.
     vehicle: Any = None
     # Set by data/benchmark.py only: the resolved benchmark flights whose own cache this config keys.
     benchmark_flights: Optional[Dict[str, Any]] = None
-
-
-def to_plain(cfg) -> dict:
-    """OmegaConf/DictConfig or mapping -> plain dict (resolved)."""
-    if cfg is None:
-        return {}
-    try:
-        from omegaconf import DictConfig, OmegaConf
-
-        if isinstance(cfg, DictConfig):
-            return OmegaConf.to_container(cfg, resolve=True)
-    except ImportError:  # pragma: no cover
-        pass
-    return copy.deepcopy(dict(cfg))
 
 
 def _merge(base: dict, over: dict) -> dict:

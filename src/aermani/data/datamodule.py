@@ -177,11 +177,6 @@ class FlightDataModule(_Base):
         return len(self.train_ends)
 
     @property
-    def num_val_windows(self) -> int:
-        self.setup()
-        return len(self.val_ends)
-
-    @property
     def validation_source(self) -> str:
         self.setup()
         return "validation_flight" if len(self.dataset.validation.get("t", ())) else "heldout_segments"
@@ -194,11 +189,6 @@ class FlightDataModule(_Base):
         if self.validation_source == "validation_flight":
             return gather_windows(v, window_starts(v["segment"], self.L, self.S), self.L, self.S, extra=self.oracle)
         return gather_windows(self.dataset.train, self.val_ends, self.L, self.S, frames=self._F_phys)
-
-    def validation_flight_arrays(self) -> dict:
-        """The validation flight's raw per-sample arrays (for plots and closed-loop replays)."""
-        self.setup()
-        return self.dataset.validation
 
     def prepare_subset(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
         """A seeded random subset of at most n training windows, normalized float32."""

@@ -7,8 +7,9 @@ training checks it. Every refusal is a UserError, reported on one line by the en
 
 from __future__ import annotations
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
+from aermani.conventions import to_plain
 from aermani.errors import user_input
 
 
@@ -32,14 +33,12 @@ def check_evaluation(cfg: DictConfig) -> None:
         from aermani.data.config import resolve, window_dims
         from aermani.data.sources import check_before_work
         from aermani.models.base import WindowSpec
-
         from aermani.vehicle import vehicle_from_config
 
-        data = OmegaConf.to_container(cfg.data, resolve=True)
+        data = to_plain(cfg.data)
         vehicle = vehicle_from_config(data.get("vehicle"), "data.vehicle")
         if art is not None:
             art.check_compatible(None, DATA_SCHEMA, vehicle)
         else:
-            WindowSpec(history=int(cfg.window.history), horizon=int(cfg.window.horizon),
-                       **window_dims(resolve(data)))
+            WindowSpec.from_cfg(cfg.window, **window_dims(resolve(data)))
         check_before_work(data)

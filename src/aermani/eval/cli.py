@@ -12,16 +12,13 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
+from aermani.conventions import to_plain
 from aermani.eval.metrics import markdown_table, write_metrics_json
 
 log = logging.getLogger(__name__)
 EVALS = ("open_loop", "closed_loop")
-
-
-def _plain(node) -> dict:
-    return OmegaConf.to_container(node, resolve=True) if node is not None else {}
 
 
 def _checkpoint(cfg: DictConfig) -> str | None:
@@ -41,16 +38,15 @@ def _table1(metrics: dict, method: str, point_samples: int) -> str:
     return note + markdown_table(table1_headers(metrics_h_dim(metrics)), table1_rows(metrics, method))
 
 
-def _benchmark_metrics(cfg: DictConfig, scorer, h_std, spec, score_kw: dict) -> dict:
+def _benchmark_metrics(cfg: DictConfig, ol, scorer, h_std, spec, score_kw: dict) -> dict:
     """The events and controller-shift flights (data/benchmark.py), scored like the validation flight."""
     from aermani.data import benchmark
     from aermani.eval.open_loop import run_open_loop
 
-    if not cfg.eval.get("benchmark", True) or (cfg.data.get("source") or "sim") != "sim":
+    if not ol.benchmark or cfg.data.source != "sim":
         log.info("benchmark flights skipped (eval.benchmark=false or a non-simulated data source)")
         return {}
-    flights = benchmark.windows(_plain(cfg.data), int(spec.history), int(spec.horizon),
-                                float(cfg.eval.get("event_window_s", 2.0)))
+    flights = benchmark.windows(to_plain(cfg.data), int(spec.history), int(spec.horizon), ol.event_window_s)
     # Their CRPS and coverage use the point estimate's draws only: three times the windows of the validation
     # flight, so no extra draws beyond the point estimate's.
     score_kw = {**score_kw, "n_samples": min(score_kw["n_samples"], score_kw["point_samples"])}
@@ -63,41 +59,31 @@ def _benchmark_metrics(cfg: DictConfig, scorer, h_std, spec, score_kw: dict) -> 
 
 def open_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
     from aermani.data.datamodule import FlightDataModule
-    from aermani.eval.open_loop import ZeroBatchPredictor, run_open_loop
+    from aermani.eval.open_loop import OpenLoopConfig, ZeroBatchPredictor, run_open_loop
     from aermani.runtime.batch import BatchPredictor
+    from aermani.runtime.predictor_options import PredictorOptions
 
+    ol = OpenLoopConfig(**to_plain(cfg.eval))
     # refuses a bad checkpoint first; diffusion draws through predictor.backend, as the closed loop flies
-    opts = _plain(cfg.get("predictor"))
-    predictor = (BatchPredictor(ckpt, seed=cfg.seed, backend=opts.get("backend") or "auto",
-                                lowering=opts.get("lowering"), inference=opts.get("inference"),
-                                inference_steps=opts.get("inference_steps")) if ckpt else None)
+    predictor = (BatchPredictor(ckpt, seed=cfg.seed, **PredictorOptions.from_cfg(cfg.predictor).batch_kwargs())
+                 if ckpt else None)
     spec = predictor.artifact.spec if predictor else None
     if spec is None:  # the controller alone: the window config's L and S, the data's vehicle's widths
-        spec = {"history": int(cfg.window.history), "horizon": int(cfg.window.horizon)}
-    point_samples = int(cfg.eval.get("point_samples", 16))
-    stride = int(cfg.eval.get("window_stride", 1))
-    if stride < 1:
-        raise ValueError(f"eval.window_stride must be >= 1, got {stride}")
-    if point_samples < 1:
-        raise ValueError(f"eval.point_samples must be >= 1, got {point_samples}")
-    window_s = float(cfg.eval.get("event_window_s", 2.0))
-    if not window_s > 0:
-        raise ValueError(f"eval.event_window_s must be > 0 s, got {window_s}")
-    dm = FlightDataModule(_plain(cfg.data), spec)
+        spec = to_plain(cfg.window)
+    dm = FlightDataModule(to_plain(cfg.data), spec)
     if predictor:
         predictor.artifact.check_compatible(spec, dm.schema, dm.vehicle)
     frames, H = dm.validation_flight_windows()
-    frames, H = frames[::stride], H[::stride]
+    frames, H = frames[::ol.window_stride], H[::ol.window_stride]
     dm.setup()
     h_std = predictor.h_std if predictor else dm.normalizer.h_std.numpy()
     scorer = predictor if predictor else ZeroBatchPredictor()
-    score_kw = dict(n_samples=int(cfg.eval.n_samples), point_samples=point_samples,
-                    batch_size=int(cfg.eval.get("batch_size", 2048)))
+    score_kw = dict(n_samples=ol.n_samples, point_samples=ol.point_samples, batch_size=ol.batch_size)
     metrics = run_open_loop(scorer, frames, H, h_std, **score_kw)
-    metrics.update(_benchmark_metrics(cfg, scorer, h_std, spec, score_kw))
+    metrics.update(_benchmark_metrics(cfg, ol, scorer, h_std, dm.spec, score_kw))
     method = predictor.artifact.model_name if predictor else "none"
-    (out_dir / "table.md").write_text(_table1(metrics, method, point_samples) + "\n")
-    if cfg.eval.get("plots", True):
+    (out_dir / "table.md").write_text(_table1(metrics, method, ol.point_samples) + "\n")
+    if ol.plots:
         import numpy as np
 
         from aermani.eval.plots import plot_residuals
@@ -106,8 +92,8 @@ def open_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
         idx = np.arange(0, len(frames), max(1, len(frames) // 1500))
         lo = hi = None
         if predictor and predictor.probabilistic:
-            band = predictor.sample_batch(frames[idx], max(int(cfg.eval.n_samples), point_samples))
-            pred = band[:point_samples].mean(0)  # the scored point estimate
+            band = predictor.sample_batch(frames[idx], max(ol.n_samples, ol.point_samples))
+            pred = band[:ol.point_samples].mean(0)  # the scored point estimate
             lo, hi = np.quantile(band, 0.05, axis=0), np.quantile(band, 0.95, axis=0)
         else:
             pred = scorer.predict_batch(frames[idx])
@@ -129,12 +115,11 @@ def check_flies_in_sim(artifact) -> None:
 
 def closed_loop_config(cfg: DictConfig) -> dict:
     """The closed-loop runner's config (ClosedLoopConfig fields) from the composed eval config."""
-    cl = {k: v for k, v in _plain(cfg.eval).items() if k not in ("name", "n_samples")}
-    cl.update(controller=_plain(cfg.controller), mission=_plain(cfg.mission), sim=_plain(cfg.sim),
-              # eval/closed_loop.yaml's predictor guards (clip_frames_std), overridden by the top-level options
-              predictor={**dict(cl.get("predictor") or {}),
-                         **{k: v for k, v in _plain(cfg.predictor).items() if v is not None}}, seed=int(cfg.seed))
-    return cl
+    from aermani.runtime.predictor_options import PredictorOptions
+
+    return {**to_plain(cfg.eval), "controller": to_plain(cfg.controller), "mission": to_plain(cfg.mission),
+            "sim": to_plain(cfg.sim), "predictor": PredictorOptions.from_cfg(cfg.predictor).online_kwargs(),
+            "seed": int(cfg.seed)}
 
 
 def closed_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:

@@ -23,61 +23,63 @@ run goes on.
 
 from __future__ import annotations
 
+import copy
 import csv
 import math
 import multiprocessing as mp
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
 from aermani.control.asmc import AdaptiveSlidingModeController
 from aermani.control.mission import make_mission
-from aermani.conventions import check_rate_divides, dataclass_from_dict
+from aermani.conventions import check_rate_divides, dataclass_from_dict, to_plain
 from aermani.eval.failures import FAILURES, FailureCheck, FailureConfig
 from aermani.eval.handover import FRAME_TAUS, PREFILLS, PRIORS, FrameFeed, HandoverPolicy
 from aermani.eval.metrics import cell_name, table2_markdown, write_metrics_json
-from aermani.eval.trial_conditions import TrialConditions
+from aermani.eval.trial_conditions import TrialConditions, TrialWind
 from aermani.eval.trial_record import SCORES, TrialRecorder
 from aermani.eval.trial_timing import TimingPlan
+from aermani.runtime.predictor_options import PredictorOptions
 
-__all__ = ["FAILURES", "ClosedLoopConfig", "FailureConfig", "run_closed_loop", "run_trial", "summarize", "validate"]
+__all__ = ["FAILURES", "ClosedLoopConfig", "ClosedLoopSettings", "FailureConfig", "run_closed_loop", "run_trial", "summarize", "validate"]
 
 
 @dataclass
-class ClosedLoopConfig:
-    """The closed-loop protocol; defaults equal conf/eval/closed_loop.yaml (tests/test_config_schema.py)."""
+class ClosedLoopSettings:
+    """eval=closed_loop's schema (conf/eval/closed_loop.yaml): the Table II protocol. Why the rates, the hand-over,
+    the filter and the guards are what they are: docs/decisions.md."""
 
+    name: str = "closed_loop"
     payloads_g: list = field(default_factory=lambda: [300, 500])
-    speeds: list = field(default_factory=lambda: [0.5, 1.0])
-    trials: int = 10
-    seed: int = 0
+    speeds: list = field(default_factory=lambda: [0.5, 1.0])  # metric names keep the full value: p300_v0.75
+    trials: int = 10  # per cell; trial i of a cell flies seed + i (the run's top-level seed)
     workers: int = 2
-    physics_hz: float = 400.0
-    control_hz: float = 50.0
-    data_hz: float = 100.0
-    attitude_hz: float = 400.0
-    joint_hz: float = 400.0
-    h_prior: str = "auto"
+    physics_hz: float = 400.0  # the trial's simulator rate (replaces sim.physics_hz)
+    control_hz: float = 50.0  # the ASMC (replaces controller.control_hz)
+    data_hz: float = 100.0  # predictor frames (the models' training rate)
+    attitude_hz: float = 400.0  # inner attitude loop (rows 3-5, references held; = control_hz: none)
+    joint_hz: float = 400.0  # servo-rate arm rows (ros2_control torque mode); at 50 Hz the arm limit-cycles
+    h_prior: str = "auto"  # auto | none | nominal (auto: nominal for the controller alone, none with a model)
+    # zero: Algorithm 1 (H_hat = 0 until the buffer is full; it cannot hold the vehicle); nominal: H_nom until the
+    # buffer is full and z >= prefill_min_z (eval/handover.py)
     prefill: str = "nominal"
-    prefill_min_z: float = 0.8
-    h_filter_hz: float | None = 2.0
-    frame_tau: str = "last"
-    initial_offset_xy_m: float = 0.05
-    initial_offset_yaw_deg: float = 2.0
-    wind: bool | None = True  # None: as the sim config says
-    wind_mean_max_ms: float = 1.0
-    gust_std_ms: list = field(default_factory=lambda: [0.25, 0.75])
-    sensor_noise: bool | None = True
+    prefill_min_z: float = 0.8  # [m] the floor of the training flights
+    h_filter_hz: float | None = 2.0  # low-pass on the learned H_hat (null: none)
+    frame_tau: str = "last"  # last | mean (command averaged over the frame interval)
+    # What each trial seed draws (eval/trial_conditions.py):
+    initial_offset_xy_m: float = 0.05  # start offset x, y ~ N(0, 0.05^2) m each
+    initial_offset_yaw_deg: float = 2.0  # start yaw ~ N(0, 2^2) deg
+    # each trial's drawn wind (TrialWind: mean + Ornstein-Uhlenbeck gusts); null: trials without wind
+    wind: Optional[TrialWind] = field(default_factory=TrialWind)
+    sensor_noise: bool | None = True  # sensor noise on (null: as the sim config says), the sim's seeded draw
     plots: bool = True  # figures of the first trial of each cell
-    progress: bool = True  # a progress bar with ETA and one line per finished cell (stderr)
+    progress: bool = True  # a progress bar with ETA on stderr, one line per finished cell
     mp_context: str = "fork"
-    predictor: dict = field(default_factory=lambda: {"clip_frames_std": 4.0})  # OnlinePredictor options
     failure: FailureConfig = field(default_factory=FailureConfig)
-    controller: dict = field(default_factory=dict)
-    mission: dict = field(default_factory=dict)
-    sim: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if isinstance(self.failure, dict):
@@ -96,38 +98,68 @@ class ClosedLoopConfig:
         for v in self.speeds:
             if not float(v) > 0:
                 raise ValueError(f"closed_loop.speeds must be > 0 m/s, got {v}")
-        if not float(self.wind_mean_max_ms) >= 0:
-            raise ValueError(f"closed_loop.wind_mean_max_ms must be >= 0 m/s, got {self.wind_mean_max_ms}")
-        g = list(self.gust_std_ms)
-        if len(g) != 2 or not 0 <= float(g[0]) <= float(g[1]):
-            raise ValueError(f"closed_loop.gust_std_ms must be [low, high] with 0 <= low <= high, got {g}")
+        if isinstance(self.wind, dict):
+            self.wind = dataclass_from_dict(TrialWind, self.wind, "closed_loop.wind")
         check_rate_divides(self.physics_hz, self.data_hz, "physics_hz", "data_hz")
         check_rate_divides(self.data_hz, self.control_hz, "data_hz", "control_hz")
         for inner in ("joint_hz", "attitude_hz"):
             check_rate_divides(self.physics_hz, getattr(self, inner), "physics_hz", inner)
             check_rate_divides(getattr(self, inner), self.control_hz, inner, "control_hz")
 
+
+@dataclass
+class ClosedLoopConfig(ClosedLoopSettings):
+    """What the closed-loop runner flies: the protocol and the configs evaluate.py composes beside it."""
+
+    seed: int = 0
+    predictor: dict = field(default_factory=lambda: PredictorOptions().online_kwargs())  # OnlinePredictor options
+    controller: dict = field(default_factory=dict)
+    mission: dict = field(default_factory=dict)
+    sim: dict = field(default_factory=dict)
+
     @classmethod
     def from_dict(cls, d) -> "ClosedLoopConfig":
-        if isinstance(d, ClosedLoopConfig):
-            return d
-        if hasattr(d, "_content"):  # an OmegaConf node
-            from omegaconf import OmegaConf
-
-            d = OmegaConf.to_container(d, resolve=True)
-        return dataclass_from_dict(cls, d, "closed_loop", drop=("name",))
+        return d if isinstance(d, ClosedLoopConfig) else dataclass_from_dict(cls, to_plain(d), "closed_loop")
 
 
-def _sim_dict(cfg: ClosedLoopConfig) -> dict:
-    sim = {k: (dict(v) if isinstance(v, dict) else v) for k, v in dict(cfg.sim).items()}
+def trial_sim_params(cfg: ClosedLoopConfig, cond: TrialConditions | None = None):
+    """The simulator a trial flies: the sim config with the protocol's physics rate and effects (wind: eval.wind,
+    sensor noise: eval.sensor_noise unless null) and, given the trial's conditions, its drawn wind (the mean added to
+    sim.aero.wind_mean, the gust std). These are the only sim settings the protocol sets; check_sim_config refuses a
+    sim config that sets them otherwise, since it would not be used."""
+    from aermani.sim.params import SimParams
+
+    sim = copy.deepcopy(dict(cfg.sim))
     sim["physics_hz"] = cfg.physics_hz
-    eff = dict(sim.get("effects", {}))
-    if cfg.wind is not None:
-        eff["wind"] = bool(cfg.wind)
+    effects = {**dict(sim.get("effects") or {}), "wind": cfg.wind is not None}
     if cfg.sensor_noise is not None:
-        eff["sensor_noise"] = bool(cfg.sensor_noise)
-    sim["effects"] = eff
-    return sim
+        effects["sensor_noise"] = bool(cfg.sensor_noise)
+    sim["effects"] = effects
+    if cond is not None and cfg.wind is not None:
+        aero = dict(sim.get("aero") or {})
+        base = np.asarray(aero.get("wind_mean", SimParams().aero.wind_mean), float)
+        aero.update(wind_mean=(base + cond.wind_mean).tolist(), gust_std=cond.gust_std)
+        sim["aero"] = aero
+    return SimParams.from_dict(sim)
+
+
+def check_sim_config(cfg: ClosedLoopConfig) -> None:
+    """Refuse sim settings that a closed-loop trial replaces (ValueError naming the setting that rules instead)."""
+    from aermani.sim.params import SimParams
+
+    given, default = SimParams.from_dict(cfg.sim), SimParams()
+    replaced = [("physics_hz", given.physics_hz, default.physics_hz, "eval.physics_hz"),
+                ("effects.wind", given.effects.wind, default.effects.wind,
+                 "eval.wind (each trial draws its own wind; eval.wind=null: none)")]
+    if cfg.wind is not None:
+        replaced.append(("aero.gust_std", given.aero.gust_std, default.aero.gust_std, "eval.wind.gust_std_ms"))
+    if cfg.sensor_noise is not None:
+        replaced.append(("effects.sensor_noise", given.effects.sensor_noise, default.effects.sensor_noise,
+                         "eval.sensor_noise (null: the sim's)"))
+    for key, value, default_value, rule in replaced:
+        if value != default_value and not (key == "physics_hz" and value == cfg.physics_hz):
+            raise ValueError(f"sim.{key}={value} is not used by a closed-loop trial, which takes {rule}; set that "
+                             f"instead")
 
 
 def _mission(cfg: ClosedLoopConfig, speed: float, rest_z: float):
@@ -143,9 +175,8 @@ def _controller(cfg: ClosedLoopConfig, params) -> AdaptiveSlidingModeController:
 
 def validate(cfg: ClosedLoopConfig):
     """Every config error surfaces here, before any flight: returns (SimParams, rest height)."""
-    from aermani.sim.params import SimParams
-
-    params = SimParams.from_dict(_sim_dict(cfg))
+    check_sim_config(cfg)
+    params = trial_sim_params(cfg)
     ctrl = _controller(cfg, params)
     rest_z = float(params.vehicle.gear_height)
     for p in cfg.payloads_g:
@@ -187,11 +218,8 @@ def run_trial(cfg: ClosedLoopConfig, payload_g: float, speed: float, seed: int, 
               keep_log: bool = False, sim_factory=None) -> dict:
     """Fly the mission once. ``predictor``: None or an object with reset/push/ready/estimate/last_latency_s.
     ``sim_factory(params, seed)`` overrides the simulator (tests). Returns per-trial scores (+ 'log')."""
-    from aermani.sim.params import SimParams
-
-    cond = TrialConditions.draw(seed, cfg.initial_offset_xy_m, cfg.initial_offset_yaw_deg, cfg.wind_mean_max_ms,
-                                cfg.gust_std_ms)
-    params = SimParams.from_dict(cond.apply_to_sim(_sim_dict(cfg)))
+    cond = TrialConditions.draw(seed, cfg.initial_offset_xy_m, cfg.initial_offset_yaw_deg, cfg.wind)
+    params = trial_sim_params(cfg, cond)
     rest_z = float(params.vehicle.gear_height)
     mission = _mission(cfg, speed, rest_z)
     ctrl = _controller(cfg, params)

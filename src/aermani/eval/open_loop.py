@@ -20,11 +20,45 @@ Predictions are made in batches of ``batch_size`` windows.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from aermani import console
 from aermani.eval.metrics import coverage, crps_samples, rmse
 from aermani.vehicle import h_names
+
+
+@dataclass
+class OpenLoopConfig:
+    """eval=open_loop's schema (conf/eval/open_loop.yaml): the Table I protocol on the validation flight windows."""
+
+    name: str = "open_loop"
+    n_samples: int = 32  # samples per window for CRPS / coverage90 (probabilistic models)
+    # probabilistic models' point estimate: the mean of this many samples (the first of them is also scored alone:
+    # rmse_norm_1sample); diffusion is scored at H^0 and H^1 (_step1)
+    point_samples: int = 16
+    batch_size: int = 2048
+    # score every k-th window of the validation flight(s) (1: all; at 100 Hz and L = 10 neighbouring windows share
+    # 10 of 11 frames)
+    window_stride: int = 1
+    # also score the events and controller-shift flights (data.validation.benchmark); their CRPS / coverage90 use
+    # the point_samples draws
+    benchmark: bool = True
+    event_window_s: float = 2.0  # open_loop_events_post: windows whose current frame is within this long after an event
+    plots: bool = True
+
+    def __post_init__(self):
+        if int(self.point_samples) < 1:
+            raise ValueError(f"eval.point_samples must be >= 1, got {self.point_samples}")
+        if int(self.n_samples) < 1:
+            raise ValueError(f"eval.n_samples must be >= 1, got {self.n_samples}")
+        if int(self.window_stride) < 1:
+            raise ValueError(f"eval.window_stride must be >= 1, got {self.window_stride}")
+        if int(self.batch_size) < 1:
+            raise ValueError(f"eval.batch_size must be >= 1, got {self.batch_size}")
+        if not float(self.event_window_s) > 0:
+            raise ValueError(f"eval.event_window_s must be > 0 s, got {self.event_window_s}")
 
 
 def _target(H) -> np.ndarray:
@@ -93,7 +127,8 @@ def score(prefix: str, y, std, point, single=None, samples=None) -> dict:
     return out
 
 
-def run_open_loop(predictor, frames, H, h_std, n_samples: int = 32, point_samples: int = 16, batch_size: int = 2048,
+def run_open_loop(predictor, frames, H, h_std, n_samples: int = OpenLoopConfig.n_samples,
+                  point_samples: int = OpenLoopConfig.point_samples, batch_size: int = OpenLoopConfig.batch_size,
                   prefix: str = "open_loop", subsets: dict | None = None) -> dict:
     """Score ``predictor`` (``.predict_batch(frames) -> (N, D)``, optional ``.sample_batch(frames, n)``,
     optional ``.sample_steps(frames, n)``) as the module docstring says.

@@ -10,25 +10,35 @@ The widths are the vehicle's (aermani.vehicle: frame_dim = 3(6+n), h_dim = 6+n),
 
 from __future__ import annotations
 
-import importlib
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, is_dataclass
 
 import torch
 from torch import nn
 
+from aermani.conventions import dataclass_from_dict
+from aermani.models.registry import MODELS, class_path, config_class, load_attribute
+from aermani.models.window import WindowConfig
 from aermani.vehicle import BASE_DIM
 
 
 @dataclass(frozen=True)
 class WindowSpec:
-    history: int = 10  # L: the window holds L+1 frames
-    horizon: int = 8  # S
+    """The window every model sees (docs/design.md §4): the chosen sizes and the vehicle's widths."""
+
+    history: int = WindowConfig.history
+    horizon: int = WindowConfig.horizon
     # The vehicle's widths (Vehicle.window_dims()): no default, a model is built for the data it will see.
     frame_dim: int = field(kw_only=True)  # 3 (6+n): chi, chi_dot, tau_prev
     h_dim: int = field(kw_only=True)  # 6+n
     # Oracle inputs appended to each frame (data.oracle_inputs: the regime given outright, for reference rows); 0
     # for every model that must infer the regime.
     extra_dim: int = field(default=0, kw_only=True)
+
+    @classmethod
+    def from_cfg(cls, window, **widths) -> "WindowSpec":
+        """From the window group's node (or any mapping with history and horizon) and the data's widths
+        (data.config.window_dims, Vehicle.window_dims)."""
+        return cls(history=int(window["history"]), horizon=int(window["horizon"]), **widths)
 
     def __post_init__(self):
         if int(self.history) < 1:
@@ -50,8 +60,9 @@ class WindowSpec:
 
 
 class ResidualModel(nn.Module):
-    """Base class. Subclasses store every constructor argument in ``self.config`` (JSON-able)
-    so that ``build_model(name, spec, **config)`` rebuilds them from a checkpoint alone."""
+    """Base class. A model is built from ``(spec, config)``, its config dataclass (models/registry.py), and keeps the
+    config as a JSON-able dict in ``self.config``, which the artifact stores, so ``build_model(name, spec,
+    **config)`` rebuilds it from a checkpoint alone."""
 
     name: str = "base"
     probabilistic: bool = False  # True: sample() draws from a predictive distribution
@@ -61,10 +72,10 @@ class ResidualModel(nn.Module):
     # config keys that choose how the same function is computed, not which one: a run may resume with another value
     execution_keys: tuple[str, ...] = ()
 
-    def __init__(self, spec: WindowSpec, **config):
+    def __init__(self, spec: WindowSpec, config=None):
         super().__init__()
         self.spec = spec
-        self.config = dict(config)
+        self.config = asdict(config) if is_dataclass(config) else dict(config or {})
 
     # -- training ---------------------------------------------------------------------------
     def set_frame_stats(self, frame_mean: torch.Tensor, frame_std: torch.Tensor) -> None:
@@ -93,24 +104,18 @@ class ResidualModel(nn.Module):
         return None
 
 
-MODEL_REGISTRY = {
-    "regime_diffusion": "aermani.models.diffusion:RegimeDiffusion",
-    "diffusion": "aermani.models.diffusion:StateDiffusion",
-    "mlp": "aermani.models.mlp:MLPResidual",
-    "gp": "aermani.models.gp:GPResidual",
-    "gpt2": "aermani.models.gpt2:GPT2Residual",
-    "sysid": "aermani.models.sysid:SysIDResidual",
-    "linear": "aermani.models.linear:LinearResidual",
-}
+MODEL_REGISTRY = {name: paths[0] for name, paths in MODELS.items()}
 
 
 def model_class(name: str) -> type[ResidualModel]:
     """Import a model's module only when that model is chosen."""
-    if name not in MODEL_REGISTRY:
-        raise ValueError(f"unknown model {name!r}; choose one of {sorted(MODEL_REGISTRY)}")
-    module, attr = MODEL_REGISTRY[name].split(":")
-    return getattr(importlib.import_module(module), attr)
+    return load_attribute(class_path(name))
+
+
+def build_config(name: str, **config):
+    """Model ``name``'s config dataclass from keyword values; an unknown key is refused naming the allowed ones."""
+    return dataclass_from_dict(config_class(name), config, f"model.config of {name}")
 
 
 def build_model(name: str, spec: WindowSpec, **config) -> ResidualModel:
-    return model_class(name)(spec, **config)
+    return model_class(name)(spec, build_config(name, **config))

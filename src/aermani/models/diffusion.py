@@ -26,13 +26,9 @@ from diffusers import DDIMScheduler, DDPMScheduler
 
 from aermani.models import fused_ops
 from aermani.models.base import ResidualModel, WindowSpec
+from aermani.models.diffusion_config import TRAIN_PATHS, DiffusionConfig, RegimeDiffusionConfig
 from aermani.models.encoder import TCNEncoder
 from aermani.models.unet import ConditionalUNet1D
-
-INFERENCE = ("ddpm", "ddim")
-# the loss's layer forms, all the same function (docs/profile_training.md): fast = models/fast_ops,
-# fused = models/fused_ops (C++ kernels; the reference with one warning where no C++ compiler builds them)
-TRAIN_PATHS = ("reference", "fast", "fused")
 
 
 class _DiffusionResidual(ResidualModel):
@@ -41,47 +37,14 @@ class _DiffusionResidual(ResidualModel):
     use_ema = True
     execution_keys = ("train_path",)  # the reference and fused layers compute the same loss and gradients
     uses_encoder = False
+    config_class = DiffusionConfig
 
-    def __init__(
-        self,
-        spec: WindowSpec,
-        num_train_timesteps: int = 20,
-        beta_schedule: str = "squaredcos_cap_v2",
-        down_dims=(32, 64),
-        kernel_size: int = 3,
-        groups: int = 8,
-        cond_dim: int = 64,
-        time_dim: int = 32,
-        depth: int = 1,
-        mid_blocks: int = 0,
-        inference: str = "ddpm",
-        inference_steps: int | None = None,
-        predict_samples: int = 1,
-        clip_sample: bool = True,
-        clip_sample_range: float = 4.0,
-        train_path: str = "fused",
-        **extra,
-    ):
-        K = int(num_train_timesteps)
-        if K < 1:
-            raise ValueError(f"num_train_timesteps K must be >= 1, got {num_train_timesteps}")
-        if inference not in INFERENCE:
-            raise ValueError(f"inference must be one of {INFERENCE}, got {inference!r}")
-        steps = K if inference_steps is None else int(inference_steps)
-        if not 1 <= steps <= K:
-            raise ValueError(f"inference_steps must be in [1, K={K}], got {inference_steps}")
-        if int(predict_samples) < 1:
-            raise ValueError(f"predict_samples must be >= 1, got {predict_samples}")
-        if train_path not in TRAIN_PATHS:
-            raise ValueError(f"train_path must be one of {TRAIN_PATHS}, got {train_path!r}")
-        config = dict(
-            num_train_timesteps=K, beta_schedule=beta_schedule, down_dims=[int(d) for d in down_dims],
-            kernel_size=int(kernel_size), groups=int(groups), cond_dim=int(cond_dim), time_dim=int(time_dim),
-            depth=int(depth), mid_blocks=int(mid_blocks), inference=inference, inference_steps=steps,
-            predict_samples=int(predict_samples), clip_sample=bool(clip_sample),
-            clip_sample_range=float(clip_sample_range), train_path=train_path, **extra,
-        )
-        super().__init__(spec, **config)
+    def __init__(self, spec: WindowSpec, config: DiffusionConfig | None = None):
+        config = config or self.config_class()
+        super().__init__(spec, config)
+        K, beta_schedule, steps = config.num_train_timesteps, config.beta_schedule, config.inference_steps
+        clip_sample, clip_sample_range, inference = config.clip_sample, config.clip_sample_range, config.inference
+        config = self.config
         sched_kw = dict(
             num_train_timesteps=K, beta_schedule=beta_schedule, prediction_type="epsilon",
             clip_sample=bool(clip_sample), clip_sample_range=float(clip_sample_range),
@@ -180,14 +143,12 @@ class RegimeDiffusion(_DiffusionResidual):
 
     name = "regime_diffusion"
     uses_encoder = True
+    config_class = RegimeDiffusionConfig
 
-    def __init__(self, spec: WindowSpec, embed_dim: int = 32, encoder_channels: int = 64,
-                 encoder_pool: str = "mean", **config):
-        if int(embed_dim) <= 0:
-            raise ValueError(f"embed_dim must be > 0, got embed_dim={embed_dim}")
-        self._enc_args = dict(embed_dim=int(embed_dim), channels=int(encoder_channels), pool=encoder_pool)
-        super().__init__(spec, embed_dim=int(embed_dim), encoder_channels=int(encoder_channels),
-                         encoder_pool=encoder_pool, **config)
+    def __init__(self, spec: WindowSpec, config: RegimeDiffusionConfig | None = None):
+        config = config or RegimeDiffusionConfig()
+        self._enc_args = dict(embed_dim=config.embed_dim, channels=config.encoder_channels, pool=config.encoder_pool)
+        super().__init__(spec, config)
 
     def _build_encoder(self):
         return TCNEncoder(self.spec.frame_dim, **self._enc_args)

@@ -18,9 +18,7 @@ import gpytorch
 import torch
 
 from aermani.models.base import ResidualModel, WindowSpec
-
-_KERNELS = ("rbf", "matern12", "matern32", "matern52")
-
+from aermani.models.gp_config import GPConfig
 
 def _kmeans(x: torch.Tensor, k: int, iters: int, generator: torch.Generator) -> torch.Tensor:
     """Plain Lloyd iterations; empty clusters keep their previous centre."""
@@ -61,26 +59,10 @@ class GPResidual(ResidualModel):
     name = "gp"
     probabilistic = True
 
-    def __init__(
-        self,
-        spec: WindowSpec,
-        num_inducing: int = 256,
-        kernel: str = "matern52",
-        inducing_init: str = "kmeans",
-        kmeans_iters: int = 15,
-        noise_init: float = 0.1,
-        seed: int = 0,
-    ):
-        if int(num_inducing) < 1:
-            raise ValueError(f"num_inducing must be >= 1, got {num_inducing}")
-        if kernel not in _KERNELS:
-            raise ValueError(f"kernel={kernel!r} not allowed; choose one of {_KERNELS}")
-        if inducing_init not in ("kmeans", "random"):
-            raise ValueError(f"inducing_init={inducing_init!r} not allowed; choose 'kmeans' or 'random'")
-        if not noise_init > 0:
-            raise ValueError(f"noise_init must be > 0, got {noise_init}")
-        super().__init__(spec, num_inducing=int(num_inducing), kernel=kernel, inducing_init=inducing_init,
-                         kmeans_iters=int(kmeans_iters), noise_init=float(noise_init), seed=int(seed))
+    def __init__(self, spec: WindowSpec, config: GPConfig | None = None):
+        config = config or GPConfig()
+        super().__init__(spec, config)
+        num_inducing, kernel, noise_init = config.num_inducing, config.kernel, config.noise_init
         self.gp = _SVGP(spec.h_dim, int(num_inducing), spec.frame_dim, kernel)
         # rank=0, no global noise: one independent noise variance per H component.
         self.likelihood = gpytorch.likelihoods.MultitaskGaussianLikelihood(

@@ -18,32 +18,17 @@ from torch import nn
 from transformers import GPT2Config, GPT2Model
 
 from aermani.models.base import ResidualModel, WindowSpec
-
-_ATTN = ("eager", "sdpa")
-
+from aermani.models.gpt2_config import GPT2ResidualConfig
 
 class GPT2Residual(ResidualModel):
     name = "gpt2"
     use_ema = True
 
-    def __init__(
-        self,
-        spec: WindowSpec,
-        n_layer: int = 2,
-        n_embd: int = 64,
-        n_head: int = 4,
-        dropout: float = 0.0,
-        attn_implementation: str = "sdpa",
-    ):
-        if int(n_layer) < 1 or int(n_head) < 1 or int(n_embd) % int(n_head) != 0:
-            raise ValueError(f"need n_layer>=1, n_head>=1 and n_embd divisible by n_head; got "
-                             f"n_layer={n_layer}, n_embd={n_embd}, n_head={n_head}")
-        if not 0.0 <= float(dropout) < 1.0:
-            raise ValueError(f"dropout must be in [0, 1), got {dropout}")
-        if attn_implementation not in _ATTN:
-            raise ValueError(f"attn_implementation={attn_implementation!r} not allowed; choose one of {_ATTN}")
-        super().__init__(spec, n_layer=int(n_layer), n_embd=int(n_embd), n_head=int(n_head),
-                         dropout=float(dropout), attn_implementation=attn_implementation)
+    def __init__(self, spec: WindowSpec, config: GPT2ResidualConfig | None = None):
+        config = config or GPT2ResidualConfig()
+        super().__init__(spec, config)
+        n_layer, n_embd, n_head = config.n_layer, config.n_embd, config.n_head
+        dropout, attn_implementation = config.dropout, config.attn_implementation
         cfg = GPT2Config(
             vocab_size=1, bos_token_id=0, eos_token_id=0,  # tokens come in as embeddings; wte is unused
             n_positions=spec.history + spec.horizon, n_embd=int(n_embd), n_layer=int(n_layer),

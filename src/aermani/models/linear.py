@@ -14,21 +14,16 @@ from __future__ import annotations
 import torch
 
 from aermani.models.base import ResidualModel, WindowSpec
-
-INPUTS = ("frame", "window")
-
+from aermani.models.linear_config import LinearConfig
 
 class LinearResidual(ResidualModel):
     name = "linear"
     trainable = False
 
-    def __init__(self, spec: WindowSpec, inputs: str = "frame", alpha: float = 1e-4):
-        if inputs not in INPUTS:
-            raise ValueError(f"inputs={inputs!r} not allowed; choose one of {INPUTS}")
-        if not float(alpha) >= 0:
-            raise ValueError(f"alpha must be >= 0, got {alpha}")
-        super().__init__(spec, inputs=inputs, alpha=float(alpha))
-        n_in = spec.frame_dim * (spec.history + 1 if inputs == "window" else 1)
+    def __init__(self, spec: WindowSpec, config: LinearConfig | None = None):
+        config = config or LinearConfig()
+        super().__init__(spec, config)
+        n_in = spec.frame_dim * (spec.history + 1 if config.inputs == "window" else 1)
         self.register_buffer("weight", torch.zeros(n_in, spec.horizon * spec.h_dim))
         self.register_buffer("bias", torch.zeros(spec.horizon * spec.h_dim))
         self.register_buffer("fitted", torch.tensor(False))

@@ -17,6 +17,7 @@ from torch import nn
 from torch.nn.utils.parametrizations import spectral_norm as _spectral_norm
 
 from aermani.models.base import ResidualModel, WindowSpec
+from aermani.models.mlp_config import MLPConfig
 
 
 class _ScaledLinear(nn.Module):
@@ -44,25 +45,11 @@ class MLPResidual(ResidualModel):
     name = "mlp"
     use_ema = True
 
-    def __init__(
-        self,
-        spec: WindowSpec,
-        hidden: list[int] | tuple[int, ...] = (256, 256, 256),
-        spectral_norm: bool = True,
-        lipschitz: float = 16.0,
-        n_power_iterations: int = 1,
-        refresh_iters: int = 100,
-    ):
-        hidden = [int(h) for h in hidden]
-        if not hidden or min(hidden) < 1:
-            raise ValueError(f"hidden must be a non-empty list of positive widths, got {hidden}")
-        if not lipschitz > 0:
-            raise ValueError(f"lipschitz must be > 0, got {lipschitz}")
-        if int(n_power_iterations) < 1 or int(refresh_iters) < 0:
-            raise ValueError(f"need n_power_iterations >= 1 and refresh_iters >= 0, got "
-                             f"{n_power_iterations} and {refresh_iters}")
-        super().__init__(spec, hidden=hidden, spectral_norm=bool(spectral_norm), lipschitz=float(lipschitz),
-                         n_power_iterations=int(n_power_iterations), refresh_iters=int(refresh_iters))
+    def __init__(self, spec: WindowSpec, config: MLPConfig | None = None):
+        config = config or MLPConfig()
+        super().__init__(spec, config)
+        hidden, spectral_norm, lipschitz = config.hidden, config.spectral_norm, config.lipschitz
+        n_power_iterations = config.n_power_iterations
         sizes = [spec.frame_dim, *hidden, spec.horizon * spec.h_dim]
         # Split the total bound evenly: the product of per-layer gains equals `lipschitz`.
         gain = float(lipschitz) ** (1.0 / (len(sizes) - 1)) if spectral_norm else 1.0

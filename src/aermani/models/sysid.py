@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from aermani.models.base import ResidualModel, WindowSpec
+from aermani.models.sysid_config import SysIDConfig
 from aermani.vehicle import BASE_NAMES
 
 
@@ -44,22 +45,10 @@ class SysIDResidual(ResidualModel):
     name = "sysid"
     trainable = False
 
-    def __init__(
-        self,
-        spec: WindowSpec,
-        degree: int = 2,
-        threshold: float = 0.02,
-        alpha: float = 1e-3,
-        max_iter: int = 20,
-        trig: bool = True,
-    ):
-        if int(degree) not in (1, 2, 3):
-            raise ValueError(f"degree must be 1, 2 or 3, got {degree}")
-        if threshold < 0 or alpha < 0 or int(max_iter) < 1:
-            raise ValueError(f"need threshold>=0, alpha>=0, max_iter>=1; got threshold={threshold}, "
-                             f"alpha={alpha}, max_iter={max_iter}")
-        super().__init__(spec, degree=int(degree), threshold=float(threshold), alpha=float(alpha),
-                         max_iter=int(max_iter), trig=bool(trig))
+    def __init__(self, spec: WindowSpec, config: SysIDConfig | None = None):
+        config = config or SysIDConfig()
+        super().__init__(spec, config)
+        degree, trig = config.degree, config.trig
         self._monos = _monomials(spec.frame_dim, int(degree))
         self._angles = angle_idx(spec)
         n_feat = 1 + len(self._monos) + (2 * len(self._angles) if trig else 0)
@@ -123,6 +112,3 @@ class SysIDResidual(ResidualModel):
         # Closed-form model: the loss is a validation metric only (no parameters to step).
         mse = torch.mean((self.predict(frames) - H) ** 2)
         return {"loss": mse, "mse": mse}
-
-    def n_active(self) -> int:
-        return int((self.coef != 0).sum())

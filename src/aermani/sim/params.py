@@ -1,7 +1,7 @@
 """Simulator parameters: one place for every number of the vehicle, arm, aerodynamics and sensors (docs/design.md §3).
 
-All values SI. This is the schema of the Hydra group conf/sim/default.yaml, whose values equal these defaults
-(tests/test_config_schema.py).
+All values SI; angles in rad. SimParams is the schema of the Hydra group conf/sim (aermani.config_schemas): these
+defaults are the only place the numbers are written.
 Construction validates: negative masses, non-positive rates/lengths or unknown keys raise ValueError.
 """
 
@@ -94,7 +94,7 @@ class EffectsParams:
 
 @dataclass
 class SimParams:
-    physics_hz: float = 400.0
+    physics_hz: float = 400.0  # physics steps per second (log/control rates must divide it)
     gravity: float = 9.81
     solver_iterations: int = 10
     latency_steps: int = 4  # command delay in physics steps when effects.latency is on

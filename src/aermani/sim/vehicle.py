@@ -423,12 +423,6 @@ class AerialManipulatorSim:
     def max_total_thrust(self) -> float:
         return 4.0 * self._fmax
 
-    @property
-    def wind_velocity(self) -> np.ndarray:
-        if not self.params.effects.wind:
-            return np.zeros(3)
-        return np.array(self.params.aero.wind_mean) + np.array(self._gusts.g)
-
     def end_effector_position(self) -> np.ndarray:
         pos, orn, _, _, q, _ = self._raw if self._raw is not None else self._read()
         a = self.params.arm

@@ -44,15 +44,20 @@ class SquaredErrorSum(Metric):
 
 
 class ResidualLitModule(L.LightningModule):
-    # The defaults are train.py's default model's (conf/model/regime_diffusion.yaml; a training run passes its
-    # model's YAML values): tests/test_config_schema.py keeps them equal.
-    def __init__(self, model_name: str, model_config: dict, spec: dict, optimizer=None, scheduler=None,
-                 ema_decay: float = 0.999, prepare_windows: int = 1024, val_seed: int = 0,
-                 val_windows: int | None = 512, val_samples: int = 16, val_backend: str = "auto"):
+    """Built by Hydra from the model node (conf/model/_module.yaml is the only home of the options' defaults):
+    ``name`` and ``config`` choose and configure the model, ``optimizer`` and ``scheduler`` are partial (called
+    with the parameters, the optimizer), the training run adds ``spec`` and ``val_seed``.
+
+    ema_decay: the weights evaluated and deployed are their exponential moving average (models with use_ema).
+    prepare_windows: how many training windows prepare() sees (closed-form fits, GP inducing points).
+    val_windows / val_samples / val_backend: see the module docstring."""
+
+    def __init__(self, name: str, config: dict, spec: dict, *, optimizer, scheduler, ema_decay: float,
+                 prepare_windows: int, val_seed: int, val_windows: int | None, val_samples: int, val_backend: str):
         super().__init__()
         self.save_hyperparameters(ignore=["optimizer", "scheduler"])
         self.spec = WindowSpec(**spec)
-        self.model = build_model(model_name, self.spec, **dict(model_config))
+        self.model = build_model(name, self.spec, **dict(config))
         self.optimizer_factory = optimizer
         self.scheduler_factory = scheduler
         if not 0.0 <= ema_decay < 1.0:

@@ -34,12 +34,12 @@ def resume_path(cfg, out_dir: Path) -> str | None:
     return None
 
 
-def _plain(v):
+def _as_lists(v):
     """Tuples and lists compare equal (a checkpoint may hold either for the same config value)."""
     if isinstance(v, (list, tuple)):
-        return [_plain(x) for x in v]
+        return [_as_lists(x) for x in v]
     if isinstance(v, dict):
-        return {k: _plain(x) for k, x in v.items()}
+        return {k: _as_lists(x) for k, x in v.items()}
     return v
 
 
@@ -56,8 +56,8 @@ def differences(art: dict, history: int, horizon: int, model_name: str, model_co
         stored = art.get("model_config", {})
         for k in sorted((set(stored) | set(model_config)) - set(execution_keys)):
             pairs.append((f"model.config.{k}", stored.get(k), model_config.get(k)))
-    return [f"{k}={_plain(a)!r} in the checkpoint, {_plain(b)!r} in this run" for k, a, b in pairs
-            if _plain(a) != _plain(b)]
+    return [f"{k}={_as_lists(a)!r} in the checkpoint, {_as_lists(b)!r} in this run" for k, a, b in pairs
+            if _as_lists(a) != _as_lists(b)]
 
 
 def check_resume(path: str, cfg, model, vehicle: Vehicle) -> None:

@@ -14,14 +14,10 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
+from aermani.conventions import to_plain
 from aermani.errors import UserError, user_input
 
 log = logging.getLogger(__name__)
-
-# The training options every trainable conf/model/*.yaml states beside `config` (ResidualLitModule's parameters;
-# tests/test_config_schema.py keeps the two equal). No fallbacks here: the model's YAML is their one source.
-MODULE_OPTIONS = ("optimizer", "scheduler", "ema_decay", "prepare_windows", "val_windows", "val_samples", "val_backend")
-
 
 def _instantiate_all(node) -> list:
     """Instantiate every entry of a dict-of-configs group (loggers, callbacks); skip nulls."""
@@ -42,20 +38,18 @@ def check_run(cfg: DictConfig):
     if name == "none" or "config" not in (cfg.get("model") or {}):
         raise UserError(f"model={name} has nothing to train (model=none is the controller alone: fly it with "
                         f"`python evaluate.py model=none eval=closed_loop`); train one of {sorted(MODEL_REGISTRY)}")
-    missing = [k for k in MODULE_OPTIONS if k not in cfg.model]
-    if missing:
-        raise UserError(f"model={name} lacks the training option(s) {', '.join(missing)}; a trainable model's YAML "
-                        f"states every one of {', '.join(MODULE_OPTIONS)} (see conf/model/mlp.yaml)")
+    if "_target_" not in cfg.model:
+        raise UserError(f"model={name} has no training options; a trainable model's YAML extends them "
+                        f"(defaults: [_module, config: <model>, _self_], as conf/model/mlp.yaml does)")
     with user_input():
         vehicle = data_vehicle(cfg)
-        spec = WindowSpec(history=int(cfg.window.history), horizon=int(cfg.window.horizon),
-                          **window_dims(resolve(OmegaConf.to_container(cfg.data, resolve=True))))
-        model = build_model(name, spec, **OmegaConf.to_container(cfg.model.config, resolve=True))
+        spec = WindowSpec.from_cfg(cfg.window, **window_dims(resolve(to_plain(cfg.data))))
+        model = build_model(name, spec, **to_plain(cfg.model.config))
     ckpt = resume_path(cfg, Path(cfg.paths.output_dir))
     if ckpt:
         check_resume(ckpt, cfg, model, vehicle)
     with user_input():
-        check_before_work(OmegaConf.to_container(cfg.data, resolve=True))
+        check_before_work(to_plain(cfg.data))
     return spec, ckpt
 
 
@@ -63,26 +57,19 @@ def data_vehicle(cfg: DictConfig):
     """The vehicle of the run's data (data.vehicle: the vehicle group, ${vehicle}): it fixes every width."""
     from aermani.vehicle import vehicle_from_config
 
-    return vehicle_from_config(OmegaConf.to_container(cfg.data, resolve=True).get("vehicle"), "data.vehicle")
+    return vehicle_from_config(to_plain(cfg.data).get("vehicle"), "data.vehicle")
 
 
-def build_module(cfg: DictConfig, spec):
-    from aermani.training.module import ResidualLitModule
+def build_module(cfg: DictConfig, spec, **overrides):
+    """The LitModule the model node names (conf/model/_module.yaml), with this run's window and seed; ``overrides``
+    replace node entries. A refused setting raises the module's own error (ValueError), not Hydra's wrapper."""
+    from hydra.errors import InstantiationException
 
-    model_cfg = cfg.model
-    return ResidualLitModule(
-        model_name=model_cfg.name,
-        model_config=OmegaConf.to_container(model_cfg.config, resolve=True),
-        spec=spec.as_dict(),
-        optimizer=hydra.utils.instantiate(model_cfg.optimizer) if model_cfg.optimizer else None,
-        scheduler=hydra.utils.instantiate(model_cfg.scheduler) if model_cfg.scheduler else None,
-        ema_decay=model_cfg.ema_decay,
-        prepare_windows=model_cfg.prepare_windows,
-        val_seed=cfg.seed,
-        val_windows=model_cfg.val_windows,
-        val_samples=model_cfg.val_samples,
-        val_backend=model_cfg.val_backend,
-    )
+    try:
+        return hydra.utils.instantiate(cfg.model, spec=spec.as_dict(), val_seed=int(cfg.seed), _convert_="all",
+                                       **overrides)
+    except InstantiationException as e:
+        raise (e.__cause__ or e) from None
 
 
 def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
@@ -101,7 +88,7 @@ def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
     L.seed_everything(cfg.seed, workers=True)  # before the model is built: its initial weights follow the seed
     with user_input():  # the checks above cover the model; these add the training options (optimizer, EMA)
         module = build_module(cfg, spec)
-        datamodule = FlightDataModule(OmegaConf.to_container(cfg.data, resolve=True), spec,
+        datamodule = FlightDataModule(to_plain(cfg.data), spec,
                                       shuffle_seed=int(cfg.seed))
     if cfg.get("threads"):
         torch.set_num_threads(int(cfg.threads))

@@ -1,0 +1,31 @@
+"""GPResidual's settings (models/gp.py): the schema of conf/model/gp.yaml's ``config`` and the only home of its
+defaults (plain Python: the config schemas read it before torch is imported)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+KERNELS = ("rbf", "matern12", "matern32", "matern52")
+INDUCING_INITS = ("kmeans", "random")
+
+
+@dataclass
+class GPConfig:
+    num_inducing: int = 256  # inducing points per H component
+    kernel: str = "matern52"  # one of KERNELS
+    inducing_init: str = "kmeans"  # kmeans (on a subset of training inputs) | random
+    kmeans_iters: int = 15
+    noise_init: float = 0.1  # initial noise variance per H component
+    seed: int = 0  # the inducing points' initialization
+
+    def __post_init__(self):
+        if int(self.num_inducing) < 1:
+            raise ValueError(f"num_inducing must be >= 1, got {self.num_inducing}")
+        if self.kernel not in KERNELS:
+            raise ValueError(f"kernel={self.kernel!r} not allowed; choose one of {KERNELS}")
+        if self.inducing_init not in INDUCING_INITS:
+            raise ValueError(f"inducing_init={self.inducing_init!r} not allowed; choose 'kmeans' or 'random'")
+        if not self.noise_init > 0:
+            raise ValueError(f"noise_init must be > 0, got {self.noise_init}")
+        self.num_inducing, self.kmeans_iters, self.seed = int(self.num_inducing), int(self.kmeans_iters), int(self.seed)
+        self.noise_init = float(self.noise_init)

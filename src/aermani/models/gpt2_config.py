@@ -1,0 +1,29 @@
+"""GPT2Residual's settings (models/gpt2.py): the schema of conf/model/gpt2.yaml's ``config`` and the only home of its
+defaults (plain Python: the config schemas read it before torch is imported)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+ATTENTION = ("eager", "sdpa")
+
+
+@dataclass
+class GPT2ResidualConfig:
+    n_layer: int = 2
+    n_embd: int = 64  # a multiple of n_head
+    n_head: int = 4
+    dropout: float = 0.0
+    attn_implementation: str = "sdpa"  # one of ATTENTION
+
+    def __post_init__(self):
+        if int(self.n_layer) < 1 or int(self.n_head) < 1 or int(self.n_embd) % int(self.n_head) != 0:
+            raise ValueError(f"need n_layer>=1, n_head>=1 and n_embd divisible by n_head; got "
+                             f"n_layer={self.n_layer}, n_embd={self.n_embd}, n_head={self.n_head}")
+        if not 0.0 <= float(self.dropout) < 1.0:
+            raise ValueError(f"dropout must be in [0, 1), got {self.dropout}")
+        if self.attn_implementation not in ATTENTION:
+            raise ValueError(f"attn_implementation={self.attn_implementation!r} not allowed; choose one of "
+                             f"{ATTENTION}")
+        self.n_layer, self.n_embd, self.n_head = int(self.n_layer), int(self.n_embd), int(self.n_head)
+        self.dropout = float(self.dropout)

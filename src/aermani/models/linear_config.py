@@ -1,0 +1,21 @@
+"""LinearResidual's settings (models/linear.py): the schema of conf/model/linear.yaml's ``config`` and the only home
+of its defaults (plain Python: the config schemas read it before torch is imported)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+INPUTS = ("frame", "window")
+
+
+@dataclass
+class LinearConfig:
+    inputs: str = "frame"  # frame: (zeta_t, tau_{t-1}) only | window: all L+1 frames flattened
+    alpha: float = 1e-4  # ridge penalty per window on the normalized weights (0: plain least squares)
+
+    def __post_init__(self):
+        if self.inputs not in INPUTS:
+            raise ValueError(f"inputs={self.inputs!r} not allowed; choose one of {INPUTS}")
+        if not float(self.alpha) >= 0:
+            raise ValueError(f"alpha must be >= 0, got {self.alpha}")
+        self.alpha = float(self.alpha)
