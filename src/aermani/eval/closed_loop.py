@@ -12,10 +12,9 @@ Rates. Physics at ``physics_hz`` (400), the predictor fed one frame (chi_j, chi_
 next control step. The mission starts with ``mission.ground_s`` on the ground, so the buffer is full before lift-off.
 
 Arm rows at the servo rate (``joint_hz``, 400): the paper's arm runs under ros2_control in torque mode, so the joint
-rows of eq. (10) are re-evaluated every 1/joint_hz with H_hat and sigma_hat held. Measured why: at 50 Hz (ZOH) the
-coupled arm (free-base joint inertia eigenvalues 0.012 and 0.045 kg m^2; dt Kd / J_min = 5 > 2) limit-cycles, joint
-RMSE 1.1 rad; at 400 Hz dt Kd / J_min = 0.6 and the joint RMSE in transit is 0.02 rad. The attitude rows likewise run
-at ``attitude_hz`` (400) with the desired tilt held.
+rows of eq. (10) are re-evaluated every 1/joint_hz with H_hat and sigma_hat held: at the 50 Hz control rate the
+light coupled arm's discrete loop gain dt Kd / J_min exceeds 2 and the arm limit-cycles (docs/decisions.md). The
+attitude rows likewise run at ``attitude_hz`` (400) with the desired tilt held.
 
 Payload events (grasp, release) come from the mission's event times; a failure ends that trial, is counted, and the
 run goes on.
