@@ -39,7 +39,8 @@ def test_sweep_job_writes_metrics_and_predictor(zoo_sweep, model):
 
 
 def conf_model(name: str) -> dict:
-    return yaml.safe_load((ROOT / "conf" / "model" / f"{name}.yaml").read_text())
+    """conf/model/<name>.yaml as train.py composes it (its module options and config dataclass's defaults)."""
+    return conf_yaml(f"model/{name}.yaml")
 
 
 @pytest.mark.parametrize("model", MODELS)
