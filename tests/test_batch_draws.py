@@ -109,13 +109,16 @@ def test_batch_predictor_fast_and_eager_give_the_same_draws(artifact, chains):
 
 
 def test_the_cut_into_sampler_calls_changes_no_draw():
+    """Bit for bit: each chain's sums run in the same order whatever the call's size (as for the native loop's
+    thread split, tests/test_diffusion.py), so no tolerance is needed on any CPU."""
     model = _model("ddpm")
-    f = torch.randn(9, SPEC.history + 1, ARM.frame_dim)
+    f = _windows(9, 0)
     with torch.inference_mode():
         one = FastDraws(model, "auto", call_chains=1000)(f, 3, torch.Generator().manual_seed(0), (0, 1))
-        cut = FastDraws(model, "auto", call_chains=5)(f, 3, torch.Generator().manual_seed(0), (0, 1))
-    for k in (0, 1):
-        torch.testing.assert_close(cut[k], one[k], atol=1e-6, rtol=1e-6)
+        for chains in (1, 5, 7):
+            cut = FastDraws(model, "auto", call_chains=chains)(f, 3, torch.Generator().manual_seed(0), (0, 1))
+            for k in (0, 1):
+                torch.testing.assert_close(cut[k], one[k], atol=0, rtol=0)
 
 
 def test_batch_predictor_is_deterministic_by_seed(artifact):
