@@ -49,20 +49,25 @@ def grads64(model, frames, H):
         return _grads(copy.deepcopy(model).double(), frames.double(), H.double(), "reference")
 
 
-def assert_path_matches_reference(name: str, kw: dict, path: str) -> None:
+def assert_loss_and_grads_within_bound(model, frames, H, path: str) -> torch.Tensor:
     """The loss and every parameter gradient of `path` and of the reference path, for the same batch and noise,
-    within the float32 bound (tests/reference64.py) of the reference path in float64."""
-    torch.manual_seed(0)
-    model = build_model(name, SPEC, **{**SMALL, **kw}).train()
-    frames, H = 2 * torch.randn(64, 11, 24), 2 * torch.randn(64, 8, 8)
+    within the float32 bound (tests/reference64.py) of the reference path in float64; the reference loss."""
     loss_ref, g_ref = _grads(model, frames, H, "reference")
     loss, g = _grads(model, frames, H, path)
     loss64, g64 = grads64(model, frames, H)
-    bound = float32_bound(loss64, loss_ref, GRAD_STEPS, scale=float(loss64.abs()))
-    assert max(error_ratio(loss, loss64, bound), error_ratio(loss_ref, loss64, bound)) <= 1.0
-    for (pname, _), a, b, r in zip(model.named_parameters(), g, g_ref, g64):
+    names = ["loss", *(pname for pname, _ in model.named_parameters())]
+    for name, a, b, r in zip(names, [loss, *g], [loss_ref, *g_ref], [loss64, *g64]):
         bound = float32_bound(r, b, GRAD_STEPS, scale=float(r.abs().max()))
-        assert max(error_ratio(a, r, bound), error_ratio(b, r, bound)) <= 1.0, pname
+        assert max(error_ratio(a, r, bound), error_ratio(b, r, bound)) <= 1.0, name
+    return loss_ref
+
+
+def assert_path_matches_reference(name: str, kw: dict, path: str) -> None:
+    """assert_loss_and_grads_within_bound on a batch of 64, and another init's loss differs."""
+    torch.manual_seed(0)
+    model = build_model(name, SPEC, **{**SMALL, **kw}).train()
+    frames, H = 2 * torch.randn(64, 11, 24), 2 * torch.randn(64, 8, 8)
+    loss_ref = assert_loss_and_grads_within_bound(model, frames, H, path)
     other = build_model(name, SPEC, **{**SMALL, **kw}).train()  # another init: the comparison can fail
     assert not torch.allclose(_grads(other, frames, H, path)[0], loss_ref)
 

@@ -18,6 +18,8 @@ import torch
 from aermani.data.logs import write_csv
 from aermani.vehicle import Vehicle, arm_vehicle, available, load_vehicle, vehicle_from_config
 from conftest import compose_config
+from reference64 import assert_within_float32_bound
+from test_training_fast import assert_loss_and_grads_within_bound
 
 ARM = arm_vehicle()
 CF = load_vehicle("crazyflie")
@@ -225,17 +227,7 @@ def test_fused_training_kernels_match_the_reference_at_n0(name, one_thread):
     torch.manual_seed(0)
     model = build_model(name, WindowSpec(**CF_SPEC_KW), down_dims=[16, 32], cond_dim=32, time_dim=16).train()
     frames, H = 2 * torch.randn(64, 11, CF.frame_dim), 2 * torch.randn(64, 8, CF.h_dim)
-
-    def grads(path):
-        torch.manual_seed(7)
-        loss = model.loss(frames, H, path)["loss"]
-        return loss, torch.autograd.grad(loss, list(model.parameters()))
-
-    loss_ref, g_ref = grads("reference")
-    loss, g = grads("fused")
-    torch.testing.assert_close(loss, loss_ref, rtol=1e-5, atol=1e-6)
-    for (pname, _), a, b in zip(model.named_parameters(), g, g_ref):
-        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5 * float(b.abs().max()), msg=pname)
+    assert_loss_and_grads_within_bound(model, frames, H, "fused")  # against float64 (tests/reference64.py)
 
 
 def test_native_and_compiled_samplers_match_the_reference_at_n0():
@@ -253,8 +245,7 @@ def test_native_and_compiled_samplers_match_the_reference_at_n0():
         for backend in backends:
             got = FastDiffusionSampler(model, batch=3, backend=backend, final_step=1)(
                 frames, generator=torch.Generator().manual_seed(2))
-            torch.testing.assert_close(got, want, atol=1e-4 * max(1.0, float(want.abs().max())), rtol=0,
-                                       msg=backend)
+            assert_within_float32_bound({backend: got}, model, frames, 1, 2, final_step=1)  # float64 reference
     assert want.shape == (3, 8, CF.h_dim) and want.abs().max() > 0
 
 
