@@ -142,7 +142,7 @@ def _cases(w: dict) -> dict:
                               ["'t'", "strictly increasing", "data row 22"]),
         "resume other window": (tr + ["model=mlp", "window.history=5", f"hydra.run.dir={w['resume_run']}"],
                                 ["window.history=10 in the checkpoint, 5 in this run", "resume=false"]),
-        "resume other model": (tr + ["model=gp", f"hydra.run.dir={w['resume_run']}"],
+        "resume other model": (tr + ["model=gp", f"hydra.run.dir={w['resume_run_2']}"],
                                ["model.name='mlp' in the checkpoint, 'gp' in this run", "hydra.run.dir"]),
         "train crafted ckpt": (tr + ["model=mlp", f"ckpt_path={w['evil']}"], ["evil.pt", "refused", "run code"]),
         "train missing ckpt": (tr + ["model=mlp", f"ckpt_path={w['base']}/none.ckpt"], ["none.ckpt", "does not exist"]),
@@ -164,7 +164,7 @@ def _cases(w: dict) -> dict:
 def world(tmp_path_factory) -> dict:
     base = tmp_path_factory.mktemp("reliability")
     w = {"base": base, "marker": base / "PAYLOAD_RAN", "cache_root": base / "cache",
-         "resume_run": base / "resume_run", "readonly": _readonly_dir(base)}
+         "resume_run": base / "resume_run", "resume_run_2": base / "resume_run_2", "readonly": _readonly_dir(base)}
     w["evil"] = base / "evil.pt"
     torch.save({"state_dict": {}, "x": _Payload(w["marker"])}, w["evil"])
     w["corrupt"] = base / "corrupt.pt"
@@ -172,9 +172,10 @@ def world(tmp_path_factory) -> dict:
     w["nan_csv"] = _csv(base / "nan.csv", "nan")
     w["unsorted_csv"] = _csv(base / "unsorted.csv", "unsorted")
     _truncated_cache(w["cache_root"])
-    (w["resume_run"] / "checkpoints").mkdir(parents=True)
-    torch.save({"epoch": 0, "global_step": 3, "state_dict": {}, "loops": {}, "aermani": _mlp_artifact()},
-               w["resume_run"] / "checkpoints" / "last.ckpt")
+    for run in (w["resume_run"], w["resume_run_2"]):  # one each: the cases run at once, one run per folder
+        (run / "checkpoints").mkdir(parents=True)
+        torch.save({"epoch": 0, "global_step": 3, "state_dict": {}, "loops": {}, "aermani": _mlp_artifact()},
+                   run / "checkpoints" / "last.ckpt")
     save_artifact(base / "good" / "predictor.pt", *_good_parts())
     before = _tree_hashes(base)
 

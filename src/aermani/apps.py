@@ -61,35 +61,84 @@ def _outputs(out_dir: Path, metric: str | None) -> dict:
     return rows
 
 
+_job_started = False  # set once Hydra has composed the config and made the run folder
+
+
+def _run_reporting_hydra_errors(job, config_name: str):
+    """Run a @hydra.main job; an error Hydra raises before the job starts (an unknown option or key, a bad
+    override, an unwritable run folder) ends the process with one line and exit status 2, as a UserError does."""
+    from aermani.config_errors import one_line
+    from aermani.errors import EXIT_USER_ERROR, debug
+
+    os.environ["HYDRA_FULL_ERROR"] = "1"  # Hydra raises instead of printing its own multi-line report
+    try:
+        return job()
+    except Exception as e:
+        line = None if _job_started or debug() else one_line(e, config_name)
+        if line is None:
+            raise
+        print(f"error: {line}", file=sys.stderr, flush=True)
+        sys.exit(EXIT_USER_ERROR)
+
+
+def _held_run_folder(cfg: DictConfig):
+    """The job's run folder, locked against a second run into it (one line, before any work)."""
+    from aermani import run_lock
+    from aermani.errors import report
+
+    global _job_started
+    _job_started = True
+    return report(run_lock.acquire, cfg.paths.output_dir)
+
+
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="train")
-def train_main(cfg: DictConfig):
+def _train_job(cfg: DictConfig):
     from aermani import console
     from aermani.errors import report
     from aermani.training.run import check_run, train
 
-    refuse_shadowed_user_configs()
-    refuse_single_run_of_sweep()
-    # The checks first: they need no Lightning, which console.setup imports (seconds); a UserError is one line.
-    checked = report(check_run, cfg)
-    console.setup()
-    result = report(train, cfg, checked)
-    from lightning.pytorch.utilities import rank_zero_only
+    lock = _held_run_folder(cfg)
+    try:
+        refuse_shadowed_user_configs()
+        refuse_single_run_of_sweep()
+        # The checks first: they need no Lightning, which console.setup imports (seconds); a UserError is one line.
+        checked = report(check_run, cfg)
+        console.setup()
+        result = report(train, cfg, checked)
+        from lightning.pytorch.utilities import rank_zero_only
 
-    if rank_zero_only.rank == 0:  # under DDP every rank runs this function; one summary
-        console.summary(f"train {cfg.model.name}", _outputs(Path(cfg.paths.output_dir), cfg.get("optimized_metric")))
-    return result
+        if rank_zero_only.rank == 0:  # under DDP every rank runs this function; one summary
+            console.summary(f"train {cfg.model.name}",
+                            _outputs(Path(cfg.paths.output_dir), cfg.get("optimized_metric")))
+        return result
+    finally:
+        lock.release()
 
 
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="eval")
-def eval_main(cfg: DictConfig):
+def _eval_job(cfg: DictConfig):
     from aermani import console
     from aermani.errors import report
     from aermani.eval.checks import check_evaluation
     from aermani.eval.cli import evaluate
 
-    refuse_shadowed_user_configs()
-    refuse_single_run_of_sweep()
-    report(check_evaluation, cfg)  # every refusal that needs no flight and no scoring, before Lightning loads
-    console.setup()
-    report(evaluate, cfg)
-    console.summary(f"eval {cfg.eval.name}", _outputs(Path(cfg.paths.output_dir), f"{cfg.eval.name}/rmse_norm"))
+    lock = _held_run_folder(cfg)
+    try:
+        refuse_shadowed_user_configs()
+        refuse_single_run_of_sweep()
+        report(check_evaluation, cfg)  # every refusal that needs no flight and no scoring, before Lightning loads
+        console.setup()
+        report(evaluate, cfg)
+        console.summary(f"eval {cfg.eval.name}", _outputs(Path(cfg.paths.output_dir), f"{cfg.eval.name}/rmse_norm"))
+    finally:
+        lock.release()
+
+
+def train_main():
+    """aermani-train, train.py."""
+    return _run_reporting_hydra_errors(_train_job, "train")
+
+
+def eval_main():
+    """aermani-eval, evaluate.py."""
+    return _run_reporting_hydra_errors(_eval_job, "eval")

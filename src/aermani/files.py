@@ -2,6 +2,8 @@
 
 A crash, a kill or a full disk mid-write never leaves a partial file where a good one was; the result gets the
 permissions of any other file the process creates (0644 under the usual umask 022, where mkstemp alone gives 0600).
+Every file the project writes goes through ``atomic_write`` (or ``write_text``, ``save_figure``); Lightning's
+checkpoints through training.checkpoint_io, which calls it too.
 """
 
 from __future__ import annotations
@@ -15,6 +17,9 @@ from pathlib import Path
 from aermani.errors import UserError
 
 _FULL = (errno.ENOSPC, errno.EDQUOT)
+# torch.save's zip writer reports a short write (a full disk) as a RuntimeError with no errno, e.g.
+# "[enforce fail at inline_container.cc:672] . unexpected pos 576 vs 534".
+_TORCH_SHORT_WRITE = ("unexpected pos", "PytorchStreamWriter failed writing")
 
 
 def default_file_mode() -> int:
@@ -24,15 +29,21 @@ def default_file_mode() -> int:
     return 0o666 & ~mask
 
 
+def _disk_full(e: BaseException) -> bool:
+    if isinstance(e, OSError):
+        return e.errno in _FULL
+    return isinstance(e, RuntimeError) and any(s in str(e) for s in _TORCH_SHORT_WRITE)
+
+
 @contextlib.contextmanager
 def naming_full_disk(path, kept: str = "the previous file is unchanged"):
     """Inside, a full disk (or quota) becomes a UserError that names the file being written."""
     try:
         yield
-    except OSError as e:
-        if e.errno in _FULL:
-            raise UserError(f"{path}: disk full ({os.strerror(e.errno)}) while writing it; {kept}; "
-                            "free some space and rerun") from e
+    except (OSError, RuntimeError) as e:
+        if _disk_full(e):
+            why = os.strerror(e.errno) if isinstance(e, OSError) else "a short write"
+            raise UserError(f"{path}: disk full ({why}) while writing it; {kept}; free some space and rerun") from e
         raise
 
 
@@ -41,11 +52,13 @@ def atomic_write(path):
     """Yield a temporary path in the target's folder; on a clean exit it is fsynced, given the default mode and
     renamed onto ``path``. On any error it is removed and ``path`` is left as it was."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with naming_full_disk(path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
+    kept = "the previous file is unchanged" if path.exists() else "nothing was written under that name"
     try:
-        with naming_full_disk(path):
+        with naming_full_disk(path, kept):
             yield Path(tmp)
             with open(tmp, "rb") as f:
                 os.fsync(f.fileno())
@@ -54,3 +67,19 @@ def atomic_write(path):
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def write_text(path, text: str) -> Path:
+    """Path.write_text, atomically."""
+    path = Path(path)
+    with atomic_write(path) as tmp:
+        tmp.write_text(text)
+    return path
+
+
+def save_figure(fig, path, **savefig_kwargs) -> Path:
+    """A matplotlib figure saved atomically (format from the target's suffix: the temporary name has none)."""
+    path = Path(path)
+    with atomic_write(path) as tmp:
+        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", **savefig_kwargs)
+    return path

@@ -31,7 +31,8 @@ except ImportError:  # pragma: no cover
 from aermani.conventions import DATA_SCHEMA
 from aermani.data import config as dcfg
 from aermani.data.normalization import Normalizer
-from aermani.data.windows import covered_mask, frame_array, gather_windows, window_starts
+from aermani.data.store import content_key
+from aermani.data.windows import covered_mask, frame_array, gather_windows, split_windows, window_starts
 from aermani.errors import UserError
 from aermani.vehicle import vehicle_from_config
 
@@ -96,6 +97,7 @@ class FlightDataModule(_Base):
         self.normalizer: Normalizer | None = None
         self.dataset = None
         self.dataset_meta: dict | None = None
+        self.data_key: str | None = None  # store.content_key of the loaded dataset
 
     # -- lightning hooks ---------------------------------------------------------------------
     def prepare_data(self) -> None:
@@ -124,22 +126,14 @@ class FlightDataModule(_Base):
         if lacking:
             raise UserError(f"data.oracle_inputs names {lacking}, which this dataset does not hold per sample "
                             f"(source {self.cfg['source']!r}); allowed: {', '.join(dcfg.ORACLE_FIELDS)} where held")
+        self.data_key = content_key(ds)
         tr = ds.train
-        segs = np.unique(tr["segment"])
-        if "heldout_segments" in ds.meta:  # the source holds out whole flights (nanobench: the split's own)
-            self.val_segments = np.asarray(ds.meta["heldout_segments"], dtype=np.int64)
-        else:
-            rng = np.random.default_rng(self.split_seed)
-            vf = float(self.cfg["val_fraction"])
-            n_val = 0 if vf == 0 or len(segs) < 2 else min(len(segs) - 1, max(1, int(round(vf * len(segs)))))
-            self.val_segments = np.sort(rng.permutation(segs)[:n_val])
-        self.train_segments = np.setdiff1d(segs, self.val_segments)
-        ends = window_starts(tr["segment"], self.L, self.S)
-        in_val = np.isin(tr["segment"][ends], self.val_segments)
-        self.train_ends, self.val_ends = ends[~in_val], ends[in_val]
-        if len(self.train_ends) == 0:
-            raise ValueError(f"no training windows: segments too short for L={self.L}, S={self.S} "
-                             f"(segment_s={self.cfg['segment_s']}, log_hz={self.cfg['log_hz']})")
+        try:
+            self.train_segments, self.val_segments, self.train_ends, self.val_ends = split_windows(
+                tr["segment"], self.L, self.S, self.cfg["val_fraction"], self.split_seed,
+                ds.meta.get("heldout_segments"))  # a source may hold out whole flights (nanobench)
+        except ValueError as e:
+            raise ValueError(f"{e} (segment_s={self.cfg['segment_s']}, log_hz={self.cfg['log_hz']})") from None
         F = frame_array(tr, self.oracle)
         n = len(F)
         fmask = covered_mask(n, self.train_ends, -self.L, 0)

@@ -28,8 +28,10 @@ from pathlib import Path
 import numpy as np
 
 from aermani.data import config as dcfg
+from aermani.data.bounds import first_violation, limits
 from aermani.data.labels import residual_labels, segment_bounds
 from aermani.data.store import FlightDataset, base_meta, coerce, verify_arrays
+from aermani.files import atomic_write
 from aermani.vehicle import Vehicle, vehicle_from_config
 
 OPTIONAL_COLS = ["payload_mass", "attached", "segment"]
@@ -62,21 +64,22 @@ def read_csv(path, vehicle: Vehicle) -> dict[str, np.ndarray]:
     """Columns of one CSV file as float arrays; raises ValueError naming a missing column."""
     path = Path(path)
     required = required_columns(vehicle)
-    with open(path) as f:
-        header = None
-        for line in f:
-            if line.strip() and not line.lstrip().startswith("#"):
-                header = [h.strip() for h in line.strip().split(",")]
-                break
-    if header is None:
-        raise ValueError(f"{path}: empty CSV (no header row)")
-    missing = [c for c in required if c not in header]
-    if missing:
-        raise ValueError(f"{path}: missing column(s) {missing}; required for vehicle {vehicle.name!r}: {required}")
     try:
-        data = np.loadtxt(path, delimiter=",", comments="#", skiprows=_header_line(path) + 1, ndmin=2)
-    except ValueError as e:
-        raise ValueError(f"{path}: unreadable numbers ({e})") from None
+        header = _header(path)
+        if header is None:
+            raise ValueError(f"{path}: empty CSV (no header row)")
+        missing = [c for c in required if c not in header]
+        if missing:
+            raise ValueError(_schema_mismatch(path, header, missing, vehicle))
+        try:
+            data = np.loadtxt(path, delimiter=",", comments="#", skiprows=_header_line(path) + 1, ndmin=2,
+                              encoding="utf-8")
+        except ValueError as e:
+            raise ValueError(f"{path}: unreadable numbers ({e})") from None
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{path}: not a text file (byte {e.object[e.start:e.start + 1]!r} at offset {e.start} is "
+                         f"not UTF-8); source csv reads comma-separated text with a header row naming the columns "
+                         f"{required}") from None
     if data.shape[1] != len(header):
         raise ValueError(f"{path}: {data.shape[1]} values per row but {len(header)} header columns")
     cols = {h: data[:, i] for i, h in enumerate(header)}
@@ -88,6 +91,26 @@ def read_csv(path, vehicle: Vehicle) -> dict[str, np.ndarray]:
     return cols
 
 
+def _header(path: Path) -> list[str] | None:
+    with open(path, encoding="utf-8") as f:
+        for line in f:
+            if line.strip() and not line.lstrip().startswith("#"):
+                return [h.strip() for h in line.strip().split(",")]
+    return None
+
+
+def _schema_mismatch(path: Path, header: list[str], missing: list[str], vehicle: Vehicle) -> str:
+    """A few missing columns are named; a header sharing less than half of them is another schema's log."""
+    required = required_columns(vehicle)
+    if len(missing) <= len(required) // 2:
+        return f"{path}: missing column(s) {missing}; required for vehicle {vehicle.name!r}: {required}"
+    shown = ", ".join(header[:6]) + (", ..." if len(header) > 6 else "")
+    return (f"{path}: a log of another schema (its columns: {shown}; {len(required) - len(missing)} of the "
+            f"{len(required)} this source needs for vehicle {vehicle.name!r}); the data sources are "
+            f"{', '.join(dcfg.SOURCES)}: choose the one that reads it (data=<source>), or convert it to source "
+            f"csv's columns {required}")
+
+
 def _where(path: Path, row: int) -> str:
     """'data row r (line n)' of the file, both 1-based: the row as read, the line to open in an editor."""
     return f"data row {row + 1} (line {_data_line(path, row)})"
@@ -97,7 +120,7 @@ def _data_line(path: Path, row: int) -> int:
     """1-based line number of data row `row` (0-based), skipping what np.loadtxt skips: the header and any line
     that is blank or only a '#' comment."""
     seen = -1  # the header is the first such line
-    with open(path) as f:
+    with open(path, encoding="utf-8") as f:
         for n, line in enumerate(f, 1):
             if line.split("#", 1)[0].strip():
                 if seen == row:
@@ -107,17 +130,30 @@ def _data_line(path: Path, row: int) -> int:
 
 
 def _header_line(path: Path) -> int:
-    with open(path) as f:
+    with open(path, encoding="utf-8") as f:
         for i, line in enumerate(f):
             if line.strip() and not line.lstrip().startswith("#"):
                 return i
     return 0
 
 
+def _check_bounds(path: Path, values: np.ndarray, names: list[str], bound: np.ndarray, why: str) -> None:
+    hit = first_violation(values, bound)
+    if hit is not None:
+        row, comp, value = hit
+        raise ValueError(f"{path}: column {names[comp]!r} holds {value:.6g} at {_where(path, row)}; physically "
+                         f"possible: |{names[comp]}| <= {bound[comp]:.6g} ({why})")
+
+
 def flight_from_csv(path, c: dict, flight: int, segment_start: int) -> dict:
     vehicle = vehicle_from_config(c["vehicle"], "data.vehicle")
     cols = read_csv(path, vehicle)
     names = columns(vehicle)
+    bound = limits(vehicle, c.get("sim"))
+    for key in ("chi", "chi_dot", "tau"):
+        if key in bound:
+            _check_bounds(path, np.stack([cols[k] for k in names[key]], 1), names[key], bound[key],
+                          bound["why"][key])
     n = len(cols["t"])
     t = cols["t"]
     dt = 1.0 / float(c["log_hz"])
@@ -155,6 +191,13 @@ def flight_from_csv(path, c: dict, flight: int, segment_start: int) -> dict:
     d = c["derivative"]
     out["H"], out["chi_ddot"] = residual_labels(out["tau"], out["chi_dot"], out["segment"], dt, d["method"],
                                                 d.get("window", 21), d.get("order", 3), mbar=vehicle.mbar)
+    hit = first_violation(out["H"], bound["H"]) if "H" in bound else None
+    if hit is not None:
+        row, i, value = hit
+        chi, chi_dot, tau = (names[k][i] for k in ("chi", "chi_dot", "tau"))
+        raise ValueError(f"{path}: the label H{i + 1} = {tau} - Mbar {chi}_ddot (from {chi_dot}) reaches "
+                         f"{value:.6g} at {_where(path, row)}; physically possible: |H{i + 1}| <= "
+                         f"{bound['H'][i]:.6g} ({bound['why']['H']}); check {chi_dot} around that row")
     out["trajectory_family"] = np.full(n, -1, dtype=np.int64)
     return out
 
@@ -202,5 +245,6 @@ def write_csv(path, arrays: dict, vehicle: Vehicle, include_segment: bool = True
     if include_segment and "segment" in arrays:
         cols["segment"] = np.asarray(arrays["segment"]).astype(np.float64)
     data = np.stack(list(cols.values()), 1)
-    np.savetxt(path, data, delimiter=",", header=",".join(cols), comments="", fmt="%.17g")
+    with atomic_write(path) as tmp:
+        np.savetxt(tmp, data, delimiter=",", header=",".join(cols), comments="", fmt="%.17g")
     return path

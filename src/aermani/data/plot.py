@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from aermani.files import save_figure
 from aermani.vehicle import Vehicle, h_names, load_vehicle
 
 
@@ -59,9 +60,7 @@ def plot_flight(arrays: dict, out, vehicle: Vehicle, title: str = "") -> Path:
         if k == 0:
             a.legend(fontsize=7, loc="upper right")
     fig.suptitle(title)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
+    out = save_figure(fig, out, dpi=110)
     plt.close(fig)
     return out
 

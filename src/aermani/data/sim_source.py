@@ -53,16 +53,16 @@ def load_or_generate(data_cfg, generator=None, verbose: bool = False) -> FlightD
     return load_dataset(path)
 
 
-def check_before_work(data_cfg) -> None:
-    """What can be refused without simulating: the cached dataset (verified in full), or, when there is none yet,
-    the payloads and the folder it would be written to."""
+def check_before_work(data_cfg) -> FlightDataset | None:
+    """What can be refused without simulating: the cached dataset (verified in full, and returned), or, when there
+    is none yet, the payloads and the folder it would be written to (None)."""
     c = _sim_config(data_cfg)
     path = dcfg.resolve_root(c["root"]) / dcfg.cache_key(c)
     if path.exists() and not c["regenerate"]:
-        load_cached(path)
-    else:
-        check_payloads(c)
-        check_writable(path.parent)
+        return load_cached(path)
+    check_payloads(c)
+    check_writable(path.parent)
+    return None
 
 
 def load_cached(path) -> FlightDataset:

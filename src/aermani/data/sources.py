@@ -23,11 +23,11 @@ def load(data_cfg, generator=None, verbose: bool = False) -> FlightDataset:
     return sim_source.load_or_generate(c, generator=generator, verbose=verbose)
 
 
-def check_before_work(data_cfg) -> None:
+def check_before_work(data_cfg) -> FlightDataset | None:
     """Everything about the data that can be refused without simulating or training: the config, the cached
-    dataset (verified in full), the logs, or where a new dataset would be written."""
+    dataset (verified in full), the logs, or where a new dataset would be written. Returns the dataset when it
+    exists already (None: the simulator will generate it)."""
     c = dcfg.resolve(data_cfg)
     if c["source"] in READERS:
-        READERS[c["source"]](c)
-    else:
-        sim_source.check_before_work(c)
+        return READERS[c["source"]](c)
+    return sim_source.check_before_work(c)

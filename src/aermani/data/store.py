@@ -131,6 +131,20 @@ def dataset_vehicle(meta: dict, where: str = "meta.json") -> Vehicle:
 
 
 # ----------------------------------------------------------------------------------- arrays --
+def content_key(ds: FlightDataset) -> str:
+    """16 hex chars of sha256 over every array of both splits (name, dtype, shape, bytes): which data a run was
+    trained on, whatever source and config produced it (a checkpoint records it; a resume on other data is refused)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for split, arrays in (("train", ds.train), ("validation", ds.validation)):
+        for k in sorted(arrays):
+            a = np.ascontiguousarray(arrays[k])
+            h.update(f"{split}/{k}|{a.dtype.str}|{a.shape}\n".encode())
+            h.update(a.data)
+    return h.hexdigest()[:16]
+
+
 def coerce(arrays: dict, where: str = "arrays") -> dict:
     """Cast schema fields to their on-disk dtypes; drop None; refuse non-schema fields."""
     out = {}

@@ -61,3 +61,26 @@ def covered_mask(n: int, t_idx: np.ndarray, lo: int, hi: int) -> np.ndarray:
     np.add.at(diff, t_idx + lo, 1)
     np.add.at(diff, t_idx + hi + 1, -1)
     return np.cumsum(diff[:-1]) > 0
+
+
+def split_windows(segment: np.ndarray, L: int, S: int, val_fraction: float, seed: int,
+                  heldout: list | None = None) -> tuple[np.ndarray, ...]:
+    """(train_segments, val_segments, train_ends, val_ends): the ``heldout`` segment ids when the source states
+    them (nanobench: whole flights), else ``val_fraction`` of the ids (at least one when > 0, never all) chosen by
+    ``seed``, so overlapping windows never straddle train and validation. Raises ValueError when no training
+    window remains."""
+    segs = np.unique(segment)
+    if heldout is not None:
+        val_segments = np.asarray(heldout, dtype=np.int64)
+    else:
+        vf = float(val_fraction)
+        n_val = 0 if vf == 0 or len(segs) < 2 else min(len(segs) - 1, max(1, int(round(vf * len(segs)))))
+        val_segments = np.sort(np.random.default_rng(seed).permutation(segs)[:n_val])
+    train_segments = np.setdiff1d(segs, val_segments)
+    ends = window_starts(segment, L, S)
+    in_val = np.isin(np.asarray(segment)[ends], val_segments)
+    if not (~in_val).any():
+        held = f", {len(val_segments)} held out for validation" if len(val_segments) else ""
+        raise ValueError(f"no training windows: a window needs L+S+1={L + S + 1} consecutive samples of one "
+                         f"segment; the training data holds {len(segment)} samples in {len(segs)} segment(s){held}")
+    return train_segments, val_segments, ends[~in_val], ends[in_val]

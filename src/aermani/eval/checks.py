@@ -17,10 +17,12 @@ def check_evaluation(cfg: DictConfig) -> None:
     from aermani.conventions import DATA_SCHEMA
     from aermani.eval import cli
     from aermani.runtime.artifact import load_artifact
+    from aermani.runtime.backends import check_name
 
     with user_input():
         if cfg.eval.name not in cli.EVALS:
             raise ValueError(f"eval={cfg.eval.name!r}; choose one of {cli.EVALS}")
+        check_name((cfg.get("predictor") or {}).get("backend") or "auto")
         ckpt = cli._checkpoint(cfg)
         art = load_artifact(ckpt) if ckpt else None
         if cfg.eval.name == "closed_loop":
@@ -32,9 +34,11 @@ def check_evaluation(cfg: DictConfig) -> None:
             return
         from aermani.data.config import resolve, window_dims
         from aermani.data.sources import check_before_work
+        from aermani.eval.open_loop import OpenLoopConfig
         from aermani.models.base import WindowSpec
         from aermani.vehicle import vehicle_from_config
 
+        OpenLoopConfig(**to_plain(cfg.eval))  # the protocol's own checks (point_samples, ...), before any work
         data = to_plain(cfg.data)
         vehicle = vehicle_from_config(data.get("vehicle"), "data.vehicle")
         if art is not None:

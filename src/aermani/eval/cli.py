@@ -16,6 +16,7 @@ from omegaconf import DictConfig
 
 from aermani.conventions import to_plain
 from aermani.eval.metrics import markdown_table, write_metrics_json
+from aermani.files import write_text
 
 log = logging.getLogger(__name__)
 EVALS = ("open_loop", "closed_loop")
@@ -82,7 +83,6 @@ def open_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
     metrics = run_open_loop(scorer, frames, H, h_std, **score_kw)
     metrics.update(_benchmark_metrics(cfg, ol, scorer, h_std, dm.spec, score_kw))
     method = predictor.artifact.model_name if predictor else "none"
-    (out_dir / "table.md").write_text(_table1(metrics, method, ol.point_samples) + "\n")
     if ol.plots:
         import numpy as np
 
@@ -100,6 +100,8 @@ def open_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
         t = idx / float(dm.cfg["log_hz"])
         plot_residuals(t, H[idx, 0], pred, out_dir / "h_vs_hat.png", lo=lo, hi=hi,
                        title=f"open loop on the validation flight: {method}")
+    # The summary last (metrics.json follows in evaluate): a run that fails before leaves none that looks finished.
+    write_text(out_dir / "table.md", _table1(metrics, method, ol.point_samples) + "\n")
     return metrics
 
 
@@ -133,7 +135,7 @@ def closed_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
     metrics = run_closed_loop(cl, predictor=ckpt, out_dir=out_dir)
     table = out_dir / "closed_loop_table.md"
     if table.exists():
-        (out_dir / "table.md").write_text(table.read_text())
+        write_text(out_dir / "table.md", table.read_text())
     return metrics
 
 

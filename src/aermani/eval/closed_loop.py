@@ -43,6 +43,7 @@ from aermani.eval.trial_conditions import TrialConditions, TrialWind
 from aermani.eval.trial_record import SCORES, TrialRecorder
 from aermani.eval.trial_timing import TimingPlan
 from aermani.runtime.predictor_options import PredictorOptions
+from aermani.files import atomic_write, write_text
 
 __all__ = ["FAILURES", "ClosedLoopConfig", "ClosedLoopSettings", "FailureConfig", "run_closed_loop", "run_trial", "summarize", "validate"]
 
@@ -392,19 +393,8 @@ CSV_FIELDS = ("payload_g", "speed", "seed", "rmse", "max_err", "att_rmse", "join
 
 
 def write_outputs(results, metrics, cfg, out_dir: Path, method: str) -> None:
-    import os
-    import tempfile
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=".trials.", suffix=".csv")
-    with os.fdopen(fd, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(CSV_FIELDS)
-        for r in results:
-            w.writerow([r[k] for k in CSV_FIELDS])
-    os.replace(tmp, out_dir / "closed_loop_trials.csv")
-    (out_dir / "closed_loop_table.md").write_text(table2_markdown(metrics, method, cfg.payloads_g, cfg.speeds))
-    write_metrics_json(out_dir / "metrics.json", metrics)
+    """Plots first, the summary (closed_loop_table.md, then metrics.json) last, each file atomically: a run that
+    fails here (a full disk) leaves no summary that looks finished."""
     if cfg.plots:
         from aermani.eval.plots import plot_mission, plot_tracking_error
 
@@ -413,3 +403,10 @@ def write_outputs(results, metrics, cfg, out_dir: Path, method: str) -> None:
                 name = cell_name(r["payload_g"], r["speed"])
                 plot_mission(r["log"], out_dir / "plots" / f"{name}_path.png", title=f"{method} {name}")
                 plot_tracking_error(r["log"], out_dir / "plots" / f"{name}_error.png", title=f"{method} {name}")
+    with atomic_write(out_dir / "closed_loop_trials.csv") as tmp, open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(CSV_FIELDS)
+        for r in results:
+            w.writerow([r[k] for k in CSV_FIELDS])
+    write_text(out_dir / "closed_loop_table.md", table2_markdown(metrics, method, cfg.payloads_g, cfg.speeds))
+    write_metrics_json(out_dir / "metrics.json", metrics)

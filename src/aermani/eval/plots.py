@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from aermani.control.mission import PHASES as PHASE_NAMES  # the recorder logs a phase as its index here
+from aermani.files import save_figure
 
 _COLORS = ("0.6", "tab:gray", "tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
 
@@ -21,11 +22,10 @@ def _plt():
 
 
 def _save(fig, path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    _plt().close(fig)
-    return path
+    try:
+        return save_figure(fig, path, dpi=110, bbox_inches="tight")
+    finally:
+        _plt().close(fig)
 
 
 def _event_index(t, events):

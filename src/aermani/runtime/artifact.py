@@ -7,8 +7,9 @@ An artifact is a plain dict (tensors, lists, numbers, strings):
     spec        WindowSpec as a dict (L, S, frame and H widths)
     normalizer  Normalizer.to_dict() (training-set statistics)
     state_dict  weights to evaluate with (the EMA weights where the model uses EMA)
-    meta        data schema, vehicle (Vehicle.as_dict(); an artifact without one is the simulated arm's),
-                trained_steps, package version, ...
+    meta        data schema, data key (the training set's content hash), vehicle (Vehicle.as_dict(); an
+                artifact without one is the simulated arm's), trained_steps, package version, ...
+    digest      sha256 over all of the above (runtime/artifact_integrity.py): a changed file is refused
 It is stored standalone (``predictor.pt`` in every run folder) and inside every Lightning checkpoint under
 the key ``"aermani"``, so ``load_artifact`` accepts either file.
 
@@ -29,7 +30,8 @@ import torch
 from aermani.data.normalization import Normalizer
 from aermani.errors import MissingFileError, UserError
 from aermani.files import atomic_write
-from aermani.models.base import ResidualModel, WindowSpec, build_model
+from aermani.models.base import MODEL_REGISTRY, ResidualModel, WindowSpec, build_model
+from aermani.runtime.artifact_integrity import DIGEST_KEY, artifact_digest, check_integrity
 from aermani.vehicle import Vehicle, arm_vehicle, vehicle_from_config
 
 ARTIFACT_FORMAT = "aermani-predictor/1"
@@ -96,7 +98,7 @@ def artifact_vehicle(meta: dict) -> Vehicle:
 
 
 def artifact_dict(model: ResidualModel, normalizer: Normalizer, spec: WindowSpec, meta: dict) -> dict:
-    return {
+    d = {
         "format": ARTIFACT_FORMAT,
         "model_name": model.name,
         "model_config": dict(model.config),
@@ -105,6 +107,8 @@ def artifact_dict(model: ResidualModel, normalizer: Normalizer, spec: WindowSpec
         "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
         "meta": dict(meta),
     }
+    d[DIGEST_KEY] = artifact_digest(d)
+    return d
 
 
 def save_artifact(path, model: ResidualModel, normalizer: Normalizer, spec: WindowSpec, meta: dict) -> Path:
@@ -115,22 +119,36 @@ def save_artifact(path, model: ResidualModel, normalizer: Normalizer, spec: Wind
     return path
 
 
-def artifact_from_dict(d: dict) -> Artifact:
+def artifact_from_dict(d: dict, where: str = "artifact") -> Artifact:
+    """The model, statistics and metadata of an artifact dict; `where` (the file) starts every refusal."""
     if d.get("format") != ARTIFACT_FORMAT:
-        raise UserError(f"artifact format {d.get('format')!r} is not {ARTIFACT_FORMAT!r}")
+        raise UserError(f"{where}: artifact format {d.get('format')!r} is not {ARTIFACT_FORMAT!r}")
     missing = [k for k in ("model_name", "model_config", "spec", "normalizer", "state_dict", "meta") if k not in d]
     if missing:
-        raise UserError(f"artifact ({ARTIFACT_FORMAT}) lacks the field(s) {missing}: not written by aermani")
-    spec = WindowSpec(**d["spec"])
+        raise UserError(f"{where}: artifact ({ARTIFACT_FORMAT}) lacks the field(s) {missing}: not written by aermani")
+    check_integrity(d, where)
+    try:
+        spec = WindowSpec(**d["spec"])
+    except (TypeError, ValueError) as exc:
+        raise UserError(f"{where}: its window spec {d['spec']!r} is not one ({_first_line(exc)})") from None
     vehicle = artifact_vehicle(d["meta"])
     if vehicle.window_dims() != {"frame_dim": spec.frame_dim - spec.extra_dim, "h_dim": spec.h_dim}:
-        raise UserError(f"artifact spec frame_dim={spec.frame_dim}, h_dim={spec.h_dim} does not fit its vehicle "
-                        f"{vehicle.name!r} ({vehicle.window_dims()})")
-    model = build_model(d["model_name"], spec, **d["model_config"])
+        raise UserError(f"{where}: artifact spec frame_dim={spec.frame_dim}, h_dim={spec.h_dim} does not fit its "
+                        f"vehicle {vehicle.name!r} ({vehicle.window_dims()})")
+    try:
+        model = build_model(d["model_name"], spec, **d["model_config"])
+    except (TypeError, ValueError, KeyError) as exc:
+        raise UserError(f"{where}: cannot rebuild its model {d['model_name']!r} from the config it holds "
+                        f"({_first_line(exc)}); models: {sorted(MODEL_REGISTRY)}") from None
     # eval() first: a model may refresh internal state on the train->eval switch (mlp's spectral-norm
     # power iteration); the saved state must be what is evaluated.
     model.eval()
-    model.load_state_dict(d["state_dict"])
+    try:
+        model.load_state_dict(d["state_dict"])
+    except RuntimeError as exc:  # missing, unexpected or wrongly shaped weights
+        found = [ln.strip() for ln in str(exc).splitlines()[1:] if ln.strip()]
+        raise UserError(f"{where}: its weights do not fit model {d['model_name']!r} with its config and window "
+                        f"L={spec.history}, S={spec.horizon} ({found[0] if found else _first_line(exc)})") from None
     return Artifact(model, Normalizer.from_dict(d["normalizer"]).eval(), spec, dict(d["meta"]))
 
 
@@ -167,7 +185,7 @@ def artifact_entry(raw: dict, path) -> dict:
 
 def load_artifact(path) -> Artifact:
     """Load a standalone artifact or a Lightning checkpoint written by aermani's training."""
-    return artifact_from_dict(artifact_entry(read_checkpoint(path), path))
+    return artifact_from_dict(artifact_entry(read_checkpoint(path), path), f"checkpoint {path}")
 
 
 def _first_line(exc: BaseException) -> str:

@@ -20,13 +20,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
 import torch
 from torch import nn
 
+from aermani.files import atomic_write
 from aermani.runtime.dense_core import DenseCore
 from aermani.runtime.sampler import FastDiffusionSampler
 
@@ -72,9 +72,7 @@ def export_artifact(artifact, out, output_step: int = 1) -> Path:
             "vehicle": artifact.vehicle.as_dict(), "trained_steps": steps}
     module = ExportedDiffusion(artifact.model.eval(), artifact.normalizer, json.dumps(meta))
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    try:
+    with atomic_write(out) as tmp:
         if out.suffix == ".onnx":
             from aermani.runtime.backends.onnx_rt import to_onnx_bytes
 
@@ -86,9 +84,6 @@ def export_artifact(artifact, out, output_step: int = 1) -> Path:
             tmp.write_bytes(to_onnx_bytes(module, output_step, frames, noise, dynamic_batch=True, metadata=info))
         else:
             torch.jit.script(module).save(str(tmp))
-        os.replace(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
     return out
 
 

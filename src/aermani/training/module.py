@@ -84,6 +84,7 @@ class ResidualLitModule(L.LightningModule):
             self.normalizer = copy.deepcopy(dm.normalizer)
         self.data_schema = dm.schema
         self.vehicle = dm.vehicle
+        self.data_key = dm.data_key
         dm.val_windows = self.hparams.val_windows
 
     def on_fit_start(self) -> None:
@@ -203,9 +204,18 @@ class ResidualLitModule(L.LightningModule):
 
     # -- checkpoint --------------------------------------------------------------------------
     def artifact(self) -> dict:
-        meta = {"schema": self.data_schema, "vehicle": self.vehicle.as_dict(), "trained_steps": int(self.global_step),
+        meta = {"schema": self.data_schema, "vehicle": self.vehicle.as_dict(), "data_key": self.data_key,
+                "trained_steps": int(self.global_step),
                 "prepared": bool(self.prepared)}
         return artifact_dict(self.eval_model, self.normalizer, self.spec, meta)
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         checkpoint[CHECKPOINT_KEY] = self.artifact()
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        # train.py compared the data before any work when the dataset existed; a simulated one generated only now
+        # is compared here, before the first step on it.
+        from aermani.training.resume import check_same_data
+
+        check_same_data(checkpoint.get(CHECKPOINT_KEY, {}).get("meta", {}), self.data_key, "its checkpoint",
+                        "start fresh in another folder (hydra.run.dir=...) or with resume=false")

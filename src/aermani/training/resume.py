@@ -2,8 +2,8 @@
 
 A checkpoint is opened weights-only (runtime.artifact.read_checkpoint) and compared with the run's config before
 Lightning sees it: a crafted file never reaches Lightning's own loader, and a run is never continued with another
-window, model, data schema or vehicle (which would write a predictor labelled with the new config, half trained on
-the old).
+window, model, data schema, vehicle or data (which would write a predictor labelled with the new config, half
+trained on the old): the data by its content key (data/store.py content_key), recorded in every checkpoint.
 """
 
 from __future__ import annotations
@@ -15,9 +15,11 @@ from pathlib import Path
 from aermani.conventions import DATA_SCHEMA
 from aermani.errors import MissingFileError, UserError
 from aermani.runtime.artifact import artifact_entry, artifact_vehicle, read_checkpoint
+from aermani.runtime.artifact_integrity import check_finite_weights, check_integrity
 from aermani.vehicle import Vehicle
 
 log = logging.getLogger(__name__)
+DATA_KEY_LABEL = "data content key (store.content_key: other data)"
 
 
 def resume_path(cfg, out_dir: Path) -> str | None:
@@ -44,14 +46,18 @@ def _as_lists(v):
 
 
 def differences(art: dict, history: int, horizon: int, model_name: str, model_config: dict,
-                execution_keys: tuple[str, ...] = (), vehicle: Vehicle | None = None) -> list[str]:
+                execution_keys: tuple[str, ...] = (), vehicle: Vehicle | None = None,
+                data_key: str | None = None) -> list[str]:
     """'key: checkpoint value vs this run's value' for every setting that must match to continue training (the
-    model's execution_keys need not: they choose how, not what, it computes)."""
+    model's execution_keys need not: they choose how, not what, it computes). ``data_key``: the content key of
+    this run's dataset (store.content_key), compared when both it and the checkpoint's are known."""
     spec, meta = art.get("spec", {}), art.get("meta", {})
     pairs = [("window.history", spec.get("history"), history), ("window.horizon", spec.get("horizon"), horizon),
              ("model.name", art.get("model_name"), model_name), ("data schema", meta.get("schema"), DATA_SCHEMA)]
     if vehicle is not None:
         pairs.append(("vehicle", artifact_vehicle(meta).as_dict(), vehicle.as_dict()))
+    if data_key is not None and meta.get("data_key") is not None:
+        pairs.append((DATA_KEY_LABEL, meta["data_key"], data_key))
     if art.get("model_name") == model_name:  # another model's config differs everywhere; its name says enough
         stored = art.get("model_config", {})
         for k in sorted((set(stored) | set(model_config)) - set(execution_keys)):
@@ -60,21 +66,38 @@ def differences(art: dict, history: int, horizon: int, model_name: str, model_co
             if _as_lists(a) != _as_lists(b)]
 
 
-def check_resume(path: str, cfg, model, vehicle: Vehicle) -> None:
-    """Refuse (UserError) a checkpoint that is not a Lightning checkpoint of an aermani run, or whose window, model
-    or data schema differs from this run's; `model` is the model this config builds (for its full config)."""
+def check_resume(path: str, cfg, model, vehicle: Vehicle, data_key: str | None) -> None:
+    """Refuse (UserError) a checkpoint that is not a Lightning checkpoint of an aermani run, holds non-finite or
+    edited weights, or whose window, model, data schema, vehicle or data differs from this run's; `model` is the
+    model this config builds (for its full config), `data_key` the content key of this run's dataset (None: not
+    generated yet; then the LitModule compares when it loads the checkpoint)."""
     raw = read_checkpoint(path)
     if not all(k in raw for k in ("state_dict", "loops", "global_step")):
         raise UserError(f"cannot resume from {path}: not a Lightning checkpoint (a predictor.pt holds no training "
                         "state); pass a checkpoints/*.ckpt of a training run")
-    diff = differences(artifact_entry(raw, path), int(cfg.window.history), int(cfg.window.horizon),
-                       str(cfg.model.name), dict(model.config), model.execution_keys, vehicle)
+    art = artifact_entry(raw, path)
+    check_integrity(art, f"cannot resume from {path}")
+    check_finite_weights(raw["state_dict"], f"cannot resume from {path}", "training weight")
+    diff = differences(art, int(cfg.window.history), int(cfg.window.horizon), str(cfg.model.name),
+                       dict(model.config), model.execution_keys, vehicle, data_key)
     if diff:
-        fresh = ("pass the ckpt_path of a run with these settings, or ckpt_path=null to start fresh"
-                 if cfg.get("ckpt_path") else
-                 "start fresh in another folder (hydra.run.dir=...) or here with resume=false")
-        raise UserError(f"cannot resume from {path}: {'; '.join(diff)}; {fresh}")
+        raise UserError(f"cannot resume from {path}: {'; '.join(diff)}; {start_fresh(cfg)}")
     log.info("resuming from %s (step %d)", path, int(raw["global_step"]))
+
+
+def start_fresh(cfg) -> str:
+    """How to start over instead of resuming, for the way this run found its checkpoint."""
+    return ("pass the ckpt_path of a run with these settings, or ckpt_path=null to start fresh"
+            if cfg.get("ckpt_path") else "start fresh in another folder (hydra.run.dir=...) or here with resume=false")
+
+
+def check_same_data(checkpoint_meta: dict, data_key: str, where: str, fresh: str) -> None:
+    """The refusal of check_resume for a dataset that only exists once generated (called when the checkpoint is
+    loaded, after the data)."""
+    stored = checkpoint_meta.get("data_key")
+    if stored is not None and stored != data_key:
+        raise UserError(f"cannot resume from {where}: {DATA_KEY_LABEL}={stored!r} in the checkpoint, {data_key!r} "
+                        f"in this run; {fresh}")
 
 
 def keep_earlier_curves(loggers) -> None:

@@ -31,6 +31,8 @@ def check_run(cfg: DictConfig):
     trained or logged. Returns (WindowSpec, checkpoint to resume from or None)."""
     from aermani.data.config import resolve, window_dims
     from aermani.data.sources import check_before_work
+    from aermani.data.store import content_key
+    from aermani.data.windows import split_windows
     from aermani.models.base import MODEL_REGISTRY, WindowSpec, build_model
     from aermani.training.resume import check_resume, resume_path
 
@@ -45,11 +47,18 @@ def check_run(cfg: DictConfig):
         vehicle = data_vehicle(cfg)
         spec = WindowSpec.from_cfg(cfg.window, **window_dims(resolve(to_plain(cfg.data))))
         model = build_model(name, spec, **to_plain(cfg.model.config))
+    check_optimizer(cfg.model, model)
+    data = to_plain(cfg.data)
+    with user_input():
+        dataset = check_before_work(data)
+        if dataset is not None:  # the windows the DataModule will cut (a simulated set is long enough by design)
+            c = resolve(data)
+            split_windows(dataset.train["segment"], spec.history, spec.horizon, c["val_fraction"],
+                          c["seed"] if c["split_seed"] is None else c["split_seed"],
+                          dataset.meta.get("heldout_segments"))
     ckpt = resume_path(cfg, Path(cfg.paths.output_dir))
     if ckpt:
-        check_resume(ckpt, cfg, model, vehicle)
-    with user_input():
-        check_before_work(to_plain(cfg.data))
+        check_resume(ckpt, cfg, model, vehicle, content_key(dataset) if dataset is not None else None)
     return spec, ckpt
 
 
@@ -58,6 +67,27 @@ def data_vehicle(cfg: DictConfig):
     from aermani.vehicle import vehicle_from_config
 
     return vehicle_from_config(to_plain(cfg.data).get("vehicle"), "data.vehicle")
+
+
+def check_optimizer(model_cfg: DictConfig, model) -> None:
+    """Build the optimizer (and scheduler) once on the model's parameters: a bad setting (a negative learning
+    rate, an unknown argument) is refused here, not when Lightning configures them after the loggers started."""
+    if not (model_cfg.optimizer and model.trainable):
+        return
+    from hydra.errors import InstantiationException
+
+    lr = model_cfg.optimizer.get("lr")
+    if isinstance(lr, (int, float)) and not lr >= 0:
+        raise UserError(f"model.optimizer.lr={lr}; allowed: a learning rate >= 0")
+    for key in ("optimizer", "scheduler"):
+        if not model_cfg[key]:
+            continue
+        try:
+            factory = hydra.utils.instantiate(model_cfg[key])
+            built = factory(params=model.parameters()) if key == "optimizer" else factory(optimizer=built)
+        except (InstantiationException, TypeError, ValueError) as e:
+            why = "; ".join(ln.strip() for ln in str(e).splitlines() if ln.strip())
+            raise UserError(f"model.{key} ({model_cfg[key].get('_target_')}) refuses its settings: {why}") from None
 
 
 def build_module(cfg: DictConfig, spec, **overrides):
@@ -82,6 +112,7 @@ def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
     from aermani.data.datamodule import FlightDataModule
     from aermani.eval.metrics import write_metrics_json
     from aermani.runtime.artifact import save_artifact
+    from aermani.training.checkpoint_io import AtomicCheckpointIO
     from aermani.training.resume import earlier_wall_s, keep_earlier_curves
 
     out_dir = Path(cfg.paths.output_dir)
@@ -98,7 +129,8 @@ def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
         trainer_kwargs = {"max_steps": -1, "max_epochs": 1, "limit_train_batches": 1, "gradient_clip_val": None}
     trainer = hydra.utils.instantiate(
         cfg.trainer, logger=_instantiate_all(cfg.get("logger")) or False,
-        callbacks=_instantiate_all(cfg.get("callbacks")), default_root_dir=str(out_dir), **trainer_kwargs,
+        callbacks=_instantiate_all(cfg.get("callbacks")), default_root_dir=str(out_dir),
+        plugins=[AtomicCheckpointIO()], **trainer_kwargs,
     )
     earlier_s = 0.0
     if ckpt:  # continuing: keep the curve logged so far and the time already spent

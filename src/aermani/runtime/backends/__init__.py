@@ -24,6 +24,12 @@ AUTO_ORDER = ("native", "torchscript", "eager")
 log = logging.getLogger(__name__)
 
 
+def check_name(name: str) -> None:
+    """Refuse an unknown backend name without importing any backend."""
+    if name != "auto" and name not in BACKENDS:
+        raise ValueError(f"predictor.backend={name!r}; allowed: 'auto' or one of {', '.join(BACKENDS)}")
+
+
 def backend_class(name: str) -> type[Backend]:
     if name not in BACKENDS:
         raise ValueError(f"backend must be 'auto' or one of {tuple(BACKENDS)}, got {name!r}")
