@@ -104,7 +104,9 @@ def synthetic_flight(vehicle: Vehicle, seed: int, seconds: float = 12.0, hz: int
     chi = amp * np.sin(w * t[:, None] + ph)
     chi_dot = amp * w * np.cos(w * t[:, None] + ph)
     chi_ddot = -amp * w**2 * np.sin(w * t[:, None] + ph)
-    H = -0.4 * chi_dot + 0.3 * np.sin(chi[:, [3]]) * np.ones(d)
+    # Scaled by the vehicle's inertia per unit mass: torques its actuators can produce (data/bounds.py refuses
+    # a CSV beyond 10x that; unscaled, 0.3 N m of yaw is 40x what a Crazyflie's rotors give).
+    H = (-0.4 * chi_dot + 0.3 * np.sin(chi[:, [3]]) * np.ones(d)) * (vehicle.mbar_array / vehicle.mbar[0])
     H[:, 2] += vehicle.mbar[2] * 9.81
     tau = vehicle.mbar_array * chi_ddot + H
     return {"t": t, "chi": chi, "chi_dot": chi_dot, "tau": tau, "payload_mass": np.zeros(len(t))}
