@@ -205,8 +205,7 @@ class ResidualLitModule(L.LightningModule):
     # -- checkpoint --------------------------------------------------------------------------
     def artifact(self) -> dict:
         meta = {"schema": self.data_schema, "vehicle": self.vehicle.as_dict(), "data_key": self.data_key,
-                "trained_steps": int(self.global_step),
-                "prepared": bool(self.prepared)}
+                "trained_steps": int(self.global_step), "prepared": bool(self.prepared)}
         return artifact_dict(self.eval_model, self.normalizer, self.spec, meta)
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
