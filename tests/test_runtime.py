@@ -57,10 +57,11 @@ def test_artifact_round_trip_gives_identical_predictions(tmp_path, name):
     assert art.model.is_diffusion == hasattr(art.model, "scheduler")  # the capability the runtime dispatches on
 
 
-@pytest.mark.parametrize("name", ["mlp", "regime_diffusion"])
+@pytest.mark.parametrize("name", ["mlp", "gpt2", "gp", "regime_diffusion"])
 def test_online_predictor_zero_until_buffer_full_then_matches_batch(tmp_path, name):
     _, _, path = _artifact(tmp_path, name)
-    pred = OnlinePredictor(path, seed=1) if name == "mlp" else OnlinePredictor(path, seed=1, output_step=0)
+    diffusion = name == "regime_diffusion"
+    pred = OnlinePredictor(path, seed=1, output_step=0) if diffusion else OnlinePredictor(path, seed=1)
     rng = np.random.default_rng(0)
     frames = rng.normal(size=(SPEC.history + 1, ARM.frame_dim))
     for j, f in enumerate(frames):
@@ -69,7 +70,7 @@ def test_online_predictor_zero_until_buffer_full_then_matches_batch(tmp_path, na
     assert pred.ready
     h = pred.estimate()
     assert h.shape == (ARM.h_dim,) and np.all(np.isfinite(h)) and np.any(h != 0)
-    if name == "mlp":  # deterministic: equals the batch path on the same window
+    if not diffusion:  # a point estimate: the first step of the batch path's horizon on the same window
         art = load_artifact(path)
         x = art.normalizer.normalize_frames(torch.as_tensor(frames, dtype=torch.float32))[None]
         with torch.no_grad():

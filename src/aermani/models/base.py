@@ -95,6 +95,11 @@ class ResidualModel(nn.Module):
         """Point estimate of H over the horizon: (B, S, h_dim)."""
         raise NotImplementedError
 
+    def predict_first(self, frames: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """H_t alone (B, h_dim), the step the controller consumes. Default: predict()'s first step; a model whose
+        later horizon steps cost extra passes (autoregressive) computes only this one."""
+        return self.predict(frames, generator)[:, 0]
+
     def sample(self, frames: torch.Tensor, n: int, generator: torch.Generator | None = None) -> torch.Tensor:
         """n draws of the horizon: (n, B, S, h_dim). Deterministic models repeat predict()."""
         return self.predict(frames, generator).unsqueeze(0).expand(n, -1, -1, -1)

@@ -8,6 +8,19 @@ little over 80 ms; the runtime consumes H_t only.
 Training is the minibatch ELBO, whose KL term needs the training-set size: prepare() stores it
 (``num_data`` buffer, so it travels in the state_dict) and seeds the inducing points by k-means
 on a subset of training inputs.
+
+Variational parameters (``variational``): "cholesky" is q(u) = N(m, L L^T) moved by the optimizer like any other
+weight. "natural" keeps q(u) in natural parameters and moves them by natural-gradient steps (step ``ngd_lr``) taken
+as soon as backward has accumulated their gradient, so the run's optimizer (Adam) moves only the kernel, mean,
+noise and inducing-location parameters and skips the variational ones (their gradient is consumed). With a
+Gaussian likelihood a natural-gradient step of size 1 on the full data is the optimal q(u) for the current
+hyperparameters; on minibatches a smaller step (0.1) averages over batches. A state saved with "cholesky" loads
+into a natural model as the same q(u).
+
+Prediction in eval mode: with the hyperparameters and q(u) fixed, the predictive mean is
+``c + k(x, Z) alpha`` with ``alpha = chol(K_ZZ)^-T m`` (whitened SVGP), so predict() caches alpha and the scaled
+inducing inputs and computes one kernel row per window; the cache is keyed on the parameters' version counters,
+so any in-place update (an optimizer step, load_state_dict) rebuilds it.
 """
 
 from __future__ import annotations
@@ -16,9 +29,15 @@ import math
 
 import gpytorch
 import torch
+from linear_operator.utils.cholesky import psd_safe_cholesky
 
 from aermani.models.base import ResidualModel, WindowSpec
 from aermani.models.gp_config import GPConfig
+
+_CHOL_KEYS = ("variational_mean", "chol_variational_covar")
+_NAT_KEYS = ("natural_vec", "natural_mat")
+_Q_PREFIX = "gp.variational_strategy.base_variational_strategy._variational_distribution."
+
 
 def _kmeans(x: torch.Tensor, k: int, iters: int, generator: torch.Generator) -> torch.Tensor:
     """Plain Lloyd iterations; empty clusters keep their previous centre."""
@@ -32,11 +51,14 @@ def _kmeans(x: torch.Tensor, k: int, iters: int, generator: torch.Generator) -> 
 
 
 class _SVGP(gpytorch.models.ApproximateGP):
-    def __init__(self, num_tasks: int, num_inducing: int, dim: int, kernel: str):
+    def __init__(self, num_tasks: int, num_inducing: int, dim: int, kernel: str, variational: str,
+                 learn_inducing: bool):
         inducing = torch.randn(num_tasks, num_inducing, dim)
-        q_u = gpytorch.variational.CholeskyVariationalDistribution(num_inducing, batch_shape=torch.Size([num_tasks]))
+        q_class = (gpytorch.variational.NaturalVariationalDistribution if variational == "natural"
+                   else gpytorch.variational.CholeskyVariationalDistribution)
+        q_u = q_class(num_inducing, batch_shape=torch.Size([num_tasks]))
         strategy = gpytorch.variational.IndependentMultitaskVariationalStrategy(
-            gpytorch.variational.VariationalStrategy(self, inducing, q_u, learn_inducing_locations=True),
+            gpytorch.variational.VariationalStrategy(self, inducing, q_u, learn_inducing_locations=learn_inducing),
             num_tasks=num_tasks,
         )
         super().__init__(strategy)
@@ -51,6 +73,10 @@ class _SVGP(gpytorch.models.ApproximateGP):
         base.lengthscale = torch.full_like(base.lengthscale, 0.5 * math.sqrt(dim))
         self.covar_module = gpytorch.kernels.ScaleKernel(base, batch_shape=batch)
 
+    @property
+    def whitened(self) -> gpytorch.variational.VariationalStrategy:
+        return self.variational_strategy.base_variational_strategy
+
     def forward(self, x):
         return gpytorch.distributions.MultivariateNormal(self.mean_module(x), self.covar_module(x))
 
@@ -62,13 +88,46 @@ class GPResidual(ResidualModel):
     def __init__(self, spec: WindowSpec, config: GPConfig | None = None):
         config = config or GPConfig()
         super().__init__(spec, config)
-        num_inducing, kernel, noise_init = config.num_inducing, config.kernel, config.noise_init
-        self.gp = _SVGP(spec.h_dim, int(num_inducing), spec.frame_dim, kernel)
+        self.gp = _SVGP(spec.h_dim, config.num_inducing, spec.frame_dim, config.kernel, config.variational,
+                        config.learn_inducing)
         # rank=0, no global noise: one independent noise variance per H component.
         self.likelihood = gpytorch.likelihoods.MultitaskGaussianLikelihood(
             num_tasks=spec.h_dim, rank=0, has_global_noise=False)
-        self.likelihood.task_noises = torch.full((spec.h_dim,), float(noise_init))
+        self.likelihood.task_noises = torch.full((spec.h_dim,), config.noise_init)
         self.register_buffer("num_data", torch.tensor(0.0))
+        self._mean_cache: tuple | None = None
+        self._register_load_state_dict_pre_hook(self._from_cholesky_state)
+        if config.variational == "natural":
+            for p in self._natural_parameters():
+                p.register_post_accumulate_grad_hook(self._natural_step)
+
+    def _natural_parameters(self) -> list[torch.nn.Parameter]:
+        q = self.gp.whitened._variational_distribution
+        return [getattr(q, k) for k in _NAT_KEYS]
+
+    @torch.no_grad()
+    def _natural_step(self, p: torch.Tensor) -> None:
+        """theta <- theta + ngd_lr * natural gradient of the ELBO. The loss is the ELBO over num_data, and for
+        natural parameters the gradient by the expectation parameters (what gpytorch's backward hands back) is the
+        natural gradient, hence the factor num_data (gpytorch.optim.NGD's step, taken here so that one optimizer
+        serves the rest). The gradient is then dropped: the optimizer skips parameters without one."""
+        if torch.distributed.is_available() and torch.distributed.is_initialized() \
+                and torch.distributed.get_world_size() > 1:
+            raise RuntimeError("gp variational=natural steps q(u) in one process; under DDP use "
+                               "model.config.variational=cholesky")
+        p.add_(p.grad, alpha=-self.config["ngd_lr"] * float(self.num_data))
+        p.grad = None
+
+    def _from_cholesky_state(self, state_dict, prefix, *args) -> None:
+        """A state saved with variational=cholesky (mean m, factor L of S) loaded into a natural model: the same
+        q(u) in natural parameters, theta_1 = S^-1 m, theta_2 = -S^-1 / 2."""
+        mean_key, chol_key = (prefix + _Q_PREFIX + k for k in _CHOL_KEYS)
+        if self.config["variational"] != "natural" or chol_key not in state_dict:
+            return
+        m, chol = state_dict.pop(mean_key), state_dict.pop(chol_key).tril()
+        precision = torch.cholesky_inverse(chol)
+        state_dict[prefix + _Q_PREFIX + "natural_vec"] = (precision @ m.unsqueeze(-1)).squeeze(-1)
+        state_dict[prefix + _Q_PREFIX + "natural_mat"] = -0.5 * precision
 
     # -- training ---------------------------------------------------------------------------
     def prepare(self, frames: torch.Tensor, H: torch.Tensor, num_train: int) -> None:
@@ -85,7 +144,7 @@ class GPResidual(ResidualModel):
             z = _kmeans(x, m, self.config["kmeans_iters"], g)
         else:
             z = x[torch.randperm(x.shape[0], generator=g)[:m].to(x.device)]
-        ip = self.gp.variational_strategy.base_variational_strategy.inducing_points
+        ip = self.gp.whitened.inducing_points
         with torch.no_grad():
             ip.copy_(z.unsqueeze(0).expand_as(ip))
 
@@ -104,11 +163,45 @@ class GPResidual(ResidualModel):
         pred = self.likelihood(self.gp(frames[:, -1]))
         return pred.mean, pred.variance
 
+    def _mean_terms(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(Z / lengthscale (T, M, D), 1 / lengthscale (T, 1, D), outputscale * alpha (T, M, 1), c (T, 1, 1)) of
+        the predictive mean c + k(x, Z) alpha, rebuilt when any parameter or buffer changed since the last build."""
+        key = tuple((id(t), t._version) for t in (*self.parameters(), *self.buffers()))
+        if self._mean_cache is None or self._mean_cache[0] != key:
+            with torch.no_grad():
+                s, covar = self.gp.whitened, self.gp.covar_module
+                z = s.inducing_points
+                eye = torch.eye(z.shape[-2], dtype=z.dtype, device=z.device)
+                chol = psd_safe_cholesky(covar(z).to_dense() + s.jitter_val * eye)
+                alpha = torch.linalg.solve_triangular(chol.mT, s.variational_distribution.mean.unsqueeze(-1),
+                                                      upper=True)
+                inv_ls = 1.0 / covar.base_kernel.lengthscale
+                terms = (z * inv_ls, inv_ls, covar.outputscale.view(-1, 1, 1) * alpha,
+                         self.gp.mean_module.constant.view(-1, 1, 1))
+            self._mean_cache = (key, terms)
+        return self._mean_cache[1]
+
+    def _mean(self, frames: torch.Tensor) -> torch.Tensor:
+        """Predictive mean of H_t (B, h_dim): gpytorch's in training mode, the cached form in eval mode (the kernel
+        written out: the base kernel of the distance in lengthscale units, as gpytorch's RBF and Matern compute it)."""
+        if self.training:
+            return self._predictive(frames)[0]
+        z_scaled, inv_ls, scaled_alpha, c = self._mean_terms()
+        d = torch.cdist(frames[:, -1].unsqueeze(0) * inv_ls, z_scaled)  # (T, B, M)
+        kernel = self.config["kernel"]
+        if kernel == "rbf":
+            k = torch.exp(-0.5 * d * d)
+        else:
+            nu = {"matern12": 0.5, "matern32": 1.5, "matern52": 2.5}[kernel]
+            r = math.sqrt(2 * nu) * d
+            k = torch.exp(-r) * (1 if nu == 0.5 else (1 + r if nu == 1.5 else 1 + r + r * r / 3))
+        return (c + k @ scaled_alpha).squeeze(-1).mT
+
     def _repeat(self, x: torch.Tensor) -> torch.Tensor:
         return x.unsqueeze(-2).expand(*x.shape[:-1], self.spec.horizon, x.shape[-1])
 
     def predict(self, frames: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        return self._repeat(self._predictive(frames)[0])
+        return self._repeat(self._mean(frames))
 
     def predictive_std(self, frames: torch.Tensor) -> torch.Tensor:
         return self._repeat(self._predictive(frames)[1].clamp_min(0).sqrt())

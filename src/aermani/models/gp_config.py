@@ -7,14 +7,23 @@ from dataclasses import dataclass
 
 KERNELS = ("rbf", "matern12", "matern32", "matern52")
 INDUCING_INITS = ("kmeans", "random")
+VARIATIONAL = ("cholesky", "natural")
 
 
 @dataclass
 class GPConfig:
     num_inducing: int = 256  # inducing points per H component
     kernel: str = "matern52"  # one of KERNELS
-    inducing_init: str = "kmeans"  # kmeans (on a subset of training inputs) | random
+    # The inducing-point rule: k-means (kmeans_iters Lloyd iterations, seeded by `seed`) on the current frames of
+    # the module's prepare_windows training windows drawn at random (seeded by data.seed), the same for every H
+    # component, then learned with the kernel while learn_inducing; random: a random subset of those windows.
+    inducing_init: str = "kmeans"
     kmeans_iters: int = 15
+    learn_inducing: bool = True
+    # cholesky: q(u) = N(m, L L^T) moved by the optimizer like any weight; natural: q(u) in natural parameters moved
+    # by natural-gradient steps of ngd_lr, the optimizer moves the rest (models/gp.py)
+    variational: str = "cholesky"
+    ngd_lr: float = 0.1
     noise_init: float = 0.1  # initial noise variance per H component
     seed: int = 0  # the inducing points' initialization
 
@@ -25,7 +34,12 @@ class GPConfig:
             raise ValueError(f"kernel={self.kernel!r} not allowed; choose one of {KERNELS}")
         if self.inducing_init not in INDUCING_INITS:
             raise ValueError(f"inducing_init={self.inducing_init!r} not allowed; choose 'kmeans' or 'random'")
+        if self.variational not in VARIATIONAL:
+            raise ValueError(f"variational={self.variational!r} not allowed; choose one of {VARIATIONAL}")
+        if not 0 < float(self.ngd_lr) <= 1:
+            raise ValueError(f"ngd_lr must be in (0, 1], got {self.ngd_lr}")
         if not self.noise_init > 0:
             raise ValueError(f"noise_init must be > 0, got {self.noise_init}")
         self.num_inducing, self.kmeans_iters, self.seed = int(self.num_inducing), int(self.kmeans_iters), int(self.seed)
-        self.noise_init = float(self.noise_init)
+        self.noise_init, self.ngd_lr = float(self.noise_init), float(self.ngd_lr)
+        self.learn_inducing = bool(self.learn_inducing)

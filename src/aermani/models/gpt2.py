@@ -9,11 +9,19 @@ previous residual fed back; its output predicts H_{t+k}. Training uses teacher f
 inference feeds back its own predictions.
 
 The GPT2Model is always built from a GPT2Config: no pretrained weights, nothing downloaded.
+
+Two engines compute the same function from the same GPT2Model weights (``engine``, an execution key):
+"transformers" calls GPT2Model.forward; "lean" runs the blocks as a few torch ops each (layer norms, the Conv1D
+weights as addmm, scaled dot-product attention), without the library's mask building and cache plumbing, and in
+the last block computes queries, the MLP and the output only at the tokens whose outputs are used: training reads
+the outputs from the last frame token on (S of the L+S tokens), the controller only the last frame token's
+(predict_first: one pass over the L+1 frame tokens, no horizon tokens).
 """
 
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 from transformers import GPT2Config, GPT2Model
 
@@ -23,6 +31,7 @@ from aermani.models.gpt2_config import GPT2ResidualConfig
 class GPT2Residual(ResidualModel):
     name = "gpt2"
     use_ema = True
+    execution_keys = ("engine",)
 
     def __init__(self, spec: WindowSpec, config: GPT2ResidualConfig | None = None):
         config = config or GPT2ResidualConfig()
@@ -52,21 +61,60 @@ class GPT2Residual(ResidualModel):
         extra = tok[:, -1:] + self.h_embed(H_prev)
         return torch.cat([tok, extra], dim=1)
 
-    def hidden(self, frames: torch.Tensor, H_prev: torch.Tensor | None = None) -> torch.Tensor:
-        return self.transformer(inputs_embeds=self.tokens(frames, H_prev)).last_hidden_state
+    def hidden(self, frames: torch.Tensor, H_prev: torch.Tensor | None = None, outputs_from: int = 0) -> torch.Tensor:
+        """Last hidden states (B, T - outputs_from, n_embd) of the tokens from index outputs_from on."""
+        tok = self.tokens(frames, H_prev)
+        if self.config["engine"] == "transformers":
+            return self.transformer(inputs_embeds=tok).last_hidden_state[:, outputs_from:]
+        return self._lean_hidden(tok, outputs_from)
+
+    def _lean_hidden(self, tok: torch.Tensor, outputs_from: int) -> torch.Tensor:
+        gpt = self.transformer
+        x = gpt.drop(tok + gpt.wpe.weight[: tok.shape[1]])
+        last = len(gpt.h) - 1
+        for i, block in enumerate(gpt.h):
+            x = self._lean_block(block, x, outputs_from if i == last else 0)
+        return gpt.ln_f(x)
+
+    def _lean_block(self, block, x: torch.Tensor, q_from: int) -> torch.Tensor:
+        """GPT2Block.forward (pre-norm attention and MLP, residuals), queries and outputs from token q_from on."""
+        B, T, E = x.shape
+        attn, mlp = block.attn, block.mlp
+        heads = attn.num_heads
+        qkv = torch.addmm(attn.c_attn.bias, block.ln_1(x).reshape(B * T, E), attn.c_attn.weight)
+        q, k, v = qkv.view(B, T, 3, heads, E // heads).permute(2, 0, 3, 1, 4)  # (B, heads, T, head_dim) each
+        q, x = q[:, :, q_from:], x[:, q_from:]
+        Tq = T - q_from
+        p_drop = attn.attn_dropout.p if self.training else 0.0
+        if self.config["attn_implementation"] == "sdpa":
+            # query j sits at position q_from + j and sees keys 0..q_from + j (is_causal aligns top-left)
+            mask = None if q_from == 0 else torch.ones(Tq, T, dtype=torch.bool, device=x.device).tril(q_from)
+            y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask, dropout_p=p_drop, is_causal=mask is None,
+                                               scale=attn.scaling)
+        else:
+            scores = (q @ k.transpose(-1, -2)) * attn.scaling
+            future = torch.ones(Tq, T, dtype=torch.bool, device=x.device).triu(q_from + 1)
+            y = F.dropout(scores.masked_fill(future, float("-inf")).softmax(-1), p_drop, self.training) @ v
+        y = torch.addmm(attn.c_proj.bias, y.transpose(1, 2).reshape(B * Tq, E), attn.c_proj.weight)
+        x = x + attn.resid_dropout(y.view(B, Tq, E))
+        h = mlp.act(torch.addmm(mlp.c_fc.bias, block.ln_2(x).reshape(B * Tq, E), mlp.c_fc.weight))
+        return x + mlp.dropout(torch.addmm(mlp.c_proj.bias, h, mlp.c_proj.weight).view(B, Tq, E))
 
     def _teacher_forced(self, frames: torch.Tensor, H: torch.Tensor) -> torch.Tensor:
         """All S predictions in one causal pass: output at token L+k predicts H_{t+k}."""
-        h = self.hidden(frames, H[:, :-1])
-        return self.head(h[:, frames.shape[1] - 1:])
+        return self.head(self.hidden(frames, H[:, :-1], outputs_from=frames.shape[1] - 1))
 
     def loss(self, frames: torch.Tensor, H: torch.Tensor) -> dict[str, torch.Tensor]:
         mse = torch.mean((self._teacher_forced(frames, H) - H) ** 2)
         return {"loss": mse, "mse": mse.detach()}
 
     def predict(self, frames: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        last = frames.shape[1] - 1
         preds: list[torch.Tensor] = []
-        for _ in range(self.spec.horizon):  # S <= ~10 tokens: recomputing is cheaper than a KV cache's bookkeeping
+        for k in range(self.spec.horizon):  # S <= ~10 tokens: recomputing is cheaper than a KV cache's bookkeeping
             H_prev = torch.stack(preds, 1) if preds else None
-            preds.append(self.head(self.hidden(frames, H_prev)[:, -1]))
+            preds.append(self.head(self.hidden(frames, H_prev, outputs_from=last + k)[:, -1]))
         return torch.stack(preds, 1)
+
+    def predict_first(self, frames: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        return self.head(self.hidden(frames, outputs_from=frames.shape[1] - 1)[:, -1])

@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 ATTENTION = ("eager", "sdpa")
+ENGINES = ("lean", "transformers")
 
 
 @dataclass
@@ -15,6 +16,7 @@ class GPT2ResidualConfig:
     n_head: int = 4
     dropout: float = 0.0
     attn_implementation: str = "sdpa"  # one of ATTENTION
+    engine: str = "lean"  # lean: the blocks as plain torch ops; transformers: GPT2Model.forward (same weights)
 
     def __post_init__(self):
         if int(self.n_layer) < 1 or int(self.n_head) < 1 or int(self.n_embd) % int(self.n_head) != 0:
@@ -25,5 +27,7 @@ class GPT2ResidualConfig:
         if self.attn_implementation not in ATTENTION:
             raise ValueError(f"attn_implementation={self.attn_implementation!r} not allowed; choose one of "
                              f"{ATTENTION}")
+        if self.engine not in ENGINES:
+            raise ValueError(f"engine={self.engine!r} not allowed; choose one of {ENGINES}")
         self.n_layer, self.n_embd, self.n_head = int(self.n_layer), int(self.n_embd), int(self.n_head)
         self.dropout = float(self.dropout)

@@ -125,14 +125,14 @@ class OnlinePredictor:
             frames = frames.clamp(-self.clip_frames_std, self.clip_frames_std)
         if self._sampler is not None:
             batch = frames.expand(self.n_samples, -1, -1)
-            H_n = self._sampler(batch, generator=self.generator, final_step=self.output_step).mean(0)
+            H_n = self._sampler(batch, generator=self.generator, final_step=self.output_step).mean(0)[0]
         elif self.model.probabilistic and self.n_samples > 1:
-            H_n = self.model.sample(frames, self.n_samples, self.generator).mean(0)[0]
+            H_n = self.model.sample(frames, self.n_samples, self.generator).mean(0)[0, 0]
         else:
-            H_n = self.model.predict(frames, self.generator)[0]
+            H_n = self.model.predict_first(frames, self.generator)[0]
         if self.clip_h_std is not None:
             H_n = H_n.clamp(-self.clip_h_std, self.clip_h_std)
-        H_t = self.normalizer.denormalize_h(H_n[0]).numpy().astype(np.float64)
+        H_t = self.normalizer.denormalize_h(H_n).numpy().astype(np.float64)
         self.last_latency_s = time.perf_counter() - start
         return H_t
 

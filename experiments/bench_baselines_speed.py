@@ -1,0 +1,155 @@
+"""The GP and GPT-2 baselines' hot paths, today's computation against the faster one, interleaved in the same run:
+
+- GPT-2 training step (batch 256, Adam): engine=transformers (GPT2Model.forward) against engine=lean, from the same
+  initial weights on the same batches, so the two loss sequences must agree to float32 rounding;
+- the closed-loop predictor step (OnlinePredictor.estimate, batch 1) of GPT-2 and GP: before, the controller's H_t
+  came from predict() (GPT-2: S autoregressive passes through GPT2Model; GP: gpytorch's predictive distribution);
+  now from predict_first() (GPT-2: one lean pass over the L+1 frame tokens; GP: a kernel row times a cached vector).
+
+    python experiments/bench_baselines_speed.py [--steps 20] [--calls 500] [--repeats 3] [--threads 1]
+
+Untrained default-size models (latency and step time do not depend on the weights). Reports medians over the
+repeats of wall and CPU time (the process's; on a shared machine the steadier figure), p50/p99 of the predictor
+step, and the ratio old / new per figure; one JSON line per comparison.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+
+import numpy as np
+import torch
+
+from aermani.conventions import DATA_SCHEMA
+from aermani.data.normalization import Normalizer
+from aermani.models.base import WindowSpec, build_model
+from aermani.runtime.artifact import Artifact
+from aermani.runtime.online import OnlinePredictor
+from aermani.vehicle import arm_vehicle
+
+SPEC = WindowSpec(**arm_vehicle().window_dims())
+
+
+def batches(n: int, size: int = 256) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    g = torch.Generator().manual_seed(0)
+    return [(torch.randn(size, SPEC.history + 1, SPEC.frame_dim, generator=g),
+             torch.randn(size, SPEC.horizon, SPEC.h_dim, generator=g)) for _ in range(n)]
+
+
+def gpt2_steps(engine: str, data, state: dict) -> tuple[float, float, list[float]]:
+    """(wall, CPU) seconds of len(data) Adam steps from `state`, and the losses."""
+    model = build_model("gpt2", SPEC, engine=engine).train()
+    model.load_state_dict(state)
+    opt = torch.optim.Adam(model.parameters(), lr=3e-4)
+    losses = []
+    wall, cpu = time.perf_counter(), time.process_time()
+    for frames, H in data:
+        opt.zero_grad(set_to_none=True)
+        loss = model.loss(frames, H)["loss"]
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    return time.perf_counter() - wall, time.process_time() - cpu, losses
+
+
+def predictor(name: str, old: bool) -> OnlinePredictor:
+    torch.manual_seed(0)
+    config = {"engine": "transformers"} if name == "gpt2" and old else {}
+    model = build_model(name, SPEC, **config)
+    frames, H = batches(1)[0]
+    model.prepare(frames, H, num_train=len(frames))
+    if name == "gp":
+        model.loss(frames, H)  # initializes q(u), as training does
+    norm = Normalizer(np.zeros(SPEC.frame_dim), np.ones(SPEC.frame_dim), np.zeros(SPEC.h_dim), np.ones(SPEC.h_dim))
+    pred = OnlinePredictor(Artifact(model.eval(), norm.eval(), SPEC, {"schema": DATA_SCHEMA}))
+    if old:  # today's call: the whole horizon from predict(); the GP's mean from gpytorch's predictive
+        m = pred.model
+        full = (lambda f, g=None: m._predictive(f)[0]) if name == "gp" else (lambda f, g=None: m.predict(f, g)[:, 0])
+        m.predict_first = full
+    rng = np.random.default_rng(0)
+    for _ in range(SPEC.history + 1):
+        pred.push(*(rng.normal(size=SPEC.chi_dim) for _ in range(3)))
+    return pred
+
+
+def step_times(pred: OnlinePredictor, calls: int) -> tuple[list[float], list[float]]:
+    walls, cpus = [], []
+    for _ in range(calls):
+        w, c = time.perf_counter(), time.thread_time()
+        pred.estimate()
+        walls.append(time.perf_counter() - w)
+        cpus.append(time.thread_time() - c)
+    return walls, cpus
+
+
+def pct(x: list[float], q: float) -> float:
+    return float(np.percentile(x, q)) * 1e3
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=20)
+    ap.add_argument("--calls", type=int, default=500)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=1)
+    a = ap.parse_args()
+    if min(a.steps, a.calls, a.repeats, a.threads) < 1:
+        raise SystemExit("--steps, --calls, --repeats and --threads must be >= 1")
+    torch.set_num_threads(a.threads)
+    load0 = os.getloadavg()[0]
+    print(f"{a.threads} thread(s), {os.cpu_count()} CPUs, load average {load0:.1f} at start")
+    rows = []
+
+    torch.manual_seed(0)
+    state = build_model("gpt2", SPEC).state_dict()
+    data = batches(a.steps)
+    gpt2_steps("lean", data[:3], state)  # warm-up of both paths' kernels
+    gpt2_steps("transformers", data[:3], state)
+    runs: dict[str, list] = {"transformers": [], "lean": []}
+    for _ in range(a.repeats):
+        for engine in runs:
+            runs[engine].append(gpt2_steps(engine, data, state))
+    med = {e: (statistics.median(r[0] for r in v) / a.steps, statistics.median(r[1] for r in v) / a.steps)
+           for e, v in runs.items()}
+    gap = max(abs(x - y) / abs(x) for x, y in zip(runs["transformers"][0][2], runs["lean"][0][2]))
+    rows.append({"bench": "gpt2_train_step", "batch": 256, "steps": a.steps, "repeats": a.repeats,
+                 "old_ms_wall": round(med["transformers"][0] * 1e3, 1), "new_ms_wall": round(med["lean"][0] * 1e3, 1),
+                 "old_ms_cpu": round(med["transformers"][1] * 1e3, 1), "new_ms_cpu": round(med["lean"][1] * 1e3, 1),
+                 "ratio_wall": round(med["transformers"][0] / med["lean"][0], 2),
+                 "ratio_cpu": round(med["transformers"][1] / med["lean"][1], 2), "max_rel_loss_gap": gap})
+    r = rows[-1]
+    print(f"GPT-2 training step: transformers {r['old_ms_wall']} ms wall / {r['old_ms_cpu']} ms CPU, lean "
+          f"{r['new_ms_wall']} / {r['new_ms_cpu']} ms: {r['ratio_wall']}x wall, {r['ratio_cpu']}x CPU; losses over "
+          f"{a.steps} steps agree to {gap:.1e} (relative)")
+
+    for name in ("gpt2", "gp"):
+        preds = {"old": predictor(name, True), "new": predictor(name, False)}
+        ref = preds["old"].estimate()
+        diff = float(np.max(np.abs(preds["new"].estimate() - ref)))
+        samples = {k: ([], []) for k in preds}
+        for _ in range(a.repeats):
+            for k, p in preds.items():
+                w, c = step_times(p, a.calls)
+                samples[k][0].extend(w)
+                samples[k][1].extend(c)
+        fig = {k: {"p50": pct(w, 50), "p99": pct(w, 99), "cpu_p50": pct(c, 50), "cpu_p99": pct(c, 99)}
+               for k, (w, c) in samples.items()}
+        rows.append({"bench": "predictor_step", "model": name, "calls": a.calls * a.repeats,
+                     **{f"{k}_{f}_ms": round(v, 3) for k, d in fig.items() for f, v in d.items()},
+                     "ratio_p50": round(fig["old"]["p50"] / fig["new"]["p50"], 1),
+                     "ratio_p99": round(fig["old"]["p99"] / fig["new"]["p99"], 1), "max_abs_diff_H": diff})
+        print(f"{name} predictor step: before p50 {fig['old']['p50']:.3f} / p99 {fig['old']['p99']:.3f} ms "
+              f"(CPU {fig['old']['cpu_p50']:.3f} / {fig['old']['cpu_p99']:.3f}), now p50 {fig['new']['p50']:.3f} / "
+              f"p99 {fig['new']['p99']:.3f} ms (CPU {fig['new']['cpu_p50']:.3f} / {fig['new']['cpu_p99']:.3f}): "
+              f"{rows[-1]['ratio_p50']}x p50, {rows[-1]['ratio_p99']}x p99; H_t differs by {diff:.1e}")
+    print(f"load average {os.getloadavg()[0]:.1f} at end")
+    for r in rows:
+        print(json.dumps(r))
+
+
+if __name__ == "__main__":
+    main()

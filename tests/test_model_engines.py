@@ -1,0 +1,154 @@
+"""The baselines' faster computations against the libraries' own: GPT-2's lean engine and first-step prediction,
+the GP's natural-gradient q(u), its cached predictive mean and the loading of Cholesky-form states."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from aermani.models.base import WindowSpec, build_model
+from aermani.vehicle import arm_vehicle
+
+SPEC = WindowSpec(**arm_vehicle().window_dims())
+
+
+def _frames(b: int, seed: int = 0) -> torch.Tensor:
+    return torch.randn(b, SPEC.history + 1, SPEC.frame_dim, generator=torch.Generator().manual_seed(seed))
+
+
+# -- gpt2 -----------------------------------------------------------------------------------
+@pytest.mark.parametrize("attn", ["sdpa", "eager"])
+def test_gpt2_lean_engine_computes_gpt2model(attn):
+    torch.manual_seed(0)
+    ref = build_model("gpt2", SPEC, n_layer=2, n_embd=32, n_head=4, engine="transformers", attn_implementation=attn)
+    lean = build_model("gpt2", SPEC, n_layer=2, n_embd=32, n_head=4, engine="lean", attn_implementation=attn)
+    lean.load_state_dict(ref.state_dict())
+    frames, H = _frames(6), torch.randn(6, SPEC.horizon, SPEC.h_dim)
+    grads = []
+    for m in (ref, lean):
+        loss = m.loss(frames, H)["loss"]
+        grads.append((loss, torch.autograd.grad(loss, list(m.parameters()), allow_unused=True)))
+    torch.testing.assert_close(grads[0][0], grads[1][0], rtol=1e-6, atol=1e-7)
+    for a, b in zip(grads[0][1], grads[1][1]):
+        assert (a is None) == (b is None)  # wte: unused by both
+        if a is not None:
+            torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+    ref.eval(), lean.eval()
+    with torch.no_grad():
+        torch.testing.assert_close(ref.predict(frames), lean.predict(frames), rtol=1e-4, atol=1e-5)
+        full = ref.hidden(frames, H[:, :-1])
+        torch.testing.assert_close(lean.hidden(frames, H[:, :-1], outputs_from=4), full[:, 4:], rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("engine", ["lean", "transformers"])
+def test_gpt2_predict_first_is_predicts_first_step(engine):
+    torch.manual_seed(0)
+    model = build_model("gpt2", SPEC, n_layer=2, n_embd=32, n_head=2, engine=engine).eval()
+    frames = _frames(5)
+    with torch.no_grad():
+        first, full = model.predict_first(frames), model.predict(frames)
+    assert first.shape == (5, SPEC.h_dim)
+    torch.testing.assert_close(first, full[:, 0], rtol=1e-5, atol=1e-6)
+
+
+def test_gpt2_refuses_an_unknown_engine():
+    with pytest.raises(ValueError, match="engine='fast' not allowed"):
+        build_model("gpt2", SPEC, engine="fast")
+
+
+# -- gp -------------------------------------------------------------------------------------
+def _gp_data(n: int = 300):
+    g = torch.Generator().manual_seed(1)
+    frames = torch.randn(n, SPEC.history + 1, SPEC.frame_dim, generator=g)
+    x = frames[:, -1]
+    h = torch.sin(x[:, : SPEC.h_dim]) + 0.05 * torch.randn(n, SPEC.h_dim, generator=g)
+    return frames, h.unsqueeze(1).repeat(1, SPEC.horizon, 1)
+
+
+def _fit(model, frames, H, steps: int, lr: float = 0.03):
+    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    model.train()
+    for i in range(steps):
+        idx = torch.arange(i * 64, i * 64 + 64) % frames.shape[0]
+        loss = model.loss(frames[idx], H[idx])["loss"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return loss.item()
+
+
+def test_gp_natural_gradient_steps_q_and_the_optimizer_the_rest():
+    frames, H = _gp_data()
+    model = build_model("gp", SPEC, num_inducing=16, variational="natural")
+    model.prepare(frames, H, num_train=frames.shape[0])
+    model.loss(frames[:8], H[:8])  # q(u) initialized from the prior on the first call
+    q = model.gp.whitened._variational_distribution
+    before = {k: getattr(q, k).detach().clone() for k in ("natural_vec", "natural_mat")}
+    lengthscale = model.gp.covar_module.base_kernel.raw_lengthscale.detach().clone()
+    opt = torch.optim.Adam(model.parameters(), lr=0.01)
+    loss = model.loss(frames[:64], H[:64])["loss"]
+    opt.zero_grad()
+    loss.backward()
+    # q(u) moved during backward and left no gradient for the optimizer; the hyperparameters kept theirs
+    assert q.natural_vec.grad is None and q.natural_mat.grad is None
+    assert not any(torch.equal(getattr(q, k), v) for k, v in before.items())
+    assert model.gp.covar_module.base_kernel.raw_lengthscale.grad is not None
+    opt.step()
+    assert "natural_vec" not in {id(p) for p in opt.state} and len(opt.state) > 0
+    assert not torch.equal(model.gp.covar_module.base_kernel.raw_lengthscale, lengthscale)
+    assert torch.isfinite(torch.tensor(_fit(model, frames, H, steps=30)))
+
+
+def test_gp_natural_and_cholesky_training_both_fit():
+    frames, H = _gp_data()
+    mse = {}
+    for variational in ("natural", "cholesky"):
+        torch.manual_seed(0)
+        model = build_model("gp", SPEC, num_inducing=32, variational=variational)
+        model.prepare(frames, H, num_train=frames.shape[0])
+        _fit(model, frames, H, steps=60)
+        model.eval()
+        with torch.no_grad():
+            mse[variational] = torch.mean((model.predict(frames) - H) ** 2).item()
+    assert max(mse.values()) < 0.25 * torch.mean(H**2).item()
+
+
+@pytest.mark.parametrize("kernel", ["rbf", "matern12", "matern32", "matern52"])
+def test_gp_cached_mean_is_gpytorchs_predictive_mean_and_follows_updates(kernel):
+    frames, H = _gp_data()
+    model = build_model("gp", SPEC, num_inducing=16, kernel=kernel)
+    model.prepare(frames, H, num_train=frames.shape[0])
+    _fit(model, frames, H, steps=5)
+    for _ in range(2):  # after a further training step the cache is rebuilt
+        model.eval()
+        with torch.no_grad():
+            cached, reference = model.predict(frames[:50]), model._predictive(frames[:50])[0]
+            again = model.predict(frames[:50])
+        assert cached.shape == (50, SPEC.horizon, SPEC.h_dim)
+        torch.testing.assert_close(cached[:, 0], reference, rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(model.predict_first(frames[:50]), reference, rtol=1e-4, atol=1e-5)
+        assert torch.equal(again, cached)
+        _fit(model, frames, H, steps=1)
+
+
+def test_gp_cholesky_state_loads_into_a_natural_model():
+    """A Cholesky-form state (m, L), e.g. an older artifact's, read by a natural model as the same distribution."""
+    frames, H = _gp_data()
+    old = build_model("gp", SPEC, num_inducing=16, variational="cholesky")
+    old.prepare(frames, H, num_train=frames.shape[0])
+    _fit(old, frames, H, steps=10)
+    old.eval()
+    new = build_model("gp", SPEC, **{**old.config, "variational": "natural"}).eval()
+    new.load_state_dict(old.state_dict())
+    with torch.no_grad():
+        (m_old, v_old), (m_new, v_new) = old._predictive(frames[:40]), new._predictive(frames[:40])
+        torch.testing.assert_close(new.predict(frames[:40]), old.predict(frames[:40]), rtol=1e-3, atol=1e-4)
+    torch.testing.assert_close(m_new, m_old, rtol=1e-3, atol=1e-4)
+    torch.testing.assert_close(v_new, v_old, rtol=1e-3, atol=1e-4)
+
+
+def test_gp_refuses_bad_variational_options():
+    with pytest.raises(ValueError, match="variational='full' not allowed"):
+        build_model("gp", SPEC, variational="full")
+    with pytest.raises(ValueError, match="ngd_lr must be in"):
+        build_model("gp", SPEC, ngd_lr=0.0)
