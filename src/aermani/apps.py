@@ -18,6 +18,7 @@ from omegaconf import DictConfig
 from aermani.config_files import CONF_DIR, check_user_config_dir
 
 os.environ.setdefault("WANDB_MODE", "offline")  # no account or network needed; `wandb sync` uploads later
+os.environ.setdefault("WANDB_SILENT", "true")  # its ~30 lines a run become one (aermani.run_loggers.finish_wandb)
 
 
 def refuse_single_run_of_sweep() -> None:

@@ -16,6 +16,7 @@ from omegaconf import DictConfig
 
 from aermani.conventions import to_plain
 from aermani.eval.metrics import markdown_table, write_metrics_json
+from aermani.run_loggers import build_loggers, finish_wandb
 
 log = logging.getLogger(__name__)
 EVALS = ("open_loop", "closed_loop")
@@ -146,15 +147,10 @@ def evaluate(cfg: DictConfig) -> dict:
     ckpt = _checkpoint(cfg)
     metrics = (open_loop if name == "open_loop" else closed_loop)(cfg, ckpt, out_dir)
     write_metrics_json(out_dir / "metrics.json", metrics)
-    for lg in _loggers(cfg):
+    loggers = build_loggers(cfg.get("logger"))
+    for lg in loggers:
         lg.log_metrics({k: v for k, v in metrics.items() if isinstance(v, (int, float))})
         lg.finalize("success")
+    finish_wandb(loggers)
     log.info("%s: %s", name, (out_dir / "table.md").read_text() if (out_dir / "table.md").exists() else metrics)
     return metrics
-
-
-def _loggers(cfg: DictConfig) -> list:
-    import hydra
-
-    node = cfg.get("logger") or {}
-    return [hydra.utils.instantiate(c) for c in node.values() if c is not None and "_target_" in c]

@@ -26,13 +26,37 @@ import tempfile
 from collections import deque
 
 import numpy as np
-import pybullet as pb
 
 from . import aero
 from .kinematics import end_effector_body, euler_torque_to_body_moment
 from .params import SimParams
 from .urdf import GRIPPER, JOINT1, JOINT2, build_urdf
 
+
+
+def _import_pybullet():
+    """pybullet's C module prints its build date to stderr on import, once in every process (each data-generation
+    and flight worker): the import runs with file descriptor 2 on /dev/null."""
+    import sys
+
+    sys.stderr.flush()
+    try:
+        saved, sink = os.dup(2), os.open(os.devnull, os.O_WRONLY)
+    except OSError:  # no stderr to protect
+        import pybullet
+
+        return pybullet
+    try:
+        os.dup2(sink, 2)
+        import pybullet
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(sink)
+    return pybullet
+
+
+pb = _import_pybullet()
 _JOINTS = [JOINT1, JOINT2]
 _YAW_SIGN = (-1.0, 1.0, -1.0, 1.0)
 

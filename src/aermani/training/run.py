@@ -81,6 +81,7 @@ def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
 
     from aermani.data.datamodule import FlightDataModule
     from aermani.eval.metrics import write_metrics_json
+    from aermani.run_loggers import build_loggers, finish_wandb
     from aermani.runtime.artifact import save_artifact
     from aermani.training.resume import earlier_wall_s, keep_earlier_curves
 
@@ -97,7 +98,7 @@ def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
     if not module.model.trainable:  # closed-form fit: one pass, no optimizer steps
         trainer_kwargs = {"max_steps": -1, "max_epochs": 1, "limit_train_batches": 1, "gradient_clip_val": None}
     trainer = hydra.utils.instantiate(
-        cfg.trainer, logger=_instantiate_all(cfg.get("logger")) or False,
+        cfg.trainer, logger=build_loggers(cfg.get("logger")) or False,
         callbacks=_instantiate_all(cfg.get("callbacks")), default_root_dir=str(out_dir), **trainer_kwargs,
     )
     earlier_s = 0.0
@@ -127,8 +128,8 @@ def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
         save_artifact(out_dir / "predictor.pt", module.eval_model, module.normalizer, spec,
                       module.artifact()["meta"])
         write_metrics_json(out_dir / "metrics.json", metrics)
-        log.info("metrics: %s", {k: round(v, 4) for k, v in metrics.items()})
-    _finish_wandb(trainer)
+        _headline(metrics, cfg.get("optimized_metric", "val/rmse_norm"))
+    finish_wandb(trainer.loggers)
     return metrics.get(cfg.get("optimized_metric", "val/rmse_norm"))
 
 
@@ -151,11 +152,9 @@ def _count_params(model) -> int:
     return int(sum(t.numel() for t in tensors))
 
 
-def _finish_wandb(trainer) -> None:
-    """Close the W&B run so the next job of a multirun (same process) starts its own."""
-    from lightning.pytorch.loggers import WandbLogger
-
-    if any(isinstance(lg, WandbLogger) for lg in trainer.loggers):
-        import wandb
-
-        wandb.finish()
+def _headline(metrics: dict, metric: str) -> None:
+    """One line: the score, the steps and the time (every metric is in metrics.json, which the summary names)."""
+    score = metrics.get(metric)
+    score = f"{metric} {score:.4f}" if score is not None else "no validation score"
+    steps = f"after {metrics['train/steps']} steps" if metrics["train/steps"] else "closed-form fit"
+    log.info("trained: %s, %s in %.1f s", score, steps, metrics["train/wall_s"])
