@@ -16,12 +16,37 @@ MODELS = ["regime_diffusion", "diffusion", "mlp", "gp", "gpt2", "sysid"]
 
 
 @pytest.fixture(scope="module")
-def zoo_sweep(cli_root) -> Path:
+def zoo_run(cli_root):
     """One multirun over all six models with fast_dev_run: the smoke test every model goes through."""
     sweep = cli_root / "sweep"
-    cli("train.py", "-m", f"model={','.join(MODELS)}", "debug=fdr", *TINY_DATA, f"hydra.sweep.dir={sweep}",
-        "hydra.sweep.subdir=${model.name}", root=cli_root)
-    return sweep
+    proc = cli("train.py", "-m", f"model={','.join(MODELS)}", "debug=fdr", *TINY_DATA, f"hydra.sweep.dir={sweep}",
+               "hydra.sweep.subdir=${model.name}", root=cli_root)
+    return sweep, proc
+
+
+@pytest.fixture(scope="module")
+def zoo_sweep(zoo_run) -> Path:
+    return zoo_run[0]
+
+
+def test_multirun_tables_its_jobs_and_prints_where(zoo_run):
+    sweep, proc = zoo_run
+    assert f"sweep summary: {sweep / 'summary.md'}" in proc.stdout
+    # the closed-form fit (sysid) says nothing of an optimizer it has no use for, and no bar reads 0.00it/s
+    assert "configure_optimizers" not in proc.stdout + proc.stderr and "it/s" not in proc.stdout + proc.stderr
+    import csv
+
+    with open(sweep / "summary.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [r["job"] for r in rows] == [str(i) for i in range(len(MODELS))]
+    assert [r["folder"] for r in rows] == MODELS
+    assert [r["overrides"].split()[0] for r in rows] == [f"model={m}" for m in MODELS]
+    for r in rows:
+        metrics = json.loads((sweep / r["folder"] / "metrics.json").read_text())
+        assert float(r["val/rmse_norm"]) == pytest.approx(metrics["val/rmse_norm"])
+        assert int(r["train/steps"]) == metrics["train/steps"]
+    md = (sweep / "summary.md").read_text().splitlines()
+    assert md[2].startswith("| job | folder | overrides | val/rmse_norm |") and len(md) == 4 + len(MODELS)
 
 
 @pytest.mark.parametrize("model", MODELS)
@@ -91,6 +116,33 @@ def test_closed_loop_cli_flies_a_checkpoint_and_the_controller_alone(zoo_sweep, 
             assert metrics["closed_loop/failures"] == 0 and metrics["closed_loop/p300_v1.0/rmse_mean"] < 0.4
         else:  # an untrained model may fail, but the run ends and counts it
             assert metrics["closed_loop/p300_v1.0/failures"] in (0, 1)
+
+
+def test_a_default_run_prints_a_few_useful_lines_and_its_true_rate_off_a_terminal(cli_root, monkeypatch):
+    monkeypatch.setenv("AERMANI_PROGRESS_S", "2")  # progress lines every 2 s instead of 30, to read the rate
+    run = cli_root / "quiet"
+    proc = cli("train.py", "trainer.max_steps=150", "trainer.val_check_interval=50", *TINY_DATA,
+               f"hydra.run.dir={run}", root=cli_root)
+    lines = (proc.stdout + proc.stderr).splitlines()
+    stamp = r"^\[\d{4}-\d\d-\d\d (\d\d):(\d\d):(\d\d),(\d{3})\]"
+    pattern = re.compile(stamp + r"\[aermani.progress\]\[INFO\] - training (\d+)/150 steps \(\d+%\) \| ([\d.]+) "
+                         r"steps/s \| elapsed (\d+):(\d\d):(\d\d) \| eta [\d:?]+ \| val/rmse_norm [\d.]+$")
+    progress = [m.groups() for m in map(pattern.match, lines) if m]
+    others = [x for x in lines if "[aermani.progress]" not in x]
+    tasks = {x.split(" - ", 1)[1].split(" ")[0] for x in lines if "[aermani.progress]" in x}
+    # at the default 30 s a run this short prints one progress line per task (data generation, training): its last
+    assert tasks == {"flights", "training"} and len(others) + len(tasks) <= 12, "\n".join(others)
+    assert not any(x.startswith("wandb:") or "pybullet build time" in x or len(x) > 400 for x in others), others
+    assert sum(x.count("wandb sync ") for x in others) == 1 and not any("metrics: {" in x for x in others)
+    assert len(progress) >= 2 and int(progress[-1][4]) == 150  # 150 steps over several epochs of the tiny set
+    clock = [3600 * int(h) + 60 * int(m) + int(sec) + int(ms) / 1000 for h, m, sec, ms, *_ in progress]
+    elapsed = [3600 * int(h) + 60 * int(m) + int(sec) for *_, h, m, sec in progress]
+    for i, (_, _, _, _, step, rate, *_) in enumerate(progress):
+        # the rate is steps over this process's training time, within the 1 s rounding of the elapsed field
+        assert abs(float(rate) * elapsed[i] - int(step)) <= float(rate) * 0.5 + 1
+        # the elapsed field keeps the log's wall clock (an epoch does not restart it)
+        assert abs((elapsed[i] - elapsed[0]) - (clock[i] - clock[0])) <= 1.5
+    assert elapsed[-1] <= json.loads((run / "metrics.json").read_text())["train/wall_s"] + 1
 
 
 def test_resume_continues_global_step(cli_root):

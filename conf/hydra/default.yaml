@@ -10,3 +10,7 @@ job_logging:
   handlers:
     file:
       filename: ${hydra:runtime.output_dir}/${task_name}.log
+# A multirun ends with summary.md / summary.csv in its sweep folder: one row per job, its overrides, its scores.
+callbacks:
+  sweep_summary:
+    _target_: aermani.eval.sweep_summary.SweepSummary
