@@ -153,11 +153,24 @@ def test_cell_names_keep_the_full_speed():
 
 
 def test_progress_prints_one_line_per_finished_cell(capsys):
-    res = lambda p, v, e: {"payload_g": p, "speed": v, "rmse": e, "failed": False, "wall_s": 1.0}  # noqa: E731
-    with FlightProgress([300], [0.5, 1.0], 2, "ASMC") as bar:
+    def res(p, v, e, failure=""):
+        return {"payload_g": p, "speed": v, "rmse": e, "failed": bool(failure), "failure": failure,
+                "t_fail": 12.34 if failure else float("nan"), "wall_s": 1.0, "flown_s": 12.34 if failure else 25.0}
+
+    with FlightProgress([300, 500], [0.5, 1.0], 2, "ASMC") as bar:
         bar.done(res(300, 0.5, 0.1))
         bar.done(res(300, 0.5, 0.3))
         bar.done(res(300, 1.0, 0.2))
-    err = capsys.readouterr().err
-    assert "p300_v0.5: 2 flights, RMSE 0.200 ± 0.100 m, 0 failed" in err
-    assert "p300_v1.0:" not in err  # one of its two trials is still out
+        bar.done(res(500, 0.5, 0.2))
+        bar.done(res(500, 0.5, 9.9, failure="ground_impact"))
+        bar.done(res(500, 1.0, 9.9, failure="tilt"))
+        bar.done(res(500, 1.0, 9.9, failure="ground_impact"))
+    lines = capsys.readouterr().err.splitlines()
+    assert ("p300_v0.5: 2 flights, position RMSE 0.200 ± 0.100 m (mean ± std of 2 flown through), none failed, "
+            "25.0 s simulated each, 2 s wall") in lines
+    # one trial through: its score alone, no "± 0.000"; the failure's reason and time in the line
+    assert ("p500_v0.5: 2 flights, position RMSE 0.200 m, 1 failed (ground_impact at 12.3 s), 12.3-25.0 s "
+            "simulated, 2 s wall") in lines
+    assert any(x.startswith("p500_v1.0: 2 flights, position RMSE n/a") and "tilt at 12.3 s, ground_impact" in x
+               for x in lines)
+    assert not any(x.startswith("p300_v1.0:") for x in lines)  # one of its two trials is still out

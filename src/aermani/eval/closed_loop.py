@@ -290,6 +290,7 @@ def run_trial(cfg: ClosedLoopConfig, payload_g: float, speed: float, seed: int, 
     res.update(payload_g=float(payload_g), speed=float(speed), seed=int(seed), failed=reason is not None,
                failure=reason or "", t_fail=_nan(t_fail), t_attach=_nan(attach_t), t_detach=_nan(detach_t),
                t_handover=_nan(policy.t_handover), wall_s=time.perf_counter() - wall0,
+               flown_s=float(t_fail if t_fail is not None else plan.time(k)),
                sigma_hat_final=float(np.max(ctrl.sigma_hat)), latency_ms=policy.latency_ms,
                wind_speed=float(np.linalg.norm(cond.wind_mean)) if params.effects.wind else 0.0)
     if keep_log:
