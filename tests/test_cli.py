@@ -130,10 +130,12 @@ def test_a_default_run_prints_a_few_useful_lines_and_its_true_rate_off_a_termina
     progress = [m.groups() for m in map(pattern.match, lines) if m]
     others = [x for x in lines if "[aermani.progress]" not in x]
     tasks = {x.split(" - ", 1)[1].split(" ")[0] for x in lines if "[aermani.progress]" in x}
-    # at the default 30 s a run this short prints one progress line per task (data generation, training): its last
-    assert tasks == {"flights", "training"} and len(others) + len(tasks) <= 12, "\n".join(others)
+    # at the default 30 s a run this short prints one progress line per task (data generation unless the tiny set
+    # is cached already, training): its last
+    assert "training" in tasks <= {"flights", "training"} and len(others) + len(tasks) <= 12, "\n".join(others)
     assert not any(x.startswith("wandb:") or "pybullet build time" in x or len(x) > 400 for x in others), others
     assert sum(x.count("wandb sync ") for x in others) == 1 and not any("metrics: {" in x for x in others)
+    assert any(re.search(r"val/rmse_norm +[\d.]+ \(150 steps, [\d.]+ s\)$", x) for x in others)
     assert len(progress) >= 2 and int(progress[-1][4]) == 150  # 150 steps over several epochs of the tiny set
     clock = [3600 * int(h) + 60 * int(m) + int(sec) + int(ms) / 1000 for h, m, sec, ms, *_ in progress]
     elapsed = [3600 * int(h) + 60 * int(m) + int(sec) for *_, h, m, sec in progress]
@@ -143,6 +145,9 @@ def test_a_default_run_prints_a_few_useful_lines_and_its_true_rate_off_a_termina
         # the elapsed field keeps the log's wall clock (an epoch does not restart it)
         assert abs((elapsed[i] - elapsed[0]) - (clock[i] - clock[0])) <= 1.5
     assert elapsed[-1] <= json.loads((run / "metrics.json").read_text())["train/wall_s"] + 1
+    # the learning curves as a picture, and as media in the W&B run
+    assert (run / "learning_curves.png").stat().st_size > 0
+    assert list(run.glob("wandb/offline-run-*/files/media/images/figures/learning_curves_*.png"))
 
 
 def test_resume_continues_global_step(cli_root):

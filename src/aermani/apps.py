@@ -52,13 +52,18 @@ def refuse_shadowed_user_configs() -> None:
 
 def _outputs(out_dir: Path, metric: str | None) -> dict:
     rows = {"run folder": out_dir}
-    for name in ("metrics.json", "predictor.pt", "table.md", "checkpoints/last.ckpt", "h_vs_hat.png"):
+    for name in ("metrics.json", "predictor.pt", "table.md", "checkpoints/last.ckpt", "h_vs_hat.png",
+                 "learning_curves.png"):
         if (out_dir / name).exists():
             rows[name] = out_dir / name
     if metric and (out_dir / "metrics.json").is_file():
-        value = json.loads((out_dir / "metrics.json").read_text()).get(metric)
+        metrics = json.loads((out_dir / "metrics.json").read_text())
+        value = metrics.get(metric)
         if value is not None:
             rows[metric] = f"{value:.4f}" if isinstance(value, float) else value
+            if "train/wall_s" in metrics:
+                fit = f"{metrics['train/steps']} steps" if metrics.get("train/steps") else "closed-form fit"
+                rows[metric] += f" ({fit}, {metrics['train/wall_s']:.1f} s)"
     return rows
 
 

@@ -39,7 +39,7 @@ def plot_flight(arrays: dict, out, vehicle: Vehicle, title: str = "") -> Path:
         aj.plot(t, np.degrees(chi[:, i]), lw=0.7, label=name)
         if "chi_d" in arrays:
             aj.plot(t, np.degrees(arrays["chi_d"][:, i]), lw=0.5, ls="--", color=aj.lines[-1].get_color())
-    aj.set_ylabel("joint [deg]"), aj.set_title("joint angles (dashed: reference)" if vehicle.joint_names else
+    aj.set_xlabel("t [s]"), aj.set_ylabel("joint [deg]"), aj.set_title("joint angles (dashed: reference)" if vehicle.joint_names else
                                                f"joint angles: vehicle {vehicle.name!r} has none")
     if vehicle.joint_names:
         aj.legend(loc="upper right")
@@ -47,15 +47,15 @@ def plot_flight(arrays: dict, out, vehicle: Vehicle, title: str = "") -> Path:
     ap.fill_between(t, 1000 * arrays["payload_mass"], step="post", alpha=0.5, label="attached payload")
     if "condition_mass" in arrays:
         ap.plot(t, 1000 * arrays["condition_mass"], lw=0.8, ls=":", color="k", label="condition")
-    ap.set_ylabel("payload [g]"), ap.legend(loc="upper right"), ap.set_title("payload timeline")
+    ap.set_xlabel("t [s]"), ap.set_ylabel("payload [g]"), ap.legend(loc="upper right"), ap.set_title("payload timeline")
     for k in range(H.shape[1]):
         a = fig.add_subplot(gs[2 + k // 4, k % 4], sharex=aj)
         a.plot(t, H[:, k], lw=0.5, label="H (labels)")
         if "H_true" in arrays:
             a.plot(t, arrays["H_true"][:, k], lw=0.4, alpha=0.7, label="H (true accel)")
         a.set_title(h_names(H.shape[-1])[k], fontsize=9)
-        if k >= H.shape[1] - 4:
-            a.set_xlabel("t [s]")
+        a.set_ylabel("force [N]" if k < 3 else "torque [N m]", fontsize=8)  # H has tau's units per coordinate
+        a.set_xlabel("t [s]")
         if k == 0:
             a.legend(fontsize=7, loc="upper right")
     fig.suptitle(title)

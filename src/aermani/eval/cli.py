@@ -16,7 +16,7 @@ from omegaconf import DictConfig
 
 from aermani.conventions import to_plain
 from aermani.eval.metrics import markdown_table, write_metrics_json
-from aermani.run_loggers import build_loggers, finish_wandb
+from aermani.run_loggers import build_loggers, finish_wandb, log_figures
 
 log = logging.getLogger(__name__)
 EVALS = ("open_loop", "closed_loop")
@@ -100,6 +100,7 @@ def open_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
             pred = scorer.predict_batch(frames[idx])
         t = idx / float(dm.cfg["log_hz"])
         plot_residuals(t, H[idx, 0], pred, out_dir / "h_vs_hat.png", lo=lo, hi=hi,
+                       joint_names=dm.vehicle.joint_names,
                        title=f"open loop on the validation flight: {method}")
     return metrics
 
@@ -150,6 +151,8 @@ def evaluate(cfg: DictConfig) -> dict:
     loggers = build_loggers(cfg.get("logger"))
     for lg in loggers:
         lg.log_metrics({k: v for k, v in metrics.items() if isinstance(v, (int, float))})
+    log_figures(loggers, {p.stem: p for p in [out_dir / "h_vs_hat.png", *sorted(out_dir.glob("plots/*.png"))]})
+    for lg in loggers:
         lg.finalize("success")
     finish_wandb(loggers)
     log.info("%s: %s", name, (out_dir / "table.md").read_text() if (out_dir / "table.md").exists() else metrics)

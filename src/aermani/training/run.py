@@ -81,7 +81,7 @@ def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
 
     from aermani.data.datamodule import FlightDataModule
     from aermani.eval.metrics import write_metrics_json
-    from aermani.run_loggers import build_loggers, finish_wandb
+    from aermani.run_loggers import build_loggers, finish_wandb, log_figures
     from aermani.runtime.artifact import save_artifact
     from aermani.training.resume import earlier_wall_s, keep_earlier_curves
 
@@ -128,7 +128,8 @@ def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
         save_artifact(out_dir / "predictor.pt", module.eval_model, module.normalizer, spec,
                       module.artifact()["meta"])
         write_metrics_json(out_dir / "metrics.json", metrics)
-        _headline(metrics, cfg.get("optimized_metric", "val/rmse_norm"))
+        curve = _learning_curves(trainer, out_dir, cfg.model.name)
+        log_figures(trainer.loggers, {"learning_curves": curve} if curve else {})
     finish_wandb(trainer.loggers)
     return metrics.get(cfg.get("optimized_metric", "val/rmse_norm"))
 
@@ -152,9 +153,16 @@ def _count_params(model) -> int:
     return int(sum(t.numel() for t in tensors))
 
 
-def _headline(metrics: dict, metric: str) -> None:
-    """One line: the score, the steps and the time (every metric is in metrics.json, which the summary names)."""
-    score = metrics.get(metric)
-    score = f"{metric} {score:.4f}" if score is not None else "no validation score"
-    steps = f"after {metrics['train/steps']} steps" if metrics["train/steps"] else "closed-form fit"
-    log.info("trained: %s, %s in %.1f s", score, steps, metrics["train/wall_s"])
+def _learning_curves(trainer, out_dir: Path, model: str) -> Path | None:
+    """learning_curves.png from the CSV logger's file (none without one, or for a closed-form fit)."""
+    from lightning.pytorch.loggers import CSVLogger
+
+    from aermani.eval.plots import plot_learning_curves
+
+    for lg in trainer.loggers:
+        if isinstance(lg, CSVLogger):
+            lg.save()  # flush what is buffered
+            csv_file = Path(lg.log_dir) / "metrics.csv"
+            if csv_file.is_file():
+                return plot_learning_curves(csv_file, out_dir / "learning_curves.png", title=f"training {model}")
+    return None
