@@ -10,7 +10,10 @@ job_logging:
   handlers:
     file:
       filename: ${hydra:runtime.output_dir}/${task_name}.log
-# A multirun ends with summary.md / summary.csv in its sweep folder: one row per job, its overrides, its scores.
+# A multirun's swept keys are checked (and hparams_search=optuna given the model's space) before its first job; it
+# ends with summary.md / summary.csv in its sweep folder: one row per job, its overrides, its scores.
 callbacks:
+  sweep_params:
+    _target_: aermani.sweep_params.SweepParams
   sweep_summary:
     _target_: aermani.eval.sweep_summary.SweepSummary
