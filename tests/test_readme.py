@@ -94,3 +94,65 @@ def test_every_cited_document_is_in_the_repository():
     assert not missing, f"cited but not in the repository: {missing}"
     code = [p for p in sources if p.suffix in (".py", ".yaml") and p.resolve() != Path(__file__).resolve()]
     assert not [p.name for p in code if "DESIGN.md" in p.read_text()], "the design notes are docs/design.md"
+
+
+def _value_overrides(overrides: list[str]) -> list[tuple[str, str]]:
+    """The `a.b=value` overrides of a line (not config groups, not paths the reader fills in)."""
+    out = []
+    for o in overrides:
+        key, _, value = o.partition("=")
+        if "." in key and not key.startswith(("hydra.", "+", "~")) and "," not in value and "<" not in value:
+            out.append((key, value))
+    return out
+
+
+@pytest.mark.parametrize("config_name, overrides, multirun", hydra_commands(),
+                         ids=lambda v: " ".join(v) if isinstance(v, list) else str(v))
+def test_readme_examples_change_what_they_set(config_name, overrides, multirun):
+    """An example option that only restates the default shows nothing (eval.predictor.clip_frames_std=4 did)."""
+    from omegaconf import OmegaConf
+
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        for job in _jobs(overrides, multirun):
+            for key, _ in _value_overrides(job):
+                without = compose(config_name=config_name, overrides=[o for o in job if not o.startswith(key + "=")])
+                given = compose(config_name=config_name, overrides=job)
+                assert OmegaConf.select(given, key) != OmegaConf.select(without, key), f"{key} is the default"
+
+
+def _dashboards() -> str:
+    text = (ROOT / "README.md").read_text()
+    return " ".join(text.split("## Dashboards", 1)[1].split("\n## ", 1)[0].split())
+
+
+def _logger_targets(config_name: str, overrides: list[str]) -> dict:
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose(config_name=config_name, overrides=overrides)
+    return {c["_target_"].rsplit(".", 1)[1]: c for c in (cfg.logger or {}).values() if c}
+
+
+def test_readme_csv_claim_holds_for_every_logger_it_names():
+    sentence = _dashboards().split("CSV logs are written by", 1)[1].split(". ", 1)[0]
+    named = re.findall(r"`logger=(\w+)`", sentence)
+    assert set(named) == {"default", "csv", "tensorboard"}
+    for name in named:
+        for config_name in ("train", "eval"):
+            assert "CSVLogger" in _logger_targets(config_name, [f"logger={name}"]), (name, config_name)
+    assert "TensorBoardLogger" in _logger_targets("train", ["logger=tensorboard"])
+    assert set(_logger_targets("train", [])) == {"WandbLogger", "CSVLogger"}  # "training's default"
+    assert set(_logger_targets("eval", [])) == {"CSVLogger"}  # "evaluation's default": CSV only
+
+
+def test_readme_job_types_are_the_ones_runs_get():
+    text = _dashboards()
+    claim = text.split("`job_type` is", 1)[1].split(". ", 1)[0]
+    assert re.findall(r"`(\w+)`", claim) == ["train", "open_loop", "closed_loop", "eval", "aggregate"]
+    assert "log to W&B with `logger=default`, to CSV only by default" in claim
+    assert _logger_targets("train", [])["WandbLogger"]["job_type"] == "train"
+    for name in ("open_loop", "closed_loop"):
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            cfg = compose(config_name="eval", overrides=[f"eval={name}", "logger=default"])
+        assert cfg.logger.wandb.job_type == name
+    study = (ROOT / "experiments" / "study" / "run.py").read_text() + \
+        (ROOT / "experiments" / "study" / "aggregate.py").read_text()
+    assert '_wandb(r, "eval"' in study and 'job_type="aggregate"' in study
