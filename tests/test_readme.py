@@ -156,3 +156,14 @@ def test_readme_job_types_are_the_ones_runs_get():
     study = (ROOT / "experiments" / "study" / "run.py").read_text() + \
         (ROOT / "experiments" / "study" / "aggregate.py").read_text()
     assert '_wandb(r, "eval"' in study and 'job_type="aggregate"' in study
+
+
+def test_readme_cpu_install_is_the_one_ci_sets_up():
+    """The README's CPU install line and scripts/setup.sh (CI's set-up, which then checks that no CUDA package came)
+    use the same index; the GPU line names a CUDA index."""
+    lines = [x for x in readme_commands() if x.startswith("pip install torch")]
+    indexes = [shlex.split(x)[shlex.split(x).index("--index-url") + 1] for x in lines]
+    assert len(indexes) == 2 and indexes[0].endswith("/cpu") and re.search(r"/cu\d+$", indexes[1])
+    setup = (ROOT / "scripts" / "setup.sh").read_text()
+    assert f"TORCH_INDEX=${{TORCH_INDEX:-{indexes[0]}}}" in setup
+    assert '--index-url "$TORCH_INDEX"' in setup and "torch.version.cuda is not None" in setup
