@@ -150,6 +150,18 @@ def test_a_default_run_prints_a_few_useful_lines_and_its_true_rate_off_a_termina
     assert list(run.glob("wandb/offline-run-*/files/media/images/figures/learning_curves_*.png"))
 
 
+@pytest.mark.slow
+def test_single_machine_cpu_ddp_config_trains_on_two_processes(cli_root):
+    run = cli_root / "ddp_cpu"
+    proc = cli("train.py", "trainer=ddp_cpu", "model=mlp", "trainer.max_steps=6", "trainer.val_check_interval=3",
+               *TINY_DATA, f"hydra.run.dir={run}", root=cli_root)
+    out = proc.stdout + proc.stderr
+    assert "MEMBER: 1/2" in out and "MEMBER: 2/2" in out and "distributed_backend=gloo" in out
+    assert json.loads((run / "metrics.json").read_text())["train/steps"] == 6
+    assert out.count("training 6/6 steps") == 1  # rank 0 alone reports progress
+    assert (run / "predictor.pt").is_file()
+
+
 def test_resume_continues_global_step(cli_root):
     run = cli_root / "resume"
     common = ["model=mlp", "logger=csv", *TINY_DATA, f"hydra.run.dir={run}", "trainer.val_check_interval=3",

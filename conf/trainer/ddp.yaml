@@ -1,4 +1,5 @@
-# Multi-GPU / multi-node: python train.py trainer=ddp trainer.devices=4 trainer.num_nodes=2
+# Multi-GPU DDP: python train.py trainer=ddp trainer.devices=4; multi-node (per-node rank and master address, or
+# SLURM): README "Train and sweep". One machine without GPUs: trainer=ddp_cpu.
 defaults:
   - cpu
 accelerator: auto

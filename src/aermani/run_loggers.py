@@ -29,8 +29,12 @@ def build_loggers(node) -> list:
 
 
 def _wandb_runs(loggers) -> list:
+    """The W&B runs behind the loggers; none on a DDP rank other than 0 (its logger holds a stand-in)."""
     from lightning.pytorch.loggers import WandbLogger
+    from lightning.pytorch.utilities import rank_zero_only
 
+    if rank_zero_only.rank != 0:
+        return []
     return [lg.experiment for lg in loggers if isinstance(lg, WandbLogger)]
 
 

@@ -39,7 +39,8 @@ class StepProgressBar(RichProgressBar):
             self.disable()
         elif not self._on_terminal():
             self.disable()
-            self._plain = PlainProgress(trainer.max_steps, "training", "steps", done=trainer.global_step)
+            if trainer.is_global_zero:  # one line per interval, not one per DDP process
+                self._plain = PlainProgress(trainer.max_steps, "training", "steps", done=trainer.global_step)
         super().on_train_start(trainer, pl_module)
 
     def on_train_epoch_start(self, trainer, pl_module) -> None:
