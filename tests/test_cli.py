@@ -172,7 +172,8 @@ def test_resume_continues_global_step(cli_root):
     second = cli("train.py", "trainer.max_steps=9", *common, root=cli_root)
     assert "resuming from" in second.stdout + second.stderr
     # The console: Lightning's lines once (Hydra's format, not its own "INFO: ..." copy), no advertising tip.
-    assert second.stdout.count("`Trainer.fit` stopped") == 1 and "`Trainer.fit` stopped" not in second.stderr
+    assert second.stdout.count("GPU available:") == 1 and "GPU available:" not in second.stderr
+    assert "`Trainer.fit` stopped" not in second.stdout + second.stderr  # the progress line's last step says it
     assert "Tip:" not in second.stdout + second.stderr and "resuming from a checkpoint that ended" not in second.stderr
     assert re.search(rf"^  run folder +{re.escape(str(run))}$", second.stdout, re.MULTILINE)  # the summary block
     metrics = json.loads((run / "metrics.json").read_text())

@@ -41,7 +41,8 @@ def _describe(fig) -> dict:
             len(ax.get_shared_x_axes().get_siblings(ax)) > 1
         panels.append({"labels": labels, "shared_hidden": shared_hidden,
                        "legend": ax.get_legend() is not None})
-    return {"panels": panels, "legend": bool(fig.legends) or any(p["legend"] for p in panels)}
+    lines = [list(line.get_xdata()) for ax in fig.axes for line in ax.get_lines()]
+    return {"panels": panels, "legend": bool(fig.legends) or any(p["legend"] for p in panels), "lines": lines}
 
 
 def _check(figure: dict, name: str) -> None:
@@ -114,6 +115,11 @@ def test_learning_curves_from_a_csv_log(saved, tmp_path):
     assert plot_learning_curves(log, tmp_path / "curves.png").is_file()
     _check(saved[0], "learning curves")
     assert [p["labels"]["x"] for p in saved[0]["panels"]] == ["optimizer step", "optimizer step"]
+    earlier = tmp_path / "metrics.0.csv"  # a resumed run: the part before the resume, kept beside the log
+    earlier.write_text("epoch,step,train/loss,val/rmse_norm\n0,5,2.0,\n0,9,,0.9\n")
+    plot_learning_curves([earlier, log], tmp_path / "resumed.png")
+    loss_steps = saved[1]["lines"][0]
+    assert loss_steps[0] == 0 and 5 in loss_steps and loss_steps == sorted(loss_steps)
     log.write_text("epoch,step,val/rmse_norm\n0,0,0.7\n")  # a closed-form fit: no curve to draw
     assert plot_learning_curves(log, tmp_path / "none.png") is None
 

@@ -117,13 +117,16 @@ def plot_residuals(t, H, H_hat, path, lo=None, hi=None, title: str = "", joint_n
     return _save(fig, path)
 
 
-def plot_learning_curves(metrics_csv, path, title: str = "") -> Path | None:
-    """A training run's curves from its CSV log (csv/metrics.csv): the training loss and every logged validation
-    RMSE against optimizer steps. None when the log holds no step-indexed loss (a closed-form fit)."""
+def plot_learning_curves(metrics_csvs, path, title: str = "") -> Path | None:
+    """A training run's curves from its CSV log (csv/metrics.csv, after a resume with the earlier parts'
+    metrics.<n>.csv): the training loss and every logged validation RMSE against optimizer steps. None when the log
+    holds no step-indexed loss (a closed-form fit)."""
     import csv
 
-    with open(metrics_csv, newline="") as f:
-        rows = list(csv.DictReader(f))
+    rows = []
+    for part in [metrics_csvs] if isinstance(metrics_csvs, (str, Path)) else metrics_csvs:
+        with open(part, newline="") as f:
+            rows += list(csv.DictReader(f))
     series: dict[str, list[tuple[int, float]]] = {}
     for r in rows:
         if not r.get("step"):
@@ -133,6 +136,8 @@ def plot_learning_curves(metrics_csv, path, title: str = "") -> Path | None:
                 series.setdefault(key, []).append((int(float(r["step"])), float(r[key])))
     if not series.get("train/loss"):
         return None
+    for points in series.values():
+        points.sort()
     plt = _plt()
     fig, (loss_ax, val_ax) = plt.subplots(1, 2, figsize=(10, 3.5))
     steps, loss = zip(*series["train/loss"])

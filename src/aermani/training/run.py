@@ -162,7 +162,7 @@ def _learning_curves(trainer, out_dir: Path, model: str) -> Path | None:
     for lg in trainer.loggers:
         if isinstance(lg, CSVLogger):
             lg.save()  # flush what is buffered
-            csv_file = Path(lg.log_dir) / "metrics.csv"
-            if csv_file.is_file():
-                return plot_learning_curves(csv_file, out_dir / "learning_curves.png", title=f"training {model}")
+            parts = sorted(Path(lg.log_dir).glob("metrics*.csv"))  # a resumed run's earlier parts too
+            if parts:
+                return plot_learning_curves(parts, out_dir / "learning_curves.png", title=f"training {model}")
     return None
