@@ -70,8 +70,8 @@ class FlightProgress:
         failed = [r for r in results if r["failed"]]
         reasons = ", ".join(f"{r['failure']} at {r['t_fail']:.1f} s" for r in failed)
         failures = f"{len(failed)} failed ({reasons})" if failed else "none failed"
-        flown = [r["flown_s"] for r in results]
-        flown = (f"{flown[0]:.1f} s simulated each" if max(flown) - min(flown) < 0.05
-                 else f"{min(flown):.1f}-{max(flown):.1f} s simulated")
-        return (f"{cell_name(*cell)}: {len(results)} flights, {rmse}, {failures}, {flown}, "
+        flown = [r["flown_s"] for r in results if "flown_s" in r]  # simulated seconds, not the wall's
+        flown = ("" if not flown else f"{flown[0]:.1f} s simulated each, " if max(flown) - min(flown) < 0.05
+                 else f"{min(flown):.1f}-{max(flown):.1f} s simulated, ")
+        return (f"{cell_name(*cell)}: {len(results)} flights, {rmse}, {failures}, {flown}"
                 f"{sum(r['wall_s'] for r in results):.0f} s wall")
