@@ -119,3 +119,4 @@ def test_terminal_bar_keeps_one_clock_over_the_epochs_of_a_run():
     assert task.completed == task.total == 30 and trainer.current_epoch >= 5
     # the whole run's time (30 steps of >= 20 ms), not the last epoch's 5 steps (a task reset per epoch)
     assert 30 * 0.02 <= task.finished_time <= wall
+    assert 0 < task.speed <= 1 / 0.02  # the rate the bar shows, steps per second: each step sleeps 20 ms

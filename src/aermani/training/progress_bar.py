@@ -53,9 +53,16 @@ class StepProgressBar(RichProgressBar):
         # later epochs: the same task goes on, its clock and rate untouched
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx: int) -> None:
-        super().on_train_batch_end(trainer, pl_module, outputs, batch, batch_idx)
-        if self._by_steps():  # the base set completed = batch_idx + 1 of this epoch
-            self._update(self.train_progress_bar_id, trainer.global_step)
+        if not self._by_steps():
+            return super().on_train_batch_end(trainer, pl_module, outputs, batch, batch_idx)
+        # The base's body with the step count in place of batch_idx + 1: setting both each batch fed rich's rate
+        # estimate a jump of (steps - batch_idx) per step (thousands of it/s).
+        if not self.is_disabled and self.train_progress_bar_id is None:  # a resume in the middle of an epoch
+            self._initialize_train_progress_bar_id()
+            self.progress.reset(self.train_progress_bar_id, total=trainer.max_steps, completed=trainer.global_step)
+        self._update(self.train_progress_bar_id, trainer.global_step)
+        self._update_metrics(trainer, pl_module)
+        self.refresh()
         if self._plain is not None:
             self._plain.update(trainer.global_step, self._score(trainer))
 
