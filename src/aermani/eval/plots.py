@@ -143,7 +143,8 @@ def plot_learning_curves(metrics_csvs, path, title: str = "") -> Path | None:
     steps, loss = zip(*series["train/loss"])
     loss_ax.plot(steps, loss, "k", lw=0.8, label="train/loss (the model's objective, per logged batch)")
     loss_ax.set_xlabel("optimizer step"), loss_ax.set_ylabel("training loss [model units]")
-    loss_ax.set_yscale("log") if min(loss) > 0 else None
+    if min(loss) > 0:
+        loss_ax.set_yscale("log")
     loss_ax.legend(fontsize=7)
     for key, style in (("val/rmse_norm", "o-"), ("val/rmse_norm_1sample", "x:")):
         if series.get(key):
