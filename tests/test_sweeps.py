@@ -9,7 +9,8 @@ import pytest
 
 from conftest import ROOT, TINY_DATA, cli
 
-FAMILIES = sorted(p.stem for p in (ROOT / "conf" / "model").glob("*.yaml") if p.stem != "none")
+FAMILIES = sorted(p.stem for p in (ROOT / "conf" / "model").glob("*.yaml")
+                  if p.stem != "none" and not p.stem.startswith("_"))  # _module: the options every model shares
 
 
 def _compose(overrides):
