@@ -111,6 +111,7 @@ def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
 
     from aermani.data.datamodule import FlightDataModule
     from aermani.eval.metrics import write_metrics_json
+    from aermani.run_loggers import build_loggers, finish_wandb, log_figures
     from aermani.runtime.artifact import save_artifact
     from aermani.training.checkpoint_io import AtomicCheckpointIO
     from aermani.training.resume import earlier_wall_s, keep_earlier_curves
@@ -128,7 +129,7 @@ def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
     if not module.model.trainable:  # closed-form fit: one pass, no optimizer steps
         trainer_kwargs = {"max_steps": -1, "max_epochs": 1, "limit_train_batches": 1, "gradient_clip_val": None}
     trainer = hydra.utils.instantiate(
-        cfg.trainer, logger=_instantiate_all(cfg.get("logger")) or False,
+        cfg.trainer, logger=build_loggers(cfg.get("logger")) or False,
         callbacks=_instantiate_all(cfg.get("callbacks")), default_root_dir=str(out_dir),
         plugins=[AtomicCheckpointIO()], **trainer_kwargs,
     )
@@ -159,8 +160,9 @@ def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
         save_artifact(out_dir / "predictor.pt", module.eval_model, module.normalizer, spec,
                       module.artifact()["meta"])
         write_metrics_json(out_dir / "metrics.json", metrics)
-        log.info("metrics: %s", {k: round(v, 4) for k, v in metrics.items()})
-    _finish_wandb(trainer)
+        curve = _learning_curves(trainer, out_dir, cfg.model.name)
+        log_figures(trainer.loggers, {"learning_curves": curve} if curve else {})
+    finish_wandb(trainer.loggers)
     return metrics.get(cfg.get("optimized_metric", "val/rmse_norm"))
 
 
@@ -183,11 +185,16 @@ def _count_params(model) -> int:
     return int(sum(t.numel() for t in tensors))
 
 
-def _finish_wandb(trainer) -> None:
-    """Close the W&B run so the next job of a multirun (same process) starts its own."""
-    from lightning.pytorch.loggers import WandbLogger
+def _learning_curves(trainer, out_dir: Path, model: str) -> Path | None:
+    """learning_curves.png from the CSV logger's file (none without one, or for a closed-form fit)."""
+    from lightning.pytorch.loggers import CSVLogger
 
-    if any(isinstance(lg, WandbLogger) for lg in trainer.loggers):
-        import wandb
+    from aermani.eval.plots import plot_learning_curves
 
-        wandb.finish()
+    for lg in trainer.loggers:
+        if isinstance(lg, CSVLogger):
+            lg.save()  # flush what is buffered
+            parts = sorted(Path(lg.log_dir).glob("metrics*.csv"))  # a resumed run's earlier parts too
+            if parts:
+                return plot_learning_curves(parts, out_dir / "learning_curves.png", title=f"training {model}")
+    return None
