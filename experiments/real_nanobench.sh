@@ -78,6 +78,7 @@ step() {  # step <label> <folder> <command...>
 
 lr_jobs() {
   for name in "${TUNED[@]}"; do
+    case $name in gp|gpt2) [ -n "$SLOW_SEEDS" ] || continue ;; esac  # not run at all: nothing to tune
     base=$($PY train.py $(overrides "$name") --cfg job -p model.optimizer.lr | tail -1)
     for f in $LR_FACTORS; do
       lr=$($PY -c "print(f'{$base * $f:g}')")
