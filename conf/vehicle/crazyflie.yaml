@@ -1,4 +1,4 @@
-# Bitcraze Crazyflie 2.x nano-quadrotor, as flown in the NanoBench release (BSD-3; ../shared/data/nanobench/):
+# Bitcraze Crazyflie 2.x nano-quadrotor, as flown in the NanoBench release (BSD-3; Ullah and Baca, arXiv:2603.09908):
 # no joints, chi = (x, y, z, roll, pitch, yaw) in R^6. Schema: aermani.vehicle.Vehicle.
 # Sources named per value:
 #   [NB]  NanoBench release loader (github.com/syediu/nanobench-iros2026, commit 0ae7d68): take-off mass 0.027 kg.
