@@ -1,4 +1,4 @@
-"""Issue 12's benchmark: fair point estimates, H^0/H^1 from one chain, the benchmark flights and their event windows."""
+"""The benchmark's scoring: fair point estimates, H^0/H^1 from one chain, the benchmark flights and their event windows."""
 
 from __future__ import annotations
 

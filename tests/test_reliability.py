@@ -1,4 +1,4 @@
-"""Bad inputs and faults, tried through the real command line as a new user would (issue 15).
+"""Bad inputs and faults, tried through the real command line as a new user would.
 
 Every refusal: a non-zero exit (2), exactly one line on stderr naming the bad value and what is allowed, no
 traceback, nothing generated or trained, and every file that existed before byte-identical afterwards. The cases

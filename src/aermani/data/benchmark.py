@@ -1,4 +1,4 @@
-"""Benchmark validation flights beside the paper's 100 g lemniscate (issue 12, Table I columns).
+"""Benchmark validation flights beside the paper's 100 g lemniscate (Table I columns).
 
 events : the training trajectory family (random sinusoids, the data config's ``trajectory`` section unless the
          flight names its own) flown by the data-collection PID, with grasps and releases of payload masses not in
