@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from aermani.data import benchmark
+from aermani.data import benchmark_flights
 from aermani.data import config as dcfg
 from aermani.eval.open_loop import run_open_loop
 from aermani.vehicle import arm_vehicle
@@ -117,17 +117,17 @@ def test_event_windows_are_the_two_seconds_after_each_grasp_and_release():
     mass[100:400] = 0.1  # grasp at sample 100 (1.00 s), release at 400
     mass[700:] = 0.3  # grasp at 700
     a = _arrays(mass)
-    assert benchmark.event_indices(a).tolist() == [100, 400, 700]
+    assert benchmark_flights.event_indices(a).tolist() == [100, 400, 700]
     ends = np.arange(11, 992)
-    got = ends[benchmark.event_window_mask(a, ends, 2.0)]
+    got = ends[benchmark_flights.event_window_mask(a, ends, 2.0)]
     want = np.r_[100:300, 400:600, 700:900]
     assert got.tolist() == want.tolist()
-    assert not benchmark.event_window_mask(_arrays(np.zeros(50)), np.arange(50), 2.0).any()
+    assert not benchmark_flights.event_window_mask(_arrays(np.zeros(50)), np.arange(50), 2.0).any()
     # a change of mass between two flights is not an event
     two = _arrays(np.r_[np.zeros(50), np.full(50, 0.1)], flight=np.r_[np.zeros(50), np.ones(50)].astype(np.int64))
-    assert benchmark.event_indices(two).size == 0
+    assert benchmark_flights.event_indices(two).size == 0
     with pytest.raises(ValueError, match="event window must be > 0"):
-        benchmark.event_window_mask(a, ends, 0.0)
+        benchmark_flights.event_window_mask(a, ends, 0.0)
 
 
 def _sim_cfg(**over):
@@ -144,13 +144,13 @@ def test_benchmark_flights_keep_the_training_key_and_have_their_own():
     without = {k: v for k, v in base.items()}
     without["validation"] = {k: v for k, v in base["validation"].items() if k != "benchmark"}
     assert dcfg.cache_key(dcfg.resolve(without)) == key
-    b0, b1 = dcfg.cache_key(benchmark.resolve(base)), dcfg.cache_key(benchmark.resolve(changed))
+    b0, b1 = dcfg.cache_key(benchmark_flights.resolve(base)), dcfg.cache_key(benchmark_flights.resolve(changed))
     assert len({key, b0, b1}) == 3
 
 
 def test_benchmark_jobs_unseen_masses_in_turn_and_an_asmc_shift_flight():
-    c = benchmark.resolve(_sim_cfg())
-    ev, sh = benchmark.jobs(c)
+    c = benchmark_flights.resolve(_sim_cfg())
+    ev, sh = benchmark_flights.jobs(c)
     masses = {e[2] for e in ev["events"]}
     assert masses == {0.1, 0.3} and not masses & {m / 1000 for m in c["payloads_g"]}
     assert [e[1] for e in ev["events"][:4]] == ["attach", "release", "attach", "release"]
@@ -158,25 +158,25 @@ def test_benchmark_jobs_unseen_masses_in_turn_and_an_asmc_shift_flight():
     assert ev["traj_kind"] == "random" and ev.get("controller", "pid") == "pid"
     assert sh["controller"] == "asmc" and sh["traj_kind"] == "lemniscate" and sh["payload_kg"] == 0.1
     with pytest.raises(ValueError, match="shift.prior='pid'"):
-        benchmark.resolve(_sim_cfg(**{"validation.benchmark.shift.prior": "pid"}))
+        benchmark_flights.resolve(_sim_cfg(**{"validation.benchmark.shift.prior": "pid"}))
     with pytest.raises(ValueError, match="payloads_g must list masses > 0 g"):
-        benchmark.resolve(_sim_cfg(**{"validation.benchmark.events.payloads_g": "[0]"}))
+        benchmark_flights.resolve(_sim_cfg(**{"validation.benchmark.events.payloads_g": "[0]"}))
 
 
 def test_short_benchmark_flights_fly_their_events_and_the_asmc(tmp_path):
     over = {"validation.benchmark.events.duration_s": 6, "validation.benchmark.events.first_s": "[1.0, 1.0]",
             "validation.benchmark.events.hold_s": "[2.0, 2.0]", "validation.benchmark.shift.duration_s": 4,
             "segment_s": 2, "root": str(tmp_path), "processes": 1}
-    flights = benchmark.load_or_generate(_sim_cfg(**over))
+    flights = benchmark_flights.load_or_generate(_sim_cfg(**over))
     ev = flights["events"]
-    idx = benchmark.event_indices(ev)
+    idx = benchmark_flights.event_indices(ev)
     assert np.allclose(ev["t"][idx], [1.0, 3.0, 5.0])
     assert ev["payload_mass"][idx].tolist() == [0.1, 0.0, 0.3]
     sh = flights["shift"]
     assert np.all(sh["payload_mass"] == 0.1) and np.abs(sh["chi_true"][:, 2] - sh["chi_d"][:, 2]).max() < 0.3
     meta = json.loads((flights["path"] / "meta.json").read_text())
     assert [f["controller"] for f in meta["flights"]] == ["pid", "asmc"]
-    again = benchmark.load_or_generate(_sim_cfg(**over))  # cached: the same arrays, not flown again
+    again = benchmark_flights.load_or_generate(_sim_cfg(**over))  # cached: the same arrays, not flown again
     assert again["path"] == flights["path"] and np.array_equal(again["events"]["H"], ev["H"])
 
 

@@ -306,7 +306,7 @@ def test_outputs_are_written_0644(tmp_path):
 def test_pool_workers_exit_when_their_parent_is_killed(tmp_path):
     """A parent that only starts a spawn pool of sleeping workers, killed with -9: its workers go within seconds."""
     script = ("import multiprocessing as mp, os, sys, time\n"
-              "from aermani.orphans import exit_with_parent\n"
+              "from aermani.worker_watchdog import exit_with_parent\n"
               "if __name__ == '__main__':\n"
               "    pool = mp.get_context('spawn').Pool(2, initializer=exit_with_parent, initargs=(os.getpid(), 0.1))\n"
               "    pool.map_async(time.sleep, [60, 60])\n"

@@ -36,8 +36,8 @@ import numpy as np
 
 from aermani import console
 from aermani.data.labels import differentiate, residual_labels
-from aermani.orphans import exit_with_parent
 from aermani.vehicle import arm_vehicle
+from aermani.worker_watchdog import exit_with_parent
 
 # This module serves the simulated arm only (it flies that vehicle): its widths and Mbar are that vehicle's.
 CHI_DIM = arm_vehicle().chi_dim
@@ -230,7 +230,7 @@ def run_jobs(jobs: list[dict], c: dict) -> list[tuple[dict, float]]:
                 out[i] = _run((jobs[i], c))
                 advance(float(jobs[i]["duration_s"]))
             return out
-        # Workers end with this process: a killed generation leaves no flights running on (aermani.orphans).
+        # Workers end with this process: a killed generation leaves no flights running on (aermani.worker_watchdog).
         with mp.get_context("spawn").Pool(procs, initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
             for i, r in pool.imap_unordered(_run_at, [(i, jobs[i], c) for i in order], chunksize=1):
                 out[i] = r

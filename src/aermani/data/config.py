@@ -56,7 +56,7 @@ class BenchmarkShiftFlight:
 
 @dataclass
 class BenchmarkFlights:
-    """Extra open-loop flights (data/benchmark.py), cached apart: not part of the training set's cache key."""
+    """Extra open-loop flights (data/benchmark_flights.py), cached apart: not part of the training set's cache key."""
 
     events: BenchmarkEventsFlight = field(default_factory=BenchmarkEventsFlight)
     shift: BenchmarkShiftFlight = field(default_factory=BenchmarkShiftFlight)
@@ -133,7 +133,7 @@ class DataConfig:
     oracle_inputs: List[str] = field(default_factory=list)
     # The vehicle group (conf/vehicle, ${vehicle} in the YAML), a shipped vehicle's name, or null: the simulated arm.
     vehicle: Any = None
-    # Set by data/benchmark.py only: the resolved benchmark flights whose own cache this config keys.
+    # Set by data/benchmark_flights.py only: the resolved benchmark flights whose own cache this config keys.
     benchmark_flights: Optional[Dict[str, Any]] = None
 
 
@@ -236,7 +236,7 @@ def generating_part(c: dict) -> dict:
     # the simulated datasets keep theirs; sim_source.load_cached refuses an entry written with another arm Mbar.
     if out.get("source") == "sim":
         out.pop("vehicle", None)
-    # The benchmark flights are cached on their own (data/benchmark.py): the training set keeps its key.
+    # The benchmark flights are cached on their own (data/benchmark_flights.py): the training set keeps its key.
     if isinstance(out.get("validation"), dict):
         out["validation"] = {k: v for k, v in out["validation"].items() if k != "benchmark"}
     if out.get("benchmark_flights") is None:

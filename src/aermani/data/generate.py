@@ -74,10 +74,10 @@ def main(argv: list[str] | None = None) -> int:
         ds = load(cfg)
         wall = time.perf_counter() - t0
         bench = None
-        if dcfg.resolve(cfg)["source"] == "sim":  # the events and controller-shift flights (data/benchmark.py)
-            from aermani.data import benchmark
+        if dcfg.resolve(cfg)["source"] == "sim":  # the events and controller-shift flights (data/benchmark_flights.py)
+            from aermani.data import benchmark_flights
 
-            bench = benchmark.load_or_generate(cfg)
+            bench = benchmark_flights.load_or_generate(cfg)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

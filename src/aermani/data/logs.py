@@ -27,11 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
+from aermani.atomic_files import atomic_write
 from aermani.data import config as dcfg
 from aermani.data.bounds import first_violation, limits
 from aermani.data.labels import residual_labels, segment_bounds
 from aermani.data.store import FlightDataset, base_meta, coerce, verify_arrays
-from aermani.files import atomic_write
 from aermani.vehicle import Vehicle, vehicle_from_config
 
 OPTIONAL_COLS = ["payload_mass", "attached", "segment"]

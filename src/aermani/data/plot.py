@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from aermani.files import save_figure
+from aermani.atomic_files import save_figure
 from aermani.vehicle import Vehicle, h_names, load_vehicle
 
 

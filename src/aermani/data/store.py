@@ -63,10 +63,10 @@ from pathlib import Path
 
 import numpy as np
 
+from aermani.atomic_files import naming_full_disk
 from aermani.conventions import DATA_SCHEMA
 from aermani.data import config as dcfg
 from aermani.errors import UserError
-from aermani.files import naming_full_disk
 from aermani.vehicle import DEFAULT_VEHICLE, Vehicle, arm_vehicle, vehicle_from_config
 
 SPLITS = ("train", "validation")

@@ -14,9 +14,9 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
+from aermani.atomic_files import write_text
 from aermani.conventions import to_plain
 from aermani.eval.metrics import markdown_table, write_metrics_json
-from aermani.files import write_text
 from aermani.run_loggers import build_loggers, finish_wandb, log_figures
 
 log = logging.getLogger(__name__)
@@ -41,8 +41,8 @@ def _table1(metrics: dict, method: str, point_samples: int) -> str:
 
 
 def _benchmark_metrics(cfg: DictConfig, ol, scorer, h_std, spec, score_kw: dict) -> dict:
-    """The events and controller-shift flights (data/benchmark.py), scored like the validation flight."""
-    from aermani.data import benchmark
+    """The events and controller-shift flights (data/benchmark_flights.py), scored like the validation flight."""
+    from aermani.data import benchmark_flights as benchmark
     from aermani.eval.open_loop import run_open_loop
 
     if not ol.benchmark or cfg.data.source != "sim":

@@ -33,6 +33,7 @@ from typing import Optional
 
 import numpy as np
 
+from aermani.atomic_files import atomic_write, write_text
 from aermani.control.asmc import AdaptiveSlidingModeController
 from aermani.control.mission import make_mission
 from aermani.conventions import check_rate_divides, dataclass_from_dict, to_plain
@@ -43,7 +44,6 @@ from aermani.eval.trial_conditions import TrialConditions, TrialWind
 from aermani.eval.trial_record import SCORES, TrialRecorder
 from aermani.eval.trial_timing import TimingPlan
 from aermani.runtime.predictor_options import PredictorOptions
-from aermani.files import atomic_write, write_text
 
 __all__ = ["FAILURES", "ClosedLoopConfig", "ClosedLoopSettings", "FailureConfig", "run_closed_loop", "run_trial", "summarize", "validate"]
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from aermani.files import atomic_write
+from aermani.atomic_files import atomic_write
 
 
 def rmse(pred, target, axis=0) -> np.ndarray:

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from aermani.atomic_files import save_figure
 from aermani.control.mission import PHASES as PHASE_NAMES  # the recorder logs a phase as its index here
-from aermani.files import save_figure
 from aermani.vehicle import BASE_NAMES
 
 _COLORS = ("0.6", "tab:gray", "tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")

@@ -16,8 +16,8 @@ from pathlib import Path
 import yaml
 from hydra.experimental.callback import Callback
 
+from aermani.atomic_files import atomic_write
 from aermani.eval.metrics import markdown_table
-from aermani.files import atomic_write
 
 # Shown when any job has them, in this order; a closed-loop job adds its cells' position RMSE.
 HEADLINE = ("val/rmse_norm", "open_loop/rmse_norm", "open_loop_events_post/rmse_norm", "train/steps",

@@ -27,9 +27,9 @@ from pathlib import Path
 
 import torch
 
+from aermani.atomic_files import atomic_write
 from aermani.data.normalization import Normalizer
 from aermani.errors import MissingFileError, UserError
-from aermani.files import atomic_write
 from aermani.models.base import MODEL_REGISTRY, ResidualModel, WindowSpec, build_model
 from aermani.runtime.artifact_integrity import DIGEST_KEY, artifact_digest, check_integrity
 from aermani.vehicle import Vehicle, arm_vehicle, vehicle_from_config

@@ -26,7 +26,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from aermani.files import atomic_write
+from aermani.atomic_files import atomic_write
 from aermani.runtime.dense_core import DenseCore
 from aermani.runtime.sampler import FastDiffusionSampler
 

@@ -1,4 +1,4 @@
-"""Lightning checkpoints written the way every other file of a run is (aermani.files.atomic_write).
+"""Lightning checkpoints written the way every other file of a run is (aermani.atomic_files.atomic_write).
 
 Lightning's own TorchCheckpointIO writes through an fsspec transaction whose temporary file lives in the system's
 temporary folder; committing it onto another file system is a copy, so a disk that fills up mid-copy left a
@@ -11,7 +11,7 @@ from __future__ import annotations
 import torch
 from lightning.pytorch.plugins.io import TorchCheckpointIO
 
-from aermani.files import atomic_write
+from aermani.atomic_files import atomic_write
 
 
 class AtomicCheckpointIO(TorchCheckpointIO):
