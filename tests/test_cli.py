@@ -265,7 +265,7 @@ def installed(tmp_path_factory) -> Path:
     src = tmp / "checkout"  # a copy: setuptools writes build/ into the tree it builds
     for name in ("src", "conf"):
         shutil.copytree(ROOT / name, src / name, symlinks=True, ignore=shutil.ignore_patterns("__pycache__"))
-    for name in ("pyproject.toml", "README.md"):
+    for name in ("pyproject.toml", "setup.py", "MANIFEST.in", "README.md"):
         shutil.copy(ROOT / name, src / name)
     subprocess.run([sys.executable, "-m", "pip", "wheel", str(src), "--no-deps", "--no-build-isolation", "-q",
                     "-w", str(tmp / "dist")], check=True, capture_output=True, timeout=300)
@@ -298,8 +298,36 @@ def test_installed_wheel_composes_train_and_eval_from_its_own_configs(installed,
     assert yaml.safe_load(ev.stdout)["eval"]["name"] == "closed_loop"
     sources = sorted(p.relative_to(ROOT / "src").as_posix() for p in (ROOT / "src").rglob("*.cpp"))
     assert sources and [s for s in sources if not (installed / s).is_file()] == []  # the C++ the kernels build from
+    shipped = sorted(p.relative_to(ROOT / "conf") for p in (ROOT / "conf").rglob("*.yaml"))
+    wheel_conf = installed / "aermani" / "conf"
+    copied = sorted(p.relative_to(wheel_conf) for p in wheel_conf.rglob("*") if p.is_file())
+    assert copied == shipped  # every config, nested groups too, and nothing else (setup.py's build step)
+    assert all((wheel_conf / p).read_bytes() == (ROOT / "conf" / p).read_bytes() for p in shipped)
     where = _installed_run(installed, "aermani-train", "--info", "searchpath", cwd=tmp_path)
     assert str(installed / "aermani" / "conf") in where.stdout and str(ROOT / "conf") not in where.stdout
+
+
+def test_the_package_holds_no_link_and_a_checkout_reads_the_top_level_conf():
+    """src/ has no symlink (they break on some clones and filesystems); a checkout's configs are conf/ itself."""
+    from aermani.config_files import CONF_DIR
+
+    assert [p for p in (ROOT / "src").rglob("*") if p.is_symlink()] == []
+    assert CONF_DIR == ROOT / "conf"
+
+
+def test_the_configs_are_found_in_the_package_first_and_their_absence_names_each_place(tmp_path):
+    from aermani.config_files import find_conf_dir
+
+    wheel, checkout = tmp_path / "site" / "aermani" / "conf", tmp_path / "conf"
+    for folder in (wheel, checkout):
+        folder.mkdir(parents=True)
+        (folder / "train.yaml").write_text("seed: 0\n")
+    assert find_conf_dir((wheel, checkout)) == wheel
+    (wheel / "train.yaml").unlink()
+    assert find_conf_dir((wheel, checkout)) == checkout
+    (checkout / "train.yaml").unlink()
+    with pytest.raises(FileNotFoundError, match=f"no train.yaml in {wheel} or {checkout}; reinstall"):
+        find_conf_dir((wheel, checkout))
 
 
 def test_installed_commands_take_a_users_config_dir(installed, tmp_path):

@@ -1,7 +1,7 @@
 """The commands ``aermani-train`` and ``aermani-eval`` (the checkout's train.py and evaluate.py run the same).
 
-The configs are package data (aermani/conf; in a checkout a link to the top-level conf/), so an installed wheel
-trains and evaluates from any folder; ``--config-dir DIR`` adds a user's own config options (new names: one named
+The configs are the checkout's top-level conf/, copied into a built wheel (aermani.config_files), so an installed
+wheel trains and evaluates from any folder; ``--config-dir DIR`` adds a user's own config options (new names: one named
 like a shipped file is refused), ``--cfg job`` prints the composed config without running.
 """
 
