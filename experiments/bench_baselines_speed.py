@@ -6,7 +6,7 @@
   came from predict() (GPT-2: S autoregressive passes through GPT2Model; GP: gpytorch's predictive distribution);
   now from predict_first() (GPT-2: one lean pass over the L+1 frame tokens; GP: a kernel row times a cached vector).
 
-    python experiments/bench_baselines_speed.py [--steps 20] [--calls 500] [--repeats 3] [--threads 1]
+    python -m experiments.bench_baselines_speed [--steps 20] [--calls 500] [--repeats 3] [--threads 1]
 
 Untrained default-size models (latency and step time do not depend on the weights). Reports medians over the
 repeats of wall and CPU time (the process's; on a shared machine the steadier figure), p50/p99 of the predictor

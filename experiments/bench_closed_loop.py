@@ -1,11 +1,11 @@
 """Table II for the controller alone (or one checkpoint): every cell x N trials, timed. Arguments after the options
 are Hydra overrides of evaluate.py's config (conf/eval.yaml with eval=closed_loop), so every key is the one users set.
 
-    python experiments/bench_closed_loop.py                                    # ASMC alone, conf/ as shipped
-    python experiments/bench_closed_loop.py controller=asmc_integral eval.trials=3
-    python experiments/bench_closed_loop.py eval.wind=null eval.trials=3       # trials without wind
-    python experiments/bench_closed_loop.py mission=circle 'eval.speeds=[0.75]'
-    python experiments/bench_closed_loop.py --ckpt outputs/.../predictor.pt controller.rate_filter_hz=8
+    python -m experiments.bench_closed_loop                                    # ASMC alone, conf/ as shipped
+    python -m experiments.bench_closed_loop controller=asmc_integral eval.trials=3
+    python -m experiments.bench_closed_loop eval.wind=null eval.trials=3       # trials without wind
+    python -m experiments.bench_closed_loop mission=circle 'eval.speeds=[0.75]'
+    python -m experiments.bench_closed_loop --ckpt outputs/.../predictor.pt controller.rate_filter_hz=8
 Prints a readable table (with the per-trial spread) and one JSON line per cell; writes outputs under --out.
 """
 

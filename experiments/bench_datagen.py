@@ -1,7 +1,7 @@
 """Time the default dataset generation: 3 x 5 min training flights + the 60 s validation flight.
 
-    python experiments/bench_datagen.py                       # conf/data/sim.yaml defaults, 2 processes
-    python experiments/bench_datagen.py data.processes=1 data.chunks_per_flight=2   # Hydra overrides of train.py
+    python -m experiments.bench_datagen                       # conf/data/sim.yaml defaults, 2 processes
+    python -m experiments.bench_datagen data.processes=1 data.chunks_per_flight=2   # Hydra overrides of train.py
 
 Generates into a temporary root (never the cache), prints a table and one JSON object per line:
 {"bench": "datagen", "wall_s": ..., "flight_s": ..., "samples": ..., ...}

@@ -2,8 +2,8 @@
 each repeat flies the whole protocol once with eval.workers=1 and once with eval.workers=N, and checks that the two
 give the same per-trial results (every field but wall_s) and the same metrics (but wall and latency).
 
-    python experiments/bench_flight_workers.py [--workers 2] [--repeats 3] [--ckpt predictor.pt] [overrides...]
-    python experiments/bench_flight_workers.py eval.trials=2 mission.truncate_after=grasp
+    python -m experiments.bench_flight_workers [--workers 2] [--repeats 3] [--ckpt predictor.pt] [overrides...]
+    python -m experiments.bench_flight_workers eval.trials=2 mission.truncate_after=grasp
 
 Overrides are evaluate.py's (conf/eval.yaml with eval=closed_loop). Prints the median wall per setting, the ratio
 serial / parallel, the load average, and one JSON line.
@@ -22,9 +22,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from bench_closed_loop import ROOT, compose_closed_loop
-
 from aermani.eval.closed_loop import CSV_FIELDS, run_closed_loop
+
+from .bench_closed_loop import ROOT, compose_closed_loop
 
 MEASURED = ("closed_loop/wall_s", "closed_loop/latency_ms_p50", "closed_loop/latency_ms_p99")
 

@@ -1,7 +1,7 @@
 """GP training: wall time to a validation score, today's path (q(u) in Cholesky form, Adam on everything) against
 natural-gradient steps for q(u) with Adam on the hyperparameters, in the same process, interleaved.
 
-    python experiments/bench_gp.py [--steps old=6000 new=1500] [--eval-every 250] [--threads 1]
+    python -m experiments.bench_gp [--steps old=6000 new=1500] [--eval-every 250] [--threads 1]
         [--set old model.optimizer.lr=0.03] [--set new model.config.ngd_lr=0.1] [-- <overrides for both>]
 
 Each path is `train.py model=gp` composed with its own overrides (old: model.config.variational=cholesky and the

@@ -2,7 +2,7 @@
 against GPT-2's own elementwise spelling of the same formula ("gelu_new"), same weights, same batches, interleaved
 in one run, bare loop (forward, backward, clipping, Adam) at batch 256 on CPU; medians over the repeats.
 
-    python experiments/bench_gpt2_gelu.py [--threads 1] [--steps 40] [--repeats 5]
+    python -m experiments.bench_gpt2_gelu [--threads 1] [--steps 40] [--repeats 5]
 
 Prints each variant's steps/s, the ratio, the loss difference and the largest relative gradient difference on one
 batch, then one JSON object per line: {"bench": "gpt2_gelu", "activation": ..., "steps_per_s": ..., ...}.
@@ -21,7 +21,8 @@ from transformers.activations import NewGELUActivation
 
 from aermani import console
 from aermani.data.datamodule import FlightDataModule
-from bench_train import _compose, _model_and_opt, ready_batches, timed_steps
+
+from .bench_train import _compose, _model_and_opt, ready_batches, timed_steps
 
 
 def main() -> None:

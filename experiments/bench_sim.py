@@ -4,8 +4,8 @@ Flight: 5 s hover, then a figure-eight (peak 1.5 m/s) with smooth arm motion, a 
 40 s; default effects (drag, downwash, ground effect, sensor noise) plus wind. Timed: measure + PID + set_command +
 step, i.e. everything a data-collection loop does except logging.
 
-    python experiments/bench_sim.py [--sim-s 60] [--repeats 3] [--out FILE]
-    python experiments/bench_sim.py data.physics_hz=800 sim.effects.wind=false data.seed=1
+    python -m experiments.bench_sim [--sim-s 60] [--repeats 3] [--out FILE]
+    python -m experiments.bench_sim data.physics_hz=800 sim.effects.wind=false data.seed=1
 
 Arguments after the options are Hydra overrides of train.py's config, as for data collection: the simulator is the
 sim group, the rates data.physics_hz / data.control_hz, the PID data.pid, the seed data.seed. The flight has wind

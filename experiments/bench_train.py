@@ -3,7 +3,7 @@
 forward/backward/step loop and under the Lightning Trainer with the data pipeline, at each thread count asked for,
 interleaved in the same run (every repeat runs every path once), medians over the repeats.
 
-    python experiments/bench_train.py [--model regime_diffusion] [--steps 60] [--repeats 3] [--threads 1 2]
+    python -m experiments.bench_train [--model regime_diffusion] [--steps 60] [--repeats 3] [--threads 1 2]
         [--paths reference fast fused] [--loops bare lightning]
 
 Per (threads, train path, loop): samples/s, steps/s, the projected wall of 50k steps (no validation), the

@@ -1,19 +1,16 @@
 """The benchmark's headline figure: Table I's mean score and Table II's four cells per method, mean +- std over
 training seeds (error bars), from the run folders experiments/benchmark.sh writes.
 
-    python experiments/benchmark_figure.py outputs/benchmark [--out experiments/results/benchmark.png]
+    python -m experiments.benchmark_figure outputs/benchmark [--out experiments/results/benchmark.png]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parent / "study"))
-from provenance import pyplot, save_figure  # noqa: E402
-from tables import LABEL, _cells, _runs  # noqa: E402
+from .provenance import pyplot, save_figure
+from .tables import LABEL, _cells, _runs
 
 
 def _bars(ax, methods: list[str], runs: dict, key: str, title: str) -> None:

@@ -1,7 +1,7 @@
 """Feedback-path diagnosis: how strongly each model's H_hat follows the previous command it is fed, against physics.
 
-    python experiments/feedback_path.py outputs/.../mlp/predictor.pt outputs/.../regime/predictor.pt
-    python experiments/feedback_path.py --no-fly --windows 32 <predictor.pt> [Hydra overrides, e.g. data.root=...]
+    python -m experiments.feedback_path outputs/.../mlp/predictor.pt outputs/.../regime/predictor.pt
+    python -m experiments.feedback_path --no-fly --windows 32 <predictor.pt> [Hydra overrides, e.g. data.root=...]
 
 In the closed loop the controller's command returns to the predictor one frame later as tau_{t-1}, so the model's
 slope dH_hat/dtau_{t-1} is a loop gain. Physically H = tau - Mbar chi_ddot with chi_ddot = M^-1 (tau + ...), so the

@@ -1,8 +1,8 @@
 """Learning curves of the benchmark's runs: val/rmse_norm against step and against wall time, mean over training
 seeds, one line per model, and whether each curve has flattened by the end of its budget.
 
-    python experiments/learning_curves.py outputs/benchmark/train [--out experiments/results/learning_curves.png]
-    python experiments/learning_curves.py outputs/benchmark/train --raise-budgets outputs/benchmark/budgets.txt \
+    python -m experiments.learning_curves outputs/benchmark/train [--out experiments/results/learning_curves.png]
+    python -m experiments.learning_curves outputs/benchmark/train --raise-budgets outputs/benchmark/budgets.txt \
         --steps 3000 --max-steps 50000
 
 The second form is the benchmark's budget rule (experiments/benchmark.sh): every model whose runs all reached their
@@ -27,9 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent / "study"))
-from dashboard import run_curves  # noqa: E402
-from provenance import pyplot, save_figure  # noqa: E402
+from .provenance import pyplot, save_figure
+from .study.dashboard import run_curves
 
 SEEDED = re.compile(r"^(?P<name>.+)_s(?P<seed>\d+)$")
 FLAT = 0.02

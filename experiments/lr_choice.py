@@ -1,6 +1,6 @@
 """Pick each model's learning rate from the benchmark's search runs: the lowest final val/rmse_norm wins.
 
-    python experiments/lr_choice.py outputs/benchmark/lr_search [--table experiments/results/lr_search.md]
+    python -m experiments.lr_choice outputs/benchmark/lr_search [--table experiments/results/lr_search.md]
 
 The search runs are folders `<model>_lr<value>` (experiments/benchmark.sh writes them: seed 0, a short budget, the
 validation windows of the training set, never a benchmark flight). Prints one `<model> <lr>` line per model, the

@@ -1,6 +1,6 @@
 """Peak horizontal acceleration, needed tilt and speed of the pick-and-place reference per path and ramp fraction.
 
-    python experiments/mission_profile.py [--speeds 0.5 1.0] [--paths lemniscate circle vertical_eight]
+    python -m experiments.mission_profile [--speeds 0.5 1.0] [--paths lemniscate circle vertical_eight]
 
 Why mission.ramp_fraction is 0.2: it minimizes the peak acceleration at a given average speed. Longer ramps
 raise the cruise speed (average / (1 - ramp)) through the lemniscate's lobe bends (curvature 4/|A| = 2.8 /m),

@@ -1,6 +1,6 @@
 """Print the NanoBench split tables (data/nanobench_splits.py's VBAT_MEAN and SPLITS) from a copy of the release.
 
-    python experiments/nanobench_splits.py <release folder>
+    python -m experiments.nanobench_splits <release folder>
 
 The rules are nanobench_splits.derive's; the voltages are read from the logs (data/nanobench.py's airborne rows).
 This is how the committed tables were written, before any model was trained; rerun it to check them.
@@ -17,7 +17,7 @@ from aermani.data.nanobench import survey
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) != 1:
-        print("usage: python experiments/nanobench_splits.py <release folder>", file=sys.stderr)
+        print("usage: python -m experiments.nanobench_splits <release folder>", file=sys.stderr)
         return 2
     infos = survey(argv[0])
     print(nanobench_splits.render(nanobench_splits.derive(infos), infos))

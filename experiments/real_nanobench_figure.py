@@ -1,6 +1,6 @@
 """H against the prediction over one NanoBench test flight, with the battery voltage beside it.
 
-    python experiments/real_nanobench_figure.py --data <release folder> --split path \
+    python -m experiments.real_nanobench_figure --data <release folder> --split path \
         --run outputs/real_nanobench/path/train/regime_diffusion_s0 --run .../diffusion_s0 [--flight KEY] \
         --out experiments/results/real_nanobench_flight.png
 
@@ -19,8 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent / "study"))
-from provenance import pyplot, save_figure  # noqa: E402
+from .provenance import pyplot, save_figure
 
 
 def flight_windows(dm, key: str | None):

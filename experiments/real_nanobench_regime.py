@@ -1,6 +1,6 @@
 """How much of the thrust-axis residual is the battery regime: a label-only reading of the NanoBench flights.
 
-    python experiments/real_nanobench_regime.py --data <release folder> [--split path]
+    python -m experiments.real_nanobench_regime --data <release folder> [--split path]
 
 Per flight that flies: the airborne mean battery voltage and the mean of H3 (the world z force residual, N). Prints
 the least-squares line of mean H3 on voltage over the PID flights (slope, R^2), and, for the split's test flights,

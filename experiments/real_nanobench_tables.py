@@ -1,7 +1,7 @@
 """The real-data Table I pages from experiments/real_nanobench.sh's folders: one headline table (method x split, the
 Table I mean over H1..H6 and CRPS, mean +- std over training seeds) and each split's full Table I.
 
-    python experiments/real_nanobench_tables.py outputs/real_nanobench [--splits path speed controller battery]
+    python -m experiments.real_nanobench_tables outputs/real_nanobench [--splits path speed controller battery]
 
 Diffusion models are read at H^0 (the full reverse process: this open-loop page has no closed loop to fly H^1);
 each split's full table below gives both. Prints Markdown.
@@ -13,8 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from tables import LABEL, _md, _pm, _runs, table1  # noqa: E402
+from .tables import LABEL, _md, _pm, _runs, table1
 
 SPLITS = ("path", "speed", "controller", "battery")
 SPLIT_LABEL = {"path": "(i) unseen path", "speed": "(ii) unseen speed", "controller": "(iii) unseen controller",

@@ -1,6 +1,6 @@
 """Collect Table I (open loop) and Table II (closed loop) from evaluation run folders' metrics.json.
 
-    python experiments/tables.py --open outputs/zoo/open_loop --closed outputs/zoo/closed_loop \
+    python -m experiments.tables --open outputs/zoo/open_loop --closed outputs/zoo/closed_loop \
         --out experiments/results/zoo_tables.md
 
 Each of --open/--closed is a folder holding one sub-folder per method (its name is the row label, e.g. mlp,

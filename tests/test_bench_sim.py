@@ -7,8 +7,7 @@ import sys
 
 from conftest import ROOT, conf_yaml
 
-sys.path.insert(0, str(ROOT / "experiments"))
-import bench_sim  # noqa: E402
+from experiments import bench_sim
 
 
 def test_the_flight_is_the_composed_config_with_wind_on():
@@ -29,7 +28,7 @@ def test_an_override_changes_the_flown_result():
 
 
 def _error_lines(*overrides: str) -> tuple[int, list[str]]:
-    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "bench_sim.py"), "--sim-s", "1", *overrides],
+    proc = subprocess.run([sys.executable, "-m", "experiments.bench_sim", "--sim-s", "1", *overrides], cwd=ROOT,
                           capture_output=True, text=True, timeout=120)
     return proc.returncode, [ln for ln in proc.stderr.splitlines() if not ln.startswith("pybullet build time")]
 

@@ -216,13 +216,8 @@ def test_linear_window_model_trains_and_scores_through_the_cli(tmp_path):
 # -- tables over training seeds ---------------------------------------------------------------
 def _experiment(name: str):
     import importlib
-    import sys
 
-    from conftest import ROOT
-
-    if str(ROOT / "experiments") not in sys.path:
-        sys.path.insert(0, str(ROOT / "experiments"))
-    return importlib.import_module(name)
+    return importlib.import_module(f"experiments.{name}")
 
 
 def _tables_module():

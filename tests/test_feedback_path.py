@@ -1,22 +1,17 @@
 """experiments/feedback_path.py: the model's slope dH/dtau_{t-1} and the vehicle's I - Mbar M^-1."""
 
 import importlib
-import sys
 
 import numpy as np
 import pytest
 import torch
 
 from aermani.vehicle import arm_vehicle
-from conftest import ROOT
-
 ARM = arm_vehicle()
 
 
 def _fp():
-    if str(ROOT / "experiments") not in sys.path:
-        sys.path.insert(0, str(ROOT / "experiments"))
-    return importlib.import_module("feedback_path")
+    return importlib.import_module("experiments.feedback_path")
 
 
 def test_vehicle_mass_matrix_at_hover():

@@ -75,9 +75,13 @@ def test_readme_command_composes(config_name, overrides, multirun):
 
 
 def test_readme_scripts_exist():
+    """Each script a README command runs, by path or as a module of the experiments package (`-m experiments.x`)."""
     named = set()
     for line in readme_commands():
-        named.update(w for w in shlex.split(line) if re.fullmatch(r"[\w./-]+\.(py|sh)", w))
+        words = shlex.split(line)
+        named.update(w for w in words if re.fullmatch(r"[\w./-]+\.(py|sh)", w))
+        named.update(m.replace(".", "/") + ".py" for flag, m in zip(words, words[1:])
+                     if flag == "-m" and m.startswith("experiments."))
     assert named, "the README names no script"
     missing = sorted(p for p in named if not (ROOT / p).is_file())
     assert not missing, f"README names scripts that do not exist: {missing}"

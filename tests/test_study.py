@@ -15,20 +15,16 @@ import pytest
 
 from conftest import ROOT, TINY_DATA, cli
 
-STUDY = ROOT / "experiments" / "study"
 
 
 def _script(name: str, *args: str) -> subprocess.CompletedProcess:
     env = {**os.environ, "WANDB_MODE": "offline", "WANDB_SILENT": "true", "OMP_NUM_THREADS": "1"}
-    return subprocess.run([sys.executable, str(STUDY / f"{name}.py"), *args], cwd=ROOT, env=env, capture_output=True,
-                          text=True, timeout=600)
+    return subprocess.run([sys.executable, "-m", f"experiments.study.{name}", *args], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=600)
 
 
 def _module(name: str):
-    """A study script as a module, under its own name (the scripts import their siblings by plain name)."""
-    if str(STUDY) not in sys.path:
-        sys.path.insert(0, str(STUDY))
-    return importlib.import_module(name)
+    return importlib.import_module(f"experiments.study.{name}")
 
 
 def test_dry_run_plans_every_setting_and_seed_with_the_zero_point(tmp_path):

@@ -1,7 +1,7 @@
 """One study's results page: mean +- std over seeds per setting, a figure with error bars per metric, and for the K
 study the latency per K (DDPM and DDIM at fewer steps) with accuracy against cost.
 
-    python experiments/study/aggregate.py outputs/study/<history|steps|embed> [--out-dir experiments/results]
+    python -m experiments.study.aggregate outputs/study/<history|steps|embed> [--out-dir experiments/results]
         [--latency-path eager] [--wandb]
 
 Writes <out-dir>/study_<study>.md and study_<study>.png (steps also study_steps_cost.png). Which metrics: see
@@ -17,14 +17,11 @@ import shlex
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from plan import ASMC, DDIM5, PAPER, STUDIES, ZERO, parse_folder  # noqa: E402
-from provenance import header, pyplot, save_figure, write_text  # noqa: E402
-from readout import PLOTTED, TABLE_ONLY, collect, load_run, matching, mean_std, order, stats  # noqa: E402
-from tables import PAPER_T1, PAPER_T2  # noqa: E402
-
-ROOT = Path(__file__).resolve().parents[2]
+from .. import RESULTS
+from ..provenance import header, pyplot, save_figure, write_text
+from ..tables import PAPER_T1, PAPER_T2
+from .plan import ASMC, DDIM5, PAPER, STUDIES, ZERO, parse_folder
+from .readout import PLOTTED, TABLE_ONLY, collect, load_run, matching, mean_std, order, stats
 # The paper's numbers for the rows it has: Table I mean over H1..H8 and Table II's 500 g, 1.0 m/s column.
 PAPER_ROWS = {
     "paper: Proposed": {"open_loop/rmse_norm": sum(PAPER_T1["regime_diffusion"]) / 8,
@@ -153,8 +150,8 @@ def cost_section(st: dict, lat: dict, settings: list[str], path_name: str, png: 
     ax.set_title("accuracy against cost: DDPM with K steps (o), DDIM with 5 (s)", fontsize=9)
     fig.tight_layout()
     save_figure(fig, png)
-    return ("## Latency per K\n\n`experiments/bench_inference.py --checkpoint <run>/predictor.pt` (one thread, "
-            f"batch 1, path `{path_name}`), mean ± std over seeds. DDIM-5 is the same checkpoint drawn by DDIM "
+    return ("## Latency per K\n\n`python -m experiments.bench_inference --checkpoint <run>/predictor.pt` (one "
+            f"thread, batch 1, path `{path_name}`), mean ± std over seeds. DDIM-5 is the same checkpoint drawn by DDIM "
             f"with 5 steps, scored by `evaluate.py eval=open_loop {' '.join(DDIM5.overrides)}` "
             f"(`<run>/{DDIM5.folder}`).\n\n"
             + "\n".join(rows) + f"\n\n![accuracy against cost]({png.name})\n")
@@ -192,7 +189,7 @@ def log_wandb(study: str, study_dir: Path, md: Path, pngs: list[Path], st: dict,
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("study_dir", type=Path)
-    ap.add_argument("--out-dir", type=Path, default=ROOT / "experiments" / "results")
+    ap.add_argument("--out-dir", type=Path, default=RESULTS)
     ap.add_argument("--latency-path", default="eager", help="bench_inference path whose latency is reported")
     ap.add_argument("--wandb", action="store_true", help="log the page, table and figures to W&B (offline)")
     args = ap.parse_args(argv)
@@ -200,7 +197,7 @@ def main(argv=None) -> int:
     if study not in STUDIES:
         raise SystemExit(f"{args.study_dir}: the folder name must be a study, one of {sorted(STUDIES)}")
     if not args.study_dir.is_dir():
-        raise SystemExit(f"{args.study_dir} is not a folder (run experiments/study/run.py --study {study} first)")
+        raise SystemExit(f"{args.study_dir} is not a folder (run python -m experiments.study.run --study {study} first)")
     runs = collect(args.study_dir)
     if not runs:
         raise SystemExit(f"{args.study_dir}: no <setting>_s<seed> folder with a metrics.json")
@@ -210,7 +207,7 @@ def main(argv=None) -> int:
     settings = order(runs, study)
     st = stats(runs, keys)
     wall, budget, meta = wall_and_budget(args.study_dir, runs)
-    me = shlex.join(["python", "experiments/study/aggregate.py", *(sys.argv[1:] if argv is None else argv)])
+    me = shlex.join(["python", "-m", "experiments.study.aggregate", *(sys.argv[1:] if argv is None else argv)])
     command = (meta.get("command", "n/a") + "` then `" + me)
     png = args.out_dir / f"study_{study}.png"
     figure(st, study, plotted, png)

@@ -1,6 +1,6 @@
 """One dashboard page of a study as a PNG, drawn locally from its runs' logs (no W&B account needed).
 
-    python experiments/study/dashboard.py outputs/study/<study> [--out experiments/results/dashboard_<study>.png]
+    python -m experiments.study.dashboard outputs/study/<study> [--out experiments/results/dashboard_<study>.png]
 
 Top: learning curves (train/loss and val/rmse_norm against step) of every run, one colour per setting, read from
 the CSV logger's csv/metrics.csv (and a resumed run's earlier segments), or from the TensorBoard event files under
@@ -15,12 +15,11 @@ import csv
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from plan import STUDIES, parse_folder  # noqa: E402
-from provenance import pyplot, save_figure  # noqa: E402
-from readout import PLOTTED, collect, matching, order, stats  # noqa: E402
+from .. import RESULTS
+from ..provenance import pyplot, save_figure
+from .plan import STUDIES, parse_folder
+from .readout import PLOTTED, collect, matching, order, stats
 
-ROOT = Path(__file__).resolve().parents[2]
 CURVES = ("train/loss", "val/rmse_norm")
 
 
@@ -109,7 +108,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.study_dir.name not in STUDIES or not a.study_dir.is_dir():
         raise SystemExit(f"{a.study_dir}: expected a study folder named one of {sorted(STUDIES)}")
-    out = a.out or ROOT / "experiments" / "results" / f"dashboard_{a.study_dir.name}.png"
+    out = a.out or RESULTS / f"dashboard_{a.study_dir.name}.png"
     print(render(a.study_dir, out))
     return 0
 

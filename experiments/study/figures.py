@@ -1,10 +1,10 @@
 """The paper's figures from trained runs (checkpoints as arguments; the data is the one the run trained on).
 
-    python experiments/study/figures.py tsne      --run <run dir | predictor.pt>       Fig. 2: t-SNE of measured H
-    python experiments/study/figures.py pca       --regime <ckpt> --plain <ckpt>         Fig. 4: PCA of predicted H
-    python experiments/study/figures.py mission   --closed-loop <dir> <dir> [--labels A B]   Fig. 3: missions flown
-    python experiments/study/figures.py embedding --regime <ckpt>                         r_t over grasps/releases
-    python experiments/study/figures.py all --regime <ckpt> --plain <ckpt> [--closed-loop <dir> <dir>]
+    python -m experiments.study.figures tsne      --run <run dir | predictor.pt>       Fig. 2: t-SNE of measured H
+    python -m experiments.study.figures pca       --regime <ckpt> --plain <ckpt>         Fig. 4: PCA of predicted H
+    python -m experiments.study.figures mission   --closed-loop <dir> <dir> [--labels A B]   Fig. 3: missions flown
+    python -m experiments.study.figures embedding --regime <ckpt>                         r_t over grasps/releases
+    python -m experiments.study.figures all --regime <ckpt> --plain <ckpt> [--closed-loop <dir> <dir>]
 
 A checkpoint is a run's predictor.pt; its run folder's .hydra/config.yaml says which dataset it was trained on (the
 cached one is loaded, or generated again from that config). --closed-loop takes evaluate.py eval=closed_loop run
@@ -23,10 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from provenance import header, pyplot, save_figure, write_json, write_text  # noqa: E402
+from .. import RESULTS
+from ..provenance import header, pyplot, save_figure, write_json, write_text
 
-ROOT = Path(__file__).resolve().parents[2]
 # store.py's label codes (OPTIONAL fields)
 LABELS = {"arm_pose_class": ("arm configuration", ("tucked", "forward", "back")),
           "speed_class": ("speed", ("< 0.5 m/s", "0.5-1.0 m/s", "> 1.0 m/s")),
@@ -267,7 +266,7 @@ def main(argv=None) -> int:
     ap.add_argument("--labels", nargs="+", default=None, help="one per --closed-loop folder")
     ap.add_argument("--samples", type=int, default=3000, help="tsne: samples embedded")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out-dir", type=Path, default=ROOT / "experiments" / "results" / "figures")
+    ap.add_argument("--out-dir", type=Path, default=RESULTS / "figures")
     a = ap.parse_args(argv)
     want = ("tsne", "pca", "mission", "embedding") if a.figure == "all" else (a.figure,)
     need = {"tsne": [a.run or a.regime], "pca": [a.regime, a.plain], "embedding": [a.regime]}
@@ -280,7 +279,7 @@ def main(argv=None) -> int:
     labels = a.labels or [Path(d).parent.name if Path(d).name == "closed_loop" else Path(d).name for d in a.closed_loop]
     if len(labels) != len(a.closed_loop):
         ap.error(f"--labels has {len(labels)} names for {len(a.closed_loop)} --closed-loop folders")
-    command = shlex.join(["python", "experiments/study/figures.py", *(sys.argv[1:] if argv is None else argv)])
+    command = shlex.join(["python", "-m", "experiments.study.figures", *(sys.argv[1:] if argv is None else argv)])
     jobs = {"tsne": lambda: fig_tsne(a.run or a.regime, a.out_dir, a.samples, a.seed),
             "pca": lambda: fig_pca(a.regime, a.plain, a.out_dir, a.seed),
             "mission": lambda: fig_mission(a.closed_loop, labels, a.out_dir),

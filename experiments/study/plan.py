@@ -22,7 +22,9 @@ import yaml
 from aermani.models.diffusion_config import RegimeDiffusionConfig
 from aermani.models.window import WindowConfig
 
-EXPERIMENTS = Path(__file__).resolve().parents[2] / "conf" / "experiment"
+from .. import ROOT
+
+EXPERIMENTS = ROOT / "conf" / "experiment"
 # the paper's choice (Implementation section): the defaults train.py trains with
 PAPER = {"L": WindowConfig.history, "K": RegimeDiffusionConfig.num_train_timesteps, "E": RegimeDiffusionConfig.embed_dim}
 ZERO = "no_encoder"

@@ -1,7 +1,7 @@
 """Run an ablation study through the command line only: train every setting with every seed, then evaluate each run
 open loop (Table I) and closed loop on one Table II cell, and for the K study time the reverse process.
 
-    python experiments/study/run.py --study history|steps|embed|all [--steps 3000] [--seeds 0 1 2] [--trials 10]
+    python -m experiments.study.run --study history|steps|embed|all [--steps 3000] [--seeds 0 1 2] [--trials 10]
         [--root outputs/study] [--dry-run] [--override KEY=VALUE ...] [--train-override ...] [--eval-override ...]
         [--open-loop-override ...] [--closed-loop-override ...] [--jobs 1] [--results-dir experiments/results]
 
@@ -26,13 +26,11 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from plan import ASMC, DDIM5, PAPER, STUDIES, ZERO, Run, canonical, check_choice, plan  # noqa: E402
-from provenance import git_commit, write_json  # noqa: E402
+from .. import ROOT
+from ..provenance import git_commit, write_json
+from .plan import ASMC, DDIM5, PAPER, STUDIES, ZERO, Run, canonical, check_choice, plan
 
-ROOT = Path(__file__).resolve().parents[2]
 CELL = ("eval.payloads_g=[500]", "eval.speeds=[1.0]")  # Table II's hardest cell: 500 g at 1.0 m/s
-BENCH = "experiments/bench_inference.py"
 
 
 def _metrics(path: Path) -> dict:
@@ -84,7 +82,7 @@ class Steps:
 
     def bench(self) -> list[str]:
         a = self.args
-        return [sys.executable, BENCH, "--checkpoint", str(self.dir / "predictor.pt"), "--backends", a.bench_backends,
+        return [sys.executable, "-m", "experiments.bench_inference", "--checkpoint", str(self.dir / "predictor.pt"), "--backends", a.bench_backends,
                 "--calls", str(a.bench_calls), "--ref-calls", str(max(10, a.bench_calls // 4)), "--threads", "1"]
 
     def _evaluated(self, kind: str) -> bool:
@@ -164,18 +162,18 @@ def write_json_lines(path: Path, lines: list[str]) -> None:
 def report(args, studies: list[str]) -> list[tuple[str, list[str]]]:
     """The pages after the runs: each study's table and figure, its dashboard PNG, and the paper's figures from the
     first seed's paper-point run, no-encoder run and controller-alone flight."""
-    here, out = Path(__file__).resolve().parent, args.results_dir
+    out, py = args.results_dir, [sys.executable, "-m"]
     cmds = []
     for s in studies:
-        cmds.append((f"aggregate_{s}", [sys.executable, str(here / "aggregate.py"), str(args.root / s), "--out-dir",
-                                        str(out), "--latency-path", args.bench_backends.split(",")[0],
+        cmds.append((f"aggregate_{s}", [*py, "experiments.study.aggregate", str(args.root / s), "--out-dir", str(out),
+                                        "--latency-path", args.bench_backends.split(",")[0],
                                         "--wandb"]))  # the page, table and figures as media of an offline run
-        cmds.append((f"dashboard_{s}", [sys.executable, str(here / "dashboard.py"), str(args.root / s), "--out",
+        cmds.append((f"dashboard_{s}", [*py, "experiments.study.dashboard", str(args.root / s), "--out",
                                         str(out / f"dashboard_{s}.png")]))
     first = {r.setting: canonical(r).folder(args.root) for r in plan(studies[:1], args.seeds[:1])}
     paper_point = {f"{symbol}{value}" for symbol, value in PAPER.items()}
     paper = next(folder for setting, folder in first.items() if setting in paper_point)
-    cmds.append(("figures", [sys.executable, str(here / "figures.py"), "all", "--regime", str(paper / "predictor.pt"),
+    cmds.append(("figures", [*py, "experiments.study.figures", "all", "--regime", str(paper / "predictor.pt"),
                              "--plain", str(first[ZERO] / "predictor.pt"), "--closed-loop", str(paper / "closed_loop"),
                              str(first[ASMC] / "closed_loop"), "--labels", "regime diffusion", "ASMC alone",
                              "--out-dir", str(out / "figures")]))
@@ -227,7 +225,7 @@ def main(argv=None) -> int:
         timed = jobs.get(c.identity, (c, False))[1] or r.study == "steps"
         jobs[c.identity] = (c, timed)
     t_start = time.time()
-    command = shlex.join(["python", "experiments/study/run.py", *(sys.argv[1:] if argv is None else argv)])
+    command = shlex.join(["python", "-m", "experiments.study.run", *(sys.argv[1:] if argv is None else argv)])
     if not args.dry_run:
         for s in studies:
             write_json(args.root / s / "study.json", {

@@ -1,10 +1,10 @@
 """How close the test suite's float32 comparisons come to their bounds: for each implementation the tests compare
 with a float64 reference (tests/reference64.py), the ratio max |impl - ref64| / bound over many random inputs
 (<= 1 passes; the tests use a few of these inputs each). Run it once per instruction set the native kernels are
-built for:
+built for (it lives beside the suite because it imports the suite's helpers, top-level modules of tests/):
 
-    OMP_NUM_THREADS=1 python experiments/tolerance_margins.py [--seeds 20]
-    AERMANI_NATIVE_MARCH=x86-64-v2 OMP_NUM_THREADS=1 python experiments/tolerance_margins.py
+    OMP_NUM_THREADS=1 python tests/tolerance_margins.py [--seeds 20]
+    AERMANI_NATIVE_MARCH=x86-64-v2 OMP_NUM_THREADS=1 python tests/tolerance_margins.py
 
 Prints one line per (computation, implementation): inputs, the worst and the median ratio.
 """
@@ -14,16 +14,11 @@ from __future__ import annotations
 import argparse
 import platform
 import statistics
-import sys
 import time
-from pathlib import Path
 
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
-
-from reference64 import error_ratio, float32_bound, last_step, reverse_process  # noqa: E402
+from reference64 import error_ratio, float32_bound, last_step, reverse_process
 
 
 def _cpu() -> str:

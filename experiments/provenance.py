@@ -1,4 +1,5 @@
-"""Where a result came from: git commit, hardware, and the header every results page of the study starts with."""
+"""Where a result came from: git commit, hardware, and the header a results page starts with; figures and pages
+written so that no reader sees a partial file."""
 
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ import subprocess
 import tempfile
 import time
 from pathlib import Path
+
+from . import ROOT
 
 
 def git_commit(root: Path) -> str:
@@ -79,11 +82,7 @@ def save_figure(fig, path: Path, dpi: int = 110) -> Path:
 def header(title: str, command: str, commit: str, wall_s: float | None, budget: str, extra: list[str] = ()) -> str:
     """The Markdown header: what was run, at which commit, on what, for how long, at which budget."""
     wall = "n/a" if wall_s is None else f"{wall_s:.0f} s ({wall_s / 3600:.2f} h)"
-    lines = [f"# {title}", "", f"- command: `{command}`", f"- commit: {commit} (written at {git_commit(_root())})",
+    lines = [f"# {title}", "", f"- command: `{command}`", f"- commit: {commit} (written at {git_commit(ROOT)})",
              f"- hardware: {hardware()}", f"- wall time: {wall}", f"- budget: {budget}",
              f"- written: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}", *[f"- {e}" for e in extra], ""]
     return "\n".join(lines)
-
-
-def _root() -> Path:
-    return Path(__file__).resolve().parents[2]
