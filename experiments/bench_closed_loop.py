@@ -28,7 +28,7 @@ def compose_closed_loop(overrides: list[str]) -> dict:
     """ClosedLoopConfig fields exactly as `evaluate.py eval=closed_loop <overrides>` composes them."""
     from hydra import compose, initialize_config_dir
 
-    from aermani.eval.cli import closed_loop_config
+    from aermani.eval.evaluate import closed_loop_config
 
     with initialize_config_dir(str(ROOT / "conf"), version_base=None):
         return closed_loop_config(compose("eval", overrides=["eval=closed_loop", *overrides]))

@@ -124,7 +124,7 @@ def validation_windows(cfg, spec, n: int) -> np.ndarray:
 def fly(cfg, ckpt: str, guards: bool, trials: int, payload_g: float, speed: float) -> tuple[float, int]:
     """(RMSE mean [m], failures) of one cell flown with the guards of conf/eval/closed_loop.yaml or without
     the input clip and the H filter."""
-    from aermani.eval.cli import closed_loop_config
+    from aermani.eval.evaluate import closed_loop_config
     from aermani.eval.closed_loop import run_closed_loop
     from aermani.eval.metrics import cell_name
 

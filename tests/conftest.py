@@ -90,7 +90,7 @@ def compose_config(name: str, overrides: list[str] = (), hydra: bool = False):
 def product_closed_loop_config(*overrides: str, **fields) -> dict:
     """The closed-loop protocol exactly as `evaluate.py eval=closed_loop <overrides>` composes it (eval, controller,
     mission, sim); ``fields`` then replace top-level entries, a ``mission`` dict updating the mission's."""
-    from aermani.eval.cli import closed_loop_config
+    from aermani.eval.evaluate import closed_loop_config
 
     cfg = closed_loop_config(compose_config("eval", ["eval=closed_loop", "model=none", *overrides]))
     cfg["mission"].update(fields.pop("mission", {}))

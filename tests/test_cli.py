@@ -71,7 +71,7 @@ def conf_model(name: str) -> dict:
 @pytest.mark.parametrize("model", MODELS)
 def test_open_loop_eval_of_each_fast_dev_run_checkpoint(zoo_sweep, cli_root, model):
     """evaluate.py's job in-process (the CLI itself is exercised below), on every model's fast_dev_run."""
-    from aermani.eval.cli import evaluate
+    from aermani.eval.evaluate import evaluate
 
     out = cli_root / f"eval_{model}"
     cfg = compose_config("eval", ["eval=open_loop", f"ckpt_path={zoo_sweep / model / 'predictor.pt'}", *TINY_DATA,
@@ -87,7 +87,7 @@ def test_open_loop_eval_of_each_fast_dev_run_checkpoint(zoo_sweep, cli_root, mod
 
 
 def test_open_loop_scores_the_same_checkpoint_with_another_sampler(zoo_sweep, cli_root):
-    from aermani.eval.cli import evaluate
+    from aermani.eval.evaluate import evaluate
 
     scores = {}
     for name, sampler in (("ddpm", []), ("ddim5", ["predictor.inference=ddim", "predictor.inference_steps=5"])):

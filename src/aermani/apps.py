@@ -126,7 +126,7 @@ def _eval_job(cfg: DictConfig):
     from aermani import console
     from aermani.errors import report
     from aermani.eval.checks import check_evaluation
-    from aermani.eval.cli import evaluate
+    from aermani.eval.evaluate import evaluate
 
     lock = _held_run_folder(cfg)
     try:

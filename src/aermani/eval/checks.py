@@ -1,4 +1,4 @@
-"""The refusals of an evaluation that need no flight and no scoring, run before ``eval.cli.evaluate``.
+"""The refusals of an evaluation that need no flight and no scoring, run before ``eval.evaluate.evaluate``.
 
 The checkpoint is opened weights-only (a crafted file is refused without running anything), the closed-loop
 protocol is validated (trials, payload masses, speeds the controller can fly), the data (open loop) checked as
@@ -15,22 +15,22 @@ from aermani.errors import user_input
 
 def check_evaluation(cfg: DictConfig) -> None:
     from aermani.conventions import DATA_SCHEMA
-    from aermani.eval import cli
+    from aermani.eval.evaluate import EVALS, _checkpoint, check_flies_in_sim, closed_loop_config
     from aermani.runtime.artifact import load_artifact
     from aermani.runtime.backends import check_name
 
     with user_input():
-        if cfg.eval.name not in cli.EVALS:
-            raise ValueError(f"eval={cfg.eval.name!r}; choose one of {cli.EVALS}")
+        if cfg.eval.name not in EVALS:
+            raise ValueError(f"eval={cfg.eval.name!r}; choose one of {EVALS}")
         check_name((cfg.get("predictor") or {}).get("backend") or "auto")
-        ckpt = cli._checkpoint(cfg)
+        ckpt = _checkpoint(cfg)
         art = load_artifact(ckpt) if ckpt else None
         if cfg.eval.name == "closed_loop":
             from aermani.eval.closed_loop import ClosedLoopConfig, validate
 
-            validate(ClosedLoopConfig.from_dict(cli.closed_loop_config(cfg)))
+            validate(ClosedLoopConfig.from_dict(closed_loop_config(cfg)))
             if art is not None:
-                cli.check_flies_in_sim(art)
+                check_flies_in_sim(art)
             return
         from aermani.data.config import resolve, window_dims
         from aermani.data.sources import check_before_work
