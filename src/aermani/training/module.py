@@ -20,6 +20,7 @@ from torchmetrics import Metric
 
 from aermani.models.base import WindowSpec, build_model
 from aermani.runtime.artifact import CHECKPOINT_KEY, artifact_dict
+from aermani.training.ema import WeightAverage
 from aermani.vehicle import h_names
 
 
@@ -66,9 +67,8 @@ class ResidualLitModule(L.LightningModule):
             raise ValueError(f"val_windows must be >= 1 or null (all held-out windows), got {val_windows}")
         if int(val_samples) < 1:
             raise ValueError(f"val_samples must be >= 1, got {val_samples}")
-        self.ema = None
-        if self.model.use_ema:
-            self.ema = copy.deepcopy(self.model).requires_grad_(False).eval()
+        self._average = WeightAverage(self.model, ema_decay) if self.model.use_ema else None
+        self.ema = self._average.model if self._average is not None else None  # a submodule: in every checkpoint
         self.normalizer = None  # set in setup() from the datamodule (training statistics)
         self.register_buffer("prepared", torch.zeros((), dtype=torch.bool))
         self.automatic_optimization = self.model.trainable
@@ -136,22 +136,12 @@ class ResidualLitModule(L.LightningModule):
         # rank 0's, broadcast by DDP).
         if self.global_rank > 0:
             torch.manual_seed(torch.initial_seed() + 1_000_003 * self.global_rank)
-        # The tensors the EMA update walks, listed once the weights are on their device: listing them every step
-        # costs about 1 ms, 5% of a fused step on the CPU.
-        if self.ema is not None:
-            self._ema_tensors = (list(self.ema.parameters()), list(self.model.parameters()),
-                                 list(zip(self.ema.buffers(), self.model.buffers())))
+        if self._average is not None:
+            self._average.bind(self.model)  # the weights are on their device now
 
     def on_train_batch_end(self, outputs, batch, batch_idx) -> None:
-        if self.ema is None:
-            return
-        step = self.global_step
-        decay = min(self.hparams.ema_decay, (1 + step) / (10 + step))  # warm-up: early EMA follows fast
-        ema_params, params, buffers = self._ema_tensors
-        with torch.no_grad():  # one multi-tensor lerp (the per-tensor lerp_'s math) instead of 67 small calls
-            torch._foreach_lerp_(ema_params, params, 1.0 - decay)
-            for b_ema, b in buffers:
-                b_ema.copy_(b)
+        if self._average is not None:
+            self._average.update(self.global_step)
 
     # -- validation --------------------------------------------------------------------------
     def on_validation_epoch_start(self) -> None:
