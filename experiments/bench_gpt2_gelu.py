@@ -22,7 +22,7 @@ from transformers.activations import NewGELUActivation
 from aermani import console
 from aermani.data.datamodule import FlightDataModule
 
-from .bench_train import _compose, _model_and_opt, ready_batches, timed_steps
+from .bench_train import compose_train, model_and_optimizer, ready_batches, timed_steps
 
 
 def main() -> None:
@@ -37,11 +37,11 @@ def main() -> None:
                          f"{args.steps}, {args.repeats}, {args.warmup}")
     console.setup()
     torch.set_num_threads(args.threads)
-    cfg = _compose("gpt2", [])
+    cfg = compose_train("gpt2", [])
     dm = FlightDataModule(OmegaConf.to_container(cfg.data, resolve=True),
                           {"history": int(cfg.window.history), "horizon": int(cfg.window.horizon)})
     dm.setup()
-    fused, _ = _model_and_opt(cfg, dm)
+    fused, _ = model_and_optimizer(cfg, dm)
     written_out = copy.deepcopy(fused)
     for block in written_out.transformer.h:
         block.mlp.act = NewGELUActivation()

@@ -62,7 +62,7 @@ def _since(start: tuple[float, float, float]) -> tuple[float, float, float]:
     return tuple(b - a for a, b in zip(start, _clocks()))
 
 
-def _compose(model: str, overrides: list[str]):
+def compose_train(model: str, overrides: list[str]):
     from hydra import compose, initialize_config_dir
     from pathlib import Path
 
@@ -79,14 +79,14 @@ def _step(model, opt, b) -> None:
     opt.step()
 
 
-def _model_and_opt(cfg, dm):
+def model_and_optimizer(cfg, dm):
     module = build_module(cfg, dm.spec)
     model = module.model.train()
     return model, module.optimizer_factory(params=model.parameters())
 
 
 def bare(cfg, dm, steps: int, warmup: int) -> tuple[float, float, float]:
-    model, opt = _model_and_opt(cfg, dm)
+    model, opt = model_and_optimizer(cfg, dm)
     return timed_steps(model, opt, ready_batches(dm), steps, warmup)
 
 
@@ -107,7 +107,7 @@ def timed_steps(model, opt, batches, steps: int, warmup: int) -> tuple[float, fl
 
 def step_flops(cfg, dm) -> int:
     """FLOPs of one training step (forward + backward) as torch's flop counter sees it (matmuls, convolutions)."""
-    model, opt = _model_and_opt(cfg, dm)
+    model, opt = model_and_optimizer(cfg, dm)
     b = next(iter(dm.train_dataloader()))
     with FlopCounterMode(display=False) as counter:
         _step(model, opt, b)
@@ -119,7 +119,7 @@ def profile(cfg, dm, steps: int, rows: int) -> str:
     from torch.profiler import ProfilerActivity
     from torch.profiler import profile as torch_profile
 
-    model, opt = _model_and_opt(cfg, dm)
+    model, opt = model_and_optimizer(cfg, dm)
     b = next(iter(dm.train_dataloader()))
     for _ in range(5):
         _step(model, opt, b)
@@ -174,7 +174,7 @@ def main() -> None:
         raise SystemExit(f"--threads, --steps and --repeats must be >= 1, got {args.threads}, {args.steps}, "
                          f"{args.repeats}")
     console.setup()  # Lightning's tips and known-harmless warnings stay out of the figures
-    cfgs = {p: _compose(args.model, [*args.overrides, f"model.config.train_path={p}"]) for p in args.paths}
+    cfgs = {p: compose_train(args.model, [*args.overrides, f"model.config.train_path={p}"]) for p in args.paths}
     cfg0 = cfgs[args.paths[0]]
     dm = FlightDataModule(OmegaConf.to_container(cfg0.data, resolve=True),  # widths: the data's vehicle
                           {"history": int(cfg0.window.history), "horizon": int(cfg0.window.horizon)})

@@ -10,7 +10,7 @@ import argparse
 from pathlib import Path
 
 from .provenance import pyplot, save_figure
-from .tables import LABEL, _cells, _runs
+from .tables import LABEL, by_method, closed_loop_cells
 
 
 def _bars(ax, methods: list[str], runs: dict, key: str, title: str) -> None:
@@ -28,8 +28,8 @@ def main(argv=None) -> None:
     ap.add_argument("root", type=Path)
     ap.add_argument("--out", type=Path, default=Path("experiments/results/benchmark.png"))
     a = ap.parse_args(argv)
-    open_runs, closed_runs = _runs(a.root / "open_loop"), _runs(a.root / "closed_loop")
-    cells = _cells(closed_runs)
+    open_runs, closed_runs = by_method(a.root / "open_loop"), by_method(a.root / "closed_loop")
+    cells = closed_loop_cells(closed_runs)
     methods = list({**closed_runs, **open_runs})
     seeds = {n: {**closed_runs, **open_runs}[n]["@seeds"] for n in methods}
     plt = pyplot()

@@ -20,17 +20,18 @@ shared the CPU with (the benchmark runs two at once).
 from __future__ import annotations
 
 import argparse
-import json
-import re
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from .provenance import pyplot, save_figure
-from .study.dashboard import run_curves
+from aermani.atomic_files import write_text
+from aermani.eval.metrics import markdown_table
 
-SEEDED = re.compile(r"^(?P<name>.+)_s(?P<seed>\d+)$")
+from . import RESULTS
+from .provenance import pyplot, save_figure
+from .runs import SEEDED, method_of, read_metrics, run_curves
+
 FLAT = 0.02
 
 
@@ -39,12 +40,12 @@ def curves_by_model(train_dir: Path) -> dict[str, tuple[list[list[tuple[int, flo
     have one point and are skipped."""
     out: dict[str, tuple[list, list]] = {}
     for run in sorted(p for p in train_dir.iterdir() if p.is_dir()):
-        m = SEEDED.match(run.name)
         curve = run_curves(run).get("val/rmse_norm", [])
-        if m and len(curve) > 1 and (run / "metrics.json").is_file():
-            curves, walls = out.setdefault(m["name"], ([], []))
+        metrics = read_metrics(run)
+        if SEEDED.match(run.name) and len(curve) > 1 and metrics:
+            curves, walls = out.setdefault(method_of(run.name), ([], []))
             curves.append(sorted(curve))
-            walls.append(float(json.loads((run / "metrics.json").read_text())["train/wall_s"]))
+            walls.append(float(metrics["train/wall_s"]))
     return out
 
 
@@ -61,12 +62,17 @@ def flattening(steps: np.ndarray, values: np.ndarray) -> float:
     return float((ref - values[-1]) / ref)
 
 
+def read_budgets(budgets_path: Path) -> dict[str, int]:
+    """model -> its raised budget, from budgets.txt ("<model> <steps>" lines); {} before any was raised."""
+    if not budgets_path.is_file():
+        return {}
+    return {m: int(n) for m, n in (line.split() for line in budgets_path.read_text().splitlines() if line)}
+
+
 def raise_budgets(train_dir: Path, budgets_path: Path, steps: int, max_steps: int) -> list[str]:
     """Double the budget of each unflattened model whose seeds all reached it (capped at max_steps); rewrite
     budgets_path ("<model> <steps>" lines) and return one line per raised model."""
-    budgets = {}
-    if budgets_path.is_file():
-        budgets = {m: int(n) for m, n in (line.split() for line in budgets_path.read_text().splitlines() if line)}
+    budgets = read_budgets(budgets_path)
     raised = []
     for name, (curves, _) in curves_by_model(train_dir).items():
         at, values = seed_mean(curves)
@@ -76,16 +82,14 @@ def raise_budgets(train_dir: Path, budgets_path: Path, steps: int, max_steps: in
             budgets[name] = min(2 * budget, max_steps)
             raised.append(f"{name}: {100 * drop:.1f}% over the last third at {budget} steps -> {budgets[name]} steps")
     if raised:
-        tmp = budgets_path.with_suffix(".tmp")
-        tmp.write_text("".join(f"{m} {n}\n" for m, n in sorted(budgets.items())))
-        tmp.replace(budgets_path)
+        write_text(budgets_path, "".join(f"{m} {n}\n" for m, n in sorted(budgets.items())))
     return raised
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("train_dir", type=Path)
-    ap.add_argument("--out", type=Path, default=Path("experiments/results/learning_curves.png"))
+    ap.add_argument("--out", type=Path, default=RESULTS / "learning_curves.png")
     ap.add_argument("--raise-budgets", type=Path, metavar="BUDGETS_TXT")
     ap.add_argument("--steps", type=int, default=3000, help="the budget of a model budgets.txt does not name")
     ap.add_argument("--max-steps", type=int, default=50000)
@@ -96,17 +100,18 @@ def main(argv=None) -> None:
         sys.exit(0 if raised else 1)
     plt = pyplot()
     fig, (by_step, by_wall) = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True)
-    print("| model | seeds | last step | training wall time [s] (seed mean) | val/rmse_norm at the end (seed mean) | "
-          "improvement over the last third | flattened (< 2%) |")
-    print("|---|---|---|---|---|---|---|")
+    rows = []
     for name, (curves, walls) in curves_by_model(a.train_dir).items():
         steps, values = seed_mean(curves)
         drop = flattening(steps, values)
         wall = float(np.mean(walls))
         line, = by_step.plot(steps, values, marker=".", label=f"{name} ({len(curves)} seeds)")
         by_wall.plot(steps / steps[-1] * wall, values, marker=".", color=line.get_color())
-        print(f"| {name} | {len(curves)} | {steps[-1]} | {wall:.0f} | {values[-1]:.3f} | {100 * drop:.1f}% | "
-              f"{'yes' if drop < FLAT else 'no'} |")
+        rows.append([name, str(len(curves)), str(steps[-1]), f"{wall:.0f}", f"{values[-1]:.3f}", f"{100 * drop:.1f}%",
+                     "yes" if drop < FLAT else "no"])
+    print(markdown_table(["model", "seeds", "last step", "training wall time [s] (seed mean)",
+                          "val/rmse_norm at the end (seed mean)", "improvement over the last third",
+                          "flattened (< 2%)"], rows), end="")
     by_step.set_xlabel("training step (batch 256)")
     by_wall.set_xlabel("training wall time [s] (two runs shared the 2 cores)")
     by_step.set_ylabel("val/rmse_norm (held-out segments)")

@@ -10,10 +10,14 @@ form benchmark.sh reads; ties go to the smaller learning rate. --table also writ
 from __future__ import annotations
 
 import argparse
-import json
 import re
 import sys
 from pathlib import Path
+
+from aermani.atomic_files import write_text
+from aermani.eval.metrics import markdown_table
+
+from .runs import read_metrics
 
 RUN = re.compile(r"^(?P<model>.+)_lr(?P<lr>[0-9.eE+-]+)$")
 METRIC = "val/rmse_norm"
@@ -24,9 +28,9 @@ def scores(search_dir: Path) -> dict[str, dict[float, float]]:
     out: dict[str, dict[float, float]] = {}
     for run in sorted(search_dir.iterdir()):
         m = RUN.match(run.name)
-        metrics = run / "metrics.json"
-        if run.is_dir() and m and metrics.exists():
-            out.setdefault(m["model"], {})[float(m["lr"])] = float(json.loads(metrics.read_text())[METRIC])
+        metrics = read_metrics(run) if run.is_dir() and m else {}
+        if metrics:
+            out.setdefault(m["model"], {})[float(m["lr"])] = float(metrics[METRIC])
     return out
 
 
@@ -35,11 +39,11 @@ def choose(by_lr: dict[float, float]) -> float:
 
 
 def table(found: dict[str, dict[float, float]]) -> str:
-    lines = [f"| model | learning rate | {METRIC} (final) | chosen |", "|---|---|---|---|"]
+    rows = []
     for model, by_lr in found.items():
         best = choose(by_lr)
-        lines += [f"| {model} | {lr:g} | {v:.4f} | {'yes' if lr == best else ''} |" for lr, v in sorted(by_lr.items())]
-    return "\n".join(lines) + "\n"
+        rows += [[model, f"{lr:g}", f"{v:.4f}", "yes" if lr == best else ""] for lr, v in sorted(by_lr.items())]
+    return markdown_table(["model", "learning rate", f"{METRIC} (final)", "chosen"], rows)
 
 
 def main(argv=None) -> int:
@@ -54,7 +58,7 @@ def main(argv=None) -> int:
     for model, by_lr in found.items():
         print(f"{model} {choose(by_lr):g}")
     if a.table:
-        a.table.write_text(table(found))
+        write_text(a.table, table(found))
     return 0
 
 

@@ -7,9 +7,11 @@ import json
 import os
 import platform
 import subprocess
-import tempfile
 import time
 from pathlib import Path
+
+from aermani import atomic_files
+from aermani.atomic_files import write_text
 
 from . import ROOT
 
@@ -48,16 +50,6 @@ def write_json(path: Path, obj) -> Path:
     return write_text(path, json.dumps(obj, indent=1, sort_keys=True))
 
 
-def write_text(path: Path, text: str) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-    return path
-
-
 def pyplot():
     """matplotlib.pyplot on the file-only Agg backend (no display on the machines this runs on)."""
     import matplotlib
@@ -70,13 +62,9 @@ def pyplot():
 
 def save_figure(fig, path: Path, dpi: int = 110) -> Path:
     """Write a PNG atomically (temporary file, then rename) and close the figure."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+    saved = atomic_files.save_figure(fig, path, dpi=dpi, bbox_inches="tight")
     pyplot().close(fig)
-    os.replace(tmp, path)
-    return path
+    return saved
 
 
 def header(title: str, command: str, commit: str, wall_s: float | None, budget: str, extra: list[str] = ()) -> str:

@@ -13,13 +13,13 @@ here reads it unless its run was trained with data.oracle_inputs).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from .provenance import pyplot, save_figure
+from .runs import read_metrics
 
 
 def flight_windows(dm, key: str | None):
@@ -52,7 +52,7 @@ def main(argv=None) -> int:
     preds, key, t, H, vbat = {}, None, None, None, None
     for run in a.run:
         p = BatchPredictor(run / "predictor.pt", seed=0)
-        cfg = json.loads((run / "metrics.json").read_text()) if (run / "metrics.json").exists() else {}
+        cfg = read_metrics(run)
         oracle = ["vbat"] if p.artifact.spec.extra_dim else []
         dm = FlightDataModule({"source": "nanobench", "path": a.data, "split": a.split, "vehicle": "crazyflie",
                                "oracle_inputs": oracle}, p.artifact.spec)

@@ -13,15 +13,17 @@ import argparse
 import sys
 from pathlib import Path
 
-from .tables import LABEL, _md, _pm, _runs, table1
+from aermani.data.nanobench_splits import NAMES as SPLITS
+from aermani.eval.metrics import markdown_table
 
-SPLITS = ("path", "speed", "controller", "battery")
+from .tables import LABEL, by_method, mean_std_cell, table1
+
 SPLIT_LABEL = {"path": "(i) unseen path", "speed": "(ii) unseen speed", "controller": "(iii) unseen controller",
                "battery": "(iv) unseen battery"}
 
 
 def headline(out: Path, splits) -> str:
-    runs = {s: _runs(out / s / "open_loop") for s in splits if (out / s / "open_loop").is_dir()}
+    runs = {s: by_method(out / s / "open_loop") for s in splits if (out / s / "open_loop").is_dir()}
     methods = []
     for r in runs.values():
         methods += [m for m in r if m not in methods]
@@ -30,10 +32,10 @@ def headline(out: Path, splits) -> str:
     for m in methods:
         seeds = max(r[m]["@seeds"] for r in runs.values() if m in r)
         row = [LABEL.get(m, m), str(seeds)]
-        row += [_pm(r[m], "open_loop/rmse_norm") if m in r else "n/a" for r in runs.values()]
-        row += [_pm(r[m], "open_loop/crps") if m in r else "n/a" for r in runs.values()]
+        row += [mean_std_cell(r[m], "open_loop/rmse_norm") if m in r else "n/a" for r in runs.values()]
+        row += [mean_std_cell(r[m], "open_loop/crps") if m in r else "n/a" for r in runs.values()]
         rows.append(row)
-    return _md(headers, rows)
+    return markdown_table(headers, rows)
 
 
 def main(argv=None) -> int:
@@ -46,7 +48,7 @@ def main(argv=None) -> int:
     for s in a.splits:
         if (a.out / s / "open_loop").is_dir():
             parts.append(f"### Split {SPLIT_LABEL[s]}: Table I\n\n" + table1(a.out / s / "open_loop"))
-    print("\n\n".join(parts))
+    print("\n".join(parts), end="")
     return 0
 
 

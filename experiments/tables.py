@@ -16,13 +16,16 @@ the Markdown tables (with the paper's rows for reference) and writes them to --o
 from __future__ import annotations
 
 import argparse
-import json
 import re
 from pathlib import Path
 
 import numpy as np
 
+from aermani.atomic_files import write_text
+from aermani.eval.metrics import markdown_table
 from aermani.eval.open_loop import TABLE1_SUMMARY, metrics_h_dim, table1_headers, table1_rows
+
+from .runs import method_of, read_metrics
 
 ORDER = ["none", "asmc_integral", "linear_frame", "linear_window", "linear", "sysid", "mlp", "gp", "gpt2", "diffusion",
          "regime_diffusion", "oracle_mlp", "oracle_diffusion"]
@@ -42,8 +45,6 @@ PAPER_T2 = {"none": [0.138, 0.194, 0.216, 0.299], "mlp": [0.125, 0.155, 0.179, 0
             "diffusion": [0.102, 0.122, 0.152, 0.176], "regime_diffusion": [0.083, 0.102, 0.111, 0.144]}
 
 
-SEEDED = re.compile(r"^(?P<name>.+)_s(?P<seed>\d+)$")
-
 
 def _merge(runs: list[dict]) -> dict:
     """One method's runs over training seeds: each number's mean, its std over seeds under `<key>@std`, failure
@@ -58,17 +59,16 @@ def _merge(runs: list[dict]) -> dict:
     return out
 
 
-def _runs(folder: Path) -> dict:
+def by_method(folder: Path) -> dict:
     """Method name -> metrics merged over its seeds (folders `<method>_s<seed>`; other folders are one run)."""
     groups: dict[str, list[dict]] = {}
     for p in sorted(folder.glob("*/metrics.json")):
-        m = SEEDED.match(p.parent.name)
-        groups.setdefault(m["name"] if m else p.parent.name, []).append(json.loads(p.read_text()))
+        groups.setdefault(method_of(p.parent.name), []).append(read_metrics(p))
     runs = {name: _merge(ms) for name, ms in groups.items()}
     return dict(sorted(runs.items(), key=lambda kv: ORDER.index(kv[0]) if kv[0] in ORDER else 99))
 
 
-def _pm(m: dict, key: str) -> str:
+def mean_std_cell(m: dict, key: str) -> str:
     """'mean ± std over seeds' where there are several seeds, else the value."""
     if key not in m:
         return "n/a"
@@ -79,14 +79,9 @@ def _f(v, fmt="{:.3f}") -> str:
     return "n/a" if v is None or v != v else fmt.format(v)  # v != v: NaN (no latency without a model)
 
 
-def _md(headers, rows) -> str:
-    return "\n".join(["| " + " | ".join(headers) + " |", "|---" * len(headers) + "|"]
-                      + ["| " + " | ".join(r) + " |" for r in rows])
-
-
 def table1(folder: Path) -> str:
     rows, n, h_dim = [], set(), 8
-    for name, m in _runs(folder).items():
+    for name, m in by_method(folder).items():
         h_dim = metrics_h_dim(m) or h_dim
         label = "H_hat = 0" if name == "none" else LABEL.get(name, name)
         rows += _with_seed_spread(table1_rows(m, label + _seeds(m)), m)
@@ -97,7 +92,7 @@ def table1(folder: Path) -> str:
                         + [""] * (len(TABLE1_SUMMARY) - 1))
     note = (f"Point estimate of probabilistic models: mean of {', '.join(str(int(v)) for v in sorted(n)) or 'n/a'} "
             "samples; '1 sample': one draw. Diffusion: H^0 and H^1 rows; the closed loop flies H^1 by default.\n\n")
-    return note + _md(table1_headers(h_dim), rows)
+    return note + markdown_table(table1_headers(h_dim), rows)
 
 
 # Table I's summary columns after the method and the D components: offset -> metric
@@ -116,11 +111,11 @@ def _with_seed_spread(rows: list[list[str]], m: dict) -> list[list[str]]:
     h_dim = metrics_h_dim(m)
     for row, step in zip(rows, steps):
         for offset, key in SUMMARY_COLUMNS.items():
-            row[h_dim + offset] = _pm(m, key.format(step=step))
+            row[h_dim + offset] = mean_std_cell(m, key.format(step=step))
     return rows
 
 
-def _cells(runs: dict) -> list[str]:
+def closed_loop_cells(runs: dict) -> list[str]:
     """closed_loop/<cell>/rmse_mean cells of all runs, ordered by payload then speed."""
     cells = {k.split("/")[1] for m in runs.values() for k in m if re.fullmatch(r"closed_loop/p[^/]+/rmse_mean", k)}
     num = lambda c: tuple(float(x) for x in re.findall(r"[\d.]+", c)[:2])  # noqa: E731
@@ -132,8 +127,8 @@ def _count(m: dict, key: str) -> str:
 
 
 def table2(folder: Path) -> str:
-    runs = _runs(folder)
-    cells = _cells(runs)
+    runs = by_method(folder)
+    cells = closed_loop_cells(runs)
     rows = []
     for name, m in runs.items():
         row = [LABEL.get(name, name) + _seeds(m)]
@@ -141,7 +136,7 @@ def table2(folder: Path) -> str:
             # several seeds: the mean over seeds ± the std over seeds, then [the mean trial std within a seed]
             key = f"closed_loop/{c}/rmse_mean"
             trial_std = _f(m.get(f"closed_loop/{c}/rmse_std"))
-            cell = f"{_pm(m, key)} [{trial_std}]" if m["@seeds"] > 1 else f"{_f(m.get(key))} ± {trial_std}"
+            cell = f"{mean_std_cell(m, key)} [{trial_std}]" if m["@seeds"] > 1 else f"{_f(m.get(key))} ± {trial_std}"
             fails = m.get(f"closed_loop/{c}/failures", 0)
             row.append(cell + (f" ({int(fails)} failed)" if fails else ""))
         lat = [_f(m.get(f"closed_loop/latency_ms_{q}"), "{:.2f}") for q in ("p50", "p99")]
@@ -149,7 +144,7 @@ def table2(folder: Path) -> str:
         rows.append(row)
         if name in PAPER_T2 and len(cells) == len(PAPER_T2[name]):
             rows.append([f"_paper: {LABEL[name]}_"] + [f"_{v:.3f}_" for v in PAPER_T2[name]] + ["", ""])
-    return _md(["method", *cells, "failures", "latency p50/p99 [ms]"], rows)
+    return markdown_table(["method", *cells, "failures", "latency p50/p99 [ms]"], rows)
 
 
 def trained_steps(train_folder: Path | None) -> dict[str, str]:
@@ -157,8 +152,7 @@ def trained_steps(train_folder: Path | None) -> dict[str, str]:
     differ), 'fit' for a closed-form model (0 optimizer steps)."""
     steps: dict[str, set[int]] = {}
     for p in sorted(train_folder.glob("*/metrics.json")) if train_folder else ():
-        m = SEEDED.match(p.parent.name)
-        steps.setdefault(m["name"] if m else p.parent.name, set()).add(int(json.loads(p.read_text())["train/steps"]))
+        steps.setdefault(method_of(p.parent.name), set()).add(int(read_metrics(p)["train/steps"]))
     return {name: "fit" if s == {0} else "-".join(str(v) for v in sorted({min(s), max(s)})) for name, s in
             steps.items()}
 
@@ -167,46 +161,50 @@ def summary(open_folder: Path, closed_folder: Path, train_folder: Path | None = 
     """The headline table: per method Table I's mean at the step the closed loop flies (H^1 for diffusion), the
     windows after events, the controller-shift flight, and Table II's cells, each mean ± std over training seeds;
     with train_folder, each method's training steps."""
-    opened, closed = _runs(open_folder), _runs(closed_folder)
+    opened, closed = by_method(open_folder), by_method(closed_folder)
     budgets = trained_steps(train_folder)
-    cells = _cells(closed)
+    cells = closed_loop_cells(closed)
     rows = []
     for name in dict.fromkeys([*closed, *opened]):
         o, c = opened.get(name, {}), closed.get(name, {"@seeds": 0})
         step = "_step1" if "open_loop_step1/rmse_norm" in o else ""
         row = [LABEL.get(name, name), str(max(o.get("@seeds", 0), c["@seeds"]))]
         row += [budgets.get(name, "n/a")] if train_folder else []
-        row += [_pm(o, f"{p}{step}/rmse_norm") if o else "n/a"
+        row += [mean_std_cell(o, f"{p}{step}/rmse_norm") if o else "n/a"
                 for p in ("open_loop", "open_loop_events_post", "open_loop_shift")]
-        row += [_pm(c, f"closed_loop/{cell}/rmse_mean") if c["@seeds"] else "n/a" for cell in cells]
+        row += [mean_std_cell(c, f"closed_loop/{cell}/rmse_mean") if c["@seeds"] else "n/a" for cell in cells]
         rows.append(row)
-    return _md(["method", "seeds", *(["steps"] if train_folder else []), "Table I mean", "after events", "ctrl shift",
+    return markdown_table(["method", "seeds", *(["steps"] if train_folder else []), "Table I mean", "after events", "ctrl shift",
                 *cells], rows)
 
 
-def main() -> None:
+def page(open_folder: Path | None, closed_folder: Path | None) -> str:
+    """Table I from the open-loop folders and Table II from the closed-loop ones, each under its heading."""
+    parts = []
+    if open_folder:
+        parts.append("### Table I: open-loop RMSE of normalized H on the validation flight\n\n" + table1(open_folder))
+    if closed_folder:
+        parts.append("### Table II: closed-loop position RMSE [m]\n\nOne seed: mean ± std over trials. "
+                     "Several training seeds: mean over seeds ± std over seeds "
+                     "[mean trial std within a seed].\n\n" + table2(closed_folder))
+    return "\n".join(parts)
+
+
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--open", type=Path)
     ap.add_argument("--closed", type=Path)
     ap.add_argument("--out", type=Path)
     ap.add_argument("--train", type=Path, help="the training runs' folder: a steps column in the summary")
     ap.add_argument("--summary", action="store_true", help="print only the headline table (needs --open, --closed)")
-    a = ap.parse_args()
+    a = ap.parse_args(argv)
     if a.summary:
-        print(summary(a.open, a.closed, a.train))
+        print(summary(a.open, a.closed, a.train), end="")
         return
-    parts = []
-    if a.open:
-        parts.append("### Table I: open-loop RMSE of normalized H on the validation flight\n\n" + table1(a.open))
-    if a.closed:
-        parts.append("### Table II: closed-loop position RMSE [m]\n\nOne seed: mean ± std over trials. "
-                     "Several training seeds: mean over seeds ± std over seeds "
-                     "[mean trial std within a seed].\n\n" + table2(a.closed))
-    text = "\n\n".join(parts) + "\n"
+    text = page(a.open, a.closed)
     print(text)
     if a.out:
-        a.out.parent.mkdir(parents=True, exist_ok=True)
-        a.out.write_text(text)
+        write_text(a.out, text)
 
 
 if __name__ == "__main__":

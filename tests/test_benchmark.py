@@ -234,7 +234,7 @@ def test_tables_merge_training_seeds_into_mean_std_and_summed_failures(tmp_path)
             "closed_loop/p300_v0.5/failures": fails, "closed_loop/failures": fails, "closed_loop/trials": 5}))
     (tmp_path / "none").mkdir()
     (tmp_path / "none" / "metrics.json").write_text(json.dumps({"closed_loop/p300_v0.5/rmse_mean": 0.2}))
-    runs = tables._runs(tmp_path)
+    runs = tables.by_method(tmp_path)
     assert list(runs) == ["none", "mlp"]  # seed folders grouped under one method, ORDER kept
     m = runs["mlp"]
     assert m["@seeds"] == 3 and runs["none"]["@seeds"] == 1

@@ -179,7 +179,7 @@ def test_resume_continues_global_step(cli_root):
     metrics = json.loads((run / "metrics.json").read_text())
     assert metrics["train/steps"] == 9 and metrics["train/wall_s"] > first_wall  # the time of both parts
     # Lightning's CSVLogger deletes the metrics.csv it finds; the first part of the curve is kept beside it.
-    from experiments.study.dashboard import run_curves
+    from experiments.runs import run_curves
 
     assert sorted((run / "csv").glob("metrics*.csv")) == [run / "csv" / "metrics.0.csv", run / "csv" / "metrics.csv"]
     val_steps = [s for s, _ in run_curves(run)["val/rmse_norm"]]

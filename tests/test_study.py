@@ -177,8 +177,10 @@ def test_dashboard_renders_learning_curves_from_csv_logs(tmp_path):
         (folder / "csv").mkdir()
         (folder / "csv" / "metrics.csv").write_text(
             "epoch,step,train/loss,val/rmse_norm\n0,24,%f,\n0,49,%f,\n0,49,,%f\n" % (loss, loss / 2, loss))
+    from experiments.runs import csv_curves
+
     dash = _module("dashboard")
-    assert dash.csv_curves(study / "E8_s1" / "csv" / "metrics.csv") == {
+    assert csv_curves(study / "E8_s1" / "csv" / "metrics.csv") == {
         "train/loss": [(24, 2.0), (49, 1.0)], "val/rmse_norm": [(49, 2.0)]}
     png = dash.render(study, tmp_path / "dash.png")
     assert png.stat().st_size > 1000

@@ -17,8 +17,11 @@ import shlex
 import sys
 from pathlib import Path
 
+from aermani.atomic_files import write_text
+from aermani.eval.metrics import markdown_table
+
 from .. import RESULTS
-from ..provenance import header, pyplot, save_figure, write_text
+from ..provenance import header, pyplot, save_figure
 from ..tables import PAPER_T1, PAPER_T2
 from .plan import ASMC, DDIM5, PAPER, STUDIES, ZERO, parse_folder
 from .readout import PLOTTED, TABLE_ONLY, collect, load_run, matching, mean_std, order, stats
@@ -38,13 +41,10 @@ def _cell(s) -> str:
 
 
 def table(st: dict, settings: list[str], keys: list[str]) -> str:
-    lines = ["| setting | " + " | ".join(f"`{k}`" for k in keys) + " |", "|---" * (len(keys) + 1) + "|"]
-    for s in settings:
-        lines.append(f"| {s} | " + " | ".join(_cell(st[s][k]) for k in keys) + " |")
-    for name, row in PAPER_ROWS.items():
-        if any(k in row for k in keys):
-            lines.append(f"| {name} | " + " | ".join(f"{row[k]:.3f}" if k in row else "" for k in keys) + " |")
-    return "\n".join(lines) + "\n"
+    rows = [[s, *(_cell(st[s][k]) for k in keys)] for s in settings]
+    rows += [[name, *(f"{row[k]:.3f}" if k in row else "" for k in keys)] for name, row in PAPER_ROWS.items()
+             if any(k in row for k in keys)]
+    return markdown_table(["setting", *(f"`{k}`" for k in keys)], rows)
 
 
 def verdict(st: dict, study: str, key: str) -> str:
@@ -128,12 +128,9 @@ ACCURACY = {"ddpm": "open_loop/rmse_norm", "ddim": f"{DDIM5.prefix}open_loop/rms
 
 def cost_section(st: dict, lat: dict, settings: list[str], path_name: str, png: Path) -> str:
     none = (math.nan, math.nan, 0)
-    rows = ["| setting | DDPM p50 [ms] | `open_loop/rmse_norm` | DDIM-5 p50 [ms] | DDIM-5 `open_loop/rmse_norm` |",
-            "|---|---|---|---|---|"]
-    for s in settings:
-        if s in lat:
-            rows.append("| " + " | ".join([s] + [_cell(v) for sched in ACCURACY for v in (
-                lat[s].get(sched, none), st.get(s, {}).get(ACCURACY[sched], none))]) + " |")
+    rows = [[s, *(_cell(v) for sched, key in ACCURACY.items() for v in (lat[s].get(sched, none),
+                                                                       st.get(s, {}).get(key, none)))]
+            for s in settings if s in lat]
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.5, 3.8))
     for sched, marker, color in (("ddpm", "o", "tab:blue"), ("ddim", "s", "tab:green")):
@@ -154,7 +151,8 @@ def cost_section(st: dict, lat: dict, settings: list[str], path_name: str, png: 
             f"thread, batch 1, path `{path_name}`), mean ± std over seeds. DDIM-5 is the same checkpoint drawn by DDIM "
             f"with 5 steps, scored by `evaluate.py eval=open_loop {' '.join(DDIM5.overrides)}` "
             f"(`<run>/{DDIM5.folder}`).\n\n"
-            + "\n".join(rows) + f"\n\n![accuracy against cost]({png.name})\n")
+            + markdown_table(["setting", "DDPM p50 [ms]", "`open_loop/rmse_norm`", "DDIM-5 p50 [ms]",
+                              "DDIM-5 `open_loop/rmse_norm`"], rows) + f"\n![accuracy against cost]({png.name})\n")
 
 
 def wall_and_budget(study_dir: Path, runs: dict) -> tuple[float, str, dict]:

@@ -11,55 +11,14 @@ Bottom: the final scores per setting (mean +- std over seeds) from the runs' met
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from pathlib import Path
 
 from .. import RESULTS
 from ..provenance import pyplot, save_figure
+from ..runs import CURVES, run_curves
 from .plan import STUDIES, parse_folder
 from .readout import PLOTTED, collect, matching, order, stats
-
-CURVES = ("train/loss", "val/rmse_norm")
-
-
-def csv_curves(path: Path) -> dict[str, list[tuple[int, float]]]:
-    """{metric: [(step, value)]} from a Lightning CSVLogger file (rows hold only the metrics logged at that step)."""
-    out: dict[str, list] = {}
-    with open(path, newline="") as f:
-        for row in csv.DictReader(f):
-            for k in CURVES:
-                if row.get(k) not in (None, ""):
-                    out.setdefault(k, []).append((int(row["step"]), float(row[k])))
-    return out
-
-
-def tensorboard_curves(folder: Path) -> dict[str, list[tuple[int, float]]]:
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
-    out: dict[str, list] = {}
-    for events in sorted(folder.rglob("events.out.tfevents.*")):
-        acc = EventAccumulator(str(events))
-        acc.Reload()
-        for k in CURVES:
-            if k in acc.Tags().get("scalars", []):
-                out.setdefault(k, []).extend((e.step, e.value) for e in acc.Scalars(k))
-    return out
-
-
-def run_curves(run: Path) -> dict[str, list[tuple[int, float]]]:
-    """A resumed run's CSV curve is in segments, metrics.0.csv, metrics.1.csv, ... then metrics.csv (training.resume
-    moves each aside); a step logged twice (logged after the checkpoint it resumed from) keeps its later value."""
-    folder = run / "csv"
-    segments = sorted(folder.glob("metrics.*.csv"), key=lambda p: int(p.suffixes[0][1:]))
-    segments += [folder / "metrics.csv"] if (folder / "metrics.csv").is_file() else []
-    if segments:
-        joined: dict[str, dict[int, float]] = {}
-        for path in segments:
-            for k, points in csv_curves(path).items():
-                joined.setdefault(k, {}).update(points)
-        return {k: sorted(points.items()) for k, points in joined.items()}
-    return tensorboard_curves(run / "tensorboard") if (run / "tensorboard").is_dir() else {}
 
 
 def render(study_dir: Path, out: Path) -> Path:

@@ -23,8 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
+from aermani.atomic_files import write_text
+
 from .. import RESULTS
-from ..provenance import header, pyplot, save_figure, write_json, write_text
+from ..provenance import header, pyplot, save_figure, write_json
+from ..runs import read_metrics
 
 # store.py's label codes (OPTIONAL fields)
 LABELS = {"arm_pose_class": ("arm configuration", ("tucked", "forward", "back")),
@@ -175,7 +178,7 @@ def fig_mission(dirs: list[Path], labels: list[str], out: Path) -> tuple[Path, d
     fig, axs = plt.subplots(2, len(dirs), figsize=(6 * len(dirs), 9), squeeze=False)
     summary = {}
     for j, (d, label, (path, err)) in enumerate(zip(dirs, labels, found)):
-        m = json.loads((Path(d) / "metrics.json").read_text()) if (Path(d) / "metrics.json").is_file() else {}
+        m = read_metrics(d)
         cell = path.name.replace("_path.png", "")
         rmse, fails = m.get(f"closed_loop/{cell}/rmse_mean"), m.get(f"closed_loop/{cell}/failures")
         summary[label] = {"cell": cell, "rmse_mean": rmse, "failures": fails,

@@ -16,11 +16,11 @@ A wildcard does not pick the diffusion H^1 variants (`*_step1/...`): they are na
 
 from __future__ import annotations
 
-import json
 import math
 from fnmatch import fnmatchcase
 from pathlib import Path
 
+from ..runs import read_metrics
 from .plan import ASMC, DDIM5, STUDIES, ZERO, parse_folder
 
 PLOTTED = ("open_loop/rmse_norm", "open_loop/crps", "open_loop_events*/rmse_norm", "open_loop_shift*/rmse_norm",
@@ -37,14 +37,9 @@ def load_run(folder: Path) -> dict:
     """The training metrics.json merged with those of the run's evaluations (their keys do not overlap; a
     resampled evaluation's keys carry its RESAMPLED prefix)."""
     out = {}
-    sources = [(folder / "metrics.json", ""), *((folder / e / "metrics.json", "") for e in EVALS),
-               *((folder / r.folder / "metrics.json", r.prefix) for r in RESAMPLED)]
+    sources = [(folder, ""), *((folder / e, "") for e in EVALS), *((folder / r.folder, r.prefix) for r in RESAMPLED)]
     for path, prefix in sources:
-        if path.is_file():
-            try:
-                out.update({prefix + k: v for k, v in json.loads(path.read_text()).items()})
-            except json.JSONDecodeError as exc:
-                raise SystemExit(f"{path} is not valid JSON ({exc}); rerun the step that writes it") from None
+        out.update({prefix + k: v for k, v in read_metrics(path).items()})
     return {k: float(v) for k, v in out.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
 
 
