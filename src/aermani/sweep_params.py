@@ -12,6 +12,8 @@ import sys
 from hydra.experimental.callback import Callback
 from omegaconf import OmegaConf, open_dict, read_write
 
+from aermani.conventions import to_plain
+
 # keys a sweep may set that are config groups or added with `+`, not values of the composed config
 _GROUP_OR_NEW = ("+", "~")
 
@@ -25,7 +27,7 @@ def search_space(config) -> dict | None:
     if name not in spaces:
         raise ValueError(f"no search space for model={name}; this sweep has one for {', '.join(spaces)} "
                          f"(add search_spaces.{name} to its config)")
-    return OmegaConf.to_container(spaces[name], resolve=True)
+    return to_plain(spaces[name])
 
 
 def unknown_keys(config, params: dict) -> list[str]:
@@ -56,7 +58,7 @@ class SweepParams(Callback):
             _refuse(str(e))
         if space is not None:  # keys the command line adds to hydra.sweeper.params go on top of the space
             given = config.hydra.sweeper.get("params")
-            extra = OmegaConf.to_container(given, resolve=True) if given is not None else {}
+            extra = to_plain(given)  # {} when the command line adds none
             with read_write(config.hydra), open_dict(config.hydra):
                 config.hydra.sweeper.params = {**space, **extra}
         params = config.hydra.sweeper.get("params") or {}

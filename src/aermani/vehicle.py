@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from aermani.config_files import CONF_DIR
+from aermani.conventions import to_plain
 
 BASE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw")
 BASE_DIM = len(BASE_NAMES)
@@ -165,11 +166,4 @@ def vehicle_from_config(v, where: str = "vehicle") -> Vehicle:
         return v
     if isinstance(v, str):
         return load_vehicle(v)
-    try:
-        from omegaconf import DictConfig, OmegaConf
-
-        if isinstance(v, DictConfig):
-            v = OmegaConf.to_container(v, resolve=True)
-    except ImportError:  # pragma: no cover
-        pass
-    return Vehicle.from_dict(dict(v) if hasattr(v, "keys") else v, where=where)
+    return Vehicle.from_dict(to_plain(v) if hasattr(v, "keys") else v, where=where)

@@ -28,7 +28,7 @@ try:
 except ImportError:  # pragma: no cover
     _Base = object
 
-from aermani.conventions import DATA_SCHEMA
+from aermani.conventions import DATA_SCHEMA, to_plain
 from aermani.data import config as dcfg
 from aermani.data.normalization import Normalizer
 from aermani.data.store import content_key
@@ -74,7 +74,7 @@ class FlightDataModule(_Base):
         super().__init__()
         over = {k: v for k, v in (("batch_size", batch_size), ("val_fraction", val_fraction),
                                   ("split_seed", seed), ("num_workers", num_workers)) if v is not None}
-        self.cfg = dcfg.resolve({**dcfg.to_plain(data_cfg), **over})  # all config errors raise here
+        self.cfg = dcfg.resolve({**to_plain(data_cfg), **over})  # all config errors raise here
         from aermani.models.base import WindowSpec
 
         self.vehicle = vehicle_from_config(self.cfg["vehicle"], "data.vehicle")

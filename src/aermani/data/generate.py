@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from aermani.config_files import CONF_DIR, check_user_config_dir
+from aermani.conventions import to_plain
 from aermani.data import config as dcfg
 
 
@@ -24,7 +25,6 @@ def build_cfg(overrides: list[str], config_dir: str | None = None) -> dict:
     the user's own config groups to the search path (as ``--config-dir`` does for train.py)."""
     from hydra import compose, initialize_config_dir
     from hydra.errors import HydraException
-    from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
 
     if config_dir is not None and not Path(config_dir).is_dir():
@@ -35,7 +35,7 @@ def build_cfg(overrides: list[str], config_dir: str | None = None) -> dict:
     try:
         with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
             cfg = compose("train", overrides=[*overrides, *extra])
-        return OmegaConf.to_container(cfg.data, resolve=True)
+        return to_plain(cfg.data)
     except (HydraException, OmegaConfBaseException) as e:
         raise ValueError(one_line(str(e))) from None
 

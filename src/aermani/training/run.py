@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 import hydra
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from aermani.conventions import to_plain
 from aermani.errors import UserError, user_input
@@ -138,7 +138,7 @@ def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
         keep_earlier_curves(trainer.loggers)
         earlier_s = earlier_wall_s(out_dir)
     for lg in trainer.loggers:
-        lg.log_hyperparams(OmegaConf.to_container(cfg, resolve=True))
+        lg.log_hyperparams(to_plain(cfg))
     _checkpoint_loader_position(datamodule, trainer)
 
     start = time.perf_counter()
