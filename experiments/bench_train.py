@@ -1,5 +1,5 @@
 """Training throughput of a residual model at batch 256 on CPU: the diffusion models' train paths side by side
-(reference: today's layers, fast: models/fast_ops, fused: models/fused_ops with its C++ kernels), each as the bare
+(reference: plain torch layers, fast: models/fast_ops, fused: models/fused_ops with its C++ kernels), each as the bare
 forward/backward/step loop and under the Lightning Trainer with the data pipeline, at each thread count asked for,
 interleaved in the same run (every repeat runs every path once), medians over the repeats.
 
@@ -158,8 +158,8 @@ def main() -> None:
     ap.add_argument("--model", default="regime_diffusion")
     ap.add_argument("--steps", type=int, default=60)
     # 40: steady state, as a 50k-step run sees it. The first steps run slower (allocator and OpenMP pool warming,
-    # and after Lightning's start-up the dataset just loaded again): with 5, the issue's code measured 31 against
-    # 36-41 steps/s at 2 threads, and the Lightning loop's start-up read as overhead
+    # and after Lightning's start-up the dataset just loaded again), which a short warm-up counts as the path's
+    # speed and as Lightning's overhead (docs/decisions.md, "bench_train.py times steady state")
     ap.add_argument("--warmup", type=int, default=40)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Training throughput of this checkout against an earlier commit's code, interleaved in one window: each side runs
 # its own experiments/bench_train.py (the earlier one from a temporary git worktree, importing its own src), at
-# steady state (40 warm-up steps), PAIRS times in turn. Issue 13's baseline is the issue's commit, 69015a5.
+# steady state (40 warm-up steps), PAIRS times in turn. The default COMMIT, 69015a5, is the baseline of the tables
+# in experiments/results/bench_train.txt.
 #
 #   bash experiments/bench_train_against.sh [COMMIT] [PAIRS] [THREADS]      (defaults: 69015a5 2 2)
 #

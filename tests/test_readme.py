@@ -100,6 +100,24 @@ def test_every_cited_document_is_in_the_repository():
     assert not [p.name for p in code if "DESIGN.md" in p.read_text()], "the design notes are docs/design.md"
 
 
+def test_every_cited_entry_of_a_document_exists():
+    """Code cites a decision or a section by its title (`docs/decisions.md, "backend=auto"`): each names an entry's
+    bold title or a heading of that document, backticks aside, so a renamed entry cannot leave a dead pointer."""
+    cited = re.compile(r"(docs/[\w.-]+\.md),\s*(?:#\s*)?\"([^\"]+)\"")
+    sources = [*(ROOT / "src").rglob("*.py"), *(ROOT / "conf").rglob("*.yaml"), *(ROOT / "experiments").rglob("*.py"),
+               *(ROOT / "experiments").glob("*.sh")]
+    refs = {(doc, " ".join(title.split())) for src in sources for doc, title in cited.findall(src.read_text())}
+    assert ("docs/decisions.md", "backend=auto") in refs  # the pattern finds a citation that spans a comment's lines
+
+    def titles(doc: str) -> list[str]:
+        text = (ROOT / doc).read_text().replace("`", "")
+        return re.findall(r"^- \*\*(.+?)\*\*", text, re.M) + re.findall(r"^#+ (.+)$", text, re.M)
+
+    missing = sorted(f"{doc}: {title!r}" for doc, title in refs
+                     if not any(t.startswith(title) for t in titles(doc)))
+    assert not missing, f"cited entries that the documents lack: {missing}"
+
+
 def _value_overrides(overrides: list[str]) -> list[tuple[str, str]]:
     """The `a.b=value` overrides of a line (not config groups, not paths the reader fills in)."""
     out = []

@@ -1,6 +1,6 @@
 # @package _global_
-# The paper's budget (Implementation): Adam 2e-4, batch 256, 50k steps, K = 20: 16 min on a 2-core CPU at
-# 2 threads (experiments/results/paper_budget.md); on a GPU add trainer=gpu.
+# The paper's budget (Implementation): Adam 2e-4, batch 256, 50k steps, K = 20 (its wall time on a CPU:
+# experiments/results/paper_budget.md); on a GPU add trainer=gpu.
 task_name: paper
 data:
   batch_size: 256

@@ -28,7 +28,7 @@ HARMLESS_WARNINGS = (
     # Training is step-based over endless shuffled epochs: a resumed run draws a fresh shuffle, which is all a
     # resumable loader would add.
     (UserWarning, r"You're resuming from a checkpoint that ended before the epoch ended"),
-    # Our DataLoaders run in-process on purpose (num_workers: 0 measured fastest for the window gather).
+    # Our DataLoaders run in-process on purpose (num_workers: 0; docs/decisions.md, "Window gather in numpy").
     (UserWarning, r".*does not have many workers which may be a bottleneck"),
     # Closed-form fits (linear, sysid) have no optimizer on purpose: configure_optimizers returns None.
     (UserWarning, r".*configure_optimizers` returned `None`"),

@@ -84,7 +84,8 @@ class PIDCascade:
         self.last_attitude_d = (0.0, 0.0, 0.0)
 
     def command(self, chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d, dt: float) -> np.ndarray:
-        """tau (8) for the measured state and the reference (plain floats: ~10x cheaper than small numpy ops)."""
+        """tau (8) for the measured state and the reference (plain floats: on 3-vectors numpy's per-call cost
+        outweighs the arithmetic)."""
         if not dt > 0:
             raise ValueError(f"dt must be positive, got {dt!r}")
         x, xd, r, rd, rdd = _floats(chi), _floats(chi_dot), _floats(chi_d), _floats(chi_dot_d), _floats(chi_ddot_d)

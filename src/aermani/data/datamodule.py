@@ -39,8 +39,8 @@ from aermani.vehicle import vehicle_from_config
 
 class WindowBatches(Dataset):
     """Window batches gathered from pre-normalized per-sample float32 arrays; index = a list of
-    window ids. The gather is numpy fancy indexing on the tensors' shared memory: ~0.4 ms per
-    256-window batch, where torch advanced indexing took 1-12 ms on a busy 2-core CPU."""
+    window ids. The gather is numpy fancy indexing on the tensors' shared memory, faster than torch
+    advanced indexing (docs/decisions.md, "Window gather in numpy, in-process")."""
 
     def __init__(self, F: torch.Tensor, H: torch.Tensor, ends: np.ndarray, L: int, S: int):
         self.F, self.H = F.numpy(), H.numpy()

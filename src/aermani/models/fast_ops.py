@@ -13,9 +13,9 @@ modules' own weights and checkpoints do not change:
 - Mish is x * n / (n + 2) with n = e (e + 2), e = exp(x): the same function as x * tanh(softplus(x)), built
   from vectorized exp and arithmetic, with its derivative written out for the backward pass.
 
-Measured (docs/profile_training.md): the convolutions fall from ~50% of a step's CPU time to ~25% (all GEMMs),
-but the copies, concatenations and the several-kernel Mish take the saving back; on the shared 2-core CPU this
-path is not faster than the reference layers. models/fused_ops.py (train_path="fused") fuses that remainder.
+The convolutions become plain GEMMs, but the copies, concatenations and the several-kernel Mish take the saving
+back, so on a CPU this path is not faster than the reference layers (docs/profile_training.md, "Fast path").
+models/fused_ops.py (train_path="fused") fuses that remainder.
 """
 
 from __future__ import annotations

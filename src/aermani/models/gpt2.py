@@ -45,7 +45,7 @@ class GPT2Residual(ResidualModel):
             resid_pdrop=float(dropout), embd_pdrop=float(dropout), attn_pdrop=float(dropout),
             use_cache=False, attn_implementation=attn_implementation,
             # GPT-2's tanh-approximate GELU as torch's one fused kernel; "gelu_new" spells the same formula in
-            # about ten elementwise passes. Same loss, gradients to float32 rounding, 1.3x a CPU training step.
+            # about ten elementwise passes. Same loss, gradients to float32 rounding (speed: docs/decisions.md).
             activation_function="gelu_pytorch_tanh",
         )
         self.transformer = GPT2Model(cfg)

@@ -3,11 +3,11 @@
 
 Every linear layer is spectrally normalized (largest singular value 1) and followed by a fixed
 gain, so the network's Lipschitz constant (in normalized units) is at most ``lipschitz``: the
-property Neural-Lander relies on for closed-loop stability. Default 16: on a synthetic
-smooth-plus-quadratic law, 8 cost ~2x RMSE after 1.5k steps while 32 matched the unconstrained net.
+property Neural-Lander relies on for closed-loop stability. Default 16, the smallest bound that
+did not cost accuracy on a test law (docs/decisions.md, "MLP Lipschitz bound").
 Training does ``n_power_iterations`` power-iteration steps per forward (cheap, but it lags a
 weight that moves); switching to eval runs ``refresh_iters`` more so the bound evaluated and
-deployed is tight (measured: largest singular value 1.19 without the refresh, <= 1.02 with).
+deployed is tight.
 """
 
 from __future__ import annotations

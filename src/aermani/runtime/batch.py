@@ -15,8 +15,8 @@ from aermani.runtime.artifact import Artifact, load_artifact
 from aermani.runtime.draws import FastDraws, eager_draws
 
 # Most chains per reference-loop call (the fast path draws the same noise per chunk and cuts it finer itself,
-# runtime/draws.py): 0.80 ms per 20-step chain at 8k, 1.19 ms at 64k (the [32, 64] U-Net, one thread), the
-# larger activations falling out of cache.
+# runtime/draws.py): larger calls cost more per chain, their activations falling out of cache (timings:
+# docs/decisions.md, "Chains per call").
 CHAINS_PER_CALL = 8192
 
 

@@ -17,8 +17,8 @@ import torch
 from aermani.runtime.backends import resolve
 from aermani.runtime.sampler import FastDiffusionSampler, draw_noise
 
-# Chains per sampler call: native runs ~0.16 ms per 20-step chain from 128 to 512 chains, 0.2-0.28 ms from 1k to
-# 8k (one thread, 2-core CPU under load), its activations then falling out of cache.
+# Chains per sampler call: the native loop's cost per chain is flat up to here and grows beyond, its activations
+# then falling out of cache (timings: docs/decisions.md, "Chains per call").
 CALL_CHAINS = 512
 MAX_SAMPLERS = 8  # distinct call sizes kept built (a chunk's last call is smaller)
 

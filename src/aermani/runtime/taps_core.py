@@ -7,8 +7,8 @@ step streams them from L3. Here activations stay position-major (B, S, C) and a 
     y[s] = sum_j Z[in_j(s), tap j] + b                          (in_j(s) outside the input: zero)
 which does the convolution's FLOPs only (no zeros) from 0.25 MB of weights (default model), with B*S GEMM
 rows instead of B. The gather-sum is elementwise work that inductor fuses with the GroupNorm, Mish and FiLM
-after it; without that fusion it is many small kernels and the dense core is faster (measured at batch 1,
-default model: ONNX Runtime 5.6 vs 3.6 ms, eager 14.5 vs 5.1 ms). Same algebra as the dense core otherwise:
+after it; without that fusion it is many small kernels and the dense core is faster (ONNX Runtime and eager
+timings: docs/decisions.md, "backend=auto"). Same algebra as the dense core otherwise:
 tabulated FiLM, scheduler constants folded into the output 1x1 conv, the same noise order; checked against the
 reference loop.
 """

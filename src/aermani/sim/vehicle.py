@@ -13,7 +13,7 @@ drag, downwash and ground effect are applied as ONE base force + torque in the b
 (external forces last one stepSimulation), joint torques by one TORQUE_CONTROL call. State-dependent terms (drag,
 ground-effect gains, downwash geometry, gusts, servo damping) are refreshed every `aero_every` physics steps (default
 4, i.e. 100 Hz at 400 Hz physics) and held in between; rotor thrust, its lag and everything PyBullet integrates run
-at the full physics rate. aero_every = 1 refreshes every step (3 state reads per step; ~1.5x slower).
+at the full physics rate. aero_every = 1 refreshes every step (3 state reads per physics step instead of one in 4).
 
 Rotors (X, body axes): 0 (+x,+y) and 2 (-x,-y) spin CCW seen from above (reaction torque -z), 1 (-x,+y), 3 (+x,-y) CW.
 """

@@ -124,7 +124,8 @@ class ResidualLitModule(L.LightningModule):
 
     def _loggers_write_this_step(self) -> bool:
         """Lightning hands step metrics to the loggers only every log_every_n_steps (and on a stop); a self.log call
-        costs about 5% of a fused training step on the CPU, so the steps whose values no logger receives skip it.
+        is a noticeable part of a fused training step on the CPU (docs/decisions.md, "self.log only when a logger
+        writes"), so the steps whose values no logger receives skip it.
         The condition is the logger connector's, at the same step count (tests/test_cli.py keeps the CSV equal)."""
         t = self.trainer
         every = t.log_every_n_steps

@@ -16,10 +16,10 @@ BACKENDS = {
     "onnx": "aermani.runtime.backends.onnx_rt:OnnxBackend",
     "native": "aermani.runtime.backends.native:NativeBackend",
 }
-# backend="auto" takes the first of these that runs the lowering asked for and is available here. Batch 1, default
-# model, 2-core CPU (experiments/results/bench_inference.txt): native 0.3-0.6 ms, torchscript 4.0-4.9 ms, eager
-# ~5 ms. onnx (3.5 ms) and compile (2.9 ms) are left out: they pay 2-5 s per predictor to build, more than they save
-# over a 40-flight table, and compile needs the C++ compiler whose absence is the reason to fall back.
+# backend="auto" takes the first of these that runs the lowering asked for and is available here, fastest first.
+# onnx and compile are left out: each takes seconds to build per predictor, more than it saves over a closed-loop
+# table, and compile needs the C++ compiler whose absence is the reason to fall back (timings: docs/decisions.md,
+# "backend=auto").
 AUTO_ORDER = ("native", "torchscript", "eager")
 log = logging.getLogger(__name__)
 

@@ -1,12 +1,13 @@
 """backend="native": the tap-lowered model (taps_core.TapsCore) run by one C++ call per batch part.
 
-Under torch.compile the tap core still pays ~1.5 ms of Python wrapper per call and inductor's GroupNorm
-kernels put a group's 4-8 channels in the vector lanes, so batch 10 costs ~2.7x batch 1. native/reverse.cpp
-writes the whole call out: encoder, condition MLP and FiLM, then the K steps (each convolution an implicit GEMM
-over its taps with register tiles, GroupNorm / Mish / FiLM fused per row, the scheduler update with the step
-noise read in place), with no dispatch per op and no torch in the loop. Built on first use with the system
-C++ compiler (seconds; plain C ABI, no torch or Python headers) into a cache keyed by the source, flags,
-compiler and CPU, loaded with ctypes (aermani.native_build, shared with the fused training kernels).
+Under torch.compile the tap core still pays a Python wrapper per call, and inductor's GroupNorm kernels put a
+group's 4-8 channels in the vector lanes, which scales poorly with the batch (docs/decisions.md,
+"backend=auto"). native/reverse.cpp writes the whole call out: encoder, condition MLP and FiLM, then the K
+steps (each convolution an implicit GEMM over its taps with register tiles, GroupNorm / Mish / FiLM fused per
+row, the scheduler update with the step noise read in place), with no dispatch per op and no torch in the loop.
+Built on first use with the system C++ compiler (seconds; plain C ABI, no torch or Python headers) into a cache
+keyed by the source, flags, compiler and CPU, loaded with ctypes (aermani.native_build, shared with the fused
+training kernels).
 
 The plan handed to C++ is an integer stream (sizes, tap tables, the U-Net's ops) plus the weights' pointers. Its
 layout is written here (plan_ints) and read in reverse.cpp (aermani_plan_create); the stream opens with
