@@ -312,6 +312,18 @@ def test_the_package_holds_no_link_and_a_checkout_reads_the_top_level_conf():
     assert CONF_DIR == ROOT / "conf"
 
 
+def test_the_repository_tracks_no_link():
+    """A committed link (a worktree's .venv pointing at a shared one) replaces the real folder of every checkout that
+    merges it, so none is tracked: git's mode 120000 is a link."""
+    import shutil
+    import subprocess
+
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout")
+    listed = subprocess.run(["git", "ls-files", "-s"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    assert listed and [line.split("\t", 1)[1] for line in listed.splitlines() if line.startswith("120000")] == []
+
+
 def test_the_configs_are_found_in_the_package_first_and_their_absence_names_each_place(tmp_path):
     from aermani.config_files import find_conf_dir
 

@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import ast
 import graphlib
+import re
 from pathlib import Path
 
 import pytest
 
-SRC = Path(__file__).resolve().parents[1] / "src"
+ROOT = Path(__file__).resolve().parents[1]
+SRC = ROOT / "src"
 # subpackages; an import must go to a lower number, and packages on one number (control, models) may not import
 # each other. A top-level module (conventions.py, errors.py, ...) sits just above what it imports: the gaps of 10
 # leave room for helpers below a layer (one that imports nothing sits at 0, below them all).
@@ -125,3 +127,25 @@ def test_the_walker_finds_cycles_upward_and_relative_imports(tmp_path):
     assert set(cycle(e)) == {"aermani.sim.a", "aermani.sim.b"}
     e["aermani.sim.b"].discard("aermani.sim.a")
     assert cycle(e) is None
+
+
+def layer_groups(layers: dict[str, int]) -> list[set[str]]:
+    """The subpackages bottom up, those on one number together: [{sim}, {control, models}, {data}, ...]."""
+    return [{name for name, n in layers.items() if n == level} for level in sorted(set(layers.values()))]
+
+
+def readme_road(text: str) -> list[set[str]]:
+    """The README's road sentence ("The road is one way: sim -> control | models -> ...") as groups in order."""
+    m = re.search(r"The road is one way: ((?:\w+(?:\s*\|\s*\w+)*\s*->\s*)+\w+)", text)
+    assert m, "the README has no road sentence (`The road is one way: a -> b | c -> ...`)"
+    return [{name.strip() for name in step.split("|")} for step in m.group(1).split("->")]
+
+
+def test_the_readme_road_lists_the_layers_in_the_enforced_order():
+    assert readme_road((ROOT / "README.md").read_text()) == layer_groups(LAYERS)
+    # the sentence the README had (models above data, eval beside training) is told from the layering
+    old = "The road is one way: sim -> control -> data -> models -> runtime -> eval / training; ..."
+    parsed = readme_road(old)
+    assert parsed == [{"sim"}, {"control"}, {"data"}, {"models"}, {"runtime"}, {"eval"}] != layer_groups(LAYERS)
+    assert readme_road("The road is one way: sim -> models | control -> data;") == layer_groups(
+        {"sim": 1, "control": 2, "models": 2, "data": 3})
