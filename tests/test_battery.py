@@ -117,6 +117,8 @@ def _cases(w: dict) -> dict:
         "weight shape changed": (ev + [f"ckpt_path={w['reshaped']}"],
                                  ["reshaped.pt", "weights do not fit model 'mlp'", "size mismatch"]),
         "lr=-0.001": (tr + ["model.optimizer.lr=-0.001"], ["model.optimizer.lr=-0.001", ">= 0"]),
+        "scheduler typo": (tr + ["model.scheduler={_target_:torch.optim.lr_scheduler.ExponentialLR,_partial_:true,"
+                                 "gammma:0.9}"], ["model.scheduler", "ExponentialLR", "gammma"]),
         "one-row CSV": (tr + ["data=csv", f"data.path={w['one_row_csv']}"],
                         ["no training windows", "1 samples", "L+S+1=19"]),
         "point_samples=0": (ev + [f"ckpt_path={ckpt}", "eval.point_samples=0"],
@@ -179,6 +181,7 @@ def world(tmp_path_factory) -> dict:
 
 CASE_IDS = ["resume on other data", "1e30 in a CSV flight", "NaN weights", "NaN normalizer",
             "window metadata L=5 on L=10 weights", "model name changed", "weight shape changed", "lr=-0.001",
+            "scheduler typo",
             "one-row CSV", "point_samples=0", "backend=nonsense", "read-only hydra.run.dir", "binary file named .csv",
             "log of another schema", "unknown group option", "typo'd key", "eval unknown option"]
 

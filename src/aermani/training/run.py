@@ -79,12 +79,16 @@ def check_optimizer(model_cfg: DictConfig, model) -> None:
     lr = model_cfg.optimizer.get("lr")
     if isinstance(lr, (int, float)) and not lr >= 0:
         raise UserError(f"model.optimizer.lr={lr}; allowed: a learning rate >= 0")
+    optimizer = None  # the scheduler is tried on the optimizer just built
     for key in ("optimizer", "scheduler"):
         if not model_cfg[key]:
             continue
         try:
             factory = hydra.utils.instantiate(model_cfg[key])
-            built = factory(params=model.parameters()) if key == "optimizer" else factory(optimizer=built)
+            if key == "optimizer":
+                optimizer = factory(params=model.parameters())
+            else:
+                factory(optimizer=optimizer)
         except (InstantiationException, TypeError, ValueError) as e:
             why = "; ".join(ln.strip() for ln in str(e).splitlines() if ln.strip())
             raise UserError(f"model.{key} ({model_cfg[key].get('_target_')}) refuses its settings: {why}") from None
