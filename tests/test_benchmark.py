@@ -178,6 +178,15 @@ def test_short_benchmark_flights_fly_their_events_and_the_asmc(tmp_path):
     assert [f["controller"] for f in meta["flights"]] == ["pid", "asmc"]
     again = benchmark_flights.load_or_generate(_sim_cfg(**over))  # cached: the same arrays, not flown again
     assert again["path"] == flights["path"] and np.array_equal(again["events"]["H"], ev["H"])
+    # The oracle rows' windows carry the true regime in every frame, as their training windows do.
+    plain = benchmark_flights.windows(_sim_cfg(**over), 10, 8, 2.0)
+    oracle = benchmark_flights.windows(_sim_cfg(**over), 10, 8, 2.0, extra=("payload_mass", "attached"))
+    for name in ("events", "shift"):
+        f0, f1 = plain[name][0], oracle[name][0]
+        assert f1.shape == (*f0.shape[:2], f0.shape[2] + 2) and np.array_equal(f1[..., :-2], f0)
+        assert np.array_equal(oracle[name][1], plain[name][1])
+    frames = oracle["events"][0]
+    assert set(np.unique(frames[..., -2])) <= {0.0, 0.1, 0.3} and set(np.unique(frames[..., -1])) == {0.0, 1.0}
 
 
 def test_table1_rows_give_diffusion_an_h1_row_and_mark_missing_scores():

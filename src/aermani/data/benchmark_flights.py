@@ -144,13 +144,14 @@ def event_window_mask(arrays: dict, ends: np.ndarray, window_s: float) -> np.nda
     return (last >= 0) & (f[ev] == f[ends]) & (dt >= 0) & (dt < float(window_s))
 
 
-def windows(data_cfg, L: int, S: int, window_s: float) -> dict:
-    """{"events": (frames, H, mask), "shift": (frames, H)}: every valid window of each flight, physical float64;
-    mask marks the events flight's windows within ``window_s`` after an event."""
+def windows(data_cfg, L: int, S: int, window_s: float, extra: tuple[str, ...] = ()) -> dict:
+    """{"events": (frames, H, mask), "shift": (frames, H)}: every valid window of each flight, physical float64,
+    the per-sample fields ``extra`` names appended to each frame (the oracle inputs, as the training windows have
+    them); mask marks the events flight's windows within ``window_s`` after an event."""
     from aermani.data.windows import gather_windows, window_starts
 
     flights = load_or_generate(data_cfg)
     ev, sh = flights["events"], flights["shift"]
     ends_ev = window_starts(ev["segment"], L, S)
-    return {"events": (*gather_windows(ev, ends_ev, L, S), event_window_mask(ev, ends_ev, window_s)),
-            "shift": gather_windows(sh, window_starts(sh["segment"], L, S), L, S)}
+    return {"events": (*gather_windows(ev, ends_ev, L, S, extra=extra), event_window_mask(ev, ends_ev, window_s)),
+            "shift": gather_windows(sh, window_starts(sh["segment"], L, S), L, S, extra=extra)}

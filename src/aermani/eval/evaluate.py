@@ -40,7 +40,7 @@ def _table1(metrics: dict, method: str, point_samples: int) -> str:
     return note + markdown_table(table1_headers(metrics_h_dim(metrics)), table1_rows(metrics, method))
 
 
-def _benchmark_metrics(cfg: DictConfig, ol, scorer, h_std, spec, score_kw: dict) -> dict:
+def _benchmark_metrics(cfg: DictConfig, ol, scorer, h_std, spec, score_kw: dict, oracle: tuple[str, ...]) -> dict:
     """The events and controller-shift flights (data/benchmark_flights.py), scored like the validation flight."""
     from aermani.data import benchmark_flights as benchmark
     from aermani.eval.open_loop import run_open_loop
@@ -48,7 +48,7 @@ def _benchmark_metrics(cfg: DictConfig, ol, scorer, h_std, spec, score_kw: dict)
     if not ol.benchmark or cfg.data.source != "sim":
         log.info("benchmark flights skipped (eval.benchmark=false or a non-simulated data source)")
         return {}
-    flights = benchmark.windows(to_plain(cfg.data), int(spec.history), int(spec.horizon), ol.event_window_s)
+    flights = benchmark.windows(to_plain(cfg.data), int(spec.history), int(spec.horizon), ol.event_window_s, oracle)
     # Their CRPS and coverage use the point estimate's draws only: three times the windows of the validation
     # flight, so no extra draws beyond the point estimate's.
     score_kw = {**score_kw, "n_samples": min(score_kw["n_samples"], score_kw["point_samples"])}
@@ -82,7 +82,7 @@ def open_loop(cfg: DictConfig, ckpt: str | None, out_dir: Path) -> dict:
     scorer = predictor if predictor else ZeroBatchPredictor()
     score_kw = dict(n_samples=ol.n_samples, point_samples=ol.point_samples, batch_size=ol.batch_size)
     metrics = run_open_loop(scorer, frames, H, h_std, **score_kw)
-    metrics.update(_benchmark_metrics(cfg, ol, scorer, h_std, dm.spec, score_kw))
+    metrics.update(_benchmark_metrics(cfg, ol, scorer, h_std, dm.spec, score_kw, dm.oracle))
     method = predictor.artifact.model_name if predictor else "none"
     if ol.plots:
         import numpy as np
