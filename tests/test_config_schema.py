@@ -56,7 +56,7 @@ IDS = [f"{g}/{o}" for g, o in GROUP_OPTIONS]
 
 def test_every_schema_group_has_options():
     assert all(options(g) for g in GROUPS)
-    assert {"sim", "controller", "mission", "window", "data", "eval", "predictor"} <= set(GROUPS)
+    assert {"sim", "controller", "mission", "window", "data", "eval", "predictor", "vehicle"} <= set(GROUPS)
 
 
 @pytest.mark.parametrize("group,option", GROUP_OPTIONS, ids=IDS)
@@ -85,6 +85,10 @@ def test_the_repeat_check_sees_a_repeat():
     assert repeated_defaults({"gravity": 9.81, "aero": {"gust_std": 0.5, "wind_mean": [1.0, 0.0, 0.0]}}, defaults) \
         == ["gravity: 9.81 is the schema's default", "aero.gust_std: 0.5 is the schema's default"]
     assert repeated_defaults({"physics_hz": 800.0, "effects": {"wind": True}}, defaults) == []
+    from aermani.vehicle import VehicleConfig  # a platform without joints or actuation states neither
+
+    assert repeated_defaults({"name": "v", "joint_names": [], "actuation": None}, schema_defaults(VehicleConfig)) \
+        == ["joint_names: [] is the schema's default", "actuation: None is the schema's default"]
 
 
 def test_an_override_is_type_checked_at_composition():
@@ -92,7 +96,8 @@ def test_an_override_is_type_checked_at_composition():
 
     for override, key in (("sim.physics_hz=fast", "physics_hz"), ("controller.bogus=1", "bogus"),
                           ("eval.point_samples=many", "point_samples"), ("predictor.n_sample=2", "n_sample"),
-                          ("data.batch_size=1.5", "batch_size")):
+                          ("data.batch_size=1.5", "batch_size"), ("vehicle.mbar=heavy", "mbar"),
+                          ("vehicle.joint_names=3", "joint_names")):
         with pytest.raises(ConfigCompositionException, match=key):
             compose_config("eval", [override])
     with pytest.raises(ConfigCompositionException, match="trials"):

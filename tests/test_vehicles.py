@@ -81,6 +81,24 @@ def test_bad_vehicle_is_refused_in_one_line(d, match):
         Vehicle.from_dict(d)
 
 
+def test_a_platform_file_extends_the_schema_and_states_name_and_mbar(tmp_path, monkeypatch):
+    """A shipped YAML is read over VehicleConfig's defaults (joints none, actuation none); one that names no schema,
+    or leaves out a value the schema has no default for, is refused naming the file or the key."""
+    import aermani.vehicle as vehicle_module
+    from aermani.vehicle import VehicleConfig
+
+    monkeypatch.setattr(vehicle_module, "VEHICLE_DIR", tmp_path)
+    (tmp_path / "quad_t1.yaml").write_text("defaults: [_schema, _self_]\nname: quad\nmbar: [1, 1, 1, 2, 2, 2]\n")
+    quad = load_vehicle("quad_t1")
+    assert (quad.joint_names, quad.actuation, quad.mbar) == ((), None, (1.0, 1.0, 1.0, 2.0, 2.0, 2.0))
+    (tmp_path / "quad_t2.yaml").write_text("name: quad\nmbar: [1, 1, 1, 2, 2, 2]\n")
+    with pytest.raises(ValueError, match=r"quad_t2.yaml: defaults must be \['_schema', '_self_'\].*got None"):
+        load_vehicle("quad_t2")
+    with pytest.raises(ValueError, match=r"missing key\(s\) \['name'\]"):
+        VehicleConfig(mbar=[1.0] * 6)
+    assert VehicleConfig(name="arm", joint_names=["alpha1", "alpha2"], mbar=list(ARM.mbar)).to_vehicle() == ARM
+
+
 def test_unknown_vehicle_names_the_shipped_ones():
     with pytest.raises(ValueError, match="unknown vehicle 'hexa'; shipped: arm, crazyflie"):
         load_vehicle("hexa")

@@ -1,13 +1,15 @@
 # Bitcraze Crazyflie 2.x nano-quadrotor, as flown in the NanoBench release (BSD-3; Ullah and Baca, arXiv:2603.09908):
-# no joints, chi = (x, y, z, roll, pitch, yaw) in R^6. Schema: aermani.vehicle.Vehicle.
+# no joints (the schema's default), chi = (x, y, z, roll, pitch, yaw) in R^6. Schema: aermani.vehicle.VehicleConfig.
 # Sources named per value:
 #   [NB]  NanoBench release loader (github.com/syediu/nanobench-iros2026, commit 0ae7d68): take-off mass 0.027 kg.
 #   [F15] J. Förster, "System Identification of the Crazyflie 2.0 Nano Quadrocopter", BSc thesis, IDSC,
 #         ETH Zurich, August 2015 (report IDSC-RD-MDH-04): inertia, thrust, rotor-speed and torque maps.
 #   [BC]  Bitcraze crazyflie-firmware, power_distribution (CRAZYFLIE_ARM_LENGTH, THRUST_TO_TORQUE_m), whose
 #         comment names [F15] as the origin of its constants; and Bitcraze crazyflie-simulation (kT).
+defaults:
+  - _schema
+  - _self_
 name: crazyflie
-joint_names: []
 # Mbar = diag(m, m, m, Jxx, Jyy, Jzz): the rigid body's own mass and principal inertia, as the arm's Mbar holds
 # the vehicle's nominal mass and inertia (docs/decisions.md, "Crazyflie Mbar"). m [NB]; J diagonal [F15].
 mbar: [0.027, 0.027, 0.027, 1.6571710e-5, 1.6655602e-5, 2.9261652e-5]

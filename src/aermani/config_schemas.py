@@ -25,6 +25,7 @@ from aermani.models.registry import MODELS, config_class
 from aermani.models.window import WindowConfig
 from aermani.runtime.predictor_options import PredictorOptions
 from aermani.sim.params import SimParams
+from aermani.vehicle import VehicleConfig
 
 # (group, name in the group, dataclass)
 SCHEMAS = (
@@ -36,6 +37,7 @@ SCHEMAS = (
     ("eval", "_open_loop_schema", OpenLoopConfig),
     ("eval", "_closed_loop_schema", ClosedLoopSettings),
     ("predictor", "_schema", PredictorOptions),
+    ("vehicle", "_schema", VehicleConfig),
     # a model's settings (model.config), selected by its YAML's defaults (config: <model>)
     *(("model/config", name, config_class(name)) for name in MODELS),
 )

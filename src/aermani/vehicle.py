@@ -3,7 +3,12 @@
 chi = (x, y, z, roll, pitch, yaw, q_1 .. q_n) in R^(6+n): the base's position and Z-Y-X Euler angles, then the
 vehicle's n joint coordinates (revolute: radians). n = 2 for the simulated aerial manipulator (alpha1, alpha2), 0 for
 a bare quadrotor. Every width downstream follows from n: chi_dot and tau have 6+n entries, a frame
-(chi, chi_dot, tau_prev) 3(6+n), the residual H = tau - Mbar chi_ddot 6+n. Plain Python and numpy only.
+(chi, chi_dot, tau_prev) 3(6+n), the residual H = tau - Mbar chi_ddot 6+n. Plain Python and numpy (omegaconf for its
+MISSING marker only).
+
+A platform's YAML states what its schema, VehicleConfig (registered for the conf/vehicle group by
+aermani.config_schemas), does not: the name and Mbar always, the joints and actuation where it has them. Vehicle is
+the checked, immutable platform built from those values, the form datasets and checkpoints store.
 
 ``actuation`` is the platform's nominal actuation model as a plain dict, read by the data sources that turn logged
 motor commands into tau; its keys are the platform YAML's to document (conf/vehicle/crazyflie.yaml). The simulated
@@ -13,21 +18,23 @@ arm has none here: its simulator's actuation is conf/sim.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
+from typing import Any, Optional
 
 import numpy as np
+from omegaconf import MISSING
 
 from aermani.config_files import CONF_DIR
-from aermani.conventions import to_plain
+from aermani.conventions import dataclass_from_dict, to_plain
 
 BASE_NAMES = ("x", "y", "z", "roll", "pitch", "yaw")
 BASE_DIM = len(BASE_NAMES)
 ANGLE_SLICE = slice(3, None)  # roll, pitch, yaw and the (revolute) joints: the chi entries in radians
 VEHICLE_DIR = CONF_DIR / "vehicle"
 DEFAULT_VEHICLE = "arm"  # what a dataset or checkpoint written before vehicles were recorded is about
-_KEYS = ("name", "joint_names", "mbar", "actuation")
 
 
 def h_names(h_dim: int) -> tuple[str, ...]:
@@ -35,12 +42,40 @@ def h_names(h_dim: int) -> tuple[str, ...]:
     return tuple(f"H{i + 1}" for i in range(int(h_dim)))
 
 
+@dataclass
+class VehicleConfig:
+    """The conf/vehicle group's schema: the one home of a platform's defaults. ``name`` and ``mbar`` have none (a
+    YAML must state them); Vehicle checks the values (to_object runs the check, as for every schema)."""
+
+    name: str = MISSING
+    joint_names: list[str] = field(default_factory=list)  # q_1..q_n, the joints of chi; none for a bare quadrotor
+    mbar: list[float] = MISSING  # diagonal of the nominal inertia Mbar of H = tau - Mbar chi_ddot (paper eq. 4)
+    # the nominal actuation model (keys: the platform's YAML) that log sources turn motor commands into tau with
+    actuation: Optional[dict[str, Any]] = None
+
+    def __post_init__(self) -> None:
+        self.to_vehicle()
+
+    def to_vehicle(self) -> Vehicle:
+        return Vehicle.from_dict(dataclasses.asdict(self), where=f"vehicle {self.name!r}")
+
+
+_KEYS = tuple(f.name for f in dataclasses.fields(VehicleConfig))
+_REQUIRED = tuple(f.name for f in dataclasses.fields(VehicleConfig) if f.default is MISSING)
+
+
+def _optional_defaults() -> dict:
+    """VehicleConfig's defaults of the keys a platform may leave out."""
+    return {f.name: f.default_factory() if f.default_factory is not dataclasses.MISSING else copy.deepcopy(f.default)
+            for f in dataclasses.fields(VehicleConfig) if f.name not in _REQUIRED}
+
+
 @dataclass(frozen=True, eq=False)
 class Vehicle:
     name: str
     joint_names: tuple[str, ...]
     mbar: tuple[float, ...]  # diagonal of the nominal inertia Mbar of H = tau - Mbar chi_ddot (paper eq. 4)
-    actuation: dict | None = field(default=None)
+    actuation: dict | None
 
     def __post_init__(self):
         where = f"vehicle {self.name!r}"
@@ -118,11 +153,12 @@ class Vehicle:
         if not isinstance(d, dict):
             raise ValueError(f"{where} must be a mapping with keys {list(_KEYS)}, got {type(d).__name__}")
         unknown = sorted(set(d) - set(_KEYS))
-        missing = [k for k in ("name", "mbar") if k not in d]
+        missing = [k for k in _REQUIRED if d.get(k, MISSING) == MISSING]
         if unknown or missing:
             what = f"unknown key(s) {unknown}" if unknown else f"missing key(s) {missing}"
             raise ValueError(f"{where}: {what}; allowed: {list(_KEYS)}")
-        return cls(d["name"], d.get("joint_names") or (), d["mbar"], d.get("actuation"))
+        full = {**_optional_defaults(), **d}
+        return cls(full["name"], full["joint_names"], full["mbar"], full["actuation"])
 
     def __eq__(self, other) -> bool:
         return isinstance(other, Vehicle) and self.as_dict() == other.as_dict()
@@ -136,6 +172,9 @@ def available() -> list[str]:
     return sorted(p.stem for p in VEHICLE_DIR.glob("*.yaml"))
 
 
+SCHEMA_DEFAULTS = ["_schema", "_self_"]  # a shipped platform's Hydra defaults: its values over VehicleConfig's
+
+
 @functools.lru_cache(maxsize=None)
 def _load_shipped(name: str) -> Vehicle:
     import yaml
@@ -143,7 +182,11 @@ def _load_shipped(name: str) -> Vehicle:
     path = VEHICLE_DIR / f"{name}.yaml"
     if not path.is_file():
         raise ValueError(f"unknown vehicle {name!r}; shipped: {', '.join(available())} (conf/vehicle/)")
-    return Vehicle.from_dict(yaml.safe_load(path.read_text()) or {}, where=str(path))
+    stated = yaml.safe_load(path.read_text()) or {}
+    bases = stated.pop("defaults", None)
+    if bases != SCHEMA_DEFAULTS:
+        raise ValueError(f"{path}: defaults must be {SCHEMA_DEFAULTS} (the schema, then the file), got {bases!r}")
+    return dataclass_from_dict(VehicleConfig, stated, str(path)).to_vehicle()
 
 
 def load_vehicle(name: str) -> Vehicle:
