@@ -10,8 +10,8 @@ backend ("compile+taps") runs the tap lowering (runtime/taps_core.py) instead of
 with 5 steps, at batch 1 and 10. Also reports the denoiser's FLOPs per call (torch.utils.flop_counter)
 and this machine's fp32 matmul rate at the same thread count, so the table says which fraction of the
 machine's limit the sampler reaches; --config benchmarks another width, --scheds one schedule only.
-Prints a table, then one JSON object per line. Weights do not change latency: an untrained default
-model is used unless --checkpoint is given.
+Prints a table, then one JSON object per line (--jsonl: also into that file). Weights do not change latency: an
+untrained default model is used unless --checkpoint is given.
 """
 
 from __future__ import annotations
@@ -20,10 +20,12 @@ import argparse
 import json
 import os
 import time
+from pathlib import Path
 
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+from aermani.atomic_files import write_text
 from aermani.models.base import WindowSpec, build_model
 from aermani.models.diffusion import reference_loop
 from aermani.runtime.sampler import FastDiffusionSampler
@@ -121,6 +123,7 @@ def main(argv=None):
     ap.add_argument("--scheds", default="ddpm,ddim", help="ddpm (K = 20) and/or ddim (5 steps)")
     ap.add_argument("--pace-hz", type=float, default=0.0,
                     help="start one call per period at this rate (50: the control loop) instead of back to back")
+    ap.add_argument("--jsonl", type=Path, help="also write the JSON lines into this file")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     rate = matmul_gflops()
@@ -201,9 +204,12 @@ def main(argv=None):
         alone, each = two_core_scaling(build(args.checkpoint, **extra))
         print(f"  native, batch 5 on one thread: {alone:.3f} ms alone, {each:.3f} ms each with a second one running "
               f"on the other thread: two cores give {2 * alone / each:.2f}x one core's throughput")
-    for r in rows:
-        print(json.dumps({**r, "matmul_gflops": round(rate, 2), "threads": args.threads, "load1": round(load, 2),
-                          "pace_hz": args.pace_hz}))
+    lines = [json.dumps({**r, "matmul_gflops": round(rate, 2), "threads": args.threads, "load1": round(load, 2),
+                         "pace_hz": args.pace_hz}) for r in rows]
+    for line in lines:
+        print(line)
+    if args.jsonl:
+        write_text(args.jsonl, "".join(line + "\n" for line in lines))
 
 
 if __name__ == "__main__":

@@ -1,5 +1,5 @@
 """The benchmark's headline figure: Table I's mean score and Table II's four cells per method, mean +- std over
-training seeds (error bars), from the run folders experiments/benchmark.sh writes.
+training seeds (error bars), from the run folders experiments/plans/benchmark.py writes.
 
     python -m experiments.benchmark_figure outputs/benchmark [--out experiments/results/benchmark.png]
 """

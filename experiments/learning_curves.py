@@ -5,9 +5,10 @@ seeds, one line per model, and whether each curve has flattened by the end of it
     python -m experiments.learning_curves outputs/benchmark/train --raise-budgets outputs/benchmark/budgets.txt \
         --steps 3000 --max-steps 50000
 
-The second form is the benchmark's budget rule (experiments/benchmark.sh): every model whose runs all reached their
-budget (budgets.txt, else --steps) and whose curve has not flattened gets the budget doubled, up to --max-steps;
-it exits 0 when it raised one (the runs are to be continued), 1 when every curve is flat or at the cap.
+The second form is the benchmark's budget rule (experiments/plans/zoo.py calls raise_budgets): every model whose
+runs all reached their budget (budgets.txt, else --steps) and whose curve has not flattened gets the budget doubled,
+up to --max-steps; it exits 0 when it raised one (the runs are to be continued), 1 when every curve is flat or at
+the cap.
 
 Flattening criterion (fixed before the runs were read): the seed-mean of val/rmse_norm improved by less than 2%
 over the last third of the steps (from the validation nearest 2/3 of the budget to the last one).

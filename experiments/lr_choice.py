@@ -2,9 +2,10 @@
 
     python -m experiments.lr_choice outputs/benchmark/lr_search [--table experiments/results/lr_search.md]
 
-The search runs are folders `<model>_lr<value>` (experiments/benchmark.sh writes them: seed 0, a short budget, the
+The search runs are folders `<model>_lr<value>` (experiments/plans/zoo.py writes them: seed 0, a short budget, the
 validation windows of the training set, never a benchmark flight). Prints one `<model> <lr>` line per model, the
-form benchmark.sh reads; ties go to the smaller learning rate. --table also writes every run's score as Markdown.
+form the benchmark's lr_choice.txt records; ties go to the smaller learning rate. --table also writes every run's
+score as Markdown.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""The real-data Table I pages from experiments/real_nanobench.sh's folders: one headline table (method x split, the
-Table I mean over H1..H6 and CRPS, mean +- std over training seeds) and each split's full Table I.
+"""The real-data Table I pages from the folders experiments/plans/real_nanobench.py writes: one headline table (method
+x split, the Table I mean over H1..H6 and CRPS, mean +- std over training seeds) and each split's full Table I.
 
     python -m experiments.real_nanobench_tables outputs/real_nanobench [--splits path speed controller battery]
 

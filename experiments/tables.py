@@ -9,7 +9,7 @@ estimate per component and its mean (probabilistic models: the mean of eval.poin
 mean, the events flight (all windows and those just after a grasp or release), the controller-shift flight, CRPS
 and coverage; diffusion models get an H^0 and an H^1 row, H^1 being what the closed loop flies by default. Table II
 takes its cells from the metrics' keys. Folders named `<method>_s<seed>` are one method's training seeds: their
-numbers are averaged, with the std over seeds beside them (experiments/benchmark.sh writes such folders). Prints
+numbers are averaged, with the std over seeds beside them (experiments/plans/benchmark.py writes such folders). Prints
 the Markdown tables (with the paper's rows for reference) and writes them to --out.
 """
 

@@ -175,7 +175,7 @@ def test_readme_job_types_are_the_ones_runs_get():
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
             cfg = compose(config_name="eval", overrides=[f"eval={name}", "logger=default"])
         assert cfg.logger.wandb.job_type == name
-    study = (ROOT / "experiments" / "study" / "run.py").read_text() + \
+    study = (ROOT / "experiments" / "plans" / "study.py").read_text() + \
         (ROOT / "experiments" / "study" / "aggregate.py").read_text()
     assert '_wandb(r, "eval"' in study and 'job_type="aggregate"' in study
 

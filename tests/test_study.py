@@ -1,4 +1,5 @@
-"""The ablation study's tooling (experiments/study): the runner's plan, the aggregator's statistics, the figures."""
+"""The ablation study's tooling (experiments/study, experiments/plans/study.py): the runner's plan, the aggregator's
+statistics, the figures."""
 
 from __future__ import annotations
 
@@ -27,11 +28,18 @@ def _module(name: str):
     return importlib.import_module(f"experiments.study.{name}")
 
 
+def _plan(*args: str) -> subprocess.CompletedProcess:
+    """python -m experiments.plans.study, the study's runner."""
+    return subprocess.run([sys.executable, "-m", "experiments.plans.study", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600)
+
+
 def test_dry_run_plans_every_setting_and_seed_with_the_zero_point(tmp_path):
-    proc = _script("run", "--study", "history", "--seeds", "0", "1", "--steps", "50", "--trials", "2",
-                   "--root", str(tmp_path), "--dry-run")
+    proc = _plan("--study", "history", "--seeds", "0", "1", "--steps", "50", "--trials", "2", "--root", str(tmp_path),
+                 "--dry-run")
     assert proc.returncode == 0, proc.stderr
-    train = [ln for ln in proc.stdout.splitlines() if "[train]" in ln]
+    lines = proc.stdout.splitlines()
+    train = [ln for ln in lines if " train] " in ln]
     assert len(train) == (4 + 1) * 2  # L in {1, 5, 10, 20} and no encoder, two seeds
     for L in (1, 5, 10, 20):
         for seed in (0, 1):
@@ -40,17 +48,17 @@ def test_dry_run_plans_every_setting_and_seed_with_the_zero_point(tmp_path):
     zero = [ln for ln in train if "model=diffusion " in ln]
     assert len(zero) == 2 and all("embed_dim" not in ln for ln in zero)
     assert all("trainer.max_steps=50 " in ln and "logger.wandb.group=history" in ln for ln in train)
-    closed = [ln for ln in proc.stdout.splitlines() if "[closed_loop]" in ln]
+    closed = [ln for ln in lines if " closed_loop] " in ln]
     assert len(closed) == 6 * 2  # every model run plus the controller alone
     assert sum("model=none" in ln for ln in closed) == 2
     assert all("eval.payloads_g=[500]" in ln and "eval.trials=2" in ln for ln in closed)
-    evals = [ln for ln in proc.stdout.splitlines() if "[closed_loop]" in ln or "[open_loop]" in ln]
+    evals = [ln for ln in lines if " closed_loop] " in ln or " open_loop] " in ln]
     assert all("logger.wandb.job_type=eval" in ln and "++logger.wandb.config={git_commit:" in ln for ln in evals)
-    figures = next(ln for ln in proc.stdout.splitlines() if ln.startswith("[figures]"))
+    figures = next(ln for ln in lines if ln.startswith("[report figures]"))
     assert f"--regime {tmp_path}/history/L10_s0/predictor.pt" in figures
     assert f"--plain {tmp_path}/history/no_encoder_s0/predictor.pt" in figures and "asmc_s0/closed_loop" in figures
-    assert sum(ln.startswith(("[aggregate_history]", "[dashboard_history]")) for ln in proc.stdout.splitlines()) == 2
-    assert next(ln for ln in proc.stdout.splitlines() if ln.startswith("[aggregate_history]")).endswith("--wandb")
+    assert sum(ln.startswith(("[report aggregate_history]", "[report dashboard_history]")) for ln in lines) == 2
+    assert next(ln for ln in lines if ln.startswith("[report aggregate_history]")).endswith("--wandb")
     assert not (tmp_path / "history").exists()  # a dry run writes nothing
 
 
@@ -60,62 +68,63 @@ def test_the_study_grids_are_the_ablation_experiments_sweeps(name):
     and each setting's overrides train that point of the sweep."""
     from conftest import compose_config
 
-    plan = _module("plan")
-    study = plan.STUDIES[name]
+    grid = _module("grid")
+    study = grid.STUDIES[name]
     sweep = compose_config("train", [f"experiment=ablation_{name}"], hydra=True).hydra.sweeper.params
     assert set(sweep) == {"seed", study.override}
     assert study.values == tuple(int(v) for v in sweep[study.override].split(","))
     assert study.seeds == tuple(int(v) for v in sweep.seed.split(","))
-    for run in plan.setting_runs(study, seed=study.seeds[-1]):
+    for run in grid.setting_runs(study, seed=study.seeds[-1]):
         if run.model == "regime_diffusion":
             assert f"{study.override}={run.setting[len(study.symbol):]}" in run.train_overrides()
-    assert plan.PAPER == {"L": 10, "K": 20, "E": 32}  # the shipped defaults are the paper's choice
+    assert grid.PAPER == {"L": 10, "K": 20, "E": 32}  # the shipped defaults are the paper's choice
 
 
 def test_all_studies_train_shared_settings_once(tmp_path):
-    proc = _script("run", "--study", "all", "--seeds", "0", "--root", str(tmp_path), "--dry-run")
+    proc = _plan("--study", "all", "--seeds", "0", "--root", str(tmp_path), "--dry-run")
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout
     # per seed: L 1/5/10/20 + zero, K 5/10/50 (K20 = L10), E 8/16/64 (E32 = L10)
-    assert len(re.findall(r"\[train\]", out)) == 11
+    assert len(re.findall(r" train\] ", out)) == 11
     assert f"{tmp_path}/steps/K20_s0 -> ../history/L10_s0" in out
     assert f"{tmp_path}/embed/no_encoder_s0 -> ../history/no_encoder_s0" in out
     # the K study times every K (and the zero point), whichever study's folder trained it
-    benches = re.findall(r"\[bench\].*--checkpoint (\S+)/predictor.pt", out)
+    benches = re.findall(r" bench\] .*--checkpoint (\S+)/predictor.pt", out)
     assert sorted(Path(b).name for b in benches) == ["K10_s0", "K50_s0", "K5_s0", "L10_s0", "no_encoder_s0"]
 
 
-@pytest.mark.parametrize("args, word", [(["--study", "size"], "size"), (["--study", "steps", "--steps", "0"], "0"),
-                                        (["--study", "steps", "--seeds", "1", "1"], "[1, 1]")])
-def test_runner_refuses_bad_values_in_one_line(args, word):
-    proc = _script("run", *args, "--dry-run")
-    assert proc.returncode != 0
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and word in lines[0]
+@pytest.mark.parametrize("args, line", [
+    (["--study", "size"], "--study size: not allowed; choose from history steps embed all"),
+    (["--study", "steps", "--steps", "0"], "--steps 0: must be >= 1"),
+    (["--study", "steps", "--seeds", "1", "1"], "--seeds 1 1: give distinct seeds >= 0")])
+def test_runner_refuses_bad_values_in_one_line(args, line):
+    proc = _plan(*args, "--dry-run")
+    assert (proc.returncode, proc.stderr) == (2, f"error: {line}\n")
 
 
 def test_finished_steps_are_skipped_and_stale_ones_redone(tmp_path):
-    run = _module("run")
-    plan = _module("plan")
-    args = run.parse_args(["--study", "history", "--steps", "50", "--trials", "3", "--root", str(tmp_path)])
-    r = plan.plan(["history"], [0])[0]
-    steps = {label: done for label, _, done in run.Steps(r, args, "abc").steps(timed=False)}
+    from experiments.plans import study as runner
+
+    grid = _module("grid")
+    args = runner.parse_args(["--study", "history", "--steps", "50", "--trials", "3", "--root", str(tmp_path)])
+    r = grid.planned(["history"], [0])[0]
+    steps = {step.name: step for step in runner.job(r, args, "abc", timed=False).steps}
     folder = r.folder(tmp_path)
-    assert not steps["train"]()
+    assert not steps["train"].done()
     folder.mkdir(parents=True)
     (folder / "predictor.pt").write_bytes(b"x")
     (folder / "metrics.json").write_text(json.dumps({"train/steps": 20}))
-    assert not steps["train"]()  # trained less than asked: resume
+    assert not steps["train"].done()  # trained less than asked: resume
     (folder / "metrics.json").write_text(json.dumps({"train/steps": 50}))
-    assert steps["train"]()
+    assert steps["train"].done()
     (folder / "closed_loop").mkdir()
     (folder / "closed_loop" / "metrics.json").write_text(json.dumps({"closed_loop/trials": 1}))
-    assert not steps["closed_loop"]()  # fewer trials than asked
+    assert not steps["closed_loop"].done()  # fewer trials than asked
     (folder / "closed_loop" / "metrics.json").write_text(json.dumps({"closed_loop/trials": 3}))
-    assert steps["closed_loop"]()
+    assert steps["closed_loop"].done()
     later = time.time() + 10
     os.utime(folder / "predictor.pt", (later, later))
-    assert not steps["closed_loop"]()  # trained further since it was evaluated
+    assert not steps["closed_loop"].done()  # trained further since it was evaluated
 
 
 def _fake_run(root: Path, name: str, open_loop: dict, closed: dict | None = None, steps: int = 50):
@@ -251,39 +260,41 @@ def test_steps_page_reports_latency_per_k_over_seeds(tmp_path):
 
 
 def test_runner_executes_each_step_once_in_parallel_then_links(tmp_path, monkeypatch):
-    """The orchestration with the commands replaced: every canonical run's steps once, resumable, shared runs linked."""
-    run = _module("run")
+    """The orchestration with the commands replaced: every canonical run's steps once, resumable, shared runs linked;
+    a failed open loop leaves the run's other evaluations to run."""
+    from experiments import orchestrator
+    from experiments.plans import study as runner
+    from fake_commands import write
+
     calls = []
 
-    def fake(label, cmd, folder, name=""):
-        calls.append((name, label))
-        if name == "K50_s1" and label == "open_loop":
-            return False  # one failure: that run stops there, writing nothing
-        out = folder if label == "train" else folder / label
-        out.mkdir(parents=True, exist_ok=True)
+    def fake(command, log):
+        run, label = log.parent.name, log.stem  # steps log into <run>/<step>.log
+        calls.append((run, label))
+        log.parent.mkdir(parents=True, exist_ok=True)
+        if run == "K50_s1" and label == "open_loop":
+            return 1  # one failure: that step writes nothing
         if label == "train":
-            (folder / "predictor.pt").write_bytes(b"x")
-            (folder / "metrics.json").write_text(json.dumps({"train/steps": 5}))
+            write(log.parent / "predictor.pt", b"x")
+            write(log.parent / "metrics.json", json.dumps({"train/steps": 5}))
         elif label == "bench":
-            (folder / "bench" / "latency.jsonl").write_text("{}\n")
-        elif label == "open_loop_ddim5":
-            (out / "metrics.json").write_text(json.dumps({"open_loop/rmse_norm": 1.0}))
+            (log.parent / "bench").mkdir(exist_ok=True)
+            write(log.parent / "bench" / "latency.jsonl", "{}\n")
         else:
-            (out / "metrics.json").write_text(json.dumps({"closed_loop/trials": 1}))
-        return True
+            (log.parent / label).mkdir(exist_ok=True)
+            write(log.parent / label / "metrics.json", json.dumps({"closed_loop/trials": 1}))
+        return 0
 
-    monkeypatch.setattr(run, "_execute", fake)
+    monkeypatch.setattr(orchestrator, "execute", fake)
     argv = ["--study", "steps", "--seeds", "0", "1", "--steps", "5", "--trials", "1", "--root", str(tmp_path),
             "--jobs", "2", "--no-report"]
-    assert run.main(argv) == 1
-    assert ("K50_s1", "closed_loop") not in calls and ("K50_s1", "open_loop") in calls
+    assert runner.main(argv) == 1
+    assert ("K50_s1", "closed_loop") in calls and ("K50_s1", "bench") in calls  # they need the training only
     assert sorted(c for c in calls if c[0] == "K5_s0") == [("K5_s0", s) for s in
                                                             ("bench", "closed_loop", "open_loop", "open_loop_ddim5",
                                                              "train")]
     assert len(calls) == len(set(calls))
     assert (tmp_path / "steps" / "K20_s0").resolve() == (tmp_path / "history" / "L10_s0").resolve()
     calls.clear()
-    monkeypatch.setattr(run, "_execute", lambda label, cmd, folder, name="": calls.append((name, label)) or True)
-    run.main(argv)
-    assert calls == [("K50_s1", "open_loop"), ("K50_s1", "closed_loop"), ("K50_s1", "bench"),
-                     ("K50_s1", "open_loop_ddim5")]  # only what was left
+    assert runner.main(argv) == 1
+    assert calls == [("K50_s1", "open_loop")]  # only what was left

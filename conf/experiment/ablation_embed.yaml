@@ -1,6 +1,6 @@
 # @package _global_
 # Regime descriptor size: python train.py -m experiment=ablation_embed
-# Trains only; the whole study (zero point, evaluations, tables, figures): experiments/study/run.py (docs/study.md)
+# Trains only; the whole study (zero point, evaluations, tables, figures): experiments/plans/study.py (docs/study.md)
 task_name: ablation_embed
 hydra:
   sweeper:

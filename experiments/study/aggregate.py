@@ -23,7 +23,7 @@ from aermani.eval.metrics import markdown_table
 from .. import RESULTS
 from ..provenance import header, pyplot, save_figure
 from ..tables import PAPER_T1, PAPER_T2
-from .plan import ASMC, DDIM5, PAPER, STUDIES, ZERO, parse_folder
+from .grid import ASMC, DDIM5, PAPER, STUDIES, ZERO, parse_folder
 from .readout import PLOTTED, TABLE_ONLY, collect, load_run, matching, mean_std, order, stats
 # The paper's numbers for the rows it has: Table I mean over H1..H8 and Table II's 500 g, 1.0 m/s column.
 PAPER_ROWS = {
@@ -148,8 +148,8 @@ def cost_section(st: dict, lat: dict, settings: list[str], path_name: str, png: 
     fig.tight_layout()
     save_figure(fig, png)
     return ("## Latency per K\n\n`python -m experiments.bench_inference --checkpoint <run>/predictor.pt` (one "
-            f"thread, batch 1, path `{path_name}`), mean ± std over seeds. DDIM-5 is the same checkpoint drawn by DDIM "
-            f"with 5 steps, scored by `evaluate.py eval=open_loop {' '.join(DDIM5.overrides)}` "
+            f"thread, batch 1, path `{path_name}`), mean ± std over seeds. DDIM-5 is the same checkpoint drawn by "
+            f"DDIM with 5 steps, scored by `evaluate.py eval=open_loop {' '.join(DDIM5.overrides)}` "
             f"(`<run>/{DDIM5.folder}`).\n\n"
             + markdown_table(["setting", "DDPM p50 [ms]", "`open_loop/rmse_norm`", "DDIM-5 p50 [ms]",
                               "DDIM-5 `open_loop/rmse_norm`"], rows) + f"\n![accuracy against cost]({png.name})\n")
@@ -195,7 +195,8 @@ def main(argv=None) -> int:
     if study not in STUDIES:
         raise SystemExit(f"{args.study_dir}: the folder name must be a study, one of {sorted(STUDIES)}")
     if not args.study_dir.is_dir():
-        raise SystemExit(f"{args.study_dir} is not a folder (run python -m experiments.study.run --study {study} first)")
+        raise SystemExit(f"{args.study_dir} is not a folder (run python -m experiments.plans.study --study {study} "
+                         "first)")
     runs = collect(args.study_dir)
     if not runs:
         raise SystemExit(f"{args.study_dir}: no <setting>_s<seed> folder with a metrics.json")

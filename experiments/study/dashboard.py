@@ -17,7 +17,7 @@ from pathlib import Path
 from .. import RESULTS
 from ..provenance import pyplot, save_figure
 from ..runs import CURVES, run_curves
-from .plan import STUDIES, parse_folder
+from .grid import STUDIES, parse_folder
 from .readout import PLOTTED, collect, matching, order, stats
 
 

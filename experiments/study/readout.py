@@ -21,7 +21,7 @@ from fnmatch import fnmatchcase
 from pathlib import Path
 
 from ..runs import read_metrics
-from .plan import ASMC, DDIM5, STUDIES, ZERO, parse_folder
+from .grid import ASMC, DDIM5, STUDIES, ZERO, parse_folder
 
 PLOTTED = ("open_loop/rmse_norm", "open_loop/crps", "open_loop_events*/rmse_norm", "open_loop_shift*/rmse_norm",
            "closed_loop/p500_v1.0/rmse_mean")

@@ -113,7 +113,7 @@ def setting_runs(study: Study, seed: int) -> list[Run]:
     return runs
 
 
-def plan(studies: list[str], seeds: list[int]) -> list[Run]:
+def planned(studies: list[str], seeds: list[int]) -> list[Run]:
     """Every run of the chosen studies, settings outer, seeds inner, in STUDIES' order."""
     return [r for s in STUDIES.values() if s.name in studies for seed in seeds for r in setting_runs(s, seed)]
 
@@ -121,7 +121,7 @@ def plan(studies: list[str], seeds: list[int]) -> list[Run]:
 def canonical(run: Run) -> Run:
     """The run that trains this one's job: its first occurrence over all studies (fixed order, whatever is run now),
     so a later `--study steps` finds what `--study history` already trained."""
-    for r in plan(list(STUDIES), [run.seed]):
+    for r in planned(list(STUDIES), [run.seed]):
         if r.identity == run.identity:
             return r
     return run
@@ -138,7 +138,3 @@ def parse_folder(name: str) -> tuple[str, int | None, int] | None:
     value = m.group("value")
     return m.group("setting"), (int(value) if value is not None else None), int(m.group("seed"))
 
-
-def check_choice(name: str, value, allowed) -> None:
-    if value not in allowed:
-        raise SystemExit(f"{name}={value!r} is not allowed; choose one of {sorted(allowed)}")
