@@ -49,7 +49,7 @@ class VehicleConfig:
 
     name: str = MISSING
     joint_names: list[str] = field(default_factory=list)  # q_1..q_n, the joints of chi; none for a bare quadrotor
-    mbar: list[float] = MISSING  # diagonal of the nominal inertia Mbar of H = tau - Mbar chi_ddot (paper eq. 4)
+    mbar: list[float] = MISSING  # Mbar's diagonal, one entry per coordinate of chi (Vehicle.mbar)
     # the nominal actuation model (keys: the platform's YAML) that log sources turn motor commands into tau with
     actuation: Optional[dict[str, Any]] = None
 
