@@ -21,6 +21,7 @@ from experiments.runs import read_metrics
 from fake_commands import fake
 
 CAPTURED = ROOT / "tests" / "data" / "plan_commands"  # what the replaced runners ran (capture.sh there)
+OLD_ROWS = [r for r in benchmark.ROWS if r not in benchmark.ORACLES]  # the rows benchmark.sh had
 EXCERPT = ROOT / "tests" / "data" / "nanobench"
 
 
@@ -57,7 +58,7 @@ def test_the_benchmark_plan_runs_what_benchmark_sh_ran(tmp_path, recorded):
     out = tmp_path / "out"
     assert benchmark.main(["--seeds", "0", "1", "--slow-seeds", "1", "--steps", "500", "--max-steps", "4000",
                            "--trials", "2", "--jobs", "1", "--lr-steps", "250", "--lr-factors", "1", "3",
-                           "--out", str(out), "--results-dir", str(tmp_path / "results")]) == 0
+                           "--out", str(out), "--results-dir", str(tmp_path / "results"), "--models", *OLD_ROWS]) == 0
     assert recorded == _captured("benchmark.txt", out=str(out))
     assert (out / "budgets.txt").read_text() == "gpt2 1000\n"
     assert (out / "lr_choice.txt").read_text().splitlines() == [
@@ -69,8 +70,25 @@ def test_the_benchmark_plan_runs_what_benchmark_sh_ran(tmp_path, recorded):
     recorded.clear()  # rerun: everything is done, only the data step (the simulator's cache says) runs again
     assert benchmark.main(["--seeds", "0", "1", "--slow-seeds", "1", "--steps", "500", "--max-steps", "4000",
                            "--trials", "2", "--jobs", "2", "--lr-steps", "250", "--lr-factors", "1", "3",
-                           "--out", str(out), "--results-dir", str(tmp_path / "results")]) == 0
+                           "--out", str(out), "--results-dir", str(tmp_path / "results"), "--models", *OLD_ROWS]) == 0
     assert recorded == ["-m aermani.data.generate"]
+
+
+def test_the_benchmarks_oracle_rows_see_the_regime_in_training_and_scoring_and_never_fly(tmp_path, recorded):
+    out = tmp_path / "out"
+    assert benchmark.main(["--seeds", "0", "--models", "mlp", "oracle_mlp", "oracle_diffusion", "diffusion",
+                           "--steps", "500", "--lr-factors", "1", "--trials", "2", "--jobs", "1", "--out", str(out),
+                           "--results-dir", str(tmp_path / "results")]) == 0
+    oracle = shlex.quote("data.oracle_inputs=[payload_mass,attached]")  # as the recorded lines spell it
+    for name in ("oracle_mlp", "oracle_diffusion"):
+        lines = [line for line in recorded if f"/{name}_s0" in line]
+        assert [line.split()[0] for line in lines] == ["train.py", "evaluate.py"]  # no closed loop
+        assert all(oracle in line for line in lines), lines
+        model = name.removeprefix("oracle_")
+        plain = next(line for line in recorded if line.startswith("train.py") and f"/{model}_s0" in line)
+        # the same training as its model's row (its searched rate, its budget) but for the inputs and the folder
+        assert plain.replace(f"{model}_s0", f"{name}_s0") == lines[0].replace(f" {oracle}", "")
+    assert not any(oracle in line for line in recorded if "oracle_" not in line)
 
 
 @pytest.mark.parametrize("captured, argv", [
@@ -194,7 +212,7 @@ def test_a_failed_step_makes_the_plans_exit_status_1(tmp_path, monkeypatch):
     (benchmark, ["--slow-seeds", "5"], "--slow-seeds 5: each must be one of --seeds (0 1 2)"),
     (benchmark, ["--models", "mlp", "transformer"], "--models transformer: not allowed; choose from none "
                                                     "asmc_integral regime_diffusion diffusion mlp linear_frame "
-                                                    "linear_window sysid gp gpt2"),
+                                                    "linear_window sysid gp gpt2 oracle_diffusion oracle_mlp"),
     (benchmark, ["--steps", "0"], "--steps 0: must be >= 1"),
     (benchmark, ["--steps", "600", "--max-steps", "300"], "--max-steps 300: must be >= --steps (600)"),
     (benchmark, ["--trials", "0"], "--trials 0: must be >= 1"),

@@ -1,7 +1,8 @@
 """The benchmark behind Tables I and II on simulated flights: every model of the zoo trained with several seeds under
 the budget rule (plans/zoo.py), each run scored open loop (validation flight, events flight, controller-shift
 flight) and closed loop (4 cells x --trials trials, the same trial seeds for every method), the controller alone
-with and without integral action, then the tables over training seeds.
+with and without integral action, the oracle rows (the MLP and the unconditioned diffusion model given the true
+payload mass and attached flag; open loop only), then the tables over training seeds.
 
     python -m experiments.plans.benchmark              search learning rates, train + score every run, tables
     python -m experiments.plans.benchmark tables       only redraw the tables from what is there
@@ -25,11 +26,15 @@ from aermani.atomic_files import write_text
 from .. import RESULTS, ROOT, tables
 from ..orchestrator import Job, Step, python, run, say, show
 from .flags import Parser, check
-from .zoo import ZOO, add_flags, check_flags, log_of, lr_search_jobs, train_step, trained, work_off
+from .zoo import ORACLE, ZOO, add_flags, check_flags, log_of, lr_search_jobs, train_step, trained, work_off
 
 TASK = "benchmark"
 CONTROLLER_ALONE = {"none": ("model=none",), "asmc_integral": ("model=none", "controller=asmc_integral")}
-ROWS = {**CONTROLLER_ALONE, **ZOO}
+# The regime given outright (the true payload mass and attached flag in every frame): what knowing the regime is
+# worth in Table I. An oracle model cannot fly (no flight measures them), so these rows have no closed loop.
+ORACLE_INPUTS = "data.oracle_inputs=[payload_mass,attached]"
+ORACLES = {f"{ORACLE}diffusion": ("model=diffusion", ORACLE_INPUTS), f"{ORACLE}mlp": ("model=mlp", ORACLE_INPUTS)}
+ROWS = {**CONTROLLER_ALONE, **ZOO, **ORACLES}
 
 
 def parse_args(argv=None):
@@ -63,19 +68,22 @@ def jobs(a, rates: dict[str, str], budgets: dict[str, int]) -> list[Job]:
     out = [Job(name, (_closed_loop(a, name, overrides, None),)) for name, overrides in CONTROLLER_ALONE.items()
            if name in a.models]
     for seed in a.seeds:
-        for name, overrides in ZOO.items():
+        for name, overrides in {**ZOO, **ORACLES}.items():
             if not trained(a, name, seed):
                 continue
             run_name = f"{name}_s{seed}"
             folder = a.out / "train" / run_name
             predictor = folder / "predictor.pt"
             scored = a.out / "open_loop" / run_name
-            open_loop = Step("open_loop", python("evaluate.py", "eval=open_loop", f"ckpt_path={predictor}",
+            oracle = (ORACLE_INPUTS,) if name in ORACLES else ()
+            open_loop = Step("open_loop", python("evaluate.py", "eval=open_loop", f"ckpt_path={predictor}", *oracle,
                                                  "eval.n_samples=16", *_log(run_name), f"hydra.run.dir={scored}",
                                                  *a.override),
                              log_of(scored), scored / "metrics.json", newer_than=predictor, needs="train")
-            out.append(Job(run_name, (train_step(a, name, overrides, seed, folder, rates, budgets, (), _log(run_name)),
-                                      open_loop, _closed_loop(a, run_name, (f"ckpt_path={predictor}",), predictor))))
+            steps = (train_step(a, name, overrides, seed, folder, rates, budgets, (), _log(run_name)), open_loop)
+            if name not in ORACLES:
+                steps += (_closed_loop(a, run_name, (f"ckpt_path={predictor}",), predictor),)
+            out.append(Job(run_name, steps))
     return out
 
 
