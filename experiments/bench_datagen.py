@@ -34,7 +34,8 @@ def main(argv: list[str]) -> int:
     print(f"{'job':<28}{'sim s':>8}{'wall s':>9}{'cpu s':>8}{'x real time (cpu)':>19}")
     for f in flights:
         name = f"{f['split']} {f['payload_kg'] * 1000:.0f} g chunk {f['chunk']}"
-        print(f"{name:<28}{f['duration_s']:>8.0f}{f['wall_s']:>9.1f}{f['cpu_s']:>8.1f}{f['duration_s'] / f['cpu_s']:>19.1f}")
+        rate = f["duration_s"] / f["cpu_s"]
+        print(f"{name:<28}{f['duration_s']:>8.0f}{f['wall_s']:>9.1f}{f['cpu_s']:>8.1f}{rate:>19.1f}")
     cpu = sum(f["cpu_s"] for f in flights)
     procs = int(cfg.get("processes", 2))
     # Uncontended estimate: longest-first schedule of the per-job CPU times on `procs` cores.

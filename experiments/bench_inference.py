@@ -148,7 +148,7 @@ def main(argv=None):
             frames = torch.randn(batch, model.spec.history + 1, model.spec.frame_dim)
             g = torch.Generator().manual_seed(0)
 
-            def ref():
+            def ref(model=model, frames=frames, g=g):
                 with torch.inference_mode():
                     return reference_loop(model.denoiser, model.scheduler, model.condition(frames), model.spec, g)
 
@@ -170,7 +170,7 @@ def main(argv=None):
                 # rounding to ~1e-5 of |H| (the tests hold every path to 1e-5 of the reference on trained models)
                 if err > 1e-4 * max(1.0, float(want.abs().max())):
                     raise RuntimeError(f"backend {be} disagrees with eager by {err}")
-                paths.append((be, (lambda s=s: s(frames, generator=g)), args.calls, setup))
+                paths.append((be, (lambda s=s, frames=frames, g=g: s(frames, generator=g)), args.calls, setup))
             for p in paths:
                 name, fn, calls = p[:3]
                 p50, p99 = latencies(fn, calls, pace_hz=args.pace_hz)

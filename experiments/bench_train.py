@@ -178,7 +178,6 @@ def main() -> None:
     cfg0 = cfgs[args.paths[0]]
     dm = FlightDataModule(OmegaConf.to_container(cfg0.data, resolve=True),  # widths: the data's vehicle
                           {"history": int(cfg0.window.history), "horizon": int(cfg0.window.horizon)})
-    spec = dm.spec
     dm.setup()
     batch = dm.batch_size
     if args.profile:

@@ -174,8 +174,8 @@ def summary(open_folder: Path, closed_folder: Path, train_folder: Path | None = 
                 for p in ("open_loop", "open_loop_events_post", "open_loop_shift")]
         row += [mean_std_cell(c, f"closed_loop/{cell}/rmse_mean") if c["@seeds"] else "n/a" for cell in cells]
         rows.append(row)
-    return markdown_table(["method", "seeds", *(["steps"] if train_folder else []), "Table I mean", "after events", "ctrl shift",
-                *cells], rows)
+    return markdown_table(["method", "seeds", *(["steps"] if train_folder else []), "Table I mean", "after events",
+                           "ctrl shift", *cells], rows)
 
 
 def page(open_folder: Path | None, closed_folder: Path | None) -> str:

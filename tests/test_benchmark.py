@@ -1,4 +1,5 @@
-"""The benchmark's scoring: fair point estimates, H^0/H^1 from one chain, the benchmark flights and their event windows."""
+"""The benchmark's scoring: fair point estimates, H^0/H^1 from one chain, the benchmark flights and their event
+windows."""
 
 from __future__ import annotations
 
@@ -12,10 +13,9 @@ from aermani.data import benchmark_flights
 from aermani.data import config as dcfg
 from aermani.eval.open_loop import run_open_loop
 from aermani.vehicle import arm_vehicle
+from reference64 import error_ratio, float32_bound, reverse_process
 
 ARM = arm_vehicle()
-
-from reference64 import error_ratio, float32_bound, reverse_process
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

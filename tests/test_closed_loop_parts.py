@@ -80,7 +80,7 @@ def test_frame_feed_last_or_mean_command():
 
 def test_recorder_scores_from_liftoff():
     rec = TrialRecorder()
-    for i, t in enumerate(np.arange(0, 2, 0.02)):
+    for t in np.arange(0, 2, 0.02):
         chi, chi_d = np.zeros(8), np.zeros(8)
         chi[0] = 0.3 if t >= 1.0 else 5.0  # a large error before lift-off must not count
         rec.record(t, chi, chi_d, np.ones(8), np.zeros(8), "ground" if t < 1 else "takeoff")

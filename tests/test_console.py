@@ -30,9 +30,10 @@ def test_known_harmless_warnings_are_dropped_and_others_kept():
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")
         console.setup()
-        warnings.warn("Found 25 module(s) in eval mode at the start of training. This may lead to ...", UserWarning)
-        warnings.warn("`isinstance(treespec, LeafSpec)` is deprecated", DeprecationWarning)
-        warnings.warn("something this project should hear about", UserWarning)
+        warnings.warn("Found 25 module(s) in eval mode at the start of training. This may lead to ...", UserWarning,
+                      stacklevel=1)
+        warnings.warn("`isinstance(treespec, LeafSpec)` is deprecated", DeprecationWarning, stacklevel=1)
+        warnings.warn("something this project should hear about", UserWarning, stacklevel=1)
     assert [str(w.message) for w in seen] == ["something this project should hear about"]
 
 

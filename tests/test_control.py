@@ -22,7 +22,7 @@ def test_mission_geometry_events_and_smoothness():
     assert np.abs(np.gradient(R[:, 8:16], ts, axis=0) - R[:, 16:])[3:-3].max() < 2e-2
     assert np.abs(np.diff(R[:, 16:], axis=0)).max() < 0.2  # |jerk| < 100 /s^3
     # average speed along the path segments is the requested one
-    for name, t0, dur, kind, data in m.segments:
+    for _name, _t0, dur, kind, data in m.segments:
         if kind == "path":
             assert data[0].length / dur == pytest.approx(1.0)
 
@@ -86,7 +86,8 @@ def test_controller_alone_flies_to_A_with_servo_rate_arm():
     _sim_or_skip()
     from aermani.eval.closed_loop import ClosedLoopConfig, run_trial
 
-    cfg = ClosedLoopConfig.from_dict({"mission": {"truncate_after": "to_A"}, "plots": False, "sim": conf_yaml("sim/default.yaml"),
+    cfg = ClosedLoopConfig.from_dict({"mission": {"truncate_after": "to_A"}, "plots": False,
+                                      "sim": conf_yaml("sim/default.yaml"),
                                       "joint_hz": 400.0})
     r = run_trial(cfg, 300, 0.5, 0)
     assert not r["failed"], r["failure"]
@@ -100,7 +101,8 @@ def test_arm_rows_at_50hz_limit_cycle():
     _sim_or_skip()
     from aermani.eval.closed_loop import ClosedLoopConfig, run_trial
 
-    cfg = ClosedLoopConfig.from_dict({"mission": {"truncate_after": "takeoff"}, "plots": False, "sim": conf_yaml("sim/default.yaml"),
+    cfg = ClosedLoopConfig.from_dict({"mission": {"truncate_after": "takeoff"}, "plots": False,
+                                      "sim": conf_yaml("sim/default.yaml"),
                                       "joint_hz": 50.0})
     r = run_trial(cfg, 300, 0.5, 0)
     assert r["joint_rmse"] > 0.3, r["joint_rmse"]

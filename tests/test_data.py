@@ -304,7 +304,8 @@ def test_datamodule_split_normalizer_and_batches(tmp_path):
     # A batch equals the normalized physical windows.
     vb = next(iter(dm.val_dataloader()))
     fr, H = gather_windows(tr, dm.val_ends[:64], 10, 8)
-    assert torch.allclose(vb["frames"], dm.normalizer.normalize_frames(torch.as_tensor(fr, dtype=torch.float32)), atol=1e-4)
+    want = dm.normalizer.normalize_frames(torch.as_tensor(fr, dtype=torch.float32))
+    assert torch.allclose(vb["frames"], want, atol=1e-4)
     assert torch.allclose(vb["H"], dm.normalizer.normalize_h(torch.as_tensor(H, dtype=torch.float32)), atol=1e-4)
     vf, vH = dm.validation_flight_windows()
     assert vf.shape[1:] == (11, 24) and vH.shape[1:] == (8, 8) and vf.dtype == np.float64 and len(vf) > 0

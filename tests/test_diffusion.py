@@ -103,7 +103,8 @@ def _reference(model, frames, seed, final_step=0):
     return reference_loop(model.denoiser, model.scheduler, model.condition(frames), model.spec, g, final_step)
 
 
-NATIVE = pytest.mark.skipif(not (shutil.which("c++") or shutil.which("g++")), reason="backend native needs a C++ compiler")
+NATIVE = pytest.mark.skipif(not (shutil.which("c++") or shutil.which("g++")),
+                            reason="backend native needs a C++ compiler")
 # the fast paths checked against the reference: both lowerings in eager, and the C++ loop (with 2 threads a
 # batch of 5 runs as parts of 3 and 2, so the batch split is exercised too)
 PATHS = [dict(lowering="dense"), dict(lowering="taps"), pytest.param(dict(backend="native"), marks=NATIVE, id="native")]

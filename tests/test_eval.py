@@ -120,7 +120,8 @@ class FakeSim:
         pass
 
 
-@pytest.mark.parametrize("mode,reason", [("nan", "nan"), ("flip", "flip"), ("ground", "ground_impact"), ("off", "off_path")])
+@pytest.mark.parametrize("mode,reason", [("nan", "nan"), ("flip", "flip"), ("ground", "ground_impact"),
+                                         ("off", "off_path")])
 def test_failure_detector_fires_and_is_counted(mode, reason):
     cfg = ClosedLoopConfig.from_dict({"payloads_g": [300], "speeds": [1.0], "trials": 2, "joint_hz": 50.0,
                                       "mission": {"truncate_after": "to_A"}})
@@ -155,7 +156,8 @@ def test_payload_attached_after_A_detached_after_B_full_mission():
     assert not r["failed"], r["failure"]
     assert [k for k, *_ in seen] == ["attach", "release"]
     assert seen[0][2] == pytest.approx(0.5)
-    assert r["t_attach"] == pytest.approx(mis.t_grasp, abs=0.01) and r["t_detach"] == pytest.approx(mis.t_release, abs=0.01)
+    assert r["t_attach"] == pytest.approx(mis.t_grasp, abs=0.01)
+    assert r["t_detach"] == pytest.approx(mis.t_release, abs=0.01)
     assert np.linalg.norm(seen[0][3] - mis.point_A[:2]) < 0.3 and np.linalg.norm(seen[1][3] - mis.point_B[:2]) < 0.3
 
 

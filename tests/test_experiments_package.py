@@ -17,7 +17,8 @@ from experiments.runs import UnreadableMetrics, method_of, read_metrics
 def test_no_script_or_test_edits_the_import_path():
     edits = re.compile(r"sys\.path\.(insert|append)|sys\.path\s*[+=]|site\.addsitedir")
     offenders = [str(p.relative_to(ROOT)) for folder in ("experiments", "tests", "src") for p in
-                 (ROOT / folder).rglob("*.py") if edits.search(p.read_text()) and p.name != "test_experiments_package.py"]
+                 (ROOT / folder).rglob("*.py")
+                 if edits.search(p.read_text()) and p.name != "test_experiments_package.py"]
     assert offenders == []
 
 
@@ -25,7 +26,8 @@ def test_a_script_runs_as_a_module_from_another_directory(tmp_path):
     """With the repository root importable (PYTHONPATH), the working directory is only where relative paths start."""
     (tmp_path / "search" / "mlp_lr0.001").mkdir(parents=True)
     (tmp_path / "search" / "mlp_lr0.001" / "metrics.json").write_text(json.dumps({"val/rmse_norm": 0.3}))
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "src"), os.environ.get("PYTHONPATH", "")])}
+    path = os.pathsep.join([str(ROOT), str(ROOT / "src"), os.environ.get("PYTHONPATH", "")])
+    env = {**os.environ, "PYTHONPATH": path}
     proc = subprocess.run([sys.executable, "-m", "experiments.lr_choice", "search", "--table", "lr.md"], cwd=tmp_path,
                           env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr

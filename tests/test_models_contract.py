@@ -146,7 +146,8 @@ def test_state_dict_round_trip(name):
     model.eval()
     fresh.eval()
     with torch.no_grad():
-        out = [(m.predict(frames, torch.Generator().manual_seed(5)), m.sample(frames, 2, torch.Generator().manual_seed(7)))
+        out = [(m.predict(frames, torch.Generator().manual_seed(5)),
+                m.sample(frames, 2, torch.Generator().manual_seed(7)))
                for m in (model, fresh)]
     torch.testing.assert_close(out[0][0], out[1][0], rtol=0, atol=0)
     torch.testing.assert_close(out[0][1], out[1][1], rtol=0, atol=0)

@@ -109,7 +109,8 @@ def test_the_real_data_plan_runs_what_real_nanobench_sh_ran(tmp_path, recorded, 
 
 
 def test_the_study_plan_runs_what_run_py_planned(tmp_path, capsys):
-    """train.py / evaluate.py lines and the links of `--study all` as the runner it replaced (study/run.py) planned them."""
+    """train.py / evaluate.py lines and the links of `--study all` as the runner it replaced (study/run.py) planned
+    them."""
     argv = ["--study", "all", "--seeds", "0", "1", "--steps", "50", "--trials", "2", "--jobs", "2", "--root",
             str(tmp_path), "--override", "data.segment_s=4", "--train-override", "threads=1", "--eval-override",
             "eval.workers=1", "--open-loop-override", "eval.n_samples=4", "--closed-loop-override", "eval.plots=false",

@@ -64,7 +64,7 @@ def test_online_predictor_zero_until_buffer_full_then_matches_batch(tmp_path, na
     pred = OnlinePredictor(path, seed=1, output_step=0) if diffusion else OnlinePredictor(path, seed=1)
     rng = np.random.default_rng(0)
     frames = rng.normal(size=(SPEC.history + 1, ARM.frame_dim))
-    for j, f in enumerate(frames):
+    for f in frames:
         assert not pred.ready and np.all(pred.estimate() == 0)
         pred.push(f[:8], f[8:16], f[16:])
     assert pred.ready
@@ -236,7 +236,9 @@ def test_native_plan_of_another_version_or_length_is_refused(tmp_path):
     assert lib.aermani_plan_version() == native.PLAN_VERSION == ints[0] and ints[1] == len(ints)
     lib.aermani_plan_destroy(native.create_plan(lib, ints, ptrs, 4.0, 1e-5))  # the stream as written is taken
 
-    def c_side(stream, n_ptrs=len(keep)):  # straight to C++, past the Python check
+    n_keep = len(keep)
+
+    def c_side(stream, n_ptrs=n_keep):  # straight to C++, past the Python check
         err = ctypes.create_string_buffer(256)
         plan = lib.aermani_plan_create((ctypes.c_int64 * len(stream))(*stream), len(stream), ptrs, n_ptrs, 4.0, 1e-5,
                                        err, len(err))

@@ -26,7 +26,8 @@ from .. import ROOT
 
 EXPERIMENTS = ROOT / "conf" / "experiment"
 # the paper's choice (Implementation section): the defaults train.py trains with
-PAPER = {"L": WindowConfig.history, "K": RegimeDiffusionConfig.num_train_timesteps, "E": RegimeDiffusionConfig.embed_dim}
+PAPER = {"L": WindowConfig.history, "K": RegimeDiffusionConfig.num_train_timesteps,
+         "E": RegimeDiffusionConfig.embed_dim}
 ZERO = "no_encoder"
 ASMC = "asmc"
 

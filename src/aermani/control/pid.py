@@ -57,9 +57,12 @@ class PIDCascade:
             raise ValueError(f"max_tilt_deg must be in (0, 90), got {max_tilt_deg!r}")
         self.mass, self.g = float(mass), float(gravity)
         arr = lambda x, n, name: self._gains(x, n, name)  # noqa: E731
-        self.kp_pos, self.kd_pos, self.ki_pos = arr(kp_pos, 3, "kp_pos"), arr(kd_pos, 3, "kd_pos"), arr(ki_pos, 3, "ki_pos")
-        self.kp_att, self.kd_att, self.ki_att = arr(kp_att, 3, "kp_att"), arr(kd_att, 3, "kd_att"), arr(ki_att, 3, "ki_att")
-        self.kp_j, self.kd_j, self.ki_j = arr(kp_joint, 2, "kp_joint"), arr(kd_joint, 2, "kd_joint"), arr(ki_joint, 2, "ki_joint")
+        self.kp_pos, self.kd_pos = arr(kp_pos, 3, "kp_pos"), arr(kd_pos, 3, "kd_pos")
+        self.ki_pos = arr(ki_pos, 3, "ki_pos")
+        self.kp_att, self.kd_att = arr(kp_att, 3, "kp_att"), arr(kd_att, 3, "kd_att")
+        self.ki_att = arr(ki_att, 3, "ki_att")
+        self.kp_j, self.kd_j = arr(kp_joint, 2, "kp_joint"), arr(kd_joint, 2, "kd_joint")
+        self.ki_j = arr(ki_joint, 2, "ki_joint")
         self.gravity_comp = bool(gravity_comp)
         self.arm = (float(link_lengths[0]), float(link_lengths[1]), float(link_masses[0]), float(link_masses[1]),
                     float(tip_mass), float(tip_dist))

@@ -142,7 +142,8 @@ def _merge(base: dict, over: dict) -> dict:
     out = copy.deepcopy(base)
     for k, v in over.items():
         b = out.get(k)
-        other_kind = k == "trajectory" and isinstance(v, dict) and isinstance(b, dict) and v.get("kind") != b.get("kind")
+        other_kind = (k == "trajectory" and isinstance(v, dict) and isinstance(b, dict)
+                      and v.get("kind") != b.get("kind"))
         if isinstance(v, dict) and isinstance(b, dict) and b and not other_kind:
             out[k] = _merge(b, v)
         else:

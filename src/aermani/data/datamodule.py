@@ -120,7 +120,8 @@ class FlightDataModule(_Base):
         if dims != {k: getattr(self.spec, k) for k in dims}:
             raise UserError(f"the data are vehicle {self.vehicle.name}'s with {dims['extra_dim']} oracle input(s) "
                             f"(frame_dim={dims['frame_dim']}, h_dim={dims['h_dim']}); the window spec has "
-                            f"frame_dim={self.spec.frame_dim}, h_dim={self.spec.h_dim}, extra_dim={self.spec.extra_dim}")
+                            f"frame_dim={self.spec.frame_dim}, h_dim={self.spec.h_dim}, "
+                            f"extra_dim={self.spec.extra_dim}")
         self.oracle = tuple(self.cfg["oracle_inputs"])
         lacking = [k for k in self.oracle if k not in ds.train or k not in ds.validation]
         if lacking:

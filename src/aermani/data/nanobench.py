@@ -11,11 +11,12 @@ What each sample holds (vehicle: conf/vehicle/crazyflie.yaml, n = 0, chi in R^6)
 - chi_t     Vicon position [m] and the Z-Y-X Euler angles of the Vicon quaternion [rad] (yaw unwrapped along the
             flight), row t.
 - chi_dot_t CAUSAL: the derivative at t of the least-squares quadratic through rows t-8..t of chi
-            (``causal_derivative``: a one-sided Savitzky-Golay differentiator), so no input reaches past t. The release's vx vy vz are a centred filter of the position (they reach past t)
-            and are not read.
+            (``causal_derivative``: a one-sided Savitzky-Golay differentiator), so no input reaches past t. The
+            release's vx vy vz are a centred filter of the position (they reach past t) and are not read.
 - tau_t     the world force [N] and the torques conjugate to the Euler angles [N m] that the four motor PWMs of row
-            t give through the vehicle's nominal model (``actuation`` of conf/vehicle/crazyflie.yaml) (per-motor thrust f(u), yaw torque q(f), motor positions),
-            rotated with the attitude of row t: F = R(eta) (0, 0, sum f), tau_eta = W(eta)^T M_body.
+            t give through the vehicle's nominal model (``actuation`` of conf/vehicle/crazyflie.yaml: per-motor
+            thrust f(u), yaw torque q(f), motor positions), rotated with the attitude of row t:
+            F = R(eta) (0, 0, sum f), tau_eta = W(eta)^T M_body.
 - H_t       tau_t - Mbar chi_ddot_t (paper eq. 4), chi_ddot by the simulator's rule (data config ``derivative``,
             labels.differentiate: Savitzky-Golay 21/3 by default) applied to a centred velocity of chi (the same
             rule once more): H_t uses rows t-20..t+20 of chi and the PWM and attitude of row t. Labels may reach past

@@ -41,7 +41,8 @@ def derive(infos: list[dict]) -> dict:
     ranked = sorted(pid, key=lambda i: i["vbat_mean"])
     quarter, half = len(ranked) // 4, len(ranked) // 2
     raw = {
-        "path": ([i for i in pid if i["family"] in PATH_TRAIN_FAMILIES], [i for i in pid if i["family"] == TEST_FAMILY]),
+        "path": ([i for i in pid if i["family"] in PATH_TRAIN_FAMILIES],
+                 [i for i in pid if i["family"] == TEST_FAMILY]),
         "speed": ([i for i in pid if _speed(i) in ("slow", "medium")], [i for i in pid if _speed(i) == "fast"]),
         "controller": (pid, [i for i in infos if i["controller"] == "mellinger"]),
         "battery": (ranked[len(ranked) - half:], ranked[:quarter]),

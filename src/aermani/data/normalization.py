@@ -13,7 +13,8 @@ class Normalizer(torch.nn.Module):
     def __init__(self, frame_mean, frame_std, h_mean, h_std):
         super().__init__()
         self.register_buffer("frame_mean", torch.as_tensor(np.asarray(frame_mean), dtype=torch.float32))
-        self.register_buffer("frame_std", torch.as_tensor(np.asarray(frame_std), dtype=torch.float32).clamp_min(_MIN_STD))
+        frame_std = torch.as_tensor(np.asarray(frame_std), dtype=torch.float32).clamp_min(_MIN_STD)
+        self.register_buffer("frame_std", frame_std)
         self.register_buffer("h_mean", torch.as_tensor(np.asarray(h_mean), dtype=torch.float32))
         self.register_buffer("h_std", torch.as_tensor(np.asarray(h_std), dtype=torch.float32).clamp_min(_MIN_STD))
 

@@ -40,8 +40,9 @@ def plot_flight(arrays: dict, out, vehicle: Vehicle, title: str = "") -> Path:
         aj.plot(t, np.degrees(chi[:, i]), lw=0.7, label=name)
         if "chi_d" in arrays:
             aj.plot(t, np.degrees(arrays["chi_d"][:, i]), lw=0.5, ls="--", color=aj.lines[-1].get_color())
-    aj.set_xlabel("t [s]"), aj.set_ylabel("joint [deg]"), aj.set_title("joint angles (dashed: reference)" if vehicle.joint_names else
-                                               f"joint angles: vehicle {vehicle.name!r} has none")
+    aj.set_xlabel("t [s]"), aj.set_ylabel("joint [deg]")
+    aj.set_title("joint angles (dashed: reference)" if vehicle.joint_names
+                 else f"joint angles: vehicle {vehicle.name!r} has none")
     if vehicle.joint_names:
         aj.legend(loc="upper right")
     ap = fig.add_subplot(gs[1, 2:], sharex=aj)

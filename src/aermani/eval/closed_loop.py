@@ -45,7 +45,8 @@ from aermani.eval.trial_record import SCORES, TrialRecorder
 from aermani.eval.trial_timing import TimingPlan
 from aermani.runtime.predictor_options import PredictorOptions
 
-__all__ = ["FAILURES", "ClosedLoopConfig", "ClosedLoopSettings", "FailureConfig", "run_closed_loop", "run_trial", "summarize", "validate"]
+__all__ = ["FAILURES", "ClosedLoopConfig", "ClosedLoopSettings", "FailureConfig", "run_closed_loop", "run_trial",
+           "summarize", "validate"]
 
 
 @dataclass

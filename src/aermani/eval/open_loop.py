@@ -133,10 +133,10 @@ def run_open_loop(predictor, frames, H, h_std, n_samples: int = OpenLoopConfig.n
     """Score ``predictor`` (``.predict_batch(frames) -> (N, D)``, optional ``.sample_batch(frames, n)``,
     optional ``.sample_steps(frames, n)``) as the module docstring says.
 
-    frames: (N, L+1, 3 D + oracle inputs) physical; H: (N, D) or (N, S, D) physical (D = 6+n, the vehicle's); h_std: (D,)
-    training-set std of H. Returns flat metrics: {prefix}/rmse_norm, {prefix}/rmse_norm/H1..HD, {prefix}/rmse/H1..HD,
-    {prefix}/rmse_norm_1sample (and per component), {prefix}/n_windows, and {prefix}/crps, {prefix}/coverage90
-    (and per component), {prefix}/point_samples for probabilistic predictors."""
+    frames: (N, L+1, 3 D + oracle inputs) physical; H: (N, D) or (N, S, D) physical (D = 6+n, the vehicle's);
+    h_std: (D,) training-set std of H. Returns flat metrics: {prefix}/rmse_norm, {prefix}/rmse_norm/H1..HD,
+    {prefix}/rmse/H1..HD, {prefix}/rmse_norm_1sample (and per component), {prefix}/n_windows, and {prefix}/crps,
+    {prefix}/coverage90 (and per component), {prefix}/point_samples for probabilistic predictors."""
     frames = np.asarray(frames)
     y = _target(H)
     if frames.ndim != 3 or len(frames) != len(y) or frames.shape[2] < 3 * y.shape[1]:  # + any oracle inputs

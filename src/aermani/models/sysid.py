@@ -68,7 +68,8 @@ class SysIDResidual(ResidualModel):
         """Take the Normalizer's per-feature frame statistics (frame_dim,) so trig terms see radians."""
         mean, std = torch.as_tensor(frame_mean).flatten(), torch.as_tensor(frame_std).flatten()
         if mean.numel() != self.spec.frame_dim or std.numel() != self.spec.frame_dim:
-            raise ValueError(f"frame stats must have {self.spec.frame_dim} entries, got {mean.numel()} and {std.numel()}")
+            raise ValueError(f"frame stats must have {self.spec.frame_dim} entries, got {mean.numel()} and "
+                             f"{std.numel()}")
         if bool(self.fitted):
             raise ValueError("set_frame_stats() must come before prepare(): the fitted law depends on them")
         self.angle_mean.copy_(mean[list(self._angles)])

@@ -71,12 +71,15 @@ def build_urdf(p: SimParams) -> str:
     ig = (gm * (3 * 0.02**2 + g_len**2) / 12.0,) * 2 + (0.5 * gm * 0.02**2,)
     ig = (ig[0] + 1e-6, ig[1] + 1e-6, ig[2] + 1e-6)
     lim = a.joint_limit
+    link1 = _inertial(a.link_masses[0], (0, 0, -l1 / 2), i1, "link1") + _box((0, 0, -l1 / 2), (0.024, 0.024, l1))
+    link2 = _inertial(a.link_masses[1], (0, 0, -l2 / 2), i2, "link2") + _box((0, 0, -l2 / 2), (0.024, 0.024, l2))
+    gripper = _inertial(gm, (0, 0, -g_len / 2), ig, "gripper") + _box((0, 0, -g_len / 2), (0.04, 0.04, g_len))
     return f"""<?xml version="1.0"?>
 <robot name="aerial_manipulator">
   <link name="base">{_inertial(v.base_mass, (0, 0, 0), v.base_inertia, "base")}{base_geom}</link>
-  <link name="link1">{_inertial(a.link_masses[0], (0, 0, -l1 / 2), i1, "link1")}{_box((0, 0, -l1 / 2), (0.024, 0.024, l1))}</link>
-  <link name="link2">{_inertial(a.link_masses[1], (0, 0, -l2 / 2), i2, "link2")}{_box((0, 0, -l2 / 2), (0.024, 0.024, l2))}</link>
-  <link name="gripper">{_inertial(gm, (0, 0, -g_len / 2), ig, "gripper")}{_box((0, 0, -g_len / 2), (0.04, 0.04, g_len))}</link>
+  <link name="link1">{link1}</link>
+  <link name="link2">{link2}</link>
+  <link name="gripper">{gripper}</link>
   <joint name="joint1" type="revolute"><parent link="base"/><child link="link1"/>
     <origin xyz="0 0 {-a.mount_offset:.6g}" rpy="0 0 0"/><axis xyz="0 1 0"/>
     <limit lower="{-lim}" upper="{lim}" effort="{a.torque_limit}" velocity="100"/></joint>
