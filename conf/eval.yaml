@@ -1,5 +1,5 @@
-# python evaluate.py ckpt_path=outputs/.../predictor.pt eval=open_loop
-# python evaluate.py ckpt_path=outputs/.../predictor.pt eval=closed_loop
+# python evaluate.py ckpt_path=outputs/.../predictor eval=open_loop
+# python evaluate.py ckpt_path=outputs/.../predictor eval=closed_loop
 # python evaluate.py model=none eval=closed_loop           (controller alone: the paper's ASMC row)
 defaults:
   - _self_

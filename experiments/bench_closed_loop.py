@@ -5,7 +5,7 @@ are Hydra overrides of evaluate.py's config (conf/eval.yaml with eval=closed_loo
     python -m experiments.bench_closed_loop controller=asmc_integral eval.trials=3
     python -m experiments.bench_closed_loop eval.wind=null eval.trials=3       # trials without wind
     python -m experiments.bench_closed_loop mission=circle 'eval.speeds=[0.75]'
-    python -m experiments.bench_closed_loop --ckpt outputs/.../predictor.pt controller.rate_filter_hz=8
+    python -m experiments.bench_closed_loop --ckpt outputs/.../predictor controller.rate_filter_hz=8
 Prints a readable table (with the per-trial spread) and one JSON line per cell; writes outputs under --out.
 """
 

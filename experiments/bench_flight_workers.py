@@ -2,7 +2,7 @@
 each repeat flies the whole protocol once with eval.workers=1 and once with eval.workers=N, and checks that the two
 give the same per-trial results (every field but wall_s) and the same metrics (but wall and latency).
 
-    python -m experiments.bench_flight_workers [--workers 2] [--repeats 3] [--ckpt predictor.pt] [overrides...]
+    python -m experiments.bench_flight_workers [--workers 2] [--repeats 3] [--ckpt <run>/predictor] [overrides...]
     python -m experiments.bench_flight_workers eval.trials=2 mission.truncate_after=grasp
 
 Overrides are evaluate.py's (conf/eval.yaml with eval=closed_loop). Prints the median wall per setting, the ratio
@@ -49,7 +49,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--ckpt", default=None, help="predictor.pt flown beside the controller (default: none)")
+    ap.add_argument("--ckpt", default=None, help="a run's predictor flown beside the controller (default: none)")
     ap.add_argument("overrides", nargs="*")
     a = ap.parse_args()
     if a.workers < 2 or a.repeats < 1:

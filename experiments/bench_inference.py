@@ -1,6 +1,6 @@
 """Latency of one control step of the diffusion residual model (the full reverse process) on CPU.
 
-    python -m experiments.bench_inference [--checkpoint predictor.pt] [--calls 1000] [--threads 2]
+    python -m experiments.bench_inference [--checkpoint <run>/predictor] [--calls 1000] [--threads 2]
 
 Paths: (a) "reference": diffusers scheduler.step in a Python loop calling the denoiser's forward
 (encoder/condition once per call); (b) "fast" eager FastDiffusionSampler; (c) its "torchscript",

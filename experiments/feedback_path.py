@@ -1,7 +1,7 @@
 """Feedback-path diagnosis: how strongly each model's H_hat follows the previous command it is fed, against physics.
 
-    python -m experiments.feedback_path outputs/.../mlp/predictor.pt outputs/.../regime/predictor.pt
-    python -m experiments.feedback_path --no-fly --windows 32 <predictor.pt> [Hydra overrides, e.g. data.root=...]
+    python -m experiments.feedback_path outputs/.../mlp/predictor outputs/.../regime/predictor
+    python -m experiments.feedback_path --no-fly --windows 32 <run>/predictor [Hydra overrides, e.g. data.root=...]
 
 In the closed loop the controller's command returns to the predictor one frame later as tau_{t-1}, so the model's
 slope dH_hat/dtau_{t-1} is a loop gain. Physically H = tau - Mbar chi_ddot with chi_ddot = M^-1 (tau + ...), so the
@@ -139,7 +139,7 @@ def fly(cfg, ckpt: str, guards: bool, trials: int, payload_g: float, speed: floa
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("ckpts", nargs="+", help="predictor.pt files, then any Hydra overrides (key=value)")
+    ap.add_argument("ckpts", nargs="+", help="artifacts (a run's predictor), then any Hydra overrides (key=value)")
     ap.add_argument("--windows", type=int, default=64, help="validation-flight windows the slope is averaged over")
     ap.add_argument("--no-fly", action="store_true", help="only the slopes, no closed-loop flights")
     ap.add_argument("--trials", type=int, default=2)

@@ -4,8 +4,8 @@ A plan (experiments/plans/) turns its parameters into Jobs and hands them to ``r
 
 - a Step is one command line (train.py, evaluate.py, ...), run in the repository root with its output in its log;
 - the skip rule (``is_done``, the only one): a step is done when the file it writes exists, is newer than the file
-  it read, and reports at least the values it must (a training: at least its budget's steps; a closed loop: at
-  least its trials);
+  (or folder: a run's predictor) it read, and reports at least the values it must (a training: at least its budget's
+  steps; a closed loop: at least its trials);
 - a Job is one run's steps in order; a step whose ``needs`` failed is not started, the others still are;
 - each job holds a lock file (flock) while it works: a second process working off the same plan skips that job;
 - ``workers`` jobs at once, each command with one torch thread (OMP_NUM_THREADS=1) and W&B offline unless set;
@@ -40,7 +40,7 @@ class Step:
     command: tuple[str, ...]     # run in ROOT
     log: Path                    # its stdout and stderr
     output: Path | None = None   # the file it writes (None: it always runs)
-    newer_than: Path | None = None           # the file it reads: its output must be newer
+    newer_than: Path | None = None           # the file or folder it reads: its output must be newer
     at_least: tuple[tuple[str, float], ...] = ()  # (key, value) its output's JSON must report at least
     needs: str | None = None     # the step of the same job that must have succeeded (or been done) first
     note: str = ""               # shown after its name, e.g. "to 3000 steps"
@@ -56,12 +56,12 @@ class Job:
 
 
 def is_done(output: Path | None, newer_than: Path | None = None, at_least=()) -> bool:
-    """The skip rule: ``output`` exists, is newer than ``newer_than`` (when given; when that is missing, the step is
-    not done), and its JSON reports each (key, value) of ``at_least`` with at least that value. An unreadable output
-    is not done: the step runs again and rewrites it."""
+    """The skip rule: ``output`` exists, is newer than ``newer_than`` (a file or folder, when given; when that is
+    missing, the step is not done), and its JSON reports each (key, value) of ``at_least`` with at least that value.
+    An unreadable output is not done: the step runs again and rewrites it."""
     if output is None or not output.is_file():
         return False
-    if newer_than is not None and (not newer_than.is_file()
+    if newer_than is not None and (not newer_than.exists()
                                    or output.stat().st_mtime_ns <= newer_than.stat().st_mtime_ns):
         return False
     if not at_least:

@@ -4,7 +4,7 @@
         --run outputs/real_nanobench/path/train/regime_diffusion_s0 --run .../diffusion_s0 [--flight KEY] \
         --out experiments/results/real_nanobench_flight.png
 
-Each --run is a trained run folder (its predictor.pt); the first test flight of the split is drawn unless --flight
+Each --run is a trained run folder (its predictor); the first test flight of the split is drawn unless --flight
 names one. Probabilistic models are drawn at the mean of 16 samples (the open loop's point estimate). Rows: the
 world forces H1..H3 (the thrust-axis residual H3 on top), then the logged battery voltage (analysis only: no model
 here reads it unless its run was trained with data.oracle_inputs).
@@ -47,11 +47,12 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("experiments/results/real_nanobench_flight.png"))
     a = ap.parse_args(argv)
     from aermani.data.datamodule import FlightDataModule
+    from aermani.conventions import run_artifact
     from aermani.runtime.batch import BatchPredictor
 
     preds, key, t, H, vbat = {}, None, None, None, None
     for run in a.run:
-        p = BatchPredictor(run / "predictor.pt", seed=0)
+        p = BatchPredictor(run_artifact(run), seed=0)
         cfg = read_metrics(run)
         oracle = ["vbat"] if p.artifact.spec.extra_dim else []
         dm = FlightDataModule({"source": "nanobench", "path": a.data, "split": a.split, "vehicle": "crazyflie",

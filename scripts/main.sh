@@ -12,8 +12,8 @@ start=$(date +%s)
 $PY -m aermani.data.generate
 $PY train.py hydra.run.dir=$RUN/train "$@"
 # 8 samples per window for CRPS/coverage keeps the diffusion scoring within the main job's time budget.
-$PY evaluate.py eval=open_loop eval.n_samples=8 ckpt_path=$RUN/train/predictor.pt hydra.run.dir=$RUN/open_loop
-$PY evaluate.py eval=closed_loop ckpt_path=$RUN/train/predictor.pt hydra.run.dir=$RUN/closed_loop
+$PY evaluate.py eval=open_loop eval.n_samples=8 ckpt_path=$RUN/train/predictor hydra.run.dir=$RUN/open_loop
+$PY evaluate.py eval=closed_loop ckpt_path=$RUN/train/predictor hydra.run.dir=$RUN/closed_loop
 echo
 echo "== Table I (open loop, validation flight) — $RUN/open_loop/table.md"
 cat $RUN/open_loop/table.md

@@ -1,6 +1,6 @@
 """Stand-ins for train.py and evaluate.py in the tests of the experiment plans: each writes, from its command line's
 own overrides and in milliseconds, what the real command leaves behind for a plan's skip rule and readers (a
-metrics.json, predictor.pt, a learning curve). The same stand-in produced tests/data/plan_commands/ from the bash
+metrics.json, the predictor folder, a learning curve). The same stand-in produced tests/data/plan_commands/ from the bash
 scripts the plans replace (capture.sh there), so both sides saw the same results.
 
 The stand-in's results: a search run scores |log10(lr / 0.002)| (the rate nearest 0.002 wins); gpt2's learning curve
@@ -55,7 +55,9 @@ def _train(folder: Path, o: dict) -> None:
     closed_form = model in CLOSED_FORM
     metrics = {"train/steps": 0 if closed_form else steps, "train/wall_s": 1.0,
                "val/rmse_norm": round(abs(math.log10(lr / 0.002)), 6)}
-    write(folder / "predictor.pt", b"fake")
+    (folder / "predictor").mkdir(exist_ok=True)  # the artifact folder train.py writes; stamped as its file
+    write(folder / "predictor" / "config.json", "{}")
+    os.utime(folder / "predictor", ns=(_last_stamp_ns, _last_stamp_ns))
     if not closed_form:
         every = int(o.get("trainer.val_check_interval", 250))
         at = list(range(every, steps + 1, every))

@@ -40,7 +40,7 @@ def artifact(tmp_path):
     rng = np.random.default_rng(0)
     norm = Normalizer(rng.normal(size=ARM.frame_dim), rng.uniform(0.5, 2, ARM.frame_dim), rng.normal(size=ARM.h_dim),
                       rng.uniform(0.5, 2, ARM.h_dim))
-    return save_artifact(tmp_path / "d.pt", _model("ddpm"), norm, SPEC, {"schema": DATA_SCHEMA, "trained_steps": 1})
+    return save_artifact(tmp_path / "d", _model("ddpm"), norm, SPEC, {"schema": DATA_SCHEMA, "trained_steps": 1})
 
 
 def _windows(n, seed):

@@ -57,10 +57,21 @@ def _write_csv(path: Path, change=None, rows: int = 600) -> Path:
 
 
 def _edited(src: Path, dst: Path, edit) -> Path:
-    """A copy of the artifact `src` with `edit(d)` applied to its dict (as a user or a bad tool would)."""
-    d = torch.load(src, weights_only=True)
+    """A copy of the artifact folder `src` with `edit(d)` applied to its dict (as a user or a bad tool would), as a
+    folder (config.json allowing NaN, as Python's json does) or, for a `dst` named .pt, the torch file training
+    wrote before the folder."""
+    from safetensors.torch import save_file
+
+    from aermani.runtime.pretrained import CONFIG_KEYS, read_pretrained
+
+    d = read_pretrained(src)
     edit(d)
-    torch.save(d, dst)
+    if dst.suffix == ".pt":
+        torch.save(d, dst)
+        return dst
+    dst.mkdir()
+    (dst / "config.json").write_text(json.dumps({k: d[k] for k in CONFIG_KEYS if k in d}))
+    save_file(d["state_dict"], str(dst / "model.safetensors"))
     return dst
 
 
@@ -98,7 +109,7 @@ def _cases(w: dict) -> dict:
     """id -> (argv after the interpreter, substrings the one stderr line must hold)."""
     from aermani.data.config import SOURCES
 
-    run, ckpt, cache = w["run"], w["run"] / "predictor.pt", f"data.root={w['base']}/cache"
+    run, ckpt, cache = w["run"], w["run"] / "predictor", f"data.root={w['base']}/cache"
     ev = [EVAL, *QUICK_OPEN_LOOP, cache]
     tr = [TRAIN, *QUICK_TRAIN, "trainer.max_steps=3"]  # short where an unfixed check lets it train
     return {
@@ -108,12 +119,12 @@ def _cases(w: dict) -> dict:
             ["cannot resume from", "last.ckpt", "data content key", "resume=false"]),
         "1e30 in a CSV flight": (tr + ["data=csv", f"data.path={w['huge_csv']}"],
                                  ["huge.csv", "'tau_z'", "1e+30", "data row 51", "line 52", "<= 719.4"]),
-        "NaN weights": (ev + [f"ckpt_path={w['nan_weights']}"], ["nan_weights.pt", "weight", "nan", "finite"]),
-        "NaN normalizer": (ev + [f"ckpt_path={w['nan_norm']}"], ["nan_norm.pt", "normalizer frame_std[3]", "nan",
+        "NaN weights": (ev + [f"ckpt_path={w['nan_weights']}"], ["nan_weights", "weight", "nan", "finite"]),
+        "NaN normalizer": (ev + [f"ckpt_path={w['nan_norm']}"], ["nan_norm", "normalizer frame_std[3]", "nan",
                                                                  "finite number > 0"]),
         "window metadata L=5 on L=10 weights": (ev + [f"ckpt_path={w['short_window']}"],
-                                                ["short_window.pt", "changed after it was written", "L=5"]),
-        "model name changed": (ev + [f"ckpt_path={w['renamed']}"], ["renamed.pt", "changed", "'gp'"]),
+                                                ["short_window", "changed after it was written", "L=5"]),
+        "model name changed": (ev + [f"ckpt_path={w['renamed']}"], ["renamed", "changed", "'gp'"]),
         "weight shape changed": (ev + [f"ckpt_path={w['reshaped']}"],
                                  ["reshaped.pt", "weights do not fit model 'mlp'", "size mismatch"]),
         "lr=-0.001": (tr + ["model.optimizer.lr=-0.001"], ["model.optimizer.lr=-0.001", ">= 0"]),
@@ -142,7 +153,7 @@ def _cases(w: dict) -> dict:
 def world(tmp_path_factory) -> dict:
     base = tmp_path_factory.mktemp("battery")
     w = {"base": base, "run": _trained_run(base), "readonly": _readonly_folder(base)}
-    ckpt = w["run"] / "predictor.pt"
+    ckpt = w["run"] / "predictor"
     w["good_csv"] = _write_csv(base / "good.csv")
     w["huge_csv"] = _write_csv(base / "huge.csv", lambda a: a["tau"].__setitem__((50, 2), 1e30))
     w["one_row_csv"] = _write_csv(base / "one_row.csv", rows=1)
@@ -151,10 +162,10 @@ def world(tmp_path_factory) -> dict:
     w["other_schema"] = base / "mocap.csv"  # a motion-capture export: time, position, quaternion
     w["other_schema"].write_text("timestamp,px,py,pz,qw,qx,qy,qz\n" +
                                  "".join(f"{i / 100},0,0,1,1,0,0,0\n" for i in range(300)))
-    w["nan_weights"] = _edited(ckpt, base / "nan_weights.pt", _set_nan_weight)
-    w["nan_norm"] = _edited(ckpt, base / "nan_norm.pt", lambda d: d["normalizer"]["frame_std"].__setitem__(3, np.nan))
-    w["short_window"] = _edited(ckpt, base / "short_window.pt", lambda d: d["spec"].__setitem__("history", 5))
-    w["renamed"] = _edited(ckpt, base / "renamed.pt", lambda d: d.__setitem__("model_name", "gp"))
+    w["nan_weights"] = _edited(ckpt, base / "nan_weights", _set_nan_weight)
+    w["nan_norm"] = _edited(ckpt, base / "nan_norm", lambda d: d["normalizer"]["frame_std"].__setitem__(3, np.nan))
+    w["short_window"] = _edited(ckpt, base / "short_window", lambda d: d["spec"].__setitem__("history", 5))
+    w["renamed"] = _edited(ckpt, base / "renamed", lambda d: d.__setitem__("model_name", "gp"))
     w["reshaped"] = _edited(ckpt, base / "reshaped.pt", _reshape_weight_without_digest)
     before = _tree_hashes(w["run"])
 
@@ -208,7 +219,7 @@ def test_a_refused_resume_leaves_the_earlier_run_as_it_was(world):
 
 
 def test_the_training_set_is_recorded_by_content(world):
-    """predictor.pt names its dataset by a content key; the same data read again gives the same key."""
+    """A run's predictor names its dataset by a content key; the same data read again gives the same key."""
     from aermani.data.sources import load
     from aermani.data.store import content_key
     from aermani.runtime.artifact import load_artifact
@@ -217,7 +228,7 @@ def test_the_training_set_is_recorded_by_content(world):
 
     cfg = compose_config("train", [*TINY_DATA, f"data.root={world['base']}/cache"])
     dataset = load(OmegaConf.to_container(cfg.data, resolve=True))
-    assert load_artifact(world["run"] / "predictor.pt").meta["data_key"] == content_key(dataset)
+    assert load_artifact(world["run"] / "predictor").meta["data_key"] == content_key(dataset)
     csv_key = content_key(load({"source": "csv", "path": str(world["good_csv"])}))
     assert csv_key != content_key(dataset) and len(csv_key) == 16
 
@@ -274,7 +285,7 @@ def test_training_into_a_full_disk_is_one_line_and_leaves_no_partial_checkpoint(
     assert lines[-1].startswith("error: ") and ".ckpt: disk full" in lines[-1], lines[-3:]
     assert "Traceback" not in proc.stderr and "unexpected pos" not in proc.stderr
     assert not list((run / "checkpoints").glob("*.ckpt")) if (run / "checkpoints").exists() else True
-    assert not list(run.rglob("*.tmp")) and not (run / "metrics.json").exists() and not (run / "predictor.pt").exists()
+    assert not list(run.rglob("*.tmp")) and not (run / "metrics.json").exists() and not (run / "predictor").exists()
 
 
 def test_closed_loop_into_a_full_disk_leaves_no_summary_that_looks_finished(small_disk, tmp_path):

@@ -87,7 +87,7 @@ def test_diffusion_h0_and_h1_come_from_one_chain(tmp_path):
     rng = np.random.default_rng(0)
     norm = Normalizer(rng.normal(size=ARM.frame_dim), rng.uniform(0.5, 2, ARM.frame_dim), rng.normal(size=ARM.h_dim),
                       rng.uniform(0.5, 2, ARM.h_dim))
-    path = save_artifact(tmp_path / "d.pt", model, norm, spec, {"schema": DATA_SCHEMA, "trained_steps": 1})
+    path = save_artifact(tmp_path / "d", model, norm, spec, {"schema": DATA_SCHEMA, "trained_steps": 1})
     bp = BatchPredictor(path, seed=3, chunk=7)
     frames = rng.normal(size=(10, spec.history + 1, ARM.frame_dim))
     steps = bp.sample_steps(frames, 3)
@@ -212,7 +212,7 @@ def test_linear_window_model_trains_and_scores_through_the_cli(tmp_path):
     run = tmp_path / "linear_window"
     cli("train.py", "model=linear", "model.config.inputs=window", *TINY_DATA, f"hydra.run.dir={run}", root=tmp_path)
     out = tmp_path / "open"
-    cli("evaluate.py", "eval=open_loop", f"ckpt_path={run / 'predictor.pt'}", *TINY_DATA, "logger=none",
+    cli("evaluate.py", "eval=open_loop", f"ckpt_path={run / 'predictor'}", *TINY_DATA, "logger=none",
         f"hydra.run.dir={out}", root=tmp_path)
     m = json.loads((out / "metrics.json").read_text())
     assert m["open_loop/rmse_norm"] == m["open_loop/rmse_norm_1sample"] > 0  # deterministic: one draw = the point

@@ -59,7 +59,7 @@ def test_sweep_job_writes_metrics_and_predictor(zoo_sweep, model):
     assert (job / ".hydra" / "config.yaml").is_file()
     from aermani.runtime.artifact import load_artifact
 
-    art = load_artifact(job / "predictor.pt")
+    art = load_artifact(job / "predictor")
     assert art.model_name == model and art.spec.history == 10
 
 
@@ -74,7 +74,7 @@ def test_open_loop_eval_of_each_fast_dev_run_checkpoint(zoo_sweep, cli_root, mod
     from aermani.eval.evaluate import evaluate
 
     out = cli_root / f"eval_{model}"
-    cfg = compose_config("eval", ["eval=open_loop", f"ckpt_path={zoo_sweep / model / 'predictor.pt'}", *TINY_DATA,
+    cfg = compose_config("eval", ["eval=open_loop", f"ckpt_path={zoo_sweep / model / 'predictor'}", *TINY_DATA,
                             f"data.root={cli_root}/datasets", "eval.n_samples=4", f"paths.output_dir={out}",
                             "logger=none"])
     metrics = evaluate(cfg)
@@ -91,13 +91,13 @@ def test_open_loop_scores_the_same_checkpoint_with_another_sampler(zoo_sweep, cl
 
     scores = {}
     for name, sampler in (("ddpm", []), ("ddim5", ["predictor.inference=ddim", "predictor.inference_steps=5"])):
-        cfg = compose_config("eval", ["eval=open_loop", f"ckpt_path={zoo_sweep / 'diffusion' / 'predictor.pt'}",
+        cfg = compose_config("eval", ["eval=open_loop", f"ckpt_path={zoo_sweep / 'diffusion' / 'predictor'}",
                                       *TINY_DATA, f"data.root={cli_root}/datasets", "eval.n_samples=2",
                                       "eval.point_samples=2", "eval.benchmark=false", "eval.plots=false",
                                       f"paths.output_dir={cli_root / ('sampler_' + name)}", "logger=none", *sampler])
         scores[name] = evaluate(cfg)["open_loop/rmse_norm"]
     assert scores["ddim5"] > 0 and scores["ddim5"] != scores["ddpm"]
-    bad = compose_config("eval", ["eval=open_loop", f"ckpt_path={zoo_sweep / 'mlp' / 'predictor.pt'}",
+    bad = compose_config("eval", ["eval=open_loop", f"ckpt_path={zoo_sweep / 'mlp' / 'predictor'}",
                                   "predictor.inference=ddim", "logger=none", f"paths.output_dir={cli_root / 'bad'}"])
     with pytest.raises(Exception, match="diffusion-only"):
         evaluate(bad)
@@ -106,7 +106,7 @@ def test_open_loop_scores_the_same_checkpoint_with_another_sampler(zoo_sweep, cl
 def test_closed_loop_cli_flies_a_checkpoint_and_the_controller_alone(zoo_sweep, cli_root):
     short = ["eval=closed_loop", "eval.trials=1", "eval.payloads_g=[300]", "eval.speeds=[1.0]", "eval.workers=1",
              "eval.plots=false", "mission.return_and_land=false", "logger=csv"]
-    for name, ckpt in (("none", "model=none"), ("mlp", f"ckpt_path={zoo_sweep / 'mlp' / 'predictor.pt'}")):
+    for name, ckpt in (("none", "model=none"), ("mlp", f"ckpt_path={zoo_sweep / 'mlp' / 'predictor'}")):
         out = cli_root / f"closed_{name}"
         cli("evaluate.py", ckpt, *short, f"hydra.run.dir={out}", root=cli_root)
         metrics = json.loads((out / "metrics.json").read_text())
@@ -159,7 +159,7 @@ def test_single_machine_cpu_ddp_config_trains_on_two_processes(cli_root):
     assert "MEMBER: 1/2" in out and "MEMBER: 2/2" in out and "distributed_backend=gloo" in out
     assert json.loads((run / "metrics.json").read_text())["train/steps"] == 6
     assert out.count("training 6/6 steps") == 1  # rank 0 alone reports progress
-    assert (run / "predictor.pt").is_file()
+    assert (run / "predictor" / "model.safetensors").is_file()
 
 
 def test_resume_continues_global_step(cli_root):

@@ -344,11 +344,11 @@ def test_export_cli_on_saved_artifact(trained, tmp_path, capsys):
     from aermani.runtime.artifact import save_artifact
 
     m, norm = trained["regime_diffusion"], _normalizer()
-    save_artifact(tmp_path / "predictor.pt", m, norm, SPEC, {"trained_steps": 60})
-    assert export_main([str(tmp_path / "predictor.pt"), str(tmp_path / "out.pt")]) == 0
+    save_artifact(tmp_path / "predictor", m, norm, SPEC, {"trained_steps": 60})
+    assert export_main([str(tmp_path / "predictor"), str(tmp_path / "out.pt")]) == 0
     assert "rel err" in capsys.readouterr().out
-    save_artifact(tmp_path / "untrained.pt", m, norm, SPEC, {"trained_steps": 0})
-    assert export_main([str(tmp_path / "untrained.pt"), str(tmp_path / "x.pt")]) == 2
+    save_artifact(tmp_path / "untrained", m, norm, SPEC, {"trained_steps": 0})
+    assert export_main([str(tmp_path / "untrained"), str(tmp_path / "x.pt")]) == 2
 
 
 def test_onnx_export_runs_without_the_package(trained, tmp_path):

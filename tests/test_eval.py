@@ -163,8 +163,8 @@ def test_payload_attached_after_A_detached_after_B_full_mission():
 
 @pytest.mark.slow
 def test_learned_predictor_checkpoint_path_flies_and_counts(tmp_path):
-    """run_closed_loop(cfg, predictor=<predictor.pt>) with an (untrained) checkpoint: no crash or hang, failures
-    counted. Set AERMANI_TEST_PREDICTOR to a predictor.pt to run it."""
+    """run_closed_loop(cfg, predictor=<a run's predictor>) with an (untrained) checkpoint: no crash or hang, failures
+    counted. Set AERMANI_TEST_PREDICTOR to a run's predictor to run it."""
     import os
 
     ckpt = os.environ.get("AERMANI_TEST_PREDICTOR")

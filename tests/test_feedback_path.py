@@ -55,7 +55,7 @@ def test_model_slope_recovers_a_fitted_linear_system(tmp_path):
     model = build_model("linear", spec)
     model.prepare(norm.normalize_frames(torch.as_tensor(frames, dtype=torch.float32)),
                   norm.normalize_h(torch.as_tensor(H, dtype=torch.float32)), len(frames))
-    path = save_artifact(tmp_path / "predictor.pt", model, norm, spec, {"trained_steps": 0})
+    path = save_artifact(tmp_path / "predictor", model, norm, spec, {"trained_steps": 0})
     J = fp.model_slope(BatchPredictor(path), frames[:16])
     np.testing.assert_allclose(J, np.broadcast_to(A, J.shape), atol=2e-3 * np.abs(A).max())
     rep = fp.slope_report(J, np.broadcast_to(A, J.shape))

@@ -40,7 +40,7 @@ def _rows(out_dir) -> list[dict]:
 
 
 def test_parallel_flights_equal_the_serial_run(tmp_path):
-    predictor = _gp_predictor(tmp_path / "gp.pt")
+    predictor = _gp_predictor(tmp_path / "gp")
     cfg = {"payloads_g": [300, 500], "speeds": [1.0], "trials": 2, "plots": False, "progress": False,
            "mission": {"truncate_after": "grasp"}}
     metrics = {}

@@ -376,7 +376,7 @@ def test_train_and_evaluate_open_loop_through_the_cli(tmp_path):
     m = json.loads((run / "metrics.json").read_text())
     assert m["train/steps"] == 12 and "val/rmse_norm/H6" in m and "val/rmse_norm/H7" not in m
     out = tmp_path / "eval"
-    cli("evaluate.py", "eval=open_loop", f"ckpt_path={run / 'predictor.pt'}", *data, "eval.n_samples=4",
+    cli("evaluate.py", "eval=open_loop", f"ckpt_path={run / 'predictor'}", *data, "eval.n_samples=4",
         "eval.window_stride=3", "logger=csv", f"hydra.run.dir={out}", root=tmp_path)
     e = json.loads((out / "metrics.json").read_text())
     assert e["open_loop/rmse_norm"] > 0 and "open_loop/rmse_norm/H6" in e
@@ -432,7 +432,7 @@ def test_an_oracle_model_cannot_fly(tmp_path):
     model = build_model("linear", spec)
     norm = Normalizer(torch.zeros(19), torch.ones(19), torch.zeros(6), torch.ones(6))
     meta = {"schema": DATA_SCHEMA, "trained_steps": 0, "vehicle": nb.crazyflie().as_dict()}
-    path = save_artifact(tmp_path / "o.pt", model, norm, spec, meta)
+    path = save_artifact(tmp_path / "o", model, norm, spec, meta)
     with pytest.raises(UserError, match="1 oracle input.*not a predictor a vehicle can fly"):
         OnlinePredictor(path)
 
@@ -446,9 +446,9 @@ def test_oracle_run_trains_and_scores_through_the_cli_and_needs_its_inputs_at_ev
     cli("train.py", "model=mlp", *data, "data.oracle_inputs=[vbat]", "trainer.max_steps=6", "logger=csv",
         f"hydra.run.dir={run}", root=tmp_path)
     out = tmp_path / "eval"
-    cli("evaluate.py", "eval=open_loop", f"ckpt_path={run / 'predictor.pt'}", *data, "data.oracle_inputs=[vbat]",
+    cli("evaluate.py", "eval=open_loop", f"ckpt_path={run / 'predictor'}", *data, "data.oracle_inputs=[vbat]",
         "eval.n_samples=2", "logger=csv", f"hydra.run.dir={out}", root=tmp_path)
     assert json.loads((out / "metrics.json").read_text())["open_loop/rmse_norm"] > 0
-    bad = cli("evaluate.py", "eval=open_loop", f"ckpt_path={run / 'predictor.pt'}", *data, "eval.n_samples=2",
+    bad = cli("evaluate.py", "eval=open_loop", f"ckpt_path={run / 'predictor'}", *data, "eval.n_samples=2",
               f"hydra.run.dir={tmp_path / 'bad'}", root=tmp_path, check=False)
     assert bad.returncode == 2 and "oracle input" in bad.stderr.strip().splitlines()[-1]

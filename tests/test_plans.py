@@ -26,8 +26,9 @@ EXCERPT = ROOT / "tests" / "data" / "nanobench"
 
 
 def _captured(name: str, **values: str) -> list[str]:
-    """The command lines of a captured file (its first line says how it was made), placeholders filled in."""
-    lines = (CAPTURED / name).read_text().splitlines()[1:]
+    """The command lines of a captured file (its first line says how it was made), placeholders filled in; a run's
+    artifact, predictor.pt when they were captured, is the predictor folder runs write since."""
+    lines = [line.replace("/predictor.pt", "/predictor") for line in (CAPTURED / name).read_text().splitlines()[1:]]
     for key, value in values.items():
         lines = [line.replace("{" + key + "}", value) for line in lines]
     return lines
@@ -128,7 +129,7 @@ def test_the_study_plan_runs_what_run_py_planned(tmp_path, capsys):
     assert runs(printed) == runs(want) and len(runs(want)) == 2 * (11 * 3 + 1 + 5)
     assert [ln for ln in printed if ln.startswith("[link]")] == [ln for ln in want if ln.startswith("[link]")]
     bench = next(ln for ln in printed if ln.startswith("[history_L10_s0 bench]"))
-    assert f"-m experiments.bench_inference --checkpoint {tmp_path}/history/L10_s0/predictor.pt" in bench
+    assert f"-m experiments.bench_inference --checkpoint {tmp_path}/history/L10_s0/predictor " in bench
     assert bench.endswith(f"--jsonl {tmp_path}/history/L10_s0/bench/latency.jsonl")
     assert not (tmp_path / "history").exists()  # a dry run writes nothing
 
@@ -154,6 +155,12 @@ def test_a_step_is_done_when_its_output_exists_is_newer_than_its_input_and_repor
     os.utime(predictor, (now, now))
     assert not is_done(metrics, predictor)  # stale: trained further since it was scored
     assert not is_done(metrics, tmp_path / "missing.pt")  # scored a predictor that is gone
+    folder = tmp_path / "run" / "predictor"  # the artifact folder training writes: compared by its own time
+    folder.mkdir(parents=True)
+    os.utime(folder, (now - 100, now - 100))
+    assert is_done(metrics, folder)
+    os.utime(folder, (now + 100, now + 100))
+    assert not is_done(metrics, folder)
     _stamp(metrics, now + 10, '{"train/steps": 30')  # unreadable: redo it
     assert is_done(metrics, predictor) and not is_done(metrics, at_least=(("train/steps", 1),))
     assert not is_done(None)  # a step with no output always runs

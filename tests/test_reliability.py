@@ -176,7 +176,7 @@ def world(tmp_path_factory) -> dict:
         (run / "checkpoints").mkdir(parents=True)
         torch.save({"epoch": 0, "global_step": 3, "state_dict": {}, "loops": {}, "aermani": _mlp_artifact()},
                    run / "checkpoints" / "last.ckpt")
-    save_artifact(base / "good" / "predictor.pt", *_good_parts())
+    save_artifact(base / "good" / "predictor", *_good_parts())
     before = _tree_hashes(base)
 
     def run(item):
@@ -227,7 +227,7 @@ def test_refusal_is_one_line_before_any_work(world, case):
     slug = "".join(ch if ch.isalnum() else "_" for ch in case)
     assert not (world["base"] / "fresh" / slug).exists(), "a dataset folder was created"
     run = world["base"] / "runs" / slug
-    assert not any((run / f).exists() for f in ("checkpoints", "metrics.json", "predictor.pt", "csv"))
+    assert not any((run / f).exists() for f in ("checkpoints", "metrics.json", "predictor", "csv"))
 
 
 def test_no_file_changed_and_no_payload_ran(world):
@@ -265,14 +265,16 @@ def _full_disk(*args, **kwargs):
     raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
 
-def test_full_disk_names_the_file_and_keeps_the_previous_artifact(tmp_path, monkeypatch):
-    path = save_artifact(tmp_path / "predictor.pt", *_good_parts())
-    good = path.read_bytes()
-    monkeypatch.setattr(torch, "save", _full_disk)
-    with pytest.raises(UserError, match=r"predictor.pt: disk full .*previous file is unchanged"):
+def test_full_disk_names_the_folder_and_keeps_the_previous_artifact(tmp_path, monkeypatch):
+    from aermani.runtime import pretrained
+
+    path = save_artifact(tmp_path / "predictor", *_good_parts())
+    good = _tree_hashes(path)
+    monkeypatch.setattr(pretrained, "save_file", _full_disk)
+    with pytest.raises(UserError, match=r"predictor: disk full .*previous folder is unchanged"):
         save_artifact(path, *_good_parts())
-    assert path.read_bytes() == good
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["predictor.pt"]  # no temporary file left
+    assert _tree_hashes(path) == good
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["predictor"]  # no temporary folder left
 
 
 def test_full_disk_keeps_the_previous_dataset(tmp_path, monkeypatch):
@@ -295,12 +297,14 @@ def test_outputs_are_written_0644(tmp_path):
 
     old = os.umask(0o022)
     try:
-        files = [save_artifact(tmp_path / "predictor.pt", *_good_parts()),
-                 write_metrics_json(tmp_path / "metrics.json", {"a": 1.0})]
+        art = save_artifact(tmp_path / "predictor", *_good_parts())
+        metrics = write_metrics_json(tmp_path / "metrics.json", {"a": 1.0})
     finally:
         os.umask(old)
-    assert [oct(p.stat().st_mode & 0o777) for p in files] == ["0o644", "0o644"]
-    assert json.loads(files[1].read_text()) == {"a": 1.0}
+    files = [art / "config.json", art / "model.safetensors", metrics]
+    assert [oct(p.stat().st_mode & 0o777) for p in files] == ["0o644"] * 3
+    assert oct(art.stat().st_mode & 0o777) == "0o755"  # the folder as mkdir makes one
+    assert json.loads(metrics.read_text()) == {"a": 1.0}
 
 
 def test_pool_workers_exit_when_their_parent_is_killed(tmp_path):

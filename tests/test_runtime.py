@@ -39,7 +39,7 @@ def _artifact(tmp_path, name):
     rng = np.random.default_rng(0)
     norm = Normalizer(rng.normal(size=ARM.frame_dim), rng.uniform(0.5, 2, ARM.frame_dim), rng.normal(size=ARM.h_dim),
                       rng.uniform(0.5, 2, ARM.h_dim))
-    path = save_artifact(tmp_path / f"{name}.pt", model.eval(), norm, SPEC, {"schema": DATA_SCHEMA, "trained_steps": 1})
+    path = save_artifact(tmp_path / name, model.eval(), norm, SPEC, {"schema": DATA_SCHEMA, "trained_steps": 1})
     return model, norm, path
 
 

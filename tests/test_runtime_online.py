@@ -21,7 +21,7 @@ def ckpt(tmp_path_factory):
     g = torch.Generator().manual_seed(1)
     norm = Normalizer(torch.randn(24, generator=g), 1 + torch.rand(24, generator=g),
                       torch.randn(8, generator=g), 1 + torch.rand(8, generator=g))
-    path = tmp_path_factory.mktemp("art") / "predictor.pt"
+    path = tmp_path_factory.mktemp("art") / "predictor"
     save_artifact(path, build_model("mlp", SPEC), norm, SPEC, {"trained_steps": 1})
     return path, norm
 

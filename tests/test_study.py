@@ -55,8 +55,8 @@ def test_dry_run_plans_every_setting_and_seed_with_the_zero_point(tmp_path):
     evals = [ln for ln in lines if " closed_loop] " in ln or " open_loop] " in ln]
     assert all("logger.wandb.job_type=eval" in ln and "++logger.wandb.config={git_commit:" in ln for ln in evals)
     figures = next(ln for ln in lines if ln.startswith("[report figures]"))
-    assert f"--regime {tmp_path}/history/L10_s0/predictor.pt" in figures
-    assert f"--plain {tmp_path}/history/no_encoder_s0/predictor.pt" in figures and "asmc_s0/closed_loop" in figures
+    assert f"--regime {tmp_path}/history/L10_s0/predictor" in figures
+    assert f"--plain {tmp_path}/history/no_encoder_s0/predictor" in figures and "asmc_s0/closed_loop" in figures
     assert sum(ln.startswith(("[report aggregate_history]", "[report dashboard_history]")) for ln in lines) == 2
     assert next(ln for ln in lines if ln.startswith("[report aggregate_history]")).endswith("--wandb")
     assert not (tmp_path / "history").exists()  # a dry run writes nothing
@@ -89,7 +89,7 @@ def test_all_studies_train_shared_settings_once(tmp_path):
     assert f"{tmp_path}/steps/K20_s0 -> ../history/L10_s0" in out
     assert f"{tmp_path}/embed/no_encoder_s0 -> ../history/no_encoder_s0" in out
     # the K study times every K (and the zero point), whichever study's folder trained it
-    benches = re.findall(r" bench\] .*--checkpoint (\S+)/predictor.pt", out)
+    benches = re.findall(r" bench\] .*--checkpoint (\S+)/predictor", out)
     assert sorted(Path(b).name for b in benches) == ["K10_s0", "K50_s0", "K5_s0", "L10_s0", "no_encoder_s0"]
 
 
@@ -111,8 +111,7 @@ def test_finished_steps_are_skipped_and_stale_ones_redone(tmp_path):
     steps = {step.name: step for step in runner.job(r, args, "abc", timed=False).steps}
     folder = r.folder(tmp_path)
     assert not steps["train"].done()
-    folder.mkdir(parents=True)
-    (folder / "predictor.pt").write_bytes(b"x")
+    (folder / "predictor").mkdir(parents=True)
     (folder / "metrics.json").write_text(json.dumps({"train/steps": 20}))
     assert not steps["train"].done()  # trained less than asked: resume
     (folder / "metrics.json").write_text(json.dumps({"train/steps": 50}))
@@ -123,8 +122,13 @@ def test_finished_steps_are_skipped_and_stale_ones_redone(tmp_path):
     (folder / "closed_loop" / "metrics.json").write_text(json.dumps({"closed_loop/trials": 3}))
     assert steps["closed_loop"].done()
     later = time.time() + 10
-    os.utime(folder / "predictor.pt", (later, later))
+    os.utime(folder / "predictor", (later, later))
     assert not steps["closed_loop"].done()  # trained further since it was evaluated
+    old = grid.planned(["history"], [1])[0]  # a run folder from before the artifact folder: its predictor.pt is scored
+    old.folder(tmp_path).mkdir(parents=True)
+    (old.folder(tmp_path) / "predictor.pt").write_bytes(b"x")
+    step = next(s for s in runner.job(old, args, "abc", timed=False).steps if s.name == "closed_loop")
+    assert step.newer_than == old.folder(tmp_path) / "predictor.pt" and "predictor.pt" in " ".join(step.command)
 
 
 def _fake_run(root: Path, name: str, open_loop: dict, closed: dict | None = None, steps: int = 50):
@@ -213,8 +217,8 @@ def test_figures_on_a_tiny_trained_checkpoint(tmp_path):
         runs[model] = tmp_path / model
         cli("train.py", f"model={model}", "debug=fdr", *TINY_DATA, f"hydra.run.dir={runs[model]}", root=tmp_path)
     out = tmp_path / "figs"  # the runs' .hydra/config.yaml name their dataset by its absolute data.root
-    proc = _script("figures", "all", "--regime", str(runs["regime_diffusion"] / "predictor.pt"),
-                   "--plain", str(runs["diffusion"] / "predictor.pt"), "--samples", "300", "--out-dir", str(out))
+    proc = _script("figures", "all", "--regime", str(runs["regime_diffusion"] / "predictor"),
+                   "--plain", str(runs["diffusion"] / "predictor"), "--samples", "300", "--out-dir", str(out))
     assert proc.returncode == 0, proc.stderr[-3000:]
     for name in ("fig2_tsne", "fig4_pca", "embedding_rt"):
         assert (out / f"{name}.png").stat().st_size > 1000
@@ -223,7 +227,7 @@ def test_figures_on_a_tiny_trained_checkpoint(tmp_path):
     assert set(pca) == {"with regime", "without regime"} and all(v["rmse_norm"] > 0 for v in pca.values())
     emb = json.loads((out / "embedding_rt.json").read_text())
     assert isinstance(emb["flight"], int)
-    proc = _script("figures", "embedding", "--regime", str(runs["diffusion"] / "predictor.pt"), "--out-dir", str(out))
+    proc = _script("figures", "embedding", "--regime", str(runs["diffusion"] / "predictor"), "--out-dir", str(out))
     assert proc.returncode != 0 and "no encoder" in proc.stderr
 
 
@@ -275,7 +279,8 @@ def test_runner_executes_each_step_once_in_parallel_then_links(tmp_path, monkeyp
         if run == "K50_s1" and label == "open_loop":
             return 1  # one failure: that step writes nothing
         if label == "train":
-            write(log.parent / "predictor.pt", b"x")
+            (log.parent / "predictor").mkdir(exist_ok=True)
+            write(log.parent / "predictor" / "config.json", "{}")
             write(log.parent / "metrics.json", json.dumps({"train/steps": 5}))
         elif label == "bench":
             (log.parent / "bench").mkdir(exist_ok=True)

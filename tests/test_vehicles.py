@@ -181,13 +181,13 @@ def test_every_model_trains_scores_runs_online_and_exports(name, v, logs, tmp_pa
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert sorted(k for k in metrics if k.startswith("val/rmse_norm/")) == [f"val/rmse_norm/{h}" for h in v.h_names]
 
-    art = load_artifact(tmp_path / "predictor.pt")  # rebuilt with no config at hand
+    art = load_artifact(tmp_path / "predictor")  # rebuilt with no config at hand
     assert art.vehicle == v and (art.spec.frame_dim, art.spec.h_dim) == (v.frame_dim, v.h_dim)
     dm = FlightDataModule(OmegaConf.to_container(cfg.data, resolve=True), art.spec)
     frames, H = dm.validation_flight_windows()
     assert frames.shape[1:] == (art.spec.history + 1, v.frame_dim) and H.shape[2] == v.h_dim
 
-    pred = BatchPredictor(tmp_path / "predictor.pt", seed=0, backend="eager")
+    pred = BatchPredictor(tmp_path / "predictor", seed=0, backend="eager")
     m = run_open_loop(pred, frames[:40], H[:40], pred.h_std, n_samples=4, point_samples=2)
     assert metrics_h_dim(m) == v.h_dim and np.isfinite(m["open_loop/rmse_norm"])
     assert ("open_loop/crps" in m) == art.model.probabilistic
@@ -225,7 +225,7 @@ def test_the_command_line_trains_and_scores_the_crazyflie(logs, tmp_path):
             "data.segment_s=4", "data.batch_size=32"]
     cli("train.py", "model=mlp", *data, "trainer.max_steps=5", "logger=none", f"hydra.run.dir={tmp_path}/run",
         root=tmp_path)
-    ckpt = tmp_path / "run" / "predictor.pt"
+    ckpt = tmp_path / "run" / "predictor"
     cli("evaluate.py", f"ckpt_path={ckpt}", "eval=open_loop", *data, f"hydra.run.dir={tmp_path}/eval", root=tmp_path)
     table = (tmp_path / "eval" / "table.md").read_text()
     assert "| method | H1 | H2 | H3 | H4 | H5 | H6 | mean |" in table and "H7" not in table

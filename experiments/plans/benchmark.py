@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 from aermani.atomic_files import write_text
+from aermani.conventions import run_artifact
 
 from .. import RESULTS, ROOT, tables
 from ..orchestrator import Job, Step, python, run, say, show
@@ -73,7 +74,7 @@ def jobs(a, rates: dict[str, str], budgets: dict[str, int]) -> list[Job]:
                 continue
             run_name = f"{name}_s{seed}"
             folder = a.out / "train" / run_name
-            predictor = folder / "predictor.pt"
+            predictor = run_artifact(folder)
             scored = a.out / "open_loop" / run_name
             oracle = (ORACLE_INPUTS,) if name in ORACLES else ()
             open_loop = Step("open_loop", python("evaluate.py", "eval=open_loop", f"ckpt_path={predictor}", *oracle,

@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 from aermani.atomic_files import write_text
+from aermani.conventions import run_artifact
 from aermani.data.nanobench_splits import NAMES
 
 from .. import ROOT, tables
@@ -70,7 +71,7 @@ def jobs(a, rates: dict[str, str], budgets: dict[str, int]) -> list[Job]:
                 run_name = f"{split}_{name}_s{seed}"
                 log = (f"task_name={TASK}", f"run_name={run_name}", "logger=csv")
                 folder = a.out / split / "train" / f"{name}_s{seed}"
-                predictor, scored = folder / "predictor.pt", a.out / split / "open_loop" / f"{name}_s{seed}"
+                predictor, scored = run_artifact(folder), a.out / split / "open_loop" / f"{name}_s{seed}"
                 oracle = tuple(o for o in overrides if o.startswith("data.oracle_inputs="))
                 command = python("evaluate.py", "eval=open_loop", f"ckpt_path={predictor}", *_data(a, split), *oracle,
                                  "eval.n_samples=16", f"eval.window_stride={a.eval_stride}", *log,

@@ -7,7 +7,7 @@ open loop (Table I) and closed loop on one Table II cell, and for the K study ti
 
 Each run lives in <root>/<study>/<setting>_s<seed>/ (train.py's run folder; open_loop/, closed_loop/ and bench/
 below it, each step's log beside them). Rerunning the same command skips what is done and resumes what is not
-(orchestrator.py's skip rule: a training that reports --steps steps, an evaluation newer than predictor.pt, a
+(orchestrator.py's skip rule: a training that reports --steps steps, an evaluation newer than the run's predictor, a
 closed loop with --trials trials); settings shared between studies are trained once (study/grid.py) and linked. A
 failed step is reported and the rest goes on (a failed training stops only its own run's evaluations); the exit
 status is 1 if anything failed. W&B runs (offline) are grouped by study, job_type train or eval, tagged with every
@@ -22,6 +22,8 @@ import shlex
 import sys
 import time
 from pathlib import Path
+
+from aermani.conventions import run_artifact
 
 from .. import RESULTS, ROOT
 from ..orchestrator import Job, Step, python, run, say, show
@@ -56,7 +58,7 @@ def _evaluate(r: Run, a, commit: str, kind: str, folder: str | None = None, samp
     """evaluate.py eval=<kind> into <run>/<folder> (default: the kind's name), the sampler overrides added."""
     folder = folder or kind
     run_dir = r.folder(a.root)
-    predictor = None if r.model == "none" else run_dir / "predictor.pt"
+    predictor = None if r.model == "none" else run_artifact(run_dir)
     model = ["model=none"] if predictor is None else [f"ckpt_path={predictor}"]
     cell = [*CELL, f"eval.trials={a.trials}"] if kind == "closed_loop" else []
     # evaluate.py logs metrics only: the W&B run's config says what was evaluated
@@ -74,10 +76,10 @@ def _evaluate(r: Run, a, commit: str, kind: str, folder: str | None = None, samp
 def _bench(r: Run, a) -> Step:
     run_dir = r.folder(a.root)
     out = run_dir / "bench" / "latency.jsonl"
-    command = python("-m", "experiments.bench_inference", "--checkpoint", str(run_dir / "predictor.pt"),
+    command = python("-m", "experiments.bench_inference", "--checkpoint", str(run_artifact(run_dir)),
                      "--backends", a.bench_backends, "--calls", str(a.bench_calls), "--ref-calls",
                      str(max(10, a.bench_calls // 4)), "--threads", "1", "--jsonl", str(out))
-    return Step("bench", command, run_dir / "bench.log", out, newer_than=run_dir / "predictor.pt", needs="train")
+    return Step("bench", command, run_dir / "bench.log", out, newer_than=run_artifact(run_dir), needs="train")
 
 
 def job(r: Run, a, commit: str, timed: bool) -> Job:
@@ -114,7 +116,7 @@ def report(a, studies: list[str]) -> Job:
     paper_point = {f"{symbol}{value}" for symbol, value in PAPER.items()}
     paper = next(folder for setting, folder in first.items() if setting in paper_point)
     steps.append(Step("figures", python("-m", "experiments.study.figures", "all", "--regime",
-                                        str(paper / "predictor.pt"), "--plain", str(first[ZERO] / "predictor.pt"),
+                                        str(run_artifact(paper)), "--plain", str(run_artifact(first[ZERO])),
                                         "--closed-loop", str(paper / "closed_loop"), str(first[ASMC] / "closed_loop"),
                                         "--labels", "regime diffusion", "ASMC alone", "--out-dir",
                                         str(out / "figures")),

@@ -147,7 +147,7 @@ def cost_section(st: dict, lat: dict, settings: list[str], path_name: str, png: 
     ax.set_title("accuracy against cost: DDPM with K steps (o), DDIM with 5 (s)", fontsize=9)
     fig.tight_layout()
     save_figure(fig, png)
-    return ("## Latency per K\n\n`python -m experiments.bench_inference --checkpoint <run>/predictor.pt` (one "
+    return ("## Latency per K\n\n`python -m experiments.bench_inference --checkpoint <run>/predictor` (one "
             f"thread, batch 1, path `{path_name}`), mean ± std over seeds. DDIM-5 is the same checkpoint drawn by "
             f"DDIM with 5 steps, scored by `evaluate.py eval=open_loop {' '.join(DDIM5.overrides)}` "
             f"(`<run>/{DDIM5.folder}`).\n\n"

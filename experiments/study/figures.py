@@ -1,13 +1,13 @@
 """The paper's figures from trained runs (checkpoints as arguments; the data is the one the run trained on).
 
-    python -m experiments.study.figures tsne      --run <run dir | predictor.pt>       Fig. 2: t-SNE of measured H
+    python -m experiments.study.figures tsne      --run <run dir | its predictor>       Fig. 2: t-SNE of measured H
     python -m experiments.study.figures pca       --regime <ckpt> --plain <ckpt>         Fig. 4: PCA of predicted H
     python -m experiments.study.figures mission   --closed-loop <dir> <dir> [--labels A B]   Fig. 3: missions flown
     python -m experiments.study.figures embedding --regime <ckpt>                         r_t over grasps/releases
     python -m experiments.study.figures all --regime <ckpt> --plain <ckpt> [--closed-loop <dir> <dir>]
 
-A checkpoint is a run's predictor.pt; its run folder's .hydra/config.yaml says which dataset it was trained on (the
-cached one is loaded, or generated again from that config). --closed-loop takes evaluate.py eval=closed_loop run
+A checkpoint is a run folder or its predictor; the run folder's .hydra/config.yaml says which dataset it was trained
+on (the cached one is loaded, or generated again from that config). --closed-loop takes evaluate.py eval=closed_loop run
 folders (their plots/ hold the flown paths). Each figure is written to --out-dir (default experiments/results/figures)
 with a .md beside it stating command, commit, hardware, wall time and the checkpoints' training budget.
 """
@@ -36,8 +36,11 @@ LABELS = {"arm_pose_class": ("arm configuration", ("tucked", "forward", "back"))
 
 
 def _ckpt(path: Path) -> Path:
+    """A run folder's artifact (conventions.run_artifact), or `path` itself when it is one."""
+    from aermani.conventions import run_artifact
+
     path = Path(path)
-    return path / "predictor.pt" if path.is_dir() else path
+    return path if (path / "config.json").is_file() or not path.is_dir() else run_artifact(path)
 
 
 def load(path: Path):
@@ -50,7 +53,7 @@ def load(path: Path):
     ckpt = _ckpt(path)
     cfg_file = ckpt.parent / ".hydra" / "config.yaml"
     if not cfg_file.is_file():
-        raise SystemExit(f"{ckpt}: no {cfg_file} beside it; pass the predictor.pt of a train.py run folder")
+        raise SystemExit(f"{ckpt}: no {cfg_file} beside it; pass a train.py run folder or its predictor")
     art = load_artifact(ckpt)
     data = OmegaConf.to_container(OmegaConf.load(cfg_file).data, resolve=True)
     dm = FlightDataModule(data, art.spec)
@@ -263,8 +266,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("figure", choices=("tsne", "pca", "mission", "embedding", "all"))
     ap.add_argument("--run", type=Path, help="tsne: a run folder or checkpoint (default: --regime)")
-    ap.add_argument("--regime", type=Path, help="predictor.pt of a regime_diffusion run")
-    ap.add_argument("--plain", type=Path, help="predictor.pt of a diffusion (no encoder) run")
+    ap.add_argument("--regime", type=Path, help="a regime_diffusion run folder or its predictor")
+    ap.add_argument("--plain", type=Path, help="a diffusion (no encoder) run folder or its predictor")
     ap.add_argument("--closed-loop", type=Path, nargs="+", default=[], help="evaluate.py eval=closed_loop folders")
     ap.add_argument("--labels", nargs="+", default=None, help="one per --closed-loop folder")
     ap.add_argument("--samples", type=int, default=3000, help="tsne: samples embedded")

@@ -16,6 +16,7 @@ import hydra
 from omegaconf import DictConfig
 
 from aermani.config_files import CONF_DIR, check_user_config_dir
+from aermani.conventions import RUN_ARTIFACT
 
 os.environ.setdefault("WANDB_MODE", "offline")  # no account or network needed; `wandb sync` uploads later
 os.environ.setdefault("WANDB_SILENT", "true")  # its ~30 lines a run become one (aermani.run_loggers.finish_wandb)
@@ -52,7 +53,7 @@ def refuse_shadowed_user_configs() -> None:
 
 def _outputs(out_dir: Path, metric: str | None) -> dict:
     rows = {"run folder": out_dir}
-    for name in ("metrics.json", "predictor.pt", "table.md", "checkpoints/last.ckpt", "h_vs_hat.png",
+    for name in ("metrics.json", RUN_ARTIFACT, "table.md", "checkpoints/last.ckpt", "h_vs_hat.png",
                  "learning_curves.png"):
         if (out_dir / name).exists():
             rows[name] = out_dir / name

@@ -1,9 +1,10 @@
-"""Atomic file writes: a temporary file beside the target, renamed over it only once complete.
+"""Atomic file writes: a temporary file (or folder) beside the target, renamed over it only once complete.
 
 A crash, a kill or a full disk mid-write never leaves a partial file where a good one was; the result gets the
 permissions of any other file the process creates (0644 under the usual umask 022, where mkstemp alone gives 0600).
 Every file the project writes goes through ``atomic_write`` (or ``write_text``, ``save_figure``); Lightning's
-checkpoints through training.checkpoint_io, which calls it too.
+checkpoints through training.checkpoint_io, which calls it too; a folder written as one (a dataset, a predictor
+artifact) through ``atomic_directory``.
 """
 
 from __future__ import annotations
@@ -11,7 +12,9 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import shutil
 import tempfile
+import uuid
 from pathlib import Path
 
 from aermani.errors import UserError
@@ -67,6 +70,58 @@ def atomic_write(path):
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def fsync_dir(path) -> None:
+    """Make a folder's entries (a rename into it, the files in it) durable."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:  # pragma: no cover (platforms without directory fds)
+        return
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_directory(path, tmp_prefix: str | None = None):
+    """Yield a new empty folder beside ``path`` (``tmp_prefix`` + pid + a random part; default ``.<name>.tmp-``);
+    on a clean exit its files are fsynced and given the default mode, and it takes the place of ``path``. A folder (or file) already at ``path``
+    is renamed aside first and removed after the swap: at every instant ``path`` is the complete old folder, the
+    complete new one or, between the two renames, absent with the old one beside it. On any error the temporary
+    folder is removed and ``path`` is left as it was; a full disk is one line naming ``path``."""
+    path = Path(path)
+    prefix = f".{path.name}.tmp-" if tmp_prefix is None else tmp_prefix
+    tmp = path.parent / f"{prefix}{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    with naming_full_disk(path):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.mkdir()
+    kept = "the previous folder is unchanged" if path.exists() else "nothing was written under that name"
+    try:
+        with naming_full_disk(path, kept):
+            yield tmp
+        mode = default_file_mode()  # a library may write 0600 (safetensors does)
+        for f in tmp.iterdir():
+            if f.is_file():
+                with open(f, "rb") as fh:
+                    os.fsync(fh.fileno())
+                os.chmod(f, mode)
+        fsync_dir(tmp)
+        if path.exists() or path.is_symlink():
+            old = path.parent / f".old-{path.name}-{uuid.uuid4().hex[:8]}"
+            os.rename(path, old)
+            os.rename(tmp, path)
+            if old.is_dir() and not old.is_symlink():
+                shutil.rmtree(old, ignore_errors=True)
+            else:
+                old.unlink()
+        else:
+            os.rename(tmp, path)
+        fsync_dir(path.parent)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
 def write_text(path, text: str) -> Path:

@@ -12,12 +12,26 @@ The widths belong to the vehicle (aermani.vehicle.Vehicle), recorded by every da
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 GRAVITY = 9.81
 
 # Data-collection schema tag; a checkpoint records it and refuses data of another schema.
 DATA_SCHEMA = "aermani-flight/1"
+
+# A training run folder's artifact: the folder training writes (runtime/pretrained.py), and the torch file runs wrote
+# before it (still read).
+RUN_ARTIFACT = "predictor"
+LEGACY_RUN_ARTIFACT = "predictor.pt"
+
+
+def run_artifact(run_dir) -> Path:
+    """A training run folder's artifact: its predictor/ folder, or the predictor.pt of a run written before it."""
+    run_dir = Path(run_dir)
+    legacy = run_dir / LEGACY_RUN_ARTIFACT
+    return legacy if legacy.is_file() and not (run_dir / RUN_ARTIFACT).exists() else run_dir / RUN_ARTIFACT
 
 
 def check_rate_divides(fast_hz: float, slow_hz: float, fast_name: str, slow_name: str) -> int:

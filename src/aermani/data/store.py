@@ -56,14 +56,13 @@ import os
 import shutil
 import subprocess
 import time
-import uuid
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from aermani.atomic_files import naming_full_disk
+from aermani.atomic_files import atomic_directory, naming_full_disk
 from aermani.conventions import DATA_SCHEMA
 from aermani.data import config as dcfg
 from aermani.errors import UserError
@@ -272,27 +271,13 @@ def base_meta(c: dict) -> dict:
 
 
 # ------------------------------------------------------------------------------ write/read --
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:  # pragma: no cover (platforms without directory fds)
-        return
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def write_dataset(path, train: dict, validation: dict, meta: dict, overwrite: bool = False) -> Path:
     """Atomically write a dataset directory (see module docstring). Returns the final path."""
     path = Path(path)
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} already holds a dataset; pass overwrite=True to replace it")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.parent / f"{_tmp_prefix(path)}{os.getpid()}-{uuid.uuid4().hex[:8]}"
-    tmp.mkdir()
     kept = f"the dataset at {path} is {'unchanged' if path.exists() else 'not written'}"
-    try:
+    with atomic_directory(path, _tmp_prefix(path)) as tmp:
         meta = dict(meta)
         meta["arrays"], meta["files"] = {}, {}
         vehicle = dataset_vehicle(meta)
@@ -304,20 +289,6 @@ def write_dataset(path, train: dict, validation: dict, meta: dict, overwrite: bo
             meta["arrays"][split] = {k: {"shape": list(a.shape), "dtype": str(a.dtype)} for k, a in arrays.items()}
         with naming_full_disk(path / "meta.json", kept), open(tmp / "meta.json", "w") as f:
             json.dump(meta, f, indent=1, sort_keys=True, default=_json_default)
-            f.flush()
-            os.fsync(f.fileno())
-        _fsync_dir(tmp)
-        if path.exists():  # overwrite: move the old one aside first, drop it after the swap
-            old = path.parent / f".old-{path.name}-{uuid.uuid4().hex[:8]}"
-            os.rename(path, old)
-            os.rename(tmp, path)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.rename(tmp, path)
-        _fsync_dir(path.parent)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return path
 
 

@@ -27,7 +27,7 @@ def _checkpoint(cfg: DictConfig) -> str | None:
     if (cfg.get("model") or {}).get("name") == "none":
         return None
     if not cfg.get("ckpt_path"):
-        raise ValueError("ckpt_path is required (a predictor.pt or .ckpt of a training run), or pass model=none")
+        raise ValueError("ckpt_path is required (a training run's predictor or .ckpt), or pass model=none")
     return str(cfg.ckpt_path)
 
 

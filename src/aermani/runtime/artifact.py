@@ -1,4 +1,4 @@
-"""One checkpoint format from which any residual model is rebuilt with no config at hand.
+"""One artifact format from which any residual model is rebuilt with no config at hand.
 
 An artifact is a plain dict (tensors, lists, numbers, strings):
     format      ARTIFACT_FORMAT
@@ -10,11 +10,16 @@ An artifact is a plain dict (tensors, lists, numbers, strings):
     meta        data schema, data key (the training set's content hash), vehicle (Vehicle.as_dict(); an
                 artifact without one is the simulated arm's), trained_steps, package version, ...
     digest      sha256 over all of the above (runtime/artifact_integrity.py): a changed file is refused
-It is stored standalone (``predictor.pt`` in every run folder) and inside every Lightning checkpoint under
-the key ``"aermani"``, so ``load_artifact`` accepts either file.
+It is stored in one of two containers with the same fields and digest:
+    a folder    config.json + model.safetensors (runtime/pretrained.py): ``Artifact.save_pretrained(dir)``,
+                ``save_artifact``; what training writes (``predictor/`` in every run folder)
+    a torch file the dict under the key ``"aermani"`` of every Lightning checkpoint, or the dict itself
+                (``predictor.pt``, what training wrote before the folder): read, no longer written standalone
+``load_artifact`` accepts any of them, ``Artifact.from_pretrained(dir)`` the folder.
 
-Loading runs no code from the file: ``torch.load(weights_only=True)`` unpickles only tensors and plain containers
-(dict, list, tuple, str, numbers), which is all either file holds; anything else is refused before it is built.
+Loading runs no code from the file: JSON and safetensors hold only data, and ``torch.load(weights_only=True)``
+unpickles only tensors and plain containers (dict, list, tuple, str, numbers), which is all a torch file holds;
+anything else is refused before it is built.
 """
 
 from __future__ import annotations
@@ -27,11 +32,11 @@ from pathlib import Path
 
 import torch
 
-from aermani.atomic_files import atomic_write
 from aermani.data.normalization import Normalizer
 from aermani.errors import MissingFileError, UserError
 from aermani.models.base import MODEL_REGISTRY, ResidualModel, WindowSpec, build_model
-from aermani.runtime.artifact_integrity import DIGEST_KEY, artifact_digest, check_integrity
+from aermani.runtime.artifact_integrity import DIGEST_KEY, FIELD_TYPES, artifact_digest, check_integrity
+from aermani.runtime.pretrained import read_pretrained, write_pretrained
 from aermani.vehicle import Vehicle, arm_vehicle, vehicle_from_config
 
 ARTIFACT_FORMAT = "aermani-predictor/1"
@@ -52,6 +57,15 @@ class Artifact:
     @property
     def vehicle(self) -> Vehicle:
         return artifact_vehicle(self.meta)
+
+    def save_pretrained(self, directory) -> Path:
+        """Write this artifact as the folder `directory` (config.json + model.safetensors), atomically."""
+        return save_artifact(directory, self.model, self.normalizer, self.spec, self.meta)
+
+    @classmethod
+    def from_pretrained(cls, directory) -> Artifact:
+        """The artifact in the folder `directory` (written by save_pretrained or a training run's predictor/)."""
+        return artifact_from_dict(read_pretrained(directory), f"artifact {directory}")
 
     def with_inference(self, inference: str | None = None, inference_steps: int | None = None) -> Artifact:
         """The same weights drawn by another reverse process (diffusion models): inference "ddpm" or "ddim",
@@ -111,26 +125,32 @@ def artifact_dict(model: ResidualModel, normalizer: Normalizer, spec: WindowSpec
     return d
 
 
-def save_artifact(path, model: ResidualModel, normalizer: Normalizer, spec: WindowSpec, meta: dict) -> Path:
-    """Write atomically: a crash or a full disk mid-write never leaves a partial file where a good one was."""
-    path = Path(path)
-    with atomic_write(path) as tmp:
-        torch.save(artifact_dict(model, normalizer, spec, meta), tmp)
-    return path
+def save_artifact(directory, model: ResidualModel, normalizer: Normalizer, spec: WindowSpec, meta: dict) -> Path:
+    """Write the artifact as the folder `directory` (config.json + model.safetensors) beside its target, then
+    renamed onto it: a crash or a full disk mid-write never leaves a partial folder where a good one was."""
+    return write_pretrained(directory, artifact_dict(model, normalizer, spec, meta))
 
 
 def artifact_from_dict(d: dict, where: str = "artifact") -> Artifact:
     """The model, statistics and metadata of an artifact dict; `where` (the file) starts every refusal."""
     if d.get("format") != ARTIFACT_FORMAT:
         raise UserError(f"{where}: artifact format {d.get('format')!r} is not {ARTIFACT_FORMAT!r}")
-    missing = [k for k in ("model_name", "model_config", "spec", "normalizer", "state_dict", "meta") if k not in d]
+    missing = [k for k in FIELD_TYPES if k not in d]
     if missing:
         raise UserError(f"{where}: artifact ({ARTIFACT_FORMAT}) lacks the field(s) {missing}: not written by aermani")
+    if isinstance(d["model_name"], str) and d["model_name"] not in MODEL_REGISTRY:
+        raise UserError(f"{where}: model_name {d['model_name']!r} is not a model of this version; allowed: "
+                        f"{sorted(MODEL_REGISTRY)}")
     check_integrity(d, where)
     try:
         spec = WindowSpec(**d["spec"])
     except (TypeError, ValueError) as exc:
         raise UserError(f"{where}: its window spec {d['spec']!r} is not one ({_first_line(exc)})") from None
+    widths = {"frame_mean": spec.frame_dim, "frame_std": spec.frame_dim, "h_mean": spec.h_dim, "h_std": spec.h_dim}
+    for key, n in widths.items():
+        if len(d["normalizer"][key]) != n:
+            raise UserError(f"{where}: normalizer {key} has {len(d['normalizer'][key])} entries; its window spec "
+                            f"needs {n} (frame_dim={spec.frame_dim}, h_dim={spec.h_dim})")
     vehicle = artifact_vehicle(d["meta"])
     if vehicle.window_dims() != {"frame_dim": spec.frame_dim - spec.extra_dim, "h_dim": spec.h_dim}:
         raise UserError(f"{where}: artifact spec frame_dim={spec.frame_dim}, h_dim={spec.h_dim} does not fit its "
@@ -139,7 +159,7 @@ def artifact_from_dict(d: dict, where: str = "artifact") -> Artifact:
         model = build_model(d["model_name"], spec, **d["model_config"])
     except (TypeError, ValueError, KeyError) as exc:
         raise UserError(f"{where}: cannot rebuild its model {d['model_name']!r} from the config it holds "
-                        f"({_first_line(exc)}); models: {sorted(MODEL_REGISTRY)}") from None
+                        f"({_first_line(exc)})") from None
     # eval() first: a model may refresh internal state on the train->eval switch (mlp's spectral-norm
     # power iteration); the saved state must be what is evaluated.
     model.eval()
@@ -157,7 +177,8 @@ def read_checkpoint(path) -> dict:
     the file; refuses (UserError) a missing, corrupt or foreign file, and one that would run code."""
     path = Path(path)
     if not path.is_file():
-        raise MissingFileError(f"checkpoint {path} does not exist (pass the predictor.pt or a .ckpt of a run)")
+        raise MissingFileError(f"checkpoint {path} does not exist (pass a run's predictor folder, a predictor.pt or "
+                               "a .ckpt)")
     try:
         with warnings.catch_warnings():  # e.g. "pickle protocol 4": noise on stderr, the checks below decide
             warnings.simplefilter("ignore")
@@ -184,7 +205,9 @@ def artifact_entry(raw: dict, path) -> dict:
 
 
 def load_artifact(path) -> Artifact:
-    """Load a standalone artifact or a Lightning checkpoint written by aermani's training."""
+    """Load an artifact folder (what training writes), a standalone predictor.pt or a Lightning checkpoint."""
+    if Path(path).is_dir():
+        return Artifact.from_pretrained(path)
     return artifact_from_dict(artifact_entry(read_checkpoint(path), path), f"checkpoint {path}")
 
 

@@ -26,6 +26,9 @@ def resume_path(cfg, out_dir: Path) -> str | None:
     """ckpt_path when given, else the run folder's checkpoints/last.ckpt when it exists and resume is on."""
     if cfg.get("ckpt_path"):
         path = Path(cfg.ckpt_path)
+        if path.is_dir():
+            raise UserError(f"ckpt_path={cfg.ckpt_path} is a folder (a predictor artifact holds no training state); "
+                            "pass a checkpoints/*.ckpt of a training run, or ckpt_path=null to start fresh")
         if not path.is_file():
             raise MissingFileError(f"ckpt_path={cfg.ckpt_path} does not exist (a .ckpt of a training run, "
                                    "or ckpt_path=null to start fresh)")

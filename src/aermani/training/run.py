@@ -107,8 +107,9 @@ def build_module(cfg: DictConfig, spec, **overrides):
 
 
 def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
-    """Train, checkpoint, and write ``metrics.json`` plus ``predictor.pt`` into the run folder. ``checked``: what
-    check_run(cfg) returned when the caller ran it already."""
+    """Train, checkpoint, and write ``metrics.json`` plus the artifact folder ``predictor/`` (config.json +
+    model.safetensors) into the run folder. ``checked``: what check_run(cfg) returned when the caller ran it
+    already."""
     spec, ckpt = checked if checked is not None else check_run(cfg)
     import lightning as L
     import torch
@@ -116,6 +117,7 @@ def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
     from aermani.data.datamodule import FlightDataModule
     from aermani.eval.metrics import write_metrics_json
     from aermani.run_loggers import build_loggers, finish_wandb, log_figures
+    from aermani.conventions import LEGACY_RUN_ARTIFACT, RUN_ARTIFACT
     from aermani.runtime.artifact import save_artifact
     from aermani.training.checkpoint_io import AtomicCheckpointIO
     from aermani.training.resume import earlier_wall_s, keep_earlier_curves
@@ -161,8 +163,10 @@ def train(cfg: DictConfig, checked: tuple | None = None) -> float | None:
         "model/params": _count_params(module.model),
     })
     if trainer.is_global_zero:
-        save_artifact(out_dir / "predictor.pt", module.eval_model, module.normalizer, spec,
+        save_artifact(out_dir / RUN_ARTIFACT, module.eval_model, module.normalizer, spec,
                       module.artifact()["meta"])
+        # a run folder trained further since it wrote a predictor.pt holds one artifact, the new one
+        (out_dir / LEGACY_RUN_ARTIFACT).unlink(missing_ok=True)
         write_metrics_json(out_dir / "metrics.json", metrics)
         curve = _learning_curves(trainer, out_dir, cfg.model.name)
         log_figures(trainer.loggers, {"learning_curves": curve} if curve else {})
