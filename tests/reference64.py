@@ -4,7 +4,8 @@ Two float32 implementations of one computation (the reverse process as the refer
 native C++ or a rewritten graph; a layer and its gradients, reference and fused) round differently: other
 summation orders, FMA or not, other vector widths on another CPU. Comparing them with each other at a fixed
 tolerance passes or fails by chance on some CPU. Instead each is compared with the same computation in float64
-(e.g. `reverse_process` with dtype=float64: exact to ~1e-16 against float32's 1e-7) within `float32_bound`:
+(e.g. `reverse_process` with dtype=float64, `predict` for the point models: exact to ~1e-16 against float32's 1e-7) within
+`float32_bound`:
 
     |impl - ref64| <= SPREAD * max |eager32 - ref64| + K * EPS32 * max(1, max |ref64|)
 
@@ -21,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import copy
 
+import gpytorch
 import torch
 from diffusers.schedulers import scheduling_ddim, scheduling_ddpm
 
@@ -60,7 +62,8 @@ def float32_normals():
 
 
 def _as(model, dtype):
-    return model if next(model.parameters()).dtype == dtype else copy.deepcopy(model).to(dtype).eval()
+    current = next(t.dtype for t in model.state_dict().values() if t.is_floating_point())  # linear: buffers only
+    return model if current == dtype else copy.deepcopy(model).to(dtype).eval()
 
 
 @torch.no_grad()
@@ -94,6 +97,16 @@ def last_step(model, frames: torch.Tensor, x: torch.Tensor, dtype=torch.float64)
     xs, cond = x.to(dtype).reshape(n * B, *x.shape[2:]), m.condition(frames.to(dtype)).repeat(n, 1)
     with _scheduler_noise_from(lambda shape, dtype: torch.zeros(tuple(shape), dtype=dtype)):
         return m.scheduler.step(m.denoiser(xs, t, cond), t, xs).prev_sample.view_as(x)
+
+
+@torch.no_grad()
+def predict(model, frames: torch.Tensor, dtype=torch.float64) -> torch.Tensor:
+    """model.predict(frames) in `dtype` on a copy of the model: the same computation, the GP's Cholesky jitter
+    included (gpytorch adds a smaller one in float64 by default; here the float32 one)."""
+    m = _as(model, dtype)
+    jitter = gpytorch.settings.variational_cholesky_jitter.value(torch.float32)
+    with gpytorch.settings.variational_cholesky_jitter(float_value=jitter, double_value=jitter):
+        return m.predict(frames.to(dtype))
 
 
 def float32_bound(ref64: torch.Tensor, eager32: torch.Tensor, steps: int, scale: float | None = None) -> float:

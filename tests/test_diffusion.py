@@ -1,4 +1,4 @@
-"""Diffusion models, fast sampler and TorchScript export."""
+"""Diffusion models, fast sampler and their TorchScript and ONNX export (the point models': test_export.py)."""
 
 import json
 import shutil
@@ -324,20 +324,13 @@ def test_torchscript_export_matches_package(trained, tmp_path):
                                     transform=norm.denormalize_h)
 
 
-def test_export_refuses_untrained_and_non_diffusion(trained, tmp_path):
+def test_export_refuses_an_untrained_model(trained, tmp_path):
     m, norm = trained["diffusion"], _normalizer()
     with pytest.raises(ValueError, match="untrained"):
         export_artifact(Artifact(m, norm, m.spec, {"trained_steps": 0}), tmp_path / "a.pt")
     with pytest.raises(ValueError, match="untrained"):
         export_artifact(Artifact(m, norm, m.spec, {}), tmp_path / "a.pt")
-
-    class NotDiffusion(torch.nn.Module):
-        name = "mlp"
-
-    other = Artifact(m, norm, m.spec, {"trained_steps": 5})
-    other.model = NotDiffusion()
-    with pytest.raises(ValueError, match="diffusion models"):
-        export_artifact(other, tmp_path / "a.pt")
+    assert not list(tmp_path.iterdir())
 
 
 def test_export_cli_on_saved_artifact(trained, tmp_path, capsys):

@@ -1,6 +1,6 @@
 """One pipeline for any vehicle: chi in R^(6+n), n from conf/vehicle (the simulated arm n = 2, the Crazyflie n = 0).
 
-Every model is trained, saved, reloaded, scored open loop (Table I, CRPS), run online and (diffusion) exported for
+Every model is trained, saved, reloaded, scored open loop (Table I, CRPS), run online and exported (TorchScript) for
 both, on small synthetic CSV logs whose residual is a known function of the state; the fused training kernels and
 the native sampler are checked against the reference at n = 0.
 """
@@ -203,14 +203,13 @@ def test_every_model_trains_scores_runs_online_and_exports(name, v, logs, tmp_pa
     with pytest.raises(ValueError, match=f"expected {v.frame_dim}"):
         online.push(np.zeros(d + 1), np.zeros(d), np.zeros(d))
 
-    if art.model.is_diffusion:
-        from aermani.runtime.export import export_artifact
+    from aermani.runtime.export import export_artifact
 
-        ts = torch.jit.load(str(export_artifact(art, tmp_path / "m.pt")))
-        assert json.loads(ts.meta_json)["vehicle"] == v.as_dict() and ts.h_dim == v.h_dim
-        noise = torch.zeros(ts.n_noise, 3, ts.horizon, ts.h_dim)
-        out = ts(torch.as_tensor(frames[:3], dtype=torch.float32), noise, 1)
-        assert out.shape == (3, art.spec.horizon, v.h_dim) and torch.isfinite(out).all()
+    ts = torch.jit.load(str(export_artifact(art, tmp_path / "m.pt")))
+    assert json.loads(ts.meta_json)["vehicle"] == v.as_dict() and ts.h_dim == v.h_dim
+    x = torch.as_tensor(frames[:3], dtype=torch.float32)
+    out = ts(x, torch.zeros(ts.n_noise, 3, ts.horizon, ts.h_dim), 1) if art.model.is_diffusion else ts(x)
+    assert out.shape == (3, art.spec.horizon, v.h_dim) and torch.isfinite(out).all()
 
 
 def test_the_command_line_trains_and_scores_the_crazyflie(logs, tmp_path):

@@ -71,6 +71,8 @@ class ResidualModel(nn.Module):
     use_ema: bool = False  # evaluate with an exponential moving average of the weights
     # config keys that choose how the same function is computed, not which one: a run may resume with another value
     execution_keys: tuple[str, ...] = ()
+    # execution-key values an export (runtime/export.py) computes with: ops that trace and that ONNX has
+    export_options: dict = {}
 
     def __init__(self, spec: WindowSpec, config=None):
         super().__init__()

@@ -176,8 +176,10 @@ class GPResidual(ResidualModel):
                 alpha = torch.linalg.solve_triangular(chol.mT, s.variational_distribution.mean.unsqueeze(-1),
                                                       upper=True)
                 inv_ls = 1.0 / covar.base_kernel.lengthscale
-                terms = (z * inv_ls, inv_ls, covar.outputscale.view(-1, 1, 1) * alpha,
-                         self.gp.mean_module.constant.view(-1, 1, 1))
+                # detached: plain constants of the fixed model (gpytorch's constant keeps its grad even here),
+                # which a traced export (runtime/export.py) may hold
+                terms = tuple(t.detach() for t in (z * inv_ls, inv_ls, covar.outputscale.view(-1, 1, 1) * alpha,
+                                                   self.gp.mean_module.constant.view(-1, 1, 1)))
             self._mean_cache = (key, terms)
         return self._mean_cache[1]
 
@@ -195,7 +197,7 @@ class GPResidual(ResidualModel):
             nu = {"matern12": 0.5, "matern32": 1.5, "matern52": 2.5}[kernel]
             r = math.sqrt(2 * nu) * d
             k = torch.exp(-r) * (1 if nu == 0.5 else (1 + r if nu == 1.5 else 1 + r + r * r / 3))
-        return (c + k @ scaled_alpha).squeeze(-1).mT
+        return (c + k @ scaled_alpha).squeeze(-1).transpose(0, 1)  # (T, B) -> (B, T); ONNX has no mT
 
     def _repeat(self, x: torch.Tensor) -> torch.Tensor:
         return x.unsqueeze(-2).expand(*x.shape[:-1], self.spec.horizon, x.shape[-1])

@@ -32,6 +32,7 @@ class GPT2Residual(ResidualModel):
     name = "gpt2"
     use_ema = True
     execution_keys = ("engine",)
+    export_options = {"engine": "lean"}  # transformers' mask building uses aten::diff, which ONNX lacks
 
     def __init__(self, spec: WindowSpec, config: GPT2ResidualConfig | None = None):
         config = config or GPT2ResidualConfig()

@@ -48,7 +48,7 @@ def _share_constants(model) -> None:
                 node.input[i] = alias[name]
 
 
-class _FixedStep(nn.Module):
+class FixedStep(nn.Module):
     """module(frames, noise, final_step) with final_step baked in (ONNX graphs take tensors only)."""
 
     def __init__(self, module, final_step: int):
@@ -59,18 +59,18 @@ class _FixedStep(nn.Module):
         return self.module(frames, noise, self.final_step)
 
 
-def to_onnx_bytes(module, final_step: int, frames, noise, dynamic_batch: bool = False,
-                  metadata: dict | None = None) -> bytes:
-    """Trace module(frames, noise, final_step) into one ONNX graph (K-step loop unrolled, constants shared)."""
+def to_onnx_bytes(module, inputs: dict, batch_axes: dict | None = None, metadata: dict | None = None) -> bytes:
+    """Trace module(*inputs.values()) (the tensors named by the keys) into one ONNX graph with the output "h" (loops
+    unrolled, constants shared). batch_axes: {input name: its batch axis} for a batch free at run time (h's is 0);
+    None fixes the traced sizes."""
     import onnx
 
-    axes = {"frames": {0: "batch"}, "noise": {1: "batch"}, "h": {0: "batch"}} if dynamic_batch else None
+    axes = {**{k: {a: "batch"} for k, a in batch_axes.items()}, "h": {0: "batch"}} if batch_axes else None
     buf = io.BytesIO()
     with warnings.catch_warnings(), torch.no_grad():
         warnings.simplefilter("ignore")  # the TorchScript-based exporter is deprecated but needs no onnxscript
-        torch.onnx.export(_FixedStep(module, final_step), (frames, noise), buf, dynamo=False, opset_version=18,
-                          input_names=["frames", "noise"], output_names=["h"], dynamic_axes=axes,
-                          do_constant_folding=True)
+        torch.onnx.export(module, tuple(inputs.values()), buf, dynamo=False, opset_version=18,
+                          input_names=list(inputs), output_names=["h"], dynamic_axes=axes, do_constant_folding=True)
     model = onnx.load_from_string(buf.getvalue())
     _share_constants(model)
     for k, v in (metadata or {}).items():
@@ -82,7 +82,7 @@ def export_core_onnx(core, batch: int, final_step: int) -> bytes:
     """Serialized ONNX model of one reverse process: inputs frames (B, L+1, F), noise (n_noise, B, S, h_dim)."""
     frames = torch.zeros(batch, core.L1, core.frame_dim)
     noise = torch.zeros(core.n_noise, batch, core.S, core.h_dim)
-    return to_onnx_bytes(core, final_step, frames, noise)
+    return to_onnx_bytes(FixedStep(core, final_step), {"frames": frames, "noise": noise})
 
 
 class OnnxCore:
