@@ -1,7 +1,7 @@
 """Stand-ins for train.py and evaluate.py in the tests of the experiment plans: each writes, from its command line's
 own overrides and in milliseconds, what the real command leaves behind for a plan's skip rule and readers (a
-metrics.json, the predictor folder, a learning curve). The same stand-in produced tests/data/plan_commands/ from the bash
-scripts the plans replace (capture.sh there), so both sides saw the same results.
+metrics.json, the predictor folder, a learning curve). The same stand-in produced tests/data/plan_commands/ from the
+bash scripts the plans replace (capture.sh there), so both sides saw the same results.
 
 The stand-in's results: a search run scores |log10(lr / 0.002)| (the rate nearest 0.002 wins); gpt2's learning curve
 falls by 40% over its last third while it trains fewer than FALLING_BELOW steps (so the budget rule doubles it),

@@ -4,8 +4,8 @@ Two float32 implementations of one computation (the reverse process as the refer
 native C++ or a rewritten graph; a layer and its gradients, reference and fused) round differently: other
 summation orders, FMA or not, other vector widths on another CPU. Comparing them with each other at a fixed
 tolerance passes or fails by chance on some CPU. Instead each is compared with the same computation in float64
-(e.g. `reverse_process` with dtype=float64, `predict` for the point models: exact to ~1e-16 against float32's 1e-7) within
-`float32_bound`:
+(e.g. `reverse_process` with dtype=float64, `predict` for the point models: exact to ~1e-16 against float32's 1e-7)
+within `float32_bound`:
 
     |impl - ref64| <= SPREAD * max |eager32 - ref64| + K * EPS32 * max(1, max |ref64|)
 

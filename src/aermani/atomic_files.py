@@ -87,10 +87,10 @@ def fsync_dir(path) -> None:
 @contextlib.contextmanager
 def atomic_directory(path, tmp_prefix: str | None = None):
     """Yield a new empty folder beside ``path`` (``tmp_prefix`` + pid + a random part; default ``.<name>.tmp-``);
-    on a clean exit its files are fsynced and given the default mode, and it takes the place of ``path``. A folder (or file) already at ``path``
-    is renamed aside first and removed after the swap: at every instant ``path`` is the complete old folder, the
-    complete new one or, between the two renames, absent with the old one beside it. On any error the temporary
-    folder is removed and ``path`` is left as it was; a full disk is one line naming ``path``."""
+    on a clean exit its files are fsynced and given the default mode, and it takes the place of ``path``. A folder
+    (or file) already at ``path`` is renamed aside first and removed after the swap: at every instant ``path`` is the
+    complete old folder, the complete new one or, between the two renames, absent with the old one beside it. On any
+    error the temporary folder is removed and ``path`` is left as it was; a full disk is one line naming ``path``."""
     path = Path(path)
     prefix = f".{path.name}.tmp-" if tmp_prefix is None else tmp_prefix
     tmp = path.parent / f"{prefix}{os.getpid()}-{uuid.uuid4().hex[:8]}"
