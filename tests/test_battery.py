@@ -323,7 +323,8 @@ def test_closed_loop_trials_are_written_with_the_usual_mode(tmp_path):
     finally:
         os.umask(old)
     modes = {p.name: oct(p.stat().st_mode & 0o777) for p in tmp_path.iterdir()}
-    assert modes == {"closed_loop_trials.csv": "0o644", "closed_loop_table.md": "0o644", "metrics.json": "0o644"}
+    assert modes == {"closed_loop_trials.csv": "0o644", "closed_loop_table.md": "0o644", "table.md": "0o644",
+                     "metrics.json": "0o644"}
 
 
 # ---------------------------------------------------------------------------------------- one run per folder --

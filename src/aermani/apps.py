@@ -133,9 +133,9 @@ def _eval_job(cfg: DictConfig):
     try:
         refuse_shadowed_user_configs()
         refuse_single_run_of_sweep()
-        report(check_evaluation, cfg)  # every refusal that needs no flight and no scoring, before Lightning loads
+        prepared = report(check_evaluation, cfg)  # every refusal that needs no flight and no scoring, before Lightning
         console.setup()
-        report(evaluate, cfg)
+        report(evaluate, cfg, prepared)
         console.summary(f"eval {cfg.eval.name}", _outputs(Path(cfg.paths.output_dir), f"{cfg.eval.name}/rmse_norm"))
     finally:
         lock.release()

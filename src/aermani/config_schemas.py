@@ -19,7 +19,7 @@ from hydra.core.config_store import ConfigStore
 from aermani.control.asmc import ASMCConfig
 from aermani.control.mission import MissionConfig
 from aermani.data.config import DataConfig
-from aermani.eval.closed_loop import ClosedLoopSettings
+from aermani.eval.closed_loop import ClosedLoopConfig
 from aermani.eval.open_loop import OpenLoopConfig
 from aermani.models.registry import MODELS, config_class
 from aermani.models.window import WindowConfig
@@ -35,7 +35,7 @@ SCHEMAS = (
     ("window", "_schema", WindowConfig),
     ("data", "_schema", DataConfig),
     ("eval", "_open_loop_schema", OpenLoopConfig),
-    ("eval", "_closed_loop_schema", ClosedLoopSettings),
+    ("eval", "_closed_loop_schema", ClosedLoopConfig),
     ("predictor", "_schema", PredictorOptions),
     ("vehicle", "_schema", VehicleConfig),
     # a model's settings (model.config), selected by its YAML's defaults (config: <model>)

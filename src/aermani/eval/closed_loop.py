@@ -1,23 +1,22 @@
-"""Closed-loop evaluation: a mission flown by the ASMC with a residual predictor (Table II).
+"""Closed-loop evaluation: a mission flown by the ASMC with a residual predictor (Table II), and its runner.
 
 One trial composes four parts, each testable alone: the timing plan (eval/trial_timing.py: which loops run at a
-physics step), the hand-over and guard policy (eval/handover.py: who supplies H_hat, prefill, the 2 Hz filter, the
+physics step), the hand-over and guard policy (eval/handover.py: who supplies H_hat, prefill, the H_hat filter, the
 predictor's frames), the recorder and scores (eval/trial_record.py) and the failure checks (eval/failures.py). What
 differs between trials (wind, gusts, sensor noise, initial offset) is drawn per seed (eval/trial_conditions.py); the
 mission comes from its registry (control/mission.py: ``mission.name``, ``mission.path``).
 
-Rates. Physics at ``physics_hz`` (400), the predictor fed one frame (chi_j, chi_dot_j, tau_{j-1}) every 1/data_hz
-(100 Hz, the models' training rate) from the same *measured* (noisy) stream the controller sees; the ASMC runs at
-``control_hz`` (50), queries the predictor right after that frame was pushed, and its command is held (ZOH) until the
-next control step. The mission starts with ``mission.ground_s`` on the ground, so the buffer is full before lift-off.
+Rates. Physics at ``physics_hz``; the predictor is fed one frame (chi_j, chi_dot_j, tau_{j-1}) every 1/data_hz (the
+models' training rate) from the same *measured* (noisy) stream the controller sees; the ASMC runs at ``control_hz``,
+queries the predictor right after that frame was pushed, and its command is held (ZOH) until the next control step.
+The mission starts with ``mission.ground_s`` on the ground, so the buffer is full before lift-off.
 
-Arm rows at the servo rate (``joint_hz``, 400): the paper's arm runs under ros2_control in torque mode, so the joint
-rows of eq. (10) are re-evaluated every 1/joint_hz with H_hat and sigma_hat held: at the 50 Hz control rate the
-light coupled arm's discrete loop gain dt Kd / J_min exceeds 2 and the arm limit-cycles (docs/decisions.md). The
-attitude rows likewise run at ``attitude_hz`` (400) with the desired tilt held.
+Inner loops. The paper's arm runs under ros2_control in torque mode, so the joint rows of eq. (10) are re-evaluated
+every 1/joint_hz with H_hat and sigma_hat held, and the attitude rows every 1/attitude_hz with the desired tilt held:
+at the control rate alone the light arm's discrete loop is unstable (docs/decisions.md, Controller).
 
 Payload events (grasp, release) come from the mission's event times; a failure ends that trial, is counted, and the
-run goes on.
+run goes on. ``ClosedLoopRunner`` is the evaluation runner (eval/runner.py) that flies every cell.
 """
 
 from __future__ import annotations
@@ -27,9 +26,9 @@ import csv
 import math
 import multiprocessing as mp
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
 
@@ -45,25 +44,30 @@ from aermani.eval.trial_record import SCORES, TrialRecorder
 from aermani.eval.trial_timing import TimingPlan
 from aermani.runtime.predictor_options import PredictorOptions
 
-__all__ = ["FAILURES", "ClosedLoopConfig", "ClosedLoopSettings", "FailureConfig", "run_closed_loop", "run_trial",
+__all__ = ["FAILURES", "ClosedLoopConfig", "ClosedLoopRunner", "FailureConfig", "run_closed_loop", "run_trial",
            "summarize", "validate"]
 
 
-@dataclass
-class ClosedLoopSettings:
-    """eval=closed_loop's schema (conf/eval/closed_loop.yaml): the Table II protocol. Why the rates, the hand-over,
-    the filter and the guards are what they are: docs/decisions.md."""
+RUNNER = "aermani.eval.closed_loop.ClosedLoopRunner"
 
+
+@dataclass
+class ClosedLoopConfig:
+    """eval=closed_loop's schema (conf/eval/closed_loop.yaml): the Table II protocol, the runner that flies it and
+    the configs it flies with. Why the rates, the hand-over, the filter and the guards are what they are:
+    docs/decisions.md."""
+
+    _target_: str = RUNNER
     name: str = "closed_loop"
     payloads_g: list = field(default_factory=lambda: [300, 500])
     speeds: list = field(default_factory=lambda: [0.5, 1.0])  # metric names keep the full value: p300_v0.75
-    trials: int = 10  # per cell; trial i of a cell flies seed + i (the run's top-level seed)
+    trials: int = 10  # per cell; trial i of a cell flies seed + i
     workers: int = 2
     physics_hz: float = 400.0  # the trial's simulator rate (replaces sim.physics_hz)
     control_hz: float = 50.0  # the ASMC (replaces controller.control_hz)
     data_hz: float = 100.0  # predictor frames (the models' training rate)
     attitude_hz: float = 400.0  # inner attitude loop (rows 3-5, references held; = control_hz: none)
-    joint_hz: float = 400.0  # servo-rate arm rows (ros2_control torque mode); at 50 Hz the arm limit-cycles
+    joint_hz: float = 400.0  # servo-rate arm rows (ros2_control torque mode; = control_hz: none)
     h_prior: str = "auto"  # auto | none | nominal (auto: nominal for the controller alone, none with a model)
     # zero: Algorithm 1 (H_hat = 0 until the buffer is full; it cannot hold the vehicle); nominal: H_nom until the
     # buffer is full and z >= prefill_min_z (eval/handover.py)
@@ -81,6 +85,12 @@ class ClosedLoopSettings:
     progress: bool = True  # a progress bar with ETA on stderr, one line per finished cell
     mp_context: str = "fork"
     failure: FailureConfig = field(default_factory=FailureConfig)
+    # The configs a trial flies with; conf/eval/closed_loop.yaml wires in the run's (${controller}, ...).
+    seed: int = 0  # the first trial seed of every cell
+    predictor: Any = field(default_factory=dict)  # PredictorOptions fields: how each worker runs the checkpoint
+    controller: Any = field(default_factory=dict)
+    mission: Any = field(default_factory=dict)
+    sim: Any = field(default_factory=dict)
 
     def __post_init__(self):
         if isinstance(self.failure, dict):
@@ -106,17 +116,8 @@ class ClosedLoopSettings:
         for inner in ("joint_hz", "attitude_hz"):
             check_rate_divides(self.physics_hz, getattr(self, inner), "physics_hz", inner)
             check_rate_divides(getattr(self, inner), self.control_hz, inner, "control_hz")
-
-
-@dataclass
-class ClosedLoopConfig(ClosedLoopSettings):
-    """What the closed-loop runner flies: the protocol and the configs evaluate.py composes beside it."""
-
-    seed: int = 0
-    predictor: dict = field(default_factory=lambda: PredictorOptions().online_kwargs())  # OnlinePredictor options
-    controller: dict = field(default_factory=dict)
-    mission: dict = field(default_factory=dict)
-    sim: dict = field(default_factory=dict)
+        # OnlinePredictor's keyword arguments: the options that are set (null keeps the predictor's own default)
+        self.predictor = PredictorOptions.from_cfg(self.predictor).online_kwargs()
 
     @classmethod
     def from_dict(cls, d) -> "ClosedLoopConfig":
@@ -199,13 +200,15 @@ def validate(cfg: ClosedLoopConfig):
 
 # ------------------------------------------------------------------------------------------------ one trial
 def _make_predictor(spec, options: dict):
+    """The flight predictor of one worker process: built there, since an online predictor holds its buffer."""
     if spec is None:
         return None
-    if isinstance(spec, (str, Path)):
-        from aermani.runtime.online import make_predictor
-        from aermani.vehicle import arm_vehicle
+    from aermani.runtime.artifact import Artifact
 
-        return make_predictor(str(spec), arm_vehicle().h_dim, **options)  # the simulator flies the arm
+    if isinstance(spec, (str, Path, Artifact)):
+        from aermani.runtime.online import OnlinePredictor
+
+        return OnlinePredictor(spec, **options)
     if callable(spec) and not hasattr(spec, "estimate"):
         return spec()
     return spec  # already a predictor-like object (in-process runs)
@@ -326,37 +329,84 @@ def _jobs(cfg: ClosedLoopConfig, keep_first: bool) -> list:
             for p in cfg.payloads_g for v in cfg.speeds for i in range(int(cfg.trials))]
 
 
+def check_flies_in_sim(vehicle, what: str = "this checkpoint",
+                       instead: str = "score it with eval=open_loop on its data") -> None:
+    """The closed loop flies the simulated arm: a model of another vehicle has nothing to predict there."""
+    from aermani.errors import UserError
+    from aermani.vehicle import arm_vehicle
+
+    if vehicle != arm_vehicle():
+        raise UserError(f"eval=closed_loop flies the simulated arm vehicle; {what} is vehicle {vehicle.name!r}'s "
+                        f"({instead})")
+
+
+class ClosedLoopRunner:
+    """Table II as an evaluation runner (eval/runner.py): every cell (payload x speed) flown ``trials`` times.
+
+    Built from ClosedLoopConfig's fields (the eval=closed_loop node; every config error is refused here, once,
+    before any flight). out_dir: where plots, closed_loop_trials.csv, closed_loop_table.md, table.md and
+    metrics.json go (None: nothing is written). method: the table's row name (default: the controller, + H_hat
+    with a predictor)."""
+
+    def __init__(self, out_dir=None, method: str | None = None, **config):
+        self.cfg = ClosedLoopConfig.from_dict(config)
+        self.name = self.cfg.name
+        self.out_dir = None if out_dir is None else Path(out_dir)
+        self.method = method
+        validate(self.cfg)
+
+    def check(self, predictor) -> None:
+        """Refuse a checkpoint (an Artifact; None: the controller alone) of another vehicle than the arm."""
+        if predictor is not None:
+            check_flies_in_sim(predictor.vehicle)
+
+    def run(self, predictor=None) -> dict:
+        """Fly every cell and return the flat metrics (docs/design.md §8).
+
+        predictor: None (the controller alone), a loaded checkpoint (runtime.artifact.Artifact) or its path (each
+        worker builds its OnlinePredictor from it with the ``predictor`` options), or a picklable zero-argument
+        factory returning a predictor-like object."""
+        from aermani.eval.flight_progress import FlightProgress
+
+        cfg = self.cfg
+        controller = "ASMC + integral" if cfg.controller.get("integral") else "ASMC"
+        method = self.method or (controller if predictor is None else f"{controller} + H_hat")
+        jobs = _jobs(cfg, bool(cfg.plots and self.out_dir is not None))
+        wall0 = time.perf_counter()
+        workers = min(int(cfg.workers), len(jobs))
+        with FlightProgress(cfg.payloads_g, cfg.speeds, int(cfg.trials), method, enabled=cfg.progress) as bar:
+            if workers == 1:
+                results = _fly_here(jobs, predictor, cfg.predictor, bar)
+            else:
+                ctx = mp.get_context(cfg.mp_context)
+                with ctx.Pool(workers, initializer=_worker_init, initargs=(predictor, cfg.predictor)) as pool:
+                    results = [bar.done(r) for r in pool.imap(_worker_trial, jobs, chunksize=1)]
+        metrics = summarize(results, cfg)
+        metrics["closed_loop/wall_s"] = time.perf_counter() - wall0
+        if self.out_dir is not None:
+            write_outputs(results, metrics, cfg, self.out_dir, method)
+        return metrics
+
+
+def _fly_here(jobs: list, predictor, options: dict, bar) -> list:
+    """The flights in this process, as one worker flies them (one torch thread); the caller's thread count and
+    no predictor are left behind (a training run calls this between its steps)."""
+    import torch
+
+    threads = torch.get_num_threads()
+    try:
+        _worker_init(predictor, options)
+        return [bar.done(_worker_trial(j)) for j in jobs]
+    finally:
+        _WORKER.clear()
+        torch.set_num_threads(threads)
+
+
 def run_closed_loop(cfg, predictor=None, out_dir=None, method: str | None = None) -> dict:
-    """Fly every cell (payload x speed) ``trials`` times and return the flat metrics (docs/design.md §8).
-
-    cfg: ClosedLoopConfig or a dict of its fields; ``controller``, ``mission`` and ``sim`` hold those configs.
-    predictor: None (controller alone), a checkpoint path (each worker builds its OnlinePredictor), or a
-        picklable zero-argument factory returning a predictor-like object.
-    out_dir: where metrics.json (merged), closed_loop_trials.csv, closed_loop_table.md and plots go."""
-    from aermani.eval.flight_progress import FlightProgress
-
-    cfg = ClosedLoopConfig.from_dict(cfg)
-    validate(cfg)
-    controller = "ASMC + integral" if cfg.controller.get("integral") else "ASMC"
-    method = method or (controller if predictor is None else f"{controller} + H_hat")
-    jobs = _jobs(cfg, bool(cfg.plots and out_dir is not None))
-    wall0 = time.perf_counter()
-    workers = min(int(cfg.workers), len(jobs))
-    results = []
-    with FlightProgress(cfg.payloads_g, cfg.speeds, int(cfg.trials), method, enabled=cfg.progress) as bar:
-        if workers == 1:
-            _worker_init(predictor, cfg.predictor)
-            for j in jobs:
-                results.append(bar.done(_worker_trial(j)))
-        else:
-            ctx = mp.get_context(cfg.mp_context)
-            with ctx.Pool(workers, initializer=_worker_init, initargs=(predictor, cfg.predictor)) as pool:
-                results = [bar.done(r) for r in pool.imap(_worker_trial, jobs, chunksize=1)]
-    metrics = summarize(results, cfg)
-    metrics["closed_loop/wall_s"] = time.perf_counter() - wall0
-    if out_dir is not None:
-        write_outputs(results, metrics, cfg, Path(out_dir), method)
-    return metrics
+    """``ClosedLoopRunner(out_dir, method, **cfg).run(predictor)``; cfg: a ClosedLoopConfig or a dict of its
+    fields."""
+    fields = asdict(cfg) if isinstance(cfg, ClosedLoopConfig) else to_plain(cfg)
+    return ClosedLoopRunner(out_dir, method, **fields).run(predictor)
 
 
 def cell_results(results: list, payload_g: float, speed: float) -> list:
@@ -410,5 +460,7 @@ def write_outputs(results, metrics, cfg, out_dir: Path, method: str) -> None:
         w.writerow(CSV_FIELDS)
         for r in results:
             w.writerow([r[k] for k in CSV_FIELDS])
-    write_text(out_dir / "closed_loop_table.md", table2_markdown(metrics, method, cfg.payloads_g, cfg.speeds))
+    table = table2_markdown(metrics, method, cfg.payloads_g, cfg.speeds)
+    write_text(out_dir / "closed_loop_table.md", table)
+    write_text(out_dir / "table.md", table)  # every evaluation's table under one name
     write_metrics_json(out_dir / "metrics.json", metrics)

@@ -1,4 +1,5 @@
-"""Open-loop scoring of a residual predictor on held-out windows (paper Table I, docs/design.md §8).
+"""Open-loop evaluation: a residual predictor scored on held-out windows (paper Table I, docs/design.md §8), and its
+runner.
 
 The predictor sees physical frames (N, L+1, 3 D) and returns H_hat_t (N, D) physical, D = 6+n the vehicle's (the
 first element of its horizon, the one handed to the controller). RMSE is reported in physical units and normalized by
@@ -16,23 +17,37 @@ H^1) is scored per step: step 0 under ``prefix``, step k under ``{prefix}_step{k
 Subsets: ``subsets={name: boolean mask over the windows}`` scores the same predictions on those windows again under
 the prefix ``name`` (e.g. the windows just after a payload event), without drawing again.
 Predictions are made in batches of ``batch_size`` windows.
+
+``OpenLoopRunner`` is the evaluation runner (eval/runner.py): the validation flight, the events and controller-shift
+flights (data/benchmark_flights.py), the H vs H_hat figure and Table I's row.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from aermani import console
-from aermani.eval.metrics import coverage, crps_samples, rmse
+from aermani.atomic_files import write_text
+from aermani.conventions import dataclass_from_dict
+from aermani.eval.metrics import coverage, crps_samples, markdown_table, rmse
+from aermani.runtime.predictor_options import PredictorOptions
 from aermani.vehicle import h_names
+
+log = logging.getLogger(__name__)
+RUNNER = "aermani.eval.open_loop.OpenLoopRunner"
 
 
 @dataclass
 class OpenLoopConfig:
-    """eval=open_loop's schema (conf/eval/open_loop.yaml): the Table I protocol on the validation flight windows."""
+    """eval=open_loop's schema (conf/eval/open_loop.yaml): the Table I protocol on the validation flight windows, the
+    runner that scores it and the configs it scores with."""
 
+    _target_: str = RUNNER
     name: str = "open_loop"
     n_samples: int = 32  # samples per window for CRPS / coverage90 (probabilistic models)
     # probabilistic models' point estimate: the mean of this many samples (the first of them is also scored alone:
@@ -47,6 +62,11 @@ class OpenLoopConfig:
     benchmark: bool = True
     event_window_s: float = 2.0  # open_loop_events_post: windows whose current frame is within this long after an event
     plots: bool = True
+    # The configs it scores with; conf/eval/open_loop.yaml wires in the run's (${data}, ...).
+    seed: int = 0  # the draws of a probabilistic model
+    data: Any = field(default_factory=dict)
+    window: Any = field(default_factory=dict)  # the controller alone's window (a checkpoint brings its own)
+    predictor: Any = field(default_factory=dict)  # PredictorOptions fields: how the checkpoint draws
 
     def __post_init__(self):
         if int(self.point_samples) < 1:
@@ -59,6 +79,7 @@ class OpenLoopConfig:
             raise ValueError(f"eval.batch_size must be >= 1, got {self.batch_size}")
         if not float(self.event_window_s) > 0:
             raise ValueError(f"eval.event_window_s must be > 0 s, got {self.event_window_s}")
+        self.predictor = PredictorOptions.from_cfg(self.predictor)
 
 
 def _target(H) -> np.ndarray:
@@ -239,3 +260,105 @@ def table1_rows(metrics: dict, method: str) -> list[list[str]]:
         cells += [get(f"open_loop{step}/crps"), get(f"open_loop{step}/coverage90")]
         rows.append([label] + ["n/a" if v is None else f"{v:.3f}" for v in cells])
     return rows
+
+
+class OpenLoopRunner:
+    """Table I as an evaluation runner (eval/runner.py), built from OpenLoopConfig's fields (the eval=open_loop node;
+    its settings are refused here, before any scoring). out_dir: where h_vs_hat.png and table.md go (None: nothing
+    is written)."""
+
+    def __init__(self, out_dir=None, **config):
+        self.cfg = dataclass_from_dict(OpenLoopConfig, config, "eval")
+        self.name = self.cfg.name
+        self.out_dir = None if out_dir is None else Path(out_dir)
+
+    def check(self, predictor) -> None:
+        """Refuse, before any work, data this predictor (an Artifact, or None: the controller alone) cannot score:
+        another data schema or vehicle, a window the data cannot cut, unreadable or missing data."""
+        from aermani.conventions import DATA_SCHEMA
+        from aermani.data.config import resolve, window_dims
+        from aermani.data.sources import check_before_work
+        from aermani.models.base import WindowSpec
+        from aermani.vehicle import vehicle_from_config
+
+        data = dict(self.cfg.data)
+        vehicle = vehicle_from_config(data.get("vehicle"), "data.vehicle")
+        if predictor is not None:
+            predictor.check_compatible(None, DATA_SCHEMA, vehicle)
+        else:
+            WindowSpec.from_cfg(self.cfg.window, **window_dims(resolve(data)))
+        check_before_work(data)
+
+    def run(self, predictor) -> dict:
+        """Score ``predictor`` (an Artifact, or None: H_hat = 0) and return the flat metrics."""
+        from aermani.data.datamodule import FlightDataModule
+        from aermani.runtime.batch import BatchPredictor
+
+        ol = self.cfg
+        # diffusion draws through predictor.backend, as the closed loop flies
+        batch = (BatchPredictor(predictor, seed=ol.seed, **ol.predictor.batch_kwargs()) if predictor is not None
+                 else None)
+        spec = batch.artifact.spec if batch else dict(ol.window)  # the controller alone: the window config's L, S
+        dm = FlightDataModule(dict(ol.data), spec)
+        if batch:
+            batch.artifact.check_compatible(spec, dm.schema, dm.vehicle)
+        frames, H = dm.validation_flight_windows()
+        frames, H = frames[::ol.window_stride], H[::ol.window_stride]
+        dm.setup()
+        h_std = batch.h_std if batch else dm.normalizer.h_std.numpy()
+        scorer = batch if batch else ZeroBatchPredictor()
+        score_kw = dict(n_samples=ol.n_samples, point_samples=ol.point_samples, batch_size=ol.batch_size)
+        metrics = run_open_loop(scorer, frames, H, h_std, **score_kw)
+        metrics.update(self._benchmark_metrics(scorer, h_std, dm.spec, score_kw, dm.oracle))
+        method = batch.artifact.model_name if batch else "none"
+        if self.out_dir is not None:
+            if ol.plots:
+                self._plot(batch, scorer, frames, H, float(dm.cfg["log_hz"]), dm.vehicle.joint_names, method)
+            # The table last (metrics.json follows): a run that fails before leaves none that looks finished.
+            write_text(self.out_dir / "table.md", table1_markdown(metrics, method, ol.point_samples) + "\n")
+        return metrics
+
+    def _benchmark_metrics(self, scorer, h_std, spec, score_kw: dict, oracle: tuple[str, ...]) -> dict:
+        """The events and controller-shift flights (data/benchmark_flights.py), scored like the validation flight;
+        their windows carry the training windows' oracle inputs."""
+        from aermani.data import benchmark_flights
+
+        ol = self.cfg
+        if not ol.benchmark or ol.data.get("source") != "sim":
+            log.info("benchmark flights skipped (eval.benchmark=false or a non-simulated data source)")
+            return {}
+        flights = benchmark_flights.windows(dict(ol.data), int(spec.history), int(spec.horizon), ol.event_window_s,
+                                            oracle)
+        # Their CRPS and coverage use the point estimate's draws only: three times the windows of the validation
+        # flight, so no extra draws beyond the point estimate's.
+        score_kw = {**score_kw, "n_samples": min(score_kw["n_samples"], score_kw["point_samples"])}
+        ev_frames, ev_H, ev_mask = flights["events"]
+        out = run_open_loop(scorer, ev_frames, ev_H, h_std, prefix="open_loop_events",
+                            subsets={"open_loop_events_post": ev_mask}, **score_kw)
+        out.update(run_open_loop(scorer, *flights["shift"], h_std, prefix="open_loop_shift", **score_kw))
+        return out
+
+    def _plot(self, batch, scorer, frames, H, log_hz: float, joint_names, method: str) -> None:
+        """h_vs_hat.png: H against the prediction (and a probabilistic model's 5-95% band) over the validation
+        flight, on about 1500 evenly spaced windows rather than a second full sampling pass."""
+        from aermani.eval.plots import plot_residuals
+
+        ol = self.cfg
+        idx = np.arange(0, len(frames), max(1, len(frames) // 1500))
+        lo = hi = None
+        if batch and batch.probabilistic:
+            band = batch.sample_batch(frames[idx], max(ol.n_samples, ol.point_samples))
+            pred = band[:ol.point_samples].mean(0)  # the scored point estimate
+            lo, hi = np.quantile(band, 0.05, axis=0), np.quantile(band, 0.95, axis=0)
+        else:
+            pred = scorer.predict_batch(frames[idx])
+        plot_residuals(idx / log_hz, H[idx, 0], pred, self.out_dir / "h_vs_hat.png", lo=lo, hi=hi,
+                       joint_names=joint_names, title=f"open loop on the validation flight: {method}")
+
+
+def table1_markdown(metrics: dict, method: str, point_samples: int) -> str:
+    """table.md of one open-loop run: what the columns score, then Table I's row(s)."""
+    note = (f"Normalized RMSE of H_t. Probabilistic models: point estimate = mean of {point_samples} samples "
+            "(eval.point_samples); '1 sample' scores one draw. events: the grasp/release flight (after events: "
+            "windows within eval.event_window_s of an event); ctrl shift: the lemniscate flown by the ASMC.\n\n")
+    return note + markdown_table(table1_headers(metrics_h_dim(metrics)), table1_rows(metrics, method))

@@ -136,8 +136,3 @@ class OnlinePredictor:
         self.last_latency_s = time.perf_counter() - start
         return H_t
 
-
-def make_predictor(ckpt_path: str | None, h_dim: int, **options):
-    """The evaluator's one door: no checkpoint means the controller alone (H_hat = 0 of the controlled vehicle's
-    h_dim components)."""
-    return ZeroPredictor(h_dim) if ckpt_path in (None, "", "none") else OnlinePredictor(ckpt_path, **options)

@@ -19,11 +19,25 @@ from aermani.errors import UserError, user_input
 
 log = logging.getLogger(__name__)
 
+
 def _instantiate_all(node) -> list:
-    """Instantiate every entry of a dict-of-configs group (loggers, callbacks); skip nulls."""
+    """Instantiate every entry of a dict-of-configs group (loggers, callbacks); skip nulls. A setting the class
+    refuses is a UserError with its own message, not Hydra's wrapper."""
+    from hydra.errors import InstantiationException
+
     if not node:
         return []
-    return [hydra.utils.instantiate(c) for c in node.values() if c is not None and "_target_" in c]
+    out = []
+    for c in node.values():
+        if c is None or "_target_" not in c:
+            continue
+        try:
+            out.append(hydra.utils.instantiate(c))
+        except InstantiationException as e:
+            if isinstance(e.__cause__, ValueError):
+                raise UserError(str(e.__cause__)) from None
+            raise
+    return out
 
 
 def check_run(cfg: DictConfig):
