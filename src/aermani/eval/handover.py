@@ -6,15 +6,13 @@ controller alone (no predictor: the paper's ASMC row) and "none" with a learned 
 
 Before the hand-over: ``prefill: zero`` is Algorithm 1 (H_hat = 0 until the buffer holds L+1 frames);
 ``prefill: nominal`` lets H_nom stand in until the buffer is full AND the measured height is >= ``prefill_min_z``
-(the floor of the training flights); the hand-over is latched. Why nominal: H_hat = 0 cannot hold the vehicle (no
-gravity in H_hat: the desired tilt saturates, attitude torques reach 270 N m on the ground), and those frames are
-far outside the training set (measured on the trained MLP: with prefill=zero its H_hat alternates +-200 N per control
-step and the trial fails off_path at 1.4 s).
+(the floor of the training flights); the hand-over is latched. Why nominal: H_hat = 0 holds no gravity, so it cannot
+hold the vehicle, and the frames it produces on the ground lie far outside the training set.
 
 After it: ``h_filter_hz`` low-passes the estimate at the control rate (first order). The estimate feeds the force,
 whose direction is the desired tilt, differentiated twice for the attitude rows, so H_hat jitter becomes a saturating
-attitude command (measured on the MLP, 300 g 0.5 m/s: 0.90 m RMSE with the frame clip alone, 0.054 m with the 2 Hz
-filter too, 0.42 m at 5 Hz). The input guard ``predictor.clip_frames_std`` lives in OnlinePredictor.
+attitude command. The input guard ``predictor.clip_frames_std`` lives in OnlinePredictor. What each choice measured:
+docs/decisions.md, "Handing a learned H_hat to the controller".
 
 The predictor's frames (``FrameFeed``): tau_{j-1} is the command held at the frame (``frame_tau: last``) or the time
 average of the commands applied over the last frame interval (``mean``; differs when inner loops run).
