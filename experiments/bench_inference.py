@@ -5,9 +5,9 @@
 Paths: (a) "reference": diffusers scheduler.step in a Python loop calling the denoiser's forward
 (encoder/condition once per call); (b) "fast" eager FastDiffusionSampler; (c) its "torchscript",
 "compile" and "onnx" (ONNX Runtime, 1 intra-op thread; "onnx2": 2) backends, "native" (the tap lowering as
-one C++ loop, runtime/backends/native.py) and "auto" (what the predictor picks by default here); "+taps" after a
-backend ("compile+taps") runs the tap lowering (runtime/taps_core.py) instead of the dense one. For K = 20 DDPM and DDIM
-with 5 steps, at batch 1 and 10. Also reports the denoiser's FLOPs per call (torch.utils.flop_counter)
+one C++ loop, accel/sampler/backends/native.py) and "auto" (what the predictor picks by default here); "+taps"
+after a backend ("compile+taps") runs the tap lowering (accel/sampler/taps_core.py) instead of the dense one. For
+K = 20 DDPM and DDIM with 5 steps, at batch 1 and 10. Also reports the denoiser's FLOPs per call (torch.utils.flop_counter)
 and this machine's fp32 matmul rate at the same thread count, so the table says which fraction of the
 machine's limit the sampler reaches; --config benchmarks another width, --scheds one schedule only.
 Prints a table, then one JSON object per line (--jsonl: also into that file). Weights do not change latency: an
@@ -25,10 +25,10 @@ from pathlib import Path
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+from aermani.accel.sampler.fast import FastDiffusionSampler
 from aermani.atomic_files import write_text
 from aermani.models.base import WindowSpec, build_model
 from aermani.models.diffusion import reference_loop
-from aermani.runtime.sampler import FastDiffusionSampler
 from aermani.vehicle import arm_vehicle
 
 
@@ -86,7 +86,7 @@ def two_core_scaling(model, batch: int = 5, rounds: int = 8, seconds: float = 0.
     alternate for `rounds` rounds, so a change in the shared host's speed hits both."""
     import threading
 
-    from aermani.runtime.backends.native import NativeCore
+    from aermani.accel.sampler.backends.native import NativeCore
 
     cores = [NativeCore(model, batch, threads=1) for _ in range(2)]
     frames = torch.randn(batch, model.spec.history + 1, model.spec.frame_dim)

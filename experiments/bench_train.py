@@ -1,6 +1,6 @@
 """Training throughput of a residual model at batch 256 on CPU: the diffusion models' train paths side by side
-(reference: plain torch layers, fast: models/fast_ops, fused: models/fused_ops with its C++ kernels), each as the bare
-forward/backward/step loop and under the Lightning Trainer with the data pipeline, at each thread count asked for,
+(reference: plain torch layers, fast: accel/layers/fast, fused: accel/layers/fused with its C++ kernels), each as the
+bare forward/backward/step loop and under the Lightning Trainer with the data pipeline, at each thread count asked for,
 interleaved in the same run (every repeat runs every path once), medians over the repeats.
 
     python -m experiments.bench_train [--model regime_diffusion] [--steps 60] [--repeats 3] [--threads 1 2]

@@ -1,20 +1,20 @@
-"""Batch scoring draws (runtime/batch.py, runtime/draws.py): the fast sampler against the reference loop."""
+"""Batch scoring draws (runtime/batch.py, accel/sampler/draws.py): the fast sampler against the reference loop."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import torch
+from reference64 import error_ratio, float32_bound, last_step, reverse_process
 
+from aermani.accel.sampler.draws import FastDraws
 from aermani.conventions import DATA_SCHEMA
 from aermani.data.normalization import Normalizer
 from aermani.models.base import WindowSpec, build_model
+from aermani.models.diffusion import reference_draws
 from aermani.runtime.artifact import save_artifact
 from aermani.runtime.batch import BatchPredictor
-from aermani.runtime.draws import FastDraws, eager_draws
 from aermani.vehicle import arm_vehicle
-
-from reference64 import error_ratio, float32_bound, last_step, reverse_process
 
 ARM = arm_vehicle()
 
@@ -59,7 +59,7 @@ def test_fast_draws_are_the_reference_loops_for_the_same_generator(kind, backend
         f = _windows(16, seed)
         with torch.inference_mode():
             got = fast(f, 3, torch.Generator().manual_seed(seed), (0, 1))
-            want = eager_draws(model, f, 3, torch.Generator().manual_seed(seed), (0, 1))
+            want = reference_draws(model, f, 3, torch.Generator().manual_seed(seed), (0, 1))
             alone = fast(f, 3, torch.Generator().manual_seed(seed), (0,))
         for k, also in ((0, alone[0]), (1, got[1])):  # H^0 alone: the full chain in one sampler
             assert got[k].shape == (3, 16, SPEC.horizon, ARM.h_dim)

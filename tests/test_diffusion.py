@@ -13,7 +13,7 @@ from aermani.models.base import WindowSpec, build_model
 from aermani.models.diffusion import reference_loop
 from aermani.runtime.artifact import Artifact
 from aermani.runtime.export import export_artifact, main as export_main
-from aermani.runtime.sampler import FastDiffusionSampler
+from aermani.accel.sampler.fast import FastDiffusionSampler
 from aermani.vehicle import arm_vehicle
 
 from reference64 import assert_within_float32_bound
@@ -163,7 +163,7 @@ def test_fast_sampler_deeper_unet(path):
 def test_native_batch_split_and_strided_noise(trained):
     """Splitting the batch across threads changes nothing (samples are independent), and a strided noise tensor
     is read by value, not by its memory layout."""
-    from aermani.runtime.backends.native import NativeCore
+    from aermani.accel.sampler.backends.native import NativeCore
 
     m = trained["regime_diffusion"]
     f, _ = regime_batch(3, torch.Generator().manual_seed(8))
@@ -181,7 +181,7 @@ def test_native_batch_split_and_strided_noise(trained):
 @NATIVE
 def test_native_rejects_wrong_shapes_before_running(trained):
     """The C++ loop reads raw pointers: a wrong shape must be a clear error, never an out-of-bounds read."""
-    from aermani.runtime.backends.native import NativeCore
+    from aermani.accel.sampler.backends.native import NativeCore
 
     nc = NativeCore(trained["regime_diffusion"], 2)
     f, _ = regime_batch(2, torch.Generator().manual_seed(8))
@@ -198,7 +198,7 @@ def test_native_rejects_wrong_shapes_before_running(trained):
 def test_native_library_leaves_denormals_alone():
     """Built with -ffast-math, loading the library set flush-to-zero for the whole thread, silently changing
     every later torch result that passes through a denormal."""
-    from aermani.runtime.backends import native as native_core
+    from aermani.accel.sampler.backends import native as native_core
 
     tiny = torch.tensor([1e-39])  # a float32 denormal
     native_core.library()

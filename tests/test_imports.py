@@ -3,7 +3,9 @@
 The layers follow the pipeline (docs/design.md §1: simulate -> collect -> window -> train -> predict online ->
 score), each looking only backwards: the shared leaf modules, then sim, then control and models side by side (a
 controller never sees a model class, a model never sees the simulator), data (which labels flights with the
-controllers and windows them for the models), runtime, eval, training and the entry points.
+controllers and windows them for the models), runtime, eval, training and the entry points. accel (the speed wing:
+faster forms of the diffusion models' layers and reverse process) sits above models and below data; the models
+reach it only through the modules in SEAMS, the one kind of import against the road.
 """
 
 from __future__ import annotations
@@ -19,8 +21,11 @@ ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
 # subpackages; an import must go to a lower number, and packages on one number (control, models) may not import
 # each other. A top-level module (conventions.py, errors.py, ...) sits just above what it imports: the gaps of 10
-# leave room for helpers below a layer (one that imports nothing sits at 0, below them all).
-LAYERS = {"sim": 10, "control": 20, "models": 20, "data": 30, "runtime": 40, "eval": 50, "training": 60}
+# leave room for helpers below a layer (one that imports nothing sits at 0, below them all). accel, the speed wing,
+# sits above the models whose layers it rewrites and below everything that runs them.
+LAYERS = {"sim": 10, "control": 20, "models": 20, "accel": 25, "data": 30, "runtime": 40, "eval": 50, "training": 60}
+# the modules a lower layer may import from a higher one: the doors of the models into accel's training layers
+SEAMS = {"aermani.accel.layers", "aermani.accel.layers.fast", "aermani.accel.layers.fused"}
 
 
 def modules(src: Path, package: str = "aermani") -> dict[str, Path]:
@@ -82,7 +87,7 @@ def upward(edges: dict[str, set[str]]) -> list[str]:
     lay = layers(edges)
     return sorted(f"{a} -> {b}" for a, bs in edges.items() for b in bs
                   if lay[a] is not None and lay[b] is not None and a.split(".")[1] != b.split(".")[1]
-                  and lay[b] >= lay[a])
+                  and lay[b] >= lay[a] and b not in SEAMS)
 
 
 def cycle(edges: dict[str, set[str]]) -> list[str] | None:

@@ -14,9 +14,9 @@ from aermani.conventions import DATA_SCHEMA
 from aermani.data.normalization import Normalizer
 from aermani.models.base import MODEL_REGISTRY, WindowSpec, build_model
 from aermani.runtime.artifact import load_artifact, save_artifact
-from aermani.runtime import backends
+from aermani.accel.sampler import backends
 from aermani.runtime.online import OnlinePredictor, ZeroPredictor
-from aermani.runtime.sampler import LOWERINGS, FastDiffusionSampler
+from aermani.accel.sampler.fast import LOWERINGS, FastDiffusionSampler
 from aermani.vehicle import arm_vehicle
 
 from reference64 import assert_within_float32_bound
@@ -159,7 +159,7 @@ def test_load_artifact_errors_name_the_file(tmp_path):
 
 def test_native_backend_without_compiler_says_so(tmp_path, monkeypatch):
     """No C++ compiler: one clear error before any work, naming what was looked for."""
-    import aermani.runtime.backends.native as native
+    import aermani.accel.sampler.backends.native as native
 
     monkeypatch.setattr(native, "_LIB", None)
     monkeypatch.setenv("CXX", str(tmp_path / "no-such-compiler"))
@@ -183,7 +183,7 @@ def test_every_registered_backend_is_one_backend_class():
 def test_a_new_backend_is_one_registry_line(tmp_path, monkeypatch):
     """The seam: a registry entry naming a Backend subclass is all the sampler needs."""
     model, _, _ = _artifact(tmp_path, "regime_diffusion")
-    monkeypatch.setitem(backends.BACKENDS, "eager_copy", "aermani.runtime.backends.eager:EagerBackend")
+    monkeypatch.setitem(backends.BACKENDS, "eager_copy", "aermani.accel.sampler.backends.eager:EagerBackend")
     frames = torch.randn(2, SPEC.history + 1, ARM.frame_dim, generator=torch.Generator().manual_seed(0))
     a = FastDiffusionSampler(model, batch=2, backend="eager_copy", lowering="taps")
     b = FastDiffusionSampler(model, batch=2, backend="eager", lowering="taps")
@@ -202,7 +202,7 @@ def fresh_auto():
 @NATIVE
 def test_auto_backend_is_native_where_it_builds_and_says_so(tmp_path, fresh_auto, caplog):
     model, _, _ = _artifact(tmp_path, "regime_diffusion")
-    with caplog.at_level(logging.INFO, logger="aermani.runtime.backends"):
+    with caplog.at_level(logging.INFO, logger="aermani.accel.sampler.backends"):
         s = FastDiffusionSampler(model, batch=1, backend="auto")
     assert (s.backend, s.lowering) == ("native", "taps")
     assert [r.getMessage() for r in caplog.records] == ["predictor backend: native (auto)"]
@@ -211,12 +211,12 @@ def test_auto_backend_is_native_where_it_builds_and_says_so(tmp_path, fresh_auto
 
 def test_auto_backend_without_compiler_takes_the_next_best(tmp_path, monkeypatch, fresh_auto, caplog):
     """No C++ compiler: auto falls back to torchscript, and the one log line says why native was skipped."""
-    from aermani.runtime.backends import native
+    from aermani.accel.sampler.backends import native
 
     monkeypatch.setattr(native, "_LIB", None)
     monkeypatch.setenv("CXX", str(tmp_path / "no-such-compiler"))
     model, _, _ = _artifact(tmp_path, "regime_diffusion")
-    with caplog.at_level(logging.INFO, logger="aermani.runtime.backends"):
+    with caplog.at_level(logging.INFO, logger="aermani.accel.sampler.backends"):
         s = FastDiffusionSampler(model, batch=1, backend="auto")
     assert (s.backend, s.lowering) == ("torchscript", "dense")
     (line,) = [r.getMessage() for r in caplog.records]
@@ -226,8 +226,8 @@ def test_auto_backend_without_compiler_takes_the_next_best(tmp_path, monkeypatch
 @NATIVE
 def test_native_plan_of_another_version_or_length_is_refused(tmp_path):
     """The integer stream's layout is written in Python and read in C++: both refuse a stream that is not theirs."""
-    from aermani.runtime.backends import native
-    from aermani.runtime.taps_core import TapsCore
+    from aermani.accel.sampler.backends import native
+    from aermani.accel.sampler.taps_core import TapsCore
 
     model, _, _ = _artifact(tmp_path, "regime_diffusion")
     ints, keep = native.plan_ints(TapsCore(model).eval(), 1)

@@ -1,4 +1,4 @@
-"""The fast training path (models/fast_ops) against the reference layers, and the validation score: a fixed
+"""The fast training path (accel/layers/fast) against the reference layers, and the validation score: a fixed
 evenly spaced subset, the mean of N draws as the point estimate, synced across DDP ranks."""
 
 import copy
@@ -13,7 +13,7 @@ import torch
 from torch import nn
 
 from aermani.data.datamodule import evenly_spaced
-from aermani.models import fast_ops
+from aermani.accel.layers import fast as fast_ops
 from aermani.models.base import WindowSpec, build_model
 from aermani.vehicle import arm_vehicle
 

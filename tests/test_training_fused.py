@@ -1,4 +1,4 @@
-"""train_path="fused" (models/fused_ops, C++ kernels) against the reference layers: each fused layer, the whole
+"""train_path="fused" (accel/layers/fused, C++ kernels) against the reference layers: each fused layer, the whole
 loss with every parameter gradient, a float64 gradcheck of the kernels, a Lightning run whose checkpoint the
 reference path loads, the fall-backs where no C++ compiler builds the kernels or none builds them with OpenMP, and
 the one OpenMP runtime they share with torch."""
@@ -17,10 +17,10 @@ import torch.nn.functional as F
 from omegaconf import OmegaConf
 from torch import nn
 
-from aermani import native_build
+from aermani.accel import build as native_build
 from aermani.data.datamodule import FlightDataModule
 from aermani.errors import UserError
-from aermani.models import fused_ops
+from aermani.accel.layers import fused as fused_ops
 from aermani.models.base import WindowSpec, build_model
 from aermani.training.run import build_module
 

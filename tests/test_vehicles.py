@@ -253,7 +253,7 @@ def test_native_and_compiled_samplers_match_the_reference_at_n0():
     """The fast sampler's backends (the C++ loop where a compiler builds it) draw the reference reverse process's
     H^1 for the same generator at n = 0 (widths 18 and 6: no multiple of the kernels' vector width)."""
     from aermani.models.base import WindowSpec, build_model
-    from aermani.runtime.sampler import FastDiffusionSampler
+    from aermani.accel.sampler.fast import FastDiffusionSampler
 
     torch.manual_seed(0)
     model = build_model("regime_diffusion", WindowSpec(**CF_SPEC_KW), down_dims=[16, 32]).eval()

@@ -30,7 +30,7 @@ def _cpu() -> str:
 
 def sampler_ratios(seeds: int) -> dict:
     """The reverse process of each fast path (tests/test_diffusion.py's trained model, batch 5, H^0 and H^1)."""
-    from aermani.runtime.sampler import FastDiffusionSampler
+    from aermani.accel.sampler.fast import FastDiffusionSampler
     from test_diffusion import _noise_like_reference, regime_batch, train
 
     model = train("regime_diffusion", 60)
@@ -73,7 +73,7 @@ def validation_draw_ratios(seeds: int) -> dict:
 
 def batch_draw_ratios(seeds: int) -> dict:
     """FastDraws H^0/H^1 and the last step (tests/test_batch_draws.py): 16 windows x 3 draws per input batch."""
-    from aermani.runtime.draws import FastDraws
+    from aermani.accel.sampler.draws import FastDraws
     from test_batch_draws import MODELS, _model, _windows
 
     out = {}
@@ -121,7 +121,7 @@ def gradient_ratios(seeds: int) -> dict:
 
 def fused_layer_ratios(seeds: int) -> dict:
     """One fused layer's output and gradients (tests/test_training_fused.py's CASES)."""
-    from aermani.models import fused_ops
+    from aermani.accel.layers import fused as fused_ops
     from test_training_fused import CASES, _layer_case, _layer_reference64, _reference_layer
 
     out = {}
@@ -176,7 +176,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20, help="random input batches per computation")
     args = ap.parse_args()
-    from aermani import native_build
+    from aermani.accel import build as native_build
 
     torch.set_num_threads(1)
     start = time.perf_counter()

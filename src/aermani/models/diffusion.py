@@ -15,7 +15,7 @@ an H^0 error of ~40 that the chain does not forget. diffusers' own range 1 would
 (standardized, not in [-1, 1]); 4 keeps all but the rarest tails. Set clip_sample=False for the plain eq. (10).
 
 sample(frames, n, generator, final_step) is the straightforward reference loop (scheduler.step in Python);
-the runtime's FastDiffusionSampler (aermani.runtime.sampler) is tested to reproduce it.
+the runtime's FastDiffusionSampler (aermani.accel.sampler.fast) is tested to reproduce it.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ import torch
 import torch.nn.functional as F
 from diffusers import DDIMScheduler, DDPMScheduler
 
-from aermani.models import fused_ops
+from aermani.accel.layers import fused as fused_ops
 from aermani.models.base import ResidualModel, WindowSpec
 from aermani.models.diffusion_config import TRAIN_PATHS, DiffusionConfig, RegimeDiffusionConfig
 from aermani.models.encoder import TCNEncoder
@@ -130,6 +130,20 @@ def reference_loop(denoiser, scheduler, cond, spec, generator=None, final_step: 
         eps = denoiser(x, t, cond)
         x = scheduler.step(eps, t, x, generator=generator).prev_sample
     return x
+
+
+def reference_draws(model, frames: torch.Tensor, n: int, generator: torch.Generator, steps: tuple) -> dict:
+    """{step: (n, B, S, h_dim)} normalized draws of the reference loop, H^1 and H^0 from the same chains (H^0 is the
+    last denoising step applied to H^1); steps (0,) or (0, 1). The accelerated draws (aermani.accel.sampler)
+    reproduce these for the same generator."""
+    if steps == (0,):
+        return {0: model.sample(frames, n, generator)}
+    h1 = model.sample(frames, n, generator, final_step=1)
+    x = h1.reshape(-1, *h1.shape[2:])
+    t = model.scheduler.timesteps[-1]
+    eps = model.denoiser(x, t, model.condition(frames).repeat(n, 1))
+    h0 = model.scheduler.step(eps, t, x, generator=generator).prev_sample
+    return {0: h0.view_as(h1), 1: h1}
 
 
 class StateDiffusion(_DiffusionResidual):

@@ -8,8 +8,8 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 INFERENCE = ("ddpm", "ddim")
-# the loss's layer forms, all the same function (docs/profile_training.md): fast = models/fast_ops,
-# fused = models/fused_ops (C++ kernels; the reference with one warning where no C++ compiler builds them)
+# the loss's layer forms, all the same function (docs/profile_training.md): fast = accel/layers/fast,
+# fused = accel/layers/fused (C++ kernels; the reference with one warning where no C++ compiler builds them)
 TRAIN_PATHS = ("reference", "fast", "fused")
 
 
@@ -31,7 +31,7 @@ class DiffusionConfig:
     predict_samples: int = 1  # point estimate = mean of this many samples
     clip_sample: bool = True  # clamp each step's predicted H^0 (models/diffusion.py says why)
     clip_sample_range: float = 4.0  # [training std]
-    # reference | fast | fused: the same loss and gradients; fused = models/fused_ops (C++ kernels, the fastest on
+    # reference | fast | fused: the same loss and gradients; fused = accel/layers/fused (C++ kernels, the fastest on
     # CPU: docs/profile_training.md), which runs the reference layers, with one warning, where no C++ compiler
     # builds them or off CPU
     train_path: str = "fused"

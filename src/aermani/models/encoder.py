@@ -15,7 +15,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from aermani.models import fast_ops, fused_ops
+from aermani.accel.layers import fast as fast_ops
+from aermani.accel.layers import fused as fused_ops
 
 POOLS = ("mean", "last")
 
@@ -54,7 +55,7 @@ class TCNEncoder(nn.Module):
 
     def forward(self, frames: torch.Tensor, path: str = "reference") -> torch.Tensor:
         """frames (B, L+1, frame_dim) normalized -> r_t (B, embed_dim). path: the layers' form, "reference",
-        "fast" (models/fast_ops) or "fused" (models/fused_ops, channel-last inside); same weights, same function."""
+        "fast" (accel/layers/fast) or "fused" (accel/layers/fused, channel-last inside); same weights, same function."""
         fused = path == "fused"
         h = frames if fused else frames.transpose(1, 2)
         for conv, norm, d in zip(self.convs, self.norms, self.dilations):

@@ -22,7 +22,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from aermani.models import fast_ops, fused_ops
+from aermani.accel.layers import fast as fast_ops
+from aermani.accel.layers import fused as fused_ops
 
 
 def sinusoidal_embedding(k: torch.Tensor, dim: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
@@ -201,7 +202,7 @@ class _ReferenceLayers:
 
 
 class _FastLayers(_ReferenceLayers):
-    """models/fast_ops: convolutions as GEMMs, exp-form Mish; channel-major inside."""
+    """accel/layers/fast: convolutions as GEMMs, exp-form Mish; channel-major inside."""
 
     @staticmethod
     def block(b, h, t_feat, c_feat):
@@ -220,5 +221,5 @@ class _FastLayers(_ReferenceLayers):
         return F.linear(net.final.forward_fast(h).transpose(1, 2), net.out.weight[..., 0], net.out.bias)
 
 
-# train_path -> the U-Net's layer set; fused: models/fused_ops (C++ kernels, channel-last inside)
+# train_path -> the U-Net's layer set; fused: accel/layers/fused (C++ kernels, channel-last inside)
 LAYERS = {"reference": _ReferenceLayers, "fast": _FastLayers, "fused": fused_ops.UNetLayers}

@@ -1,8 +1,8 @@
 """Batched prediction on whole arrays of physical windows (open-loop scoring, plots).
 
-A diffusion model draws through the runtime's fast sampler with `backend` (runtime.backends: "auto" takes the
+A diffusion model draws through the fast sampler with `backend` (accel.sampler.backends: "auto" takes the
 fastest here, native where a C++ compiler builds it); backend "eager" runs the model's own reference loop
-(model.sample) instead. Both draw the same noise from the same generator in the same order (runtime/draws.py),
+(model.sample) instead. Both draw the same noise from the same generator in the same order (accel/sampler/draws.py),
 so they give the same draws to float32 rounding. Other models predict and sample through their own torch code.
 """
 
@@ -11,11 +11,12 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from aermani.accel.sampler.draws import FastDraws
+from aermani.models.diffusion import reference_draws
 from aermani.runtime.artifact import Artifact, load_artifact
-from aermani.runtime.draws import FastDraws, eager_draws
 
 # Most chains per reference-loop call (the fast path draws the same noise per chunk and cuts it finer itself,
-# runtime/draws.py): larger calls cost more per chain, their activations falling out of cache (timings:
+# accel/sampler/draws.py): larger calls cost more per chain, their activations falling out of cache (timings:
 # docs/decisions.md, "Chains per call").
 CHAINS_PER_CALL = 8192
 
@@ -68,7 +69,7 @@ class BatchPredictor:
         if self._fast is not None:
             return self._fast(f, n, g, steps)
         if self.model.is_diffusion:
-            return eager_draws(self.model, f, n, g, steps)
+            return reference_draws(self.model, f, n, g, steps)
         return {0: self.model.sample(f, n, g)}
 
     def _denormalized(self, frames: np.ndarray, n: int, steps: tuple) -> dict:

@@ -13,9 +13,9 @@ import time
 import numpy as np
 import torch
 
+from aermani.accel.sampler.fast import FastDiffusionSampler
 from aermani.errors import UserError
 from aermani.runtime.artifact import Artifact, load_artifact
-from aermani.runtime.sampler import FastDiffusionSampler
 
 
 class ZeroPredictor:

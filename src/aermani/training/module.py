@@ -172,7 +172,7 @@ class ResidualLitModule(L.LightningModule):
         if not getattr(model, "is_diffusion", False) or frames.device.type != "cpu":
             return model.sample(frames, n, generator)
         if self._fast_draws is None:
-            from aermani.runtime.draws import FastDraws
+            from aermani.accel.sampler.draws import FastDraws
 
             self._fast_draws = FastDraws(model, backend=self.hparams.val_backend)
         return self._fast_draws(frames, n, generator, (0,))[0]

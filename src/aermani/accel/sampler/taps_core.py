@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from aermani.runtime.lowering import CoreBase, f32
+from aermani.accel.sampler.lowering import CoreBase, f32
 
 
 def conv_taps(conv: nn.Conv1d | nn.ConvTranspose1d, s_in: int):

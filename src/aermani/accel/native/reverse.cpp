@@ -1,7 +1,7 @@
-// One call of the tap-lowered model (runtime/taps_core.py) as one C++ loop: the encoder, condition MLP and FiLM
+// One call of the tap-lowered model (accel/sampler/taps_core.py) as one C++ loop: the encoder, condition MLP and FiLM
 // once, then the reverse process, each convolution an implicit GEMM over its taps with the bias fused, GroupNorm /
 // Mish / FiLM / residual fused per row, the scheduler update; no framework dispatch per op, no allocation per
-// call. Plain C ABI, no torch headers: built by runtime/backends/native.py with the system C++ compiler and called
+// call. Plain C ABI, no torch headers: built by accel/sampler/backends/native.py with the system C++ compiler and called
 // through ctypes.
 #include <algorithm>
 #include <cmath>
@@ -234,7 +234,7 @@ struct Op {
   const float *b_res = nullptr, *g1w = nullptr, *g1b = nullptr, *g2w = nullptr, *g2b = nullptr;
 };
 
-// the plan stream's layout version: runtime/backends/native.py's PLAN_VERSION writes the same layout
+// the plan stream's layout version: accel/sampler/backends/native.py's PLAN_VERSION writes the same layout
 constexpr int64_t PLAN_VERSION = 2;
 
 // Reads the plan stream; reading past either end is an error, never an out-of-bounds read
@@ -437,7 +437,7 @@ extern "C" {
 
 int64_t aermani_plan_version() { return PLAN_VERSION; }
 
-// ints (n_ints) / ptrs (n_ptrs): the layout runtime/backends/native.py writes ([version, length], header, encoder,
+// ints (n_ints) / ptrs (n_ptrs): the layout accel/sampler/backends/native.py writes ([version, length], header, encoder,
 // noise table, U-Net ops, final, head). A stream of another version or length, or one not read to its end, is
 // refused: nullptr, with the reason in err (err_len bytes).
 void* aermani_plan_create(const int64_t* ints, int64_t n_ints, const float* const* ptrs, int64_t n_ptrs, float clip,

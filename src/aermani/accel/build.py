@@ -1,5 +1,5 @@
 """Build one C++ source with the system compiler into a per-user cache and load it with ctypes (plain C ABI, no
-torch or Python headers). Used by runtime/backends/native.py (the reverse process) and models/fused_ops.py (the
+torch or Python headers). Used by accel/sampler/backends/native.py (the reverse process) and accel/layers/fused.py (the
 fused training kernels). The cache key covers the source, the flags, the compiler's version and the CPU, so a
 changed source or another machine builds afresh; a build goes to a temporary name first, so a .so is never partial.
 

@@ -15,7 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from aermani.runtime.lowering import CoreBase, f32
+from aermani.accel.sampler.lowering import CoreBase, f32
 
 MAX_DENSE = 4096  # largest C*S for the dense lowering (a 4096^2 fp32 matrix is 64 MB)
 

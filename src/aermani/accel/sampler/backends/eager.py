@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from aermani.runtime.backends.base import Backend
+from aermani.accel.sampler.backends.base import Backend
 
 
 class EagerBackend(Backend):

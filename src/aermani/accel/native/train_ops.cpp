@@ -1,4 +1,4 @@
-// Training kernels of train_path=fused (models/fused_ops.py). Activations are channel-last, (B, T, C) row-major, so
+// Training kernels of train_path=fused (accel/layers/fused.py). Activations are channel-last, (B, T, C) row-major, so
 // one sample's T x C block is contiguous and every inner loop runs over channels. Per conv layer:
 //   forward:  the conv's product (in place below, or im2col here + torch.mm), then the conv bias, GroupNorm, affine,
 //             activation (+ FiLM, + residual) in one pass per sample over the GEMM's output (the statistics read
@@ -9,7 +9,7 @@
 // its value where FiLM follows), all written by the forward pass, so the backward pass evaluates no exp.
 // Also an elementwise Mish writing its derivative (the condition MLP). The batch is split over the caller's thread
 // count. Plain C ABI, float32 and float64 (the latter for gradcheck; the in-place products are float32 only, tested
-// against the reference layers), built by aermani/native_build.py, called via ctypes.
+// against the reference layers), built by aermani/accel/build.py, called via ctypes.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>

@@ -1,8 +1,9 @@
 """n reverse-process draws per window for batch scoring, H^1 and H^0 from the same chains.
 
-FastDraws runs them through the runtime's fast sampler (runtime/sampler.py, any backend); eager_draws through the
-model's reference loop (model.sample). Both take the noise from the generator in the reference loop's order (H^K,
-then each step that adds noise), so the same frames and generator state give the same draws to float32 rounding.
+FastDraws runs them through the fast sampler (accel/sampler/fast.py, any backend); models.diffusion.reference_draws
+through the model's reference loop (model.sample). Both take the noise from the generator in the reference loop's
+order (H^K, then each step that adds noise), so the same frames and generator state give the same draws to float32
+rounding.
 H^0 is the last denoising step applied to H^1: the fast path runs that step as a one-step sampler started at H^1.
 The fast path draws a call's noise up front, as model.sample would for those chains, and runs the sampler on
 slices of it, so the cut into sampler calls (CALL_CHAINS, the native loop's best size) changes no number.
@@ -14,25 +15,13 @@ import copy
 
 import torch
 
-from aermani.runtime.backends import resolve
-from aermani.runtime.sampler import FastDiffusionSampler, draw_noise
+from aermani.accel.sampler.backends import resolve
+from aermani.accel.sampler.fast import FastDiffusionSampler, draw_noise
 
 # Chains per sampler call: the native loop's cost per chain is flat up to here and grows beyond, its activations
 # then falling out of cache (timings: docs/decisions.md, "Chains per call").
 CALL_CHAINS = 512
 MAX_SAMPLERS = 8  # distinct call sizes kept built (a chunk's last call is smaller)
-
-
-def eager_draws(model, frames: torch.Tensor, n: int, generator: torch.Generator, steps: tuple) -> dict:
-    """{step: (n, B, S, h_dim)} normalized draws of the reference loop; steps (0,) or (0, 1)."""
-    if steps == (0,):
-        return {0: model.sample(frames, n, generator)}
-    h1 = model.sample(frames, n, generator, final_step=1)
-    x = h1.reshape(-1, *h1.shape[2:])
-    t = model.scheduler.timesteps[-1]
-    eps = model.denoiser(x, t, model.condition(frames).repeat(n, 1))
-    h0 = model.scheduler.step(eps, t, x, generator=generator).prev_sample
-    return {0: h0.view_as(h1), 1: h1}
 
 
 def last_step_only(model):
@@ -47,7 +36,7 @@ def last_step_only(model):
 
 class FastDraws:
     """draws(frames (B, L+1, F) normalized, n, generator, steps) -> {step: (n, B, S, h_dim)} normalized, through
-    the fast sampler of `backend` ("auto": the fastest here, see runtime.backends). The chains are ordered as
+    the fast sampler of `backend` ("auto": the fastest here, see accel.sampler.backends). The chains are ordered as
     model.sample orders them (sample-major) and their noise is drawn for all of them at once as model.sample draws
     it, then run CALL_CHAINS at a time: the draws do not depend on how the sampler's calls are cut."""
 

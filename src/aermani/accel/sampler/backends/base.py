@@ -1,4 +1,4 @@
-"""The one interface between the sampler (runtime/sampler.py) and a way of running its lowered core."""
+"""The one interface between the sampler (accel/sampler/fast.py) and a way of running its lowered core."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """train_path="fused": each conv + GroupNorm + activation layer of the diffusion models as one autograd Function,
-its elementwise work in C++ (models/native/train_ops.cpp), the same function as the reference layers.
+its elementwise work in C++ (accel/native/train_ops.cpp), the same function as the reference layers.
 
 Activations are channel-last (B, T, C) throughout, the layout the models' inputs already have, so no transposes.
 A conv layer's product: where both widths are multiples of 32 (float32, stride 1), C++ register tiles that read each
@@ -24,10 +24,10 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from aermani import native_build
-from aermani.models.fast_ops import upsampler_weight
+from aermani.accel import build as native_build
+from aermani.accel.layers.fast import upsampler_weight
 
-SOURCE = Path(__file__).parent / "native" / "train_ops.cpp"
+SOURCE = Path(__file__).parents[1] / "native" / "train_ops.cpp"
 ACTS = {"mish": 0, "tanh": 1}  # the kernel's activation codes
 _SUFFIX = {torch.float32: "f32", torch.float64: "f64"}
 _LIB: ctypes.CDLL | None = None
@@ -37,7 +37,7 @@ log = logging.getLogger(__name__)
 
 
 def library() -> ctypes.CDLL:
-    """The compiled kernels (aermani.native_build: built once, cached); RuntimeError where they cannot be built."""
+    """The compiled kernels (aermani.accel.build: built once, cached); RuntimeError where they cannot be built."""
     global _LIB
     if _LIB is None:
         try:  # -fopenmp: the kernels' threads are torch's OpenMP pool (torch is loaded, so libgomp.so.1 is its copy)

@@ -6,7 +6,7 @@ group's 4-8 channels in the vector lanes, which scales poorly with the batch (do
 steps (each convolution an implicit GEMM over its taps with register tiles, GroupNorm / Mish / FiLM fused per
 row, the scheduler update with the step noise read in place), with no dispatch per op and no torch in the loop.
 Built on first use with the system C++ compiler (seconds; plain C ABI, no torch or Python headers) into a cache
-keyed by the source, flags, compiler and CPU, loaded with ctypes (aermani.native_build, shared with the fused
+keyed by the source, flags, compiler and CPU, loaded with ctypes (aermani.accel.build, shared with the fused
 training kernels).
 
 The plan handed to C++ is an integer stream (sizes, tap tables, the U-Net's ops) plus the weights' pointers. Its
@@ -22,17 +22,17 @@ from pathlib import Path
 
 import torch
 
-from aermani import native_build
-from aermani.runtime.backends.base import Backend
-from aermani.runtime.taps_core import TapsCore
+from aermani.accel import build as native_build
+from aermani.accel.sampler.backends.base import Backend
+from aermani.accel.sampler.taps_core import TapsCore
 
 PLAN_VERSION = 2  # bump with every change of the stream's layout, here and in reverse.cpp
-SOURCE = Path(__file__).parents[1] / "native" / "reverse.cpp"
+SOURCE = Path(__file__).parents[2] / "native" / "reverse.cpp"
 _LIB = None
 
 
 def library() -> ctypes.CDLL:
-    """The compiled reverse-process library, built once per source/flags/compiler and cached (aermani.native_build)."""
+    """The compiled reverse-process library, built once per source/flags/compiler and cached (aermani.accel.build)."""
     global _LIB
     if _LIB is not None:
         return _LIB

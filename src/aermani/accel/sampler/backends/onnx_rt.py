@@ -1,6 +1,6 @@
 """ONNX Runtime backend of the fast diffusion sampler (``backend="onnx"``).
 
-The dense-lowered core (runtime.dense_core.DenseCore) is traced once per (batch, final_step) into one ONNX
+The dense-lowered core (accel.sampler.dense_core.DenseCore) is traced once per (batch, final_step) into one ONNX
 graph with the K-step loop unrolled, so a control step is one ``InferenceSession.run`` call: no Python and no
 PyTorch dispatcher between the ~600 small kernels. The tracer writes a weight as a new constant at every use
 (55 MB for the default model); the constants are turned into initializers and identical ones merged, so the graph
@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from aermani.runtime.backends.base import Backend
+from aermani.accel.sampler.backends.base import Backend
 
 
 def _share_constants(model) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from aermani.runtime.backends.base import Backend
+from aermani.accel.sampler.backends.base import Backend
 
 
 class CompileBackend(Backend):

@@ -7,14 +7,14 @@ import functools
 import importlib
 import logging
 
-from aermani.runtime.backends.base import Backend
+from aermani.accel.sampler.backends.base import Backend
 
 BACKENDS = {
-    "eager": "aermani.runtime.backends.eager:EagerBackend",
-    "torchscript": "aermani.runtime.backends.torchscript:TorchScriptBackend",
-    "compile": "aermani.runtime.backends.compile:CompileBackend",
-    "onnx": "aermani.runtime.backends.onnx_rt:OnnxBackend",
-    "native": "aermani.runtime.backends.native:NativeBackend",
+    "eager": "aermani.accel.sampler.backends.eager:EagerBackend",
+    "torchscript": "aermani.accel.sampler.backends.torchscript:TorchScriptBackend",
+    "compile": "aermani.accel.sampler.backends.compile:CompileBackend",
+    "onnx": "aermani.accel.sampler.backends.onnx_rt:OnnxBackend",
+    "native": "aermani.accel.sampler.backends.native:NativeBackend",
 }
 # backend="auto" takes the first of these that runs the lowering asked for and is available here, fastest first.
 # onnx and compile are left out: each takes seconds to build per predictor, more than it saves over a closed-loop

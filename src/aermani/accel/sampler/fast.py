@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import torch
 
-from aermani.runtime.backends import resolve
-from aermani.runtime.dense_core import DenseCore
-from aermani.runtime.taps_core import TapsCore
+from aermani.accel.sampler.backends import resolve
+from aermani.accel.sampler.dense_core import DenseCore
+from aermani.accel.sampler.taps_core import TapsCore
 
 LOWERINGS = {"dense": DenseCore, "taps": TapsCore}
 

@@ -15,7 +15,7 @@ modules' own weights and checkpoints do not change:
 
 The convolutions become plain GEMMs, but the copies, concatenations and the several-kernel Mish take the saving
 back, so on a CPU this path is not faster than the reference layers (docs/profile_training.md, "Fast path").
-models/fused_ops.py (train_path="fused") fuses that remainder.
+accel/layers/fused.py (train_path="fused") fuses that remainder.
 """
 
 from __future__ import annotations
