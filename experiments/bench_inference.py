@@ -7,9 +7,9 @@ Paths: (a) "reference": diffusers scheduler.step in a Python loop calling the de
 "compile" and "onnx" (ONNX Runtime, 1 intra-op thread; "onnx2": 2) backends, "native" (the tap lowering as
 one C++ loop, accel/sampler/backends/native.py) and "auto" (what the predictor picks by default here); "+taps"
 after a backend ("compile+taps") runs the tap lowering (accel/sampler/taps_core.py) instead of the dense one. For
-K = 20 DDPM and DDIM with 5 steps, at batch 1 and 10. Also reports the denoiser's FLOPs per call (torch.utils.flop_counter)
-and this machine's fp32 matmul rate at the same thread count, so the table says which fraction of the
-machine's limit the sampler reaches; --config benchmarks another width, --scheds one schedule only.
+K = 20 DDPM and DDIM with 5 steps, at batch 1 and 10. Also reports the denoiser's FLOPs per call
+(torch.utils.flop_counter) and this machine's fp32 matmul rate at the same thread count, so the table says which
+fraction of the machine's limit the sampler reaches; --config benchmarks another width, --scheds one schedule only.
 Prints a table, then one JSON object per line (--jsonl: also into that file). Weights do not change latency: an
 untrained default model is used unless --checkpoint is given.
 """
