@@ -4,8 +4,9 @@ The layers follow the pipeline (docs/design.md §1: simulate -> collect -> windo
 score), each looking only backwards: the shared leaf modules, then sim, then control and models side by side (a
 controller never sees a model class, a model never sees the simulator), data (which labels flights with the
 controllers and windows them for the models), runtime, eval, training and the entry points. accel (the speed wing:
-faster forms of the diffusion models' layers and reverse process) sits above models and below data; the models
-reach it only through the modules in SEAMS, the one kind of import against the road.
+faster forms of the diffusion models' layers and reverse process) sits above models and below data, and is reached
+only through its seams (ACCEL_SEAMS): the models call its layer factory (SEAMS, the one import against the road),
+the runtime and what comes after it its Sampler.
 """
 
 from __future__ import annotations
@@ -24,8 +25,11 @@ SRC = ROOT / "src"
 # leave room for helpers below a layer (one that imports nothing sits at 0, below them all). accel, the speed wing,
 # sits above the models whose layers it rewrites and below everything that runs them.
 LAYERS = {"sim": 10, "control": 20, "models": 20, "accel": 25, "data": 30, "runtime": 40, "eval": 50, "training": 60}
-# the modules a lower layer may import from a higher one: the doors of the models into accel's training layers
-SEAMS = {"aermani.accel.layers", "aermani.accel.layers.fast", "aermani.accel.layers.fused"}
+# accel's seams, the only modules of it that code outside accel imports: the layer factory the models train through
+# and the Sampler the runtime infers through
+ACCEL_SEAMS = {"aermani.accel.layers", "aermani.accel.sampler"}
+# the modules a lower layer may import from a higher one: the models' layer factory
+SEAMS = {"aermani.accel.layers"}
 
 
 def modules(src: Path, package: str = "aermani") -> dict[str, Path]:
@@ -90,6 +94,16 @@ def upward(edges: dict[str, set[str]]) -> list[str]:
                   and lay[b] >= lay[a] and b not in SEAMS)
 
 
+def _inside(module: str, package: str) -> bool:
+    return module == package or module.startswith(package + ".")
+
+
+def past_the_seams(edges: dict[str, set[str]]) -> list[str]:
+    """The imports of accel's internals from outside accel, one line each."""
+    return sorted(f"{a} -> {b}" for a, bs in edges.items() for b in bs
+                  if not _inside(a, "aermani.accel") and _inside(b, "aermani.accel") and b not in ACCEL_SEAMS)
+
+
 def cycle(edges: dict[str, set[str]]) -> list[str] | None:
     """One import cycle as a closed path of modules, or None."""
     try:
@@ -110,6 +124,16 @@ def test_every_subpackage_has_a_layer(edges):
 
 def test_no_import_of_a_higher_or_sibling_layer(edges):
     assert not upward(edges), "imports against the layering:\n" + "\n".join(upward(edges))
+
+
+def test_accel_is_reached_only_through_its_seams(edges):
+    assert not past_the_seams(edges), "imports of accel past its seams:\n" + "\n".join(past_the_seams(edges))
+    # the check can fail: an import of a backend, of the package itself, from the runtime
+    toy = {"aermani.runtime.online": {"aermani.accel.sampler", "aermani.accel.sampler.backends.native"},
+           "aermani.models.diffusion": {"aermani.accel.layers", "aermani.accel"},
+           "aermani.accel.sampler.draws": {"aermani.accel.sampler.fast", "aermani.models.diffusion"}}
+    assert past_the_seams(toy) == ["aermani.models.diffusion -> aermani.accel",
+                                   "aermani.runtime.online -> aermani.accel.sampler.backends.native"]
 
 
 def test_no_import_cycle(edges):

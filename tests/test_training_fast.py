@@ -107,7 +107,7 @@ def test_upsampler_and_mish_match_torch():
 def test_bad_train_path_is_refused():
     with pytest.raises(ValueError, match="train_path must be one of"):
         build_model("regime_diffusion", SPEC, train_path="quick")
-    with pytest.raises(ValueError, match="loss path must be one of"):
+    with pytest.raises(ValueError, match="train_path must be one of"):
         build_model("diffusion", SPEC).loss(torch.zeros(2, 11, 24), torch.zeros(2, 8, 8), path="quick")
 
 

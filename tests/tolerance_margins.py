@@ -66,7 +66,7 @@ def validation_draw_ratios(seeds: int) -> dict:
         want = module.ema.sample(frames, 3, torch.Generator().manual_seed(seed))
         ref64 = reverse_process(module.ema, frames, 3, seed)
         bound = float32_bound(ref64, want, 20)
-        out.setdefault(("validation draws (K=20, 96 chains)", module._fast_draws.backend), []).append(
+        out.setdefault(("validation draws (K=20, 96 chains)", module._sampler.backend), []).append(
             error_ratio(got, ref64, bound))
     return out
 

@@ -16,7 +16,7 @@ from aermani.errors import user_input
 def check_evaluation(cfg: DictConfig) -> tuple:
     """(runner, predictor), as eval.evaluate.prepare returns them, for evaluate(cfg, prepared)."""
     from aermani.eval.evaluate import prepare
-    from aermani.accel.sampler.backends import check_name
+    from aermani.accel.sampler import check_name
 
     with user_input():
         check_name((cfg.get("predictor") or {}).get("backend") or "auto")

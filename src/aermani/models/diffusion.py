@@ -15,7 +15,7 @@ an H^0 error of ~40 that the chain does not forget. diffusers' own range 1 would
 (standardized, not in [-1, 1]); 4 keeps all but the rarest tails. Set clip_sample=False for the plain eq. (10).
 
 sample(frames, n, generator, final_step) is the straightforward reference loop (scheduler.step in Python);
-the runtime's FastDiffusionSampler (aermani.accel.sampler.fast) is tested to reproduce it.
+the accelerated samplers (aermani.accel.sampler) are tested to reproduce it.
 """
 
 from __future__ import annotations
@@ -24,10 +24,11 @@ import torch
 import torch.nn.functional as F
 from diffusers import DDIMScheduler, DDPMScheduler
 
-from aermani.accel.layers import fused as fused_ops
+from aermani.accel.layers import training_layers
 from aermani.models.base import ResidualModel, WindowSpec
-from aermani.models.diffusion_config import TRAIN_PATHS, DiffusionConfig, RegimeDiffusionConfig
+from aermani.models.diffusion_config import DiffusionConfig, RegimeDiffusionConfig
 from aermani.models.encoder import TCNEncoder
+from aermani.models.layers import ReferenceLayers
 from aermani.models.unet import ConditionalUNet1D
 
 
@@ -70,13 +71,13 @@ class _DiffusionResidual(ResidualModel):
         return None
 
     # -- conditioning -----------------------------------------------------------------------
-    def condition(self, frames: torch.Tensor, path: str = "reference") -> torch.Tensor:
+    def condition(self, frames: torch.Tensor, layers=ReferenceLayers) -> torch.Tensor:
         """(B, L+1, F) -> (B, cond_in): (zeta_t, tau_{t-1}) = the last frame, plus r_t where used."""
         self._check_frames(frames)
         now = frames[:, -1]
         if self.encoder is None:
             return now
-        return torch.cat([now, self.encoder(frames, path)], dim=-1)
+        return torch.cat([now, self.encoder(frames, layers)], dim=-1)
 
     def _check_frames(self, frames):
         want = (self.spec.history + 1, self.spec.frame_dim)
@@ -86,17 +87,14 @@ class _DiffusionResidual(ResidualModel):
     # -- training ---------------------------------------------------------------------------
     def loss(self, frames: torch.Tensor, H: torch.Tensor, path: str | None = None) -> dict[str, torch.Tensor]:
         """Eq. (9): E ||eps - eps_theta(H^k, k | c)||^2, gradients through denoiser and encoder.
-        path: one of TRAIN_PATHS (default: config train_path); all compute the same function."""
-        path = path or self.config["train_path"]
-        if path not in TRAIN_PATHS:
-            raise ValueError(f"loss path must be one of {TRAIN_PATHS}, got {path!r}")
-        if path == "fused" and not fused_ops.usable(H.device):
-            path = "reference"
-        cond = self.condition(frames, path)
+        path: the train_path whose layers run it (default: the config's; accel.layers.TRAIN_PATHS), all the same
+        function."""
+        layers = training_layers(path or self.config["train_path"], H.device)
+        cond = self.condition(frames, layers)
         eps = torch.randn_like(H)
         t = torch.randint(0, self.config["num_train_timesteps"], (H.shape[0],), device=H.device)
         noisy = self.train_scheduler.add_noise(H, eps, t)
-        eps_hat = self.denoiser(noisy, t, cond, path)
+        eps_hat = self.denoiser(noisy, t, cond, layers)
         return {"loss": F.mse_loss(eps_hat, eps)}
 
     # -- inference --------------------------------------------------------------------------

@@ -7,10 +7,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Optional
 
+from aermani.accel.layers import TRAIN_PATHS
+
 INFERENCE = ("ddpm", "ddim")
-# the loss's layer forms, all the same function (docs/profile_training.md): fast = accel/layers/fast,
-# fused = accel/layers/fused (C++ kernels; the reference with one warning where no C++ compiler builds them)
-TRAIN_PATHS = ("reference", "fast", "fused")
 
 
 @dataclass

@@ -12,11 +12,9 @@ pool="last" takes the last step instead (the classic causal-TCN read-out).
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 from torch import nn
 
-from aermani.accel.layers import fast as fast_ops
-from aermani.accel.layers import fused as fused_ops
+from aermani.models.layers import ReferenceLayers
 
 POOLS = ("mean", "last")
 
@@ -53,18 +51,11 @@ class TCNEncoder(nn.Module):
         self.norms = nn.ModuleList(norms)
         self.proj = nn.Linear(channels, embed_dim)
 
-    def forward(self, frames: torch.Tensor, path: str = "reference") -> torch.Tensor:
-        """frames (B, L+1, frame_dim) normalized -> r_t (B, embed_dim). path: the layers' form, "reference",
-        "fast" (accel/layers/fast) or "fused" (accel/layers/fused, channel-last inside); same weights, same function."""
-        fused = path == "fused"
-        h = frames if fused else frames.transpose(1, 2)
+    def forward(self, frames: torch.Tensor, layers=ReferenceLayers) -> torch.Tensor:
+        """frames (B, L+1, frame_dim) normalized -> r_t (B, embed_dim). layers: the layer set that runs the modules
+        (models/layers.py; the loss's comes from accel.layers); same weights, same function."""
+        h = layers.enter(frames)
         for conv, norm, d in zip(self.convs, self.norms, self.dilations):
-            pad = (self.kernel_size - 1) * d  # causal: left only
-            if fused:
-                h = fused_ops.conv_gn_act(h, conv, norm, "tanh", pad=(pad, 0))
-                continue
-            h = fast_ops.conv1d(h, conv, pad, 0) if path == "fast" else conv(F.pad(h, (pad, 0)))
-            h = torch.tanh(norm(h))
-        time_axis = 1 if fused else -1
-        h = h.mean(time_axis) if self.pool == "mean" else h.select(time_axis, -1)
+            h = layers.causal_conv_tanh(conv, norm, h, (self.kernel_size - 1) * d)  # causal: left padding only
+        h = h.mean(layers.time_axis) if self.pool == "mean" else h.select(layers.time_axis, -1)
         return self.proj(h)

@@ -22,8 +22,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from aermani.accel.layers import fast as fast_ops
-from aermani.accel.layers import fused as fused_ops
+from aermani.models.layers import ReferenceLayers
 
 
 def sinusoidal_embedding(k: torch.Tensor, dim: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
@@ -43,11 +42,6 @@ class ConvGNMish(nn.Module):
 
     def forward(self, x):
         return F.mish(self.norm(self.conv(x)))
-
-    def forward_fast(self, x):
-        pad = self.conv.padding[0]
-        h = fast_ops.conv1d(x, self.conv, pad, pad)
-        return fast_ops.mish(F.group_norm(h, self.norm.num_groups, self.norm.weight, self.norm.bias, self.norm.eps))
 
 
 class FiLMResBlock(nn.Module):
@@ -69,12 +63,6 @@ class FiLMResBlock(nn.Module):
         scale, shift = self.film(t_feat, c_feat)
         h = self.block1(x) * scale + shift
         return self.block2(h) + self.skip(x)
-
-    def forward_fast(self, x, t_feat, c_feat):
-        scale, shift = self.film(t_feat, c_feat)
-        h = self.block1.forward_fast(x) * scale + shift
-        skip = x if isinstance(self.skip, nn.Identity) else fast_ops.pointwise(x, self.skip)
-        return self.block2.forward_fast(h) + skip
 
 
 class ConditionalUNet1D(nn.Module):
@@ -147,10 +135,9 @@ class ConditionalUNet1D(nn.Module):
     def cond_features(self, cond: torch.Tensor) -> torch.Tensor:
         return F.mish(self.cond_mlp(cond))
 
-    def forward(self, x: torch.Tensor, k, cond: torch.Tensor, path: str = "reference") -> torch.Tensor:
+    def forward(self, x: torch.Tensor, k, cond: torch.Tensor, layers=ReferenceLayers) -> torch.Tensor:
         """x (B, S, h_dim), k int or (B,) diffusion step (0-based, diffusers convention), cond (B, cond_in).
-        path: the layers' form (reference, fast or fused; same weights, same function; see LAYERS)."""
-        layers = LAYERS[path]
+        layers: the layer set that runs the modules (models/layers.py; the loss's comes from accel.layers)."""
         B = x.shape[0]
         k = torch.as_tensor(k, device=x.device).reshape(-1).expand(B)
         t_feat, c_feat = layers.features(self, k, cond)
@@ -170,56 +157,3 @@ class ConditionalUNet1D(nn.Module):
                 h = layers.block(b, h, t_feat, c_feat)
         return layers.exit(self, h)
 
-
-class _ReferenceLayers:
-    """The modules as they are, channel-major (B, C, T) inside."""
-
-    channel_axis = 1
-
-    @staticmethod
-    def enter(x):
-        return x.transpose(1, 2)
-
-    @staticmethod
-    def features(net, k, cond):
-        return net.time_features(k), net.cond_features(cond)
-
-    @staticmethod
-    def block(b, h, t_feat, c_feat):
-        return b(h, t_feat, c_feat)
-
-    @staticmethod
-    def down(conv, h):
-        return conv(h)
-
-    @staticmethod
-    def up(conv, h):
-        return conv(h)
-
-    @staticmethod
-    def exit(net, h):
-        return net.out(net.final(h)).transpose(1, 2)
-
-
-class _FastLayers(_ReferenceLayers):
-    """accel/layers/fast: convolutions as GEMMs, exp-form Mish; channel-major inside."""
-
-    @staticmethod
-    def block(b, h, t_feat, c_feat):
-        return b.forward_fast(h, t_feat, c_feat)
-
-    @staticmethod
-    def down(conv, h):
-        return fast_ops.conv1d(h, conv, conv.padding[0], conv.padding[0])
-
-    @staticmethod
-    def up(conv, h):
-        return fast_ops.conv_transpose1d_x2(h, conv)
-
-    @staticmethod
-    def exit(net, h):
-        return F.linear(net.final.forward_fast(h).transpose(1, 2), net.out.weight[..., 0], net.out.bias)
-
-
-# train_path -> the U-Net's layer set; fused: accel/layers/fused (C++ kernels, channel-last inside)
-LAYERS = {"reference": _ReferenceLayers, "fast": _FastLayers, "fused": fused_ops.UNetLayers}

@@ -1,9 +1,9 @@
 """Batched prediction on whole arrays of physical windows (open-loop scoring, plots).
 
-A diffusion model draws through the fast sampler with `backend` (accel.sampler.backends: "auto" takes the
-fastest here, native where a C++ compiler builds it); backend "eager" runs the model's own reference loop
-(model.sample) instead. Both draw the same noise from the same generator in the same order (accel/sampler/draws.py),
-so they give the same draws to float32 rounding. Other models predict and sample through their own torch code.
+A diffusion model draws through accel's Sampler with `backend`: "auto" takes the fastest here (native where a C++
+compiler builds it), "eager" runs the model's own reference loop (model.sample). Both draw the same noise from the
+same generator in the same order, so they give the same draws to float32 rounding. Other models predict and sample
+through their own torch code.
 """
 
 from __future__ import annotations
@@ -11,8 +11,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from aermani.accel.sampler.draws import FastDraws
-from aermani.models.diffusion import reference_draws
+from aermani.accel.sampler import Sampler
 from aermani.runtime.artifact import Artifact, load_artifact
 
 # Most chains per reference-loop call (the fast path draws the same noise per chunk and cuts it finer itself,
@@ -44,11 +43,8 @@ class BatchPredictor:
         if not diffusion and (backend not in ("auto", "eager") or lowering is not None):
             raise ValueError(f"backend={backend!r} and lowering={lowering!r} are diffusion-only options; model "
                              f"{self.model.name!r} takes backend='auto' or 'eager', lowering=None")
-        if backend == "eager" and lowering is not None:
-            raise ValueError(f"lowering={lowering!r} needs a fast-sampler backend; backend='eager' runs the "
-                             "model's reference loop, which has none (lowering=None)")
-        self._fast = FastDraws(self.model, backend, lowering) if diffusion and backend != "eager" else None
-        self.backend = self._fast.backend if self._fast else "eager"
+        self._sampler = Sampler(self.model, backend, lowering) if diffusion else None
+        self.backend = self._sampler.backend if diffusion else "eager"
         self.chains = int(CHAINS_PER_CALL if chains is None else chains)
         if self.chains < 1:
             raise ValueError(f"chains must be >= 1 (chains per chunk of windows), got {chains}")
@@ -66,10 +62,8 @@ class BatchPredictor:
             yield self.normalizer.normalize_frames(chunk)
 
     def _draws(self, f: torch.Tensor, n: int, g: torch.Generator, steps: tuple) -> dict:
-        if self._fast is not None:
-            return self._fast(f, n, g, steps)
-        if self.model.is_diffusion:
-            return reference_draws(self.model, f, n, g, steps)
+        if self._sampler is not None:
+            return self._sampler(f, n, g, steps)
         return {0: self.model.sample(f, n, g)}
 
     def _denormalized(self, frames: np.ndarray, n: int, steps: tuple) -> dict:

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import torch
 
-from aermani.accel.sampler.fast import FastDiffusionSampler
+from aermani.accel.sampler import FastDiffusionSampler
 from aermani.atomic_files import atomic_write
 from aermani.runtime.exported import ExportedDiffusion, ExportedPoint, TracedPoint
 
@@ -97,7 +97,7 @@ def export_artifact(artifact, out, output_step: int | None = None) -> Path:
             if not diffusion:
                 module(frames)  # what the model caches in eval mode is built now: constants in the trace
             if out.suffix == ".onnx":
-                from aermani.accel.sampler.backends.onnx_rt import FixedStep, to_onnx_bytes
+                from aermani.accel.sampler import FixedStep, to_onnx_bytes
 
                 graph = FixedStep(module, output_step) if diffusion else module
                 batch_axes = {"frames": 0, "noise": 1} if diffusion else {"frames": 0}

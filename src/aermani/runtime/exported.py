@@ -15,7 +15,7 @@ import torch
 from torch import nn
 from torch.nn.utils import parametrize
 
-from aermani.accel.sampler.dense_core import DenseCore
+from aermani.accel.sampler import DenseCore
 
 NORMALIZER_BUFFERS = ("frame_mean", "frame_std", "h_mean", "h_std")
 

@@ -13,7 +13,7 @@ import time
 import numpy as np
 import torch
 
-from aermani.accel.sampler.fast import FastDiffusionSampler
+from aermani.accel.sampler import FastDiffusionSampler
 from aermani.errors import UserError
 from aermani.runtime.artifact import Artifact, load_artifact
 

@@ -5,8 +5,9 @@ validation metrics, and the artifact written into every checkpoint.
 
 Validation scores `val_windows` held-out windows spread evenly over all of them (the same ones at every check).
 The point estimate of a probabilistic model is the mean of `val_samples` draws, as Table I scores it; one draw's
-score is logged beside it (val/rmse_norm_1sample). Diffusion models draw through the runtime's fast sampler
-(`val_backend`), which reproduces the reference reverse process for the same generator. The squared-error sums
+score is logged beside it (val/rmse_norm_1sample). Diffusion models draw through accel's Sampler (`val_backend`:
+auto the fastest here, eager the model's own loop), which reproduces the reference reverse process for the same
+generator. The squared-error sums
 are torchmetrics states reduced by sum, so under DDP every rank logs the score over all ranks' windows.
 """
 
@@ -74,7 +75,7 @@ class ResidualLitModule(L.LightningModule):
         self.automatic_optimization = self.model.trainable
         self.val_err = SquaredErrorSum(self.spec.h_dim)
         self.val_err_1 = SquaredErrorSum(self.spec.h_dim)
-        self._fast_draws = None  # runtime FastDraws over this validation's EMA weights
+        self._sampler = None  # accel's Sampler over this validation's EMA weights
         self._val_losses = []
 
     # -- wiring ------------------------------------------------------------------------------
@@ -148,7 +149,7 @@ class ResidualLitModule(L.LightningModule):
     def on_validation_epoch_start(self) -> None:
         self.val_err.reset()
         self.val_err_1.reset()
-        self._fast_draws = None
+        self._sampler = None
         self._val_losses = []
 
     def validation_step(self, batch, batch_idx):
@@ -169,13 +170,14 @@ class ResidualLitModule(L.LightningModule):
         if not model.probabilistic:
             return model.predict(frames, generator).unsqueeze(0)
         n = int(self.hparams.val_samples)
-        if not getattr(model, "is_diffusion", False) or frames.device.type != "cpu":
+        if not getattr(model, "is_diffusion", False):
             return model.sample(frames, n, generator)
-        if self._fast_draws is None:
-            from aermani.accel.sampler.draws import FastDraws
+        if self._sampler is None:
+            from aermani.accel.sampler import Sampler
 
-            self._fast_draws = FastDraws(model, backend=self.hparams.val_backend)
-        return self._fast_draws(frames, n, generator, (0,))[0]
+            # the backends run on the CPU; elsewhere the model's own loop (backend eager)
+            self._sampler = Sampler(model, self.hparams.val_backend if frames.device.type == "cpu" else "eager")
+        return self._sampler(frames, n, generator, (0,))[0]
 
     def on_validation_epoch_end(self) -> None:
         rmse_norm = self.val_err.compute()  # synced: the sums over every rank's windows (every rank calls it)
@@ -191,7 +193,7 @@ class ResidualLitModule(L.LightningModule):
             metrics["val/loss"] = torch.stack(self._val_losses).mean()
         self.log("val/rmse_norm", rmse_norm.mean().float(), prog_bar=True, sync_dist=True)  # equal on all ranks
         self.log_dict({k: v.float() for k, v in metrics.items()}, prog_bar=False, sync_dist=True)
-        self._fast_draws = None
+        self._sampler = None
 
     # -- checkpoint --------------------------------------------------------------------------
     def artifact(self) -> dict:

@@ -1,1 +1,33 @@
-"""The diffusion models' training layers in faster forms (model.config.train_path): fast.py and fused.py."""
+"""The layer factory, accel's seam for training: the layer set a diffusion model's loss runs through
+(model.config.train_path), each the same function as the models' own modules (tests/test_training_fast.py,
+tests/test_training_fused.py; the members of a layer set: models/layers.py).
+
+    reference   the modules as they are (models.layers.ReferenceLayers)
+    fast        convolutions as GEMMs, exp-form Mish (fast.py)
+    fused       each conv + GroupNorm + activation one autograd Function over C++ kernels (fused.py); where those
+                cannot run (no C++ compiler, off CPU) the reference layers, with one warning
+
+Plain Python when imported (the config schemas read TRAIN_PATHS before torch is): a form is imported when asked for.
+"""
+
+from __future__ import annotations
+
+TRAIN_PATHS = ("reference", "fast", "fused")
+
+
+def training_layers(path: str, device="cpu"):
+    """The layer set of train_path `path` for tensors on `device`."""
+    if path not in TRAIN_PATHS:
+        raise ValueError(f"train_path must be one of {TRAIN_PATHS}, got {path!r}")
+    if path == "fast":
+        from aermani.accel.layers.fast import FastLayers
+
+        return FastLayers
+    if path == "fused":
+        from aermani.accel.layers import fused
+
+        if fused.usable(device):
+            return fused.FusedLayers
+    from aermani.models.layers import ReferenceLayers
+
+    return ReferenceLayers

@@ -24,6 +24,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from aermani.models.layers import ReferenceLayers
+
 
 class _Im2Col(torch.autograd.Function):
     """Channel-major x (B, C, T) -> (B, T', k*C): the k zero-padded, shifted (strided, dilated) copies of the
@@ -99,3 +101,38 @@ class _Mish(torch.autograd.Function):
 
 def mish(x: torch.Tensor) -> torch.Tensor:
     return _Mish.apply(x)
+
+
+def _conv_gn_mish(layer, x: torch.Tensor) -> torch.Tensor:
+    """A ConvGNMish (models/unet.py) of channel-major x: its conv as a GEMM, then GroupNorm and exp-form Mish."""
+    pad = layer.conv.padding[0]
+    h = conv1d(x, layer.conv, pad, pad)
+    return mish(F.group_norm(h, layer.norm.num_groups, layer.norm.weight, layer.norm.bias, layer.norm.eps))
+
+
+class FastLayers(ReferenceLayers):
+    """train_path="fast": the reference layer set (models/layers.py) with its convolutions as GEMMs and exp-form Mish;
+    channel-major inside."""
+
+    @staticmethod
+    def block(b, h, t_feat, c_feat):
+        scale, shift = b.film(t_feat, c_feat)
+        out = _conv_gn_mish(b.block1, h) * scale + shift
+        skip = h if isinstance(b.skip, nn.Identity) else pointwise(h, b.skip)
+        return _conv_gn_mish(b.block2, out) + skip
+
+    @staticmethod
+    def down(conv, h):
+        return conv1d(h, conv, conv.padding[0], conv.padding[0])
+
+    @staticmethod
+    def up(conv, h):
+        return conv_transpose1d_x2(h, conv)
+
+    @staticmethod
+    def exit(net, h):
+        return F.linear(_conv_gn_mish(net.final, h).transpose(1, 2), net.out.weight[..., 0], net.out.bias)
+
+    @staticmethod
+    def causal_conv_tanh(conv, norm, h, pad: int):
+        return torch.tanh(norm(conv1d(h, conv, pad, 0)))

@@ -255,13 +255,14 @@ def pointwise(x, conv: nn.Conv1d) -> torch.Tensor:
     return F.linear(x, conv.weight[..., 0], conv.bias)
 
 
-class UNetLayers:
-    """The U-Net's layers in fused form over channel-last activations (the interface of unet.py's layer sets)."""
+class FusedLayers:
+    """train_path="fused": the diffusion models' layers in fused form over channel-last activations (the members of a
+    layer set: models/layers.py)."""
 
-    channel_axis = -1
+    channel_axis, time_axis = -1, 1
 
     @staticmethod
-    def enter(x):  # the U-Net's input (B, S, h_dim) is already channel-last
+    def enter(x):  # the U-Net's input (B, S, h_dim) and the encoder's frames are already channel-last
         return x
 
     @staticmethod
@@ -290,3 +291,7 @@ class UNetLayers:
     @staticmethod
     def exit(net, h):
         return pointwise(conv_gn_act(h, net.final.conv, net.final.norm, "mish"), net.out)
+
+    @staticmethod
+    def causal_conv_tanh(conv, norm, h, pad: int):
+        return conv_gn_act(h, conv, norm, "tanh", pad=(pad, 0))
