@@ -10,6 +10,7 @@ defaults:
   - window: default
   - eval: open_loop
   - predictor: default
+  - accel: auto      # the speed wing: auto | off (the models' own code; aermani.accel.switch)
   - controller: asmc
   - mission: pick_place
   - logger: csv

@@ -8,6 +8,7 @@ defaults:
   - data: sim
   - window: default
   - model: regime_diffusion
+  - accel: auto      # the speed wing: auto | off (the models' own code; aermani.accel.switch)
   - trainer: cpu
   - logger: default
   - callbacks: default

@@ -28,6 +28,8 @@ LAYERS = {"sim": 10, "control": 20, "models": 20, "accel": 25, "data": 30, "runt
 # accel's seams, the only modules of it that code outside accel imports: the layer factory the models train through
 # and the Sampler the runtime infers through
 ACCEL_SEAMS = {"aermani.accel.layers", "aermani.accel.sampler"}
+# and its switch (accel=auto|off), read by the config schemas and applied by the entry points
+SWITCH, SWITCH_READERS = "aermani.accel.switch", {"aermani.config_schemas", "aermani.apps"}
 # the modules a lower layer may import from a higher one: the models' layer factory
 SEAMS = {"aermani.accel.layers"}
 
@@ -101,7 +103,8 @@ def _inside(module: str, package: str) -> bool:
 def past_the_seams(edges: dict[str, set[str]]) -> list[str]:
     """The imports of accel's internals from outside accel, one line each."""
     return sorted(f"{a} -> {b}" for a, bs in edges.items() for b in bs
-                  if not _inside(a, "aermani.accel") and _inside(b, "aermani.accel") and b not in ACCEL_SEAMS)
+                  if not _inside(a, "aermani.accel") and _inside(b, "aermani.accel") and b not in ACCEL_SEAMS
+                  and not (b == SWITCH and a in SWITCH_READERS))
 
 
 def cycle(edges: dict[str, set[str]]) -> list[str] | None:
@@ -131,8 +134,10 @@ def test_accel_is_reached_only_through_its_seams(edges):
     # the check can fail: an import of a backend, of the package itself, from the runtime
     toy = {"aermani.runtime.online": {"aermani.accel.sampler", "aermani.accel.sampler.backends.native"},
            "aermani.models.diffusion": {"aermani.accel.layers", "aermani.accel"},
-           "aermani.accel.sampler.draws": {"aermani.accel.sampler.fast", "aermani.models.diffusion"}}
+           "aermani.accel.sampler.draws": {"aermani.accel.sampler.fast", "aermani.models.diffusion"},
+           "aermani.apps": {"aermani.accel.switch"}, "aermani.runtime.batch": {"aermani.accel.switch"}}
     assert past_the_seams(toy) == ["aermani.models.diffusion -> aermani.accel",
+                                   "aermani.runtime.batch -> aermani.accel.switch",
                                    "aermani.runtime.online -> aermani.accel.sampler.backends.native"]
 
 

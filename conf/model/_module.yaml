@@ -6,7 +6,7 @@ ema_decay: 0.999
 prepare_windows: 1024
 val_windows: 512                 # validation scores this many held-out windows, evenly spaced (null: all)
 val_samples: 16                  # validation point estimate = mean of this many draws (probabilistic models)
-val_backend: auto                # the validation draws' sampler backend (diffusion models; eager: the model's own loop)
+val_backend: auto                # validation draws' sampler backend (diffusion; eager: the model's own loop; accel=off)
 optimizer:                       # partial: the module calls it with the model's parameters
   _target_: torch.optim.Adam
   _partial_: true

@@ -101,6 +101,7 @@ def _held_run_folder(cfg: DictConfig):
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="train")
 def _train_job(cfg: DictConfig):
     from aermani import console
+    from aermani.accel.switch import apply_accel
     from aermani.errors import report
     from aermani.training.run import check_run, train
 
@@ -108,6 +109,7 @@ def _train_job(cfg: DictConfig):
     try:
         refuse_shadowed_user_configs()
         refuse_single_run_of_sweep()
+        apply_accel(cfg)  # accel=off: the reference paths, written over the settings they override
         # The checks first: they need no Lightning, which console.setup imports (seconds); a UserError is one line.
         checked = report(check_run, cfg)
         console.setup()
@@ -125,6 +127,7 @@ def _train_job(cfg: DictConfig):
 @hydra.main(version_base="1.3", config_path=str(CONF_DIR), config_name="eval")
 def _eval_job(cfg: DictConfig):
     from aermani import console
+    from aermani.accel.switch import apply_accel
     from aermani.errors import report
     from aermani.eval.checks import check_evaluation
     from aermani.eval.evaluate import evaluate
@@ -133,6 +136,7 @@ def _eval_job(cfg: DictConfig):
     try:
         refuse_shadowed_user_configs()
         refuse_single_run_of_sweep()
+        apply_accel(cfg)
         prepared = report(check_evaluation, cfg)  # every refusal that needs no flight and no scoring, before Lightning
         console.setup()
         report(evaluate, cfg, prepared)

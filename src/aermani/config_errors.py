@@ -42,8 +42,9 @@ def _lines(e: BaseException) -> list[str]:
 
 def _missing_option(e: MissingConfigException) -> str:
     group, _, name = (e.missing_cfg_file or "").rpartition("/")
-    if group and e.options:
-        return f"{group}={name}: no such option; allowed: {', '.join(sorted(e.options))}"
+    options = sorted(o for o in e.options or () if not o.startswith("_"))  # _schema, _module: bases, not options
+    if group and options:
+        return f"{group}={name}: no such option; allowed: {', '.join(options)}"
     return "; ".join(_lines(e)[:2])
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from hydra.core.config_store import ConfigStore
 
+from aermani.accel.switch import AccelConfig
 from aermani.control.asmc import ASMCConfig
 from aermani.control.mission import MissionConfig
 from aermani.data.config import DataConfig
@@ -38,6 +39,7 @@ SCHEMAS = (
     ("eval", "_closed_loop_schema", ClosedLoopConfig),
     ("predictor", "_schema", PredictorOptions),
     ("vehicle", "_schema", VehicleConfig),
+    ("accel", "_schema", AccelConfig),
     # a model's settings (model.config), selected by its YAML's defaults (config: <model>)
     *(("model/config", name, config_class(name)) for name in MODELS),
 )

@@ -32,7 +32,7 @@ class DiffusionConfig:
     clip_sample_range: float = 4.0  # [training std]
     # reference | fast | fused: the same loss and gradients; fused = accel/layers/fused (C++ kernels, the fastest on
     # CPU: docs/profile_training.md), which runs the reference layers, with one warning, where no C++ compiler
-    # builds them or off CPU
+    # builds them or off CPU; accel=off sets reference (aermani.accel.switch)
     train_path: str = "fused"
 
     def __post_init__(self):

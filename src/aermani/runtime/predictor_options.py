@@ -20,7 +20,7 @@ class PredictorOptions:
     output_step: Optional[int] = None  # diffusion: null = the model's default (1, the paper's H^1) | 0 (H^0)
     n_samples: int = 1  # closed loop: H_hat is the average of this many draws
     # auto (the fastest here: native where a C++ compiler builds it, else torchscript; one log line says which) |
-    # eager | torchscript | compile | onnx | native; diffusion only
+    # eager | torchscript | compile | onnx | native; diffusion only; accel=off sets eager (aermani.accel.switch)
     backend: str = "auto"
     lowering: Optional[str] = None  # null (the backend's own) | dense | taps (taps with compile: minutes, once)
     inference: Optional[str] = None  # diffusion: null (the checkpoint's sampler) | ddpm | ddim, the same weights

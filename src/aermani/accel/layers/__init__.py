@@ -8,17 +8,30 @@ tests/test_training_fused.py; the members of a layer set: models/layers.py).
                 cannot run (no C++ compiler, off CPU) the reference layers, with one warning
 
 Plain Python when imported (the config schemas read TRAIN_PATHS before torch is): a form is imported when asked for.
+A loss that runs the reference layers by choice says so in a log line, once per process (a fused path that falls
+back says so in its warning).
 """
 
 from __future__ import annotations
 
+import logging
+
 TRAIN_PATHS = ("reference", "fast", "fused")
+log = logging.getLogger(__name__)
+_STATED: set[str] = set()  # {"reference"} once its log line is out
 
 
 def training_layers(path: str, device="cpu"):
     """The layer set of train_path `path` for tensors on `device`."""
     if path not in TRAIN_PATHS:
         raise ValueError(f"train_path must be one of {TRAIN_PATHS}, got {path!r}")
+    if path == "reference" and path not in _STATED:
+        _STATED.add(path)
+        log.info("train_path=reference: the loss runs through the models' own layers")
+    return _layers(path, device)
+
+
+def _layers(path: str, device):
     if path == "fast":
         from aermani.accel.layers.fast import FastLayers
 

@@ -13,6 +13,8 @@ imports these names from here only (tests/test_imports.py).
 
 from __future__ import annotations
 
+import logging
+
 from aermani.accel.sampler.backends import check_name
 from aermani.accel.sampler.backends.onnx_rt import FixedStep, to_onnx_bytes
 from aermani.accel.sampler.dense_core import DenseCore
@@ -21,12 +23,15 @@ from aermani.accel.sampler.fast import FastDiffusionSampler
 from aermani.models.diffusion import reference_draws
 
 __all__ = ["DenseCore", "FastDiffusionSampler", "FixedStep", "Sampler", "check_name", "to_onnx_bytes"]
+log = logging.getLogger(__name__)
+_STATED: set[str] = set()  # {"eager"} once its log line is out
 
 
 class Sampler:
     """sampler(frames (B, L+1, F) normalized, n, generator, steps) -> {step: (n, B, S, h_dim)} normalized draws of a
     diffusion model, H^1 and H^0 from the same chains; steps (0,) or (0, 1). ``backend`` names what runs them:
-    "eager" the model's reference loop, else the backend asked for ("auto" resolved to the one taken)."""
+    "eager" the model's reference loop (said in a log line, once per process), else the backend asked for ("auto"
+    resolved to the one taken)."""
 
     def __init__(self, model, backend: str = "auto", lowering: str | None = None, threads: int | None = None):
         if backend == "eager":
@@ -37,6 +42,9 @@ class Sampler:
         else:
             self._fast = FastDraws(model, backend, lowering, threads)
             self.backend = self._fast.backend
+        if self._fast is None and not _STATED:  # backend auto states its own choice (backends.auto)
+            _STATED.add("eager")
+            log.info("diffusion draws: the model's own reverse process (backend eager)")
 
     def __call__(self, frames, n: int, generator, steps: tuple = (0,)) -> dict:
         if self._fast is None:
