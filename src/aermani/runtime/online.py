@@ -44,7 +44,7 @@ class OnlinePredictor:
             controller, 0 the fully denoised H^0. None: the model's default (1, as in Algorithm 1).
         n_samples: diffusion/GP: average this many samples (drawn as one batch).
         seed: seeds the sampling noise, so a closed-loop trial is reproducible.
-        backend: diffusion only; the fast sampler's backend (runtime.backends.BACKENDS): "auto" (the fastest here:
+        backend: diffusion only; the fast sampler's backend (accel.sampler.backends.BACKENDS): "auto" (the fastest here:
             native where a C++ compiler builds it), "eager", "torchscript", "compile", "onnx" or "native".
         lowering: diffusion only; None (the backend's own), "dense" or "taps" (with "compile": minutes to compile).
         clip_frames_std: None, or clip every normalized frame feature to +-this many training std before the model
