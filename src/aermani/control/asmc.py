@@ -32,6 +32,12 @@ pitch row and 5.25 N/m z row until the mission fails). The same controller serve
 The attitude rows can also be re-evaluated between control steps (``attitude_rows``; closed_loop.attitude_hz) with
 the desired tilt, its rates, H_hat and sigma_hat held from the last control step.
 
+Control-affine residual (``command(..., h_slope=B)``, issue 24 route 1): h_hat is then the intercept a of
+H_hat = a + B tau_t and the command solves (I - B) tau = v + a (control/affine_command.py), v the law without H_hat;
+the desired tilt is taken from the force with H_hat at the previous command, a + B tau_(t-1), which is also the
+fallback where I - B is ill-conditioned (cond > ``affine_cond_max``; counted in ``affine_fallbacks``).
+``last_h_hat`` is the H_hat the command holds (the inner loops hold it).
+
 Integral action (``integral: true``, the controller-alone baseline that also removes static bias): tau gains
 -Lambda Ki int(s) dt. Since int(s) = e + Phi int(e), a constant disturbance d is held at s = 0, e = 0 (without it
 the law settles at Lambda s = d, e = d / (Lambda Phi): ~0.11 m of z sag under 300 g). The integral is clamped per
@@ -111,6 +117,9 @@ class ASMCConfig:
     integral: bool = False
     ki: list = field(default_factory=lambda: [0.5] * CHI_DIM)  # [1/s] per row; 0 leaves a row without integral action
     integral_limit: float = 2.0
+    # a control-affine residual's solve (I - B) tau = v + a is refused above this 2-norm condition number of I - B,
+    # and the command falls back to H_hat at the previous command (module docstring)
+    affine_cond_max: float = 1e3
 
     def __post_init__(self):
         for name in ("phi", "lam", "mbar"):
@@ -135,7 +144,8 @@ class ASMCConfig:
         if ki.shape != (CHI_DIM,) or not np.all(np.isfinite(ki)) or np.any(ki < 0):
             raise ValueError(f"controller.ki must be 8 numbers >= 0, got {self.ki}")
         self.ki = ki.tolist()
-        for name in ("sigma0", "nu", "varpi", "control_hz", "rate_filter_hz", "max_tilt_deg", "integral_limit"):
+        for name in ("sigma0", "nu", "varpi", "control_hz", "rate_filter_hz", "max_tilt_deg", "integral_limit",
+                     "affine_cond_max"):
             if not float(getattr(self, name)) > 0:
                 raise ValueError(f"controller.{name} must be > 0, got {getattr(self, name)}")
 
@@ -180,6 +190,10 @@ class AdaptiveSlidingModeController:
         self.last_chi_d = np.zeros(CHI_DIM)
         self.last_chi_dot_d = np.zeros(CHI_DIM)
         self.last_chi_ddot_d = np.zeros(CHI_DIM)
+        self.last_tau = np.zeros(CHI_DIM)  # the previous command (a control-affine H_hat's tau_(t-1))
+        self.last_h_hat = np.zeros(CHI_DIM)  # the H_hat the last command holds
+        self.affine_steps = 0  # control steps with a control-affine H_hat, and those that fell back
+        self.affine_fallbacks = 0
 
     def _tilt_reference(self, tilt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Filtered finite-difference rate and acceleration of the desired roll/pitch."""
@@ -196,9 +210,10 @@ class AdaptiveSlidingModeController:
         acc = acc if self.cfg.attitude_accels == "fd" else np.zeros(2)
         return rate, acc
 
-    def command(self, chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d, h_hat=None) -> np.ndarray:
+    def command(self, chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d, h_hat=None, h_slope=None) -> np.ndarray:
         """One control step. chi_d rows 3, 4 (roll, pitch) are ignored: they come from the force.
-        h_hat: (8,) residual estimate in physical units (None = 0). Returns tau (8,)."""
+        h_hat: (8,) residual estimate in physical units (None = 0); with h_slope (8, 8) it is the intercept a of
+        H_hat = a + B tau (module docstring). Returns tau (8,)."""
         chi = np.asarray(chi, float)
         chi_dot = np.asarray(chi_dot, float)
         chi_d = np.array(chi_d, float)
@@ -208,13 +223,19 @@ class AdaptiveSlidingModeController:
         if h.shape != (CHI_DIM,):
             raise ValueError(f"h_hat must have shape (8,), got {h.shape}")
         lam, phi, mbar = self.lam, self.phi, self.mbar
+        h_plain = h  # H_hat for the desired tilt: a control-affine one at the previous command
+        if h_slope is not None:
+            B = np.asarray(h_slope, float)
+            if B.shape != (CHI_DIM, CHI_DIM):
+                raise ValueError(f"h_slope must have shape (8, 8), got {B.shape}")
+            h_plain = h + B @ self.last_tau
 
         # Position rows -> desired world force (nominal part, before the robust term).
         p = slice(0, 3)
         e_p = chi[p] - chi_d[p]
         ed_p = chi_dot[p] - chi_dot_d[p]
         s_p = ed_p + phi[p] * e_p
-        force = -lam[p] * s_p + mbar[p] * (chi_ddot_d[p] - phi[p] * ed_p) + h[p]
+        force = -lam[p] * s_p + mbar[p] * (chi_ddot_d[p] - phi[p] * ed_p) + h_plain[p]
 
         # Desired tilt from the force direction and the desired yaw.
         # Keep the tilt reference defined when the commanded force points down or vanishes (free fall).
@@ -233,12 +254,31 @@ class AdaptiveSlidingModeController:
         e_dot = chi_dot - chi_dot_d
         s = e_dot + phi * e
         self.int_s = np.clip(self.int_s + self.dt * s, -self._int_max, self._int_max)
-        tau = -lam * s + mbar * (chi_ddot_d - phi * e_dot) + h - lam * self.ki * self.int_s
-        tau -= self.unit * self._robust(s)
+        base = -lam * s + mbar * (chi_ddot_d - phi * e_dot)
+        robust = self.unit * self._robust(s)
+        if h_slope is None:
+            tau = base + h - lam * self.ki * self.int_s
+            tau -= robust
+        else:
+            tau = self._affine_command(base - lam * self.ki * self.int_s - robust, h, B, h_plain)
+        self.last_h_hat = h if h_slope is None else self.last_h_hat
+        self.last_tau = tau
         self.last_s = s
         self.last_chi_d = chi_d
         self.last_chi_dot_d = chi_dot_d
         self.last_chi_ddot_d = chi_ddot_d
+        return tau
+
+    def _affine_command(self, v, a, B, h_fallback) -> np.ndarray:
+        """tau = v + H_hat with H_hat = a + B tau solved in closed form, or H_hat at the previous command."""
+        from aermani.control.affine_command import solve_command
+
+        self.affine_steps += 1
+        tau = solve_command(v, a, B, self.cfg.affine_cond_max)
+        if tau is None:
+            self.affine_fallbacks += 1
+            tau = v + h_fallback
+        self.last_h_hat = tau - v
         return tau
 
     def attitude_rows(self, chi, chi_dot, h_hat=None) -> np.ndarray:

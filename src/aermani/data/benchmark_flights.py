@@ -155,3 +155,12 @@ def windows(data_cfg, L: int, S: int, window_s: float, extra: tuple[str, ...] = 
     ends_ev = window_starts(ev["segment"], L, S)
     return {"events": (*gather_windows(ev, ends_ev, L, S, extra=extra), event_window_mask(ev, ends_ev, window_s)),
             "shift": gather_windows(sh, window_starts(sh["segment"], L, S), L, S, extra=extra)}
+
+
+def command_windows(data_cfg, L: int, S: int) -> dict:
+    """{"events": tau, "shift": tau}: the logged commands tau_t..tau_{t+S-1} (n, S, D) of ``windows``' windows, in
+    their order (a control-affine residual is scored at them, models/residual_form.py)."""
+    from aermani.data.windows import gather_tau, window_starts
+
+    flights = load_or_generate(data_cfg)
+    return {k: gather_tau(flights[k], window_starts(flights[k]["segment"], L, S), S) for k in ("events", "shift")}

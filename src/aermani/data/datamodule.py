@@ -10,6 +10,8 @@
   batch_size=None, so the Dataset's __getitem__ receives the whole index batch.
 - Widths: the data config's vehicle (``data.vehicle``) fixes them; a spec given without frame_dim/h_dim takes
   them from it, and a dataset of another vehicle than the spec's widths is refused in setup().
+- Commands: every batch also holds ``tau``, the logged tau_t..tau_{t+S-1} normalized like the frames' tau_{j-1}
+  (a control-affine residual's target-side input, models/residual_form.py; no model sees it as an input).
 - Validation flight: ``validation_flight_windows()`` returns the windows of the held-out 100 g
   flight in physical units; if the dataset has none (CSV without validation_path), the held-out
   segments' windows are returned instead (``validation_source`` tells which).
@@ -32,7 +34,8 @@ from aermani.conventions import DATA_SCHEMA, to_plain
 from aermani.data import config as dcfg
 from aermani.data.normalization import Normalizer
 from aermani.data.store import content_key
-from aermani.data.windows import covered_mask, frame_array, gather_windows, split_windows, window_starts
+from aermani.data.windows import (covered_mask, frame_array, gather_tau, gather_windows, split_windows,
+                                  window_starts)
 from aermani.errors import UserError
 from aermani.vehicle import vehicle_from_config
 
@@ -42,8 +45,10 @@ class WindowBatches(Dataset):
     window ids. The gather is numpy fancy indexing on the tensors' shared memory, faster than torch
     advanced indexing (docs/decisions.md, "Window gather in numpy, in-process")."""
 
-    def __init__(self, F: torch.Tensor, H: torch.Tensor, ends: np.ndarray, L: int, S: int):
+    def __init__(self, F: torch.Tensor, H: torch.Tensor, ends: np.ndarray, L: int, S: int,
+                 T: torch.Tensor | None = None):
         self.F, self.H = F.numpy(), H.numpy()
+        self.T = None if T is None else T.numpy()  # per-sample normalized tau_j: the batches' "tau"
         self.ends = np.asarray(ends, dtype=np.int64)
         self.f_off = np.arange(-L, 1)
         self.h_off = np.arange(S)
@@ -53,8 +58,11 @@ class WindowBatches(Dataset):
 
     def __getitem__(self, idx) -> dict:
         t = self.ends[np.asarray(idx, dtype=np.int64)]
-        return {"frames": torch.from_numpy(self.F[t[:, None] + self.f_off]),
-                "H": torch.from_numpy(self.H[t[:, None] + self.h_off])}
+        batch = {"frames": torch.from_numpy(self.F[t[:, None] + self.f_off]),
+                 "H": torch.from_numpy(self.H[t[:, None] + self.h_off])}
+        if self.T is not None:
+            batch["tau"] = torch.from_numpy(self.T[t[:, None] + self.h_off])
+        return batch
 
 
 def evenly_spaced(ends: np.ndarray, n: int | None) -> np.ndarray:
@@ -143,11 +151,14 @@ class FlightDataModule(_Base):
         self._F_phys, self._H_phys = F, tr["H"]
         self.F_n = self.normalizer.normalize_frames(torch.as_tensor(F, dtype=torch.float32))
         self.H_n = self.normalizer.normalize_h(torch.as_tensor(tr["H"], dtype=torch.float32))
+        d = self.spec.h_dim  # tau_j normalized by the statistics of the frames' tau_{j-1} columns
+        self.T_n = (torch.as_tensor(tr["tau"], dtype=torch.float32) - self.normalizer.frame_mean[2 * d:3 * d]) \
+            / self.normalizer.frame_std[2 * d:3 * d]
         self._ready = True
 
     # -- loaders -----------------------------------------------------------------------------
     def _loader(self, ends: np.ndarray, shuffle: bool) -> DataLoader:
-        ds = WindowBatches(self.F_n, self.H_n, ends, self.L, self.S)
+        ds = WindowBatches(self.F_n, self.H_n, ends, self.L, self.S, self.T_n)
         if shuffle:
             g = torch.Generator().manual_seed(self.shuffle_seed)
             base = RandomSampler(range(len(ds)), generator=g)
@@ -185,13 +196,22 @@ class FlightDataModule(_Base):
             return gather_windows(v, window_starts(v["segment"], self.L, self.S), self.L, self.S, extra=self.oracle)
         return gather_windows(self.dataset.train, self.val_ends, self.L, self.S, frames=self._F_phys)
 
-    def prepare_subset(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """A seeded random subset of at most n training windows, normalized float32."""
+    def validation_flight_tau(self) -> np.ndarray:
+        """The logged commands tau_t..tau_{t+S-1} (n, S, h_dim) of validation_flight_windows()' windows, physical."""
+        self.setup()
+        v = self.dataset.validation
+        if self.validation_source == "validation_flight":
+            return gather_tau(v, window_starts(v["segment"], self.L, self.S), self.S)
+        return gather_tau(self.dataset.train, self.val_ends, self.S)
+
+    def prepare_subset(self, n: int, with_tau: bool = False) -> tuple[torch.Tensor, ...]:
+        """A seeded random subset of at most n training windows, normalized float32: (frames, H), and their
+        normalized commands tau_t..tau_{t+S-1} third when ``with_tau``."""
         self.setup()
         if int(n) <= 0:
             raise ValueError(f"prepare_subset needs n > 0, got {n}")
         rng = np.random.default_rng(self.split_seed + 1)
         k = min(int(n), len(self.train_ends))
         pick = np.sort(rng.choice(len(self.train_ends), size=k, replace=False))
-        b = WindowBatches(self.F_n, self.H_n, self.train_ends, self.L, self.S)[pick]
-        return b["frames"], b["H"]
+        b = WindowBatches(self.F_n, self.H_n, self.train_ends, self.L, self.S, self.T_n)[pick]
+        return (b["frames"], b["H"], b["tau"]) if with_tau else (b["frames"], b["H"])

@@ -54,6 +54,14 @@ def gather_windows(arrays: dict, t_idx: np.ndarray, L: int, S: int, frames: np.n
     return F[t_idx[:, None] + np.arange(-L, 1)], H[t_idx[:, None] + np.arange(S)]
 
 
+def gather_tau(arrays: dict, t_idx: np.ndarray, S: int) -> np.ndarray:
+    """The logged commands tau_t..tau_{t+S-1} (n, S, D) of window ends t_idx: what a control-affine residual
+    (models/residual_form.py) is evaluated at; inside the window's segment by window_starts' rule."""
+    _check_LS(1, S)
+    t_idx = np.asarray(t_idx, dtype=np.int64)
+    return np.asarray(arrays["tau"])[t_idx[:, None] + np.arange(S)]
+
+
 def covered_mask(n: int, t_idx: np.ndarray, lo: int, hi: int) -> np.ndarray:
     """Boolean (n,) mask of samples t+lo .. t+hi covered by any window end t (difference array)."""
     diff = np.zeros(n + 1, dtype=np.int64)

@@ -257,7 +257,9 @@ def run_trial(cfg: ClosedLoopConfig, payload_g: float, speed: float, seed: int, 
             if tick.control:
                 chi_d, chi_dot_d, chi_ddot_d = mission.reference(t)
                 h_hat = policy.h_hat(t, chi_m, chi_ddot_d)
-                tau = ctrl.command(chi_m, chi_dot_m, chi_d, chi_dot_d, chi_ddot_d, h_hat=h_hat)
+                tau = ctrl.command(chi_m, chi_dot_m, chi_d, chi_dot_d, chi_ddot_d, h_hat=h_hat, h_slope=policy.slope)
+                if policy.slope is not None:  # a control-affine H_hat: the one solved with the command
+                    h_hat = ctrl.last_h_hat
                 rec.record(t, sim.true_state()[0], ctrl.last_chi_d, tau, h_hat, mission.phase(t))
             elif tick.joint or tick.attitude:
                 # Inner loops: the same law on the arm / attitude rows with a fresh reading, H_hat and sigma_hat held.
@@ -297,7 +299,8 @@ def run_trial(cfg: ClosedLoopConfig, payload_g: float, speed: float, seed: int, 
                t_handover=_nan(policy.t_handover), wall_s=time.perf_counter() - wall0,
                flown_s=float(t_fail if t_fail is not None else plan.time(k)),
                sigma_hat_final=float(np.max(ctrl.sigma_hat)), latency_ms=policy.latency_ms,
-               wind_speed=float(np.linalg.norm(cond.wind_mean)) if params.effects.wind else 0.0)
+               wind_speed=float(np.linalg.norm(cond.wind_mean)) if params.effects.wind else 0.0,
+               affine_steps=ctrl.affine_steps, affine_fallbacks=ctrl.affine_fallbacks)
     if keep_log:
         res["log"] = rec.arrays()
         res["log"]["events"] = mission.events
@@ -435,6 +438,9 @@ def summarize(results: list, cfg: ClosedLoopConfig) -> dict:
     out["closed_loop/latency_ms_p50"] = float(np.percentile(lat, 50)) if lat else float("nan")
     out["closed_loop/latency_ms_p99"] = float(np.percentile(lat, 99)) if lat else float("nan")
     out["closed_loop/failures"] = int(sum(r["failed"] for r in results))
+    if any(r.get("affine_steps") for r in results):  # a control-affine model's solves and fallbacks (control/asmc.py)
+        out["closed_loop/affine_steps"] = int(sum(r["affine_steps"] for r in results))
+        out["closed_loop/affine_fallbacks"] = int(sum(r["affine_fallbacks"] for r in results))
     out["closed_loop/trials"] = len(results)
     return out
 
@@ -442,6 +448,8 @@ def summarize(results: list, cfg: ClosedLoopConfig) -> dict:
 CSV_FIELDS = ("payload_g", "speed", "seed", "rmse", "max_err", "att_rmse", "joint_rmse", "effort_force",
               "effort_torque", "failed", "failure", "t_fail", "t_attach", "t_detach", "t_handover", "sigma_hat_final",
               "wind_speed", "wall_s")
+
+AFFINE_FIELDS = ("affine_steps", "affine_fallbacks")  # a control-affine model's flights only
 
 
 def write_outputs(results, metrics, cfg, out_dir: Path, method: str) -> None:
@@ -455,11 +463,12 @@ def write_outputs(results, metrics, cfg, out_dir: Path, method: str) -> None:
                 name = cell_name(r["payload_g"], r["speed"])
                 plot_mission(r["log"], out_dir / "plots" / f"{name}_path.png", title=f"{method} {name}")
                 plot_tracking_error(r["log"], out_dir / "plots" / f"{name}_error.png", title=f"{method} {name}")
+    fields = CSV_FIELDS + (AFFINE_FIELDS if "closed_loop/affine_steps" in metrics else ())
     with atomic_write(out_dir / "closed_loop_trials.csv") as tmp, open(tmp, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(CSV_FIELDS)
+        w.writerow(fields)
         for r in results:
-            w.writerow([r[k] for k in CSV_FIELDS])
+            w.writerow([r[k] for k in fields])
     table = table2_markdown(metrics, method, cfg.payloads_g, cfg.speeds)
     write_text(out_dir / "closed_loop_table.md", table)
     write_text(out_dir / "table.md", table)  # every evaluation's table under one name

@@ -9,7 +9,11 @@ Before the hand-over: ``prefill: zero`` is Algorithm 1 (H_hat = 0 until the buff
 (the floor of the training flights); the hand-over is latched. Why nominal: H_hat = 0 holds no gravity, so it cannot
 hold the vehicle, and the frames it produces on the ground lie far outside the training set.
 
-After it: ``h_filter_hz`` low-passes the estimate at the control rate (first order). The estimate feeds the force,
+A control-affine predictor (``predictor.affine``, model.config.residual=affine) answers (a, B) of H_hat = a + B tau_t:
+``h_hat`` then returns the intercept a (plus the prior) and ``slope`` holds B for the controller's solve
+(control/affine_command.py); ``slope`` is None whenever H_hat is plain (the stand-in, a plain model).
+
+After it: ``h_filter_hz`` low-passes the estimate at the control rate (first order; an affine one's a and B alike). The estimate feeds the force,
 whose direction is the desired tilt, differentiated twice for the attitude rows, so H_hat jitter becomes a saturating
 attitude command. The input guard ``predictor.clip_frames_std`` lives in OnlinePredictor. What each choice measured:
 docs/decisions.md, "Handing a learned H_hat to the controller".
@@ -50,7 +54,8 @@ class HandoverPolicy:
         self.alpha = 1.0 if not h_filter_hz else 1.0 - math.exp(-2 * math.pi * float(h_filter_hz) / control_hz)
         self.learned = False
         self.t_handover: float | None = None
-        self.h_learned = None  # the filtered estimate
+        self.h_learned = None  # the filtered estimate (an affine predictor's a and B, flattened)
+        self.slope = None  # B of a control-affine H_hat at this control step, else None
         self.latency_ms: list = []
 
     @classmethod
@@ -64,9 +69,13 @@ class HandoverPolicy:
             self.learned = self.stand_in is None or chi_m[2] >= self.prefill_min_z
             self.t_handover = t if self.learned else None
         if self.learned:
-            est = np.asarray(p.estimate(), float)
+            affine = getattr(p, "affine", False)
+            est = np.concatenate([x.ravel() for x in p.estimate_affine()]) if affine else np.asarray(p.estimate(), float)
             self.h_learned = est if self.h_learned is None else self.h_learned + self.alpha * (est - self.h_learned)
             self.latency_ms.append(1e3 * float(p.last_latency_s))
+            if affine:
+                self.slope = self.h_learned[CHI_DIM:].reshape(CHI_DIM, CHI_DIM)
+                return h + self.h_learned[:CHI_DIM]
             return h + self.h_learned
         if self.stand_in is not None:
             return self.stand_in(chi_m, chi_ddot_d)  # the prior is zero here (h_prior none)

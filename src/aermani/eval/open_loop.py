@@ -16,7 +16,9 @@ H^1) is scored per step: step 0 under ``prefix``, step k under ``{prefix}_step{k
 
 Subsets: ``subsets={name: boolean mask over the windows}`` scores the same predictions on those windows again under
 the prefix ``name`` (e.g. the windows just after a payload event), without drawing again.
-Predictions are made in batches of ``batch_size`` windows.
+Predictions are made in batches of ``batch_size`` windows. A control-affine predictor (model.config.residual=affine:
+H_hat_t = a + B tau_t) is scored at the logged commands ``tau`` (N, S, D) of each window, tau_t the command the
+data-collection controller applied at t (the open loop has no controller to solve for it).
 
 ``OpenLoopRunner`` is the evaluation runner (eval/runner.py): the validation flight, the events and controller-shift
 flights (data/benchmark_flights.py), the H vs H_hat figure and Table I's row.
@@ -105,6 +107,18 @@ def _batched(fn, frames, batch_size, axis):
     return np.concatenate(outs, axis=axis)
 
 
+def _batched_affine(predictor, frames, tau, batch_size) -> np.ndarray:
+    """predict_batch(frames, tau) in batches of windows: a control-affine predictor at the logged commands."""
+    tau = np.asarray(tau)
+    if len(tau) != len(frames):
+        raise ValueError(f"tau holds {len(tau)} windows' commands, frames {len(frames)}")
+    outs, start = [], 0
+    for f in _batches(frames, batch_size):
+        outs.append(np.asarray(predictor.predict_batch(f, tau[start:start + len(f)]), float))
+        start += len(f)
+    return np.concatenate(outs, axis=0)
+
+
 def _batched_steps(fn, frames, batch_size) -> dict:
     parts = [fn(f) for f in _batches(frames, batch_size)]
     return {k: np.concatenate([np.asarray(p[k], float) for p in parts], axis=1) for k in parts[0]}
@@ -150,14 +164,15 @@ def score(prefix: str, y, std, point, single=None, samples=None) -> dict:
 
 def run_open_loop(predictor, frames, H, h_std, n_samples: int = OpenLoopConfig.n_samples,
                   point_samples: int = OpenLoopConfig.point_samples, batch_size: int = OpenLoopConfig.batch_size,
-                  prefix: str = "open_loop", subsets: dict | None = None) -> dict:
+                  prefix: str = "open_loop", subsets: dict | None = None, tau=None) -> dict:
     """Score ``predictor`` (``.predict_batch(frames) -> (N, D)``, optional ``.sample_batch(frames, n)``,
     optional ``.sample_steps(frames, n)``) as the module docstring says.
 
     frames: (N, L+1, 3 D + oracle inputs) physical; H: (N, D) or (N, S, D) physical (D = 6+n, the vehicle's);
     h_std: (D,) training-set std of H. Returns flat metrics: {prefix}/rmse_norm, {prefix}/rmse_norm/H1..HD,
     {prefix}/rmse/H1..HD, {prefix}/rmse_norm_1sample (and per component), {prefix}/n_windows, and {prefix}/crps,
-    {prefix}/coverage90 (and per component), {prefix}/point_samples for probabilistic predictors."""
+    {prefix}/coverage90 (and per component), {prefix}/point_samples for probabilistic predictors. tau: (N, S, D)
+    physical logged commands, for a control-affine predictor (module docstring); None for every other."""
     frames = np.asarray(frames)
     y = _target(H)
     if frames.ndim != 3 or len(frames) != len(y) or frames.shape[2] < 3 * y.shape[1]:  # + any oracle inputs
@@ -177,7 +192,15 @@ def run_open_loop(predictor, frames, H, h_std, n_samples: int = OpenLoopConfig.n
         if m.shape != (len(y),):
             raise ValueError(f"subset {name!r} mask has shape {m.shape}, expected ({len(y)},)")
         masks[name] = m
-    if is_probabilistic(predictor):
+    if tau is not None:
+        if is_probabilistic(predictor):
+            raise ValueError("tau (the logged commands) is scored with a deterministic control-affine predictor; "
+                             "this one is probabilistic")
+        pred = _batched_affine(predictor, frames, tau, batch_size)
+        if pred.shape != y.shape:
+            raise ValueError(f"predict_batch returned {pred.shape}, expected {y.shape}")
+        per_step = {0: (pred, None, None)}
+    elif is_probabilistic(predictor):
         n_draw = max(int(n_samples), int(point_samples))
         draws = draw(predictor, frames, n_draw, batch_size)
         per_step = {}
@@ -304,23 +327,29 @@ class OpenLoopRunner:
             batch.artifact.check_compatible(spec, dm.schema, dm.vehicle)
         frames, H = dm.validation_flight_windows()
         frames, H = frames[::ol.window_stride], H[::ol.window_stride]
+        # a control-affine model is scored at the logged commands tau_t (module docstring)
+        tau = dm.validation_flight_tau()[::ol.window_stride] if batch and batch.affine else None
         dm.setup()
         h_std = batch.h_std if batch else dm.normalizer.h_std.numpy()
         scorer = batch if batch else ZeroBatchPredictor()
         score_kw = dict(n_samples=ol.n_samples, point_samples=ol.point_samples, batch_size=ol.batch_size)
-        metrics = run_open_loop(scorer, frames, H, h_std, **score_kw)
-        metrics.update(self._benchmark_metrics(scorer, h_std, dm.spec, score_kw, dm.oracle))
+        metrics = run_open_loop(scorer, frames, H, h_std, tau=tau, **score_kw)
+        metrics.update(self._benchmark_metrics(scorer, h_std, dm.spec, score_kw, dm.oracle, tau is not None))
+        if tau is not None:
+            metrics["open_loop/affine"] = 1  # scored at the logged commands (table1_markdown says so)
         method = batch.artifact.model_name if batch else "none"
         if self.out_dir is not None:
             if ol.plots:
-                self._plot(batch, scorer, frames, H, float(dm.cfg["log_hz"]), dm.vehicle.joint_names, method)
+                self._plot(batch, scorer, frames, H, float(dm.cfg["log_hz"]), dm.vehicle.joint_names, method, tau)
             # The table last (metrics.json follows): a run that fails before leaves none that looks finished.
             write_text(self.out_dir / "table.md", table1_markdown(metrics, method, ol.point_samples) + "\n")
         return metrics
 
-    def _benchmark_metrics(self, scorer, h_std, spec, score_kw: dict, oracle: tuple[str, ...]) -> dict:
+    def _benchmark_metrics(self, scorer, h_std, spec, score_kw: dict, oracle: tuple[str, ...],
+                           affine: bool = False) -> dict:
         """The events and controller-shift flights (data/benchmark_flights.py), scored like the validation flight;
-        their windows carry the training windows' oracle inputs."""
+        their windows carry the training windows' oracle inputs (and, for a control-affine model, their logged
+        commands)."""
         from aermani.data import benchmark_flights
 
         ol = self.cfg
@@ -332,13 +361,16 @@ class OpenLoopRunner:
         # Their CRPS and coverage use the point estimate's draws only: three times the windows of the validation
         # flight, so no extra draws beyond the point estimate's.
         score_kw = {**score_kw, "n_samples": min(score_kw["n_samples"], score_kw["point_samples"])}
+        taus = (benchmark_flights.command_windows(dict(ol.data), int(spec.history), int(spec.horizon)) if affine
+                else {"events": None, "shift": None})
         ev_frames, ev_H, ev_mask = flights["events"]
         out = run_open_loop(scorer, ev_frames, ev_H, h_std, prefix="open_loop_events",
-                            subsets={"open_loop_events_post": ev_mask}, **score_kw)
-        out.update(run_open_loop(scorer, *flights["shift"], h_std, prefix="open_loop_shift", **score_kw))
+                            subsets={"open_loop_events_post": ev_mask}, tau=taus["events"], **score_kw)
+        out.update(run_open_loop(scorer, *flights["shift"], h_std, prefix="open_loop_shift", tau=taus["shift"],
+                                 **score_kw))
         return out
 
-    def _plot(self, batch, scorer, frames, H, log_hz: float, joint_names, method: str) -> None:
+    def _plot(self, batch, scorer, frames, H, log_hz: float, joint_names, method: str, tau=None) -> None:
         """h_vs_hat.png: H against the prediction (and a probabilistic model's 5-95% band) over the validation
         flight, on about 1500 evenly spaced windows rather than a second full sampling pass."""
         from aermani.eval.plots import plot_residuals
@@ -351,7 +383,7 @@ class OpenLoopRunner:
             pred = band[:ol.point_samples].mean(0)  # the scored point estimate
             lo, hi = np.quantile(band, 0.05, axis=0), np.quantile(band, 0.95, axis=0)
         else:
-            pred = scorer.predict_batch(frames[idx])
+            pred = scorer.predict_batch(frames[idx]) if tau is None else scorer.predict_batch(frames[idx], tau[idx])
         plot_residuals(idx / log_hz, H[idx, 0], pred, self.out_dir / "h_vs_hat.png", lo=lo, hi=hi,
                        joint_names=joint_names, title=f"open loop on the validation flight: {method}")
 
@@ -361,4 +393,7 @@ def table1_markdown(metrics: dict, method: str, point_samples: int) -> str:
     note = (f"Normalized RMSE of H_t. Probabilistic models: point estimate = mean of {point_samples} samples "
             "(eval.point_samples); '1 sample' scores one draw. events: the grasp/release flight (after events: "
             "windows within eval.event_window_s of an event); ctrl shift: the lemniscate flown by the ASMC.\n\n")
+    if metrics.get("open_loop/affine"):
+        note += ("Control-affine model (model.config.residual=affine): H_hat_t = a + B tau_t scored at the logged "
+                 "command tau_t of each flight.\n\n")
     return note + markdown_table(table1_headers(metrics_h_dim(metrics)), table1_rows(metrics, method))

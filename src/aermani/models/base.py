@@ -84,9 +84,10 @@ class ResidualModel(nn.Module):
         """Called before prepare() with the Normalizer's frame statistics, for models whose features need
         physical units (sysid's sin/cos of angles). Default: not needed."""
 
-    def prepare(self, frames: torch.Tensor, H: torch.Tensor, num_train: int) -> None:
+    def prepare(self, frames: torch.Tensor, H: torch.Tensor, num_train: int, tau: torch.Tensor | None = None) -> None:
         """Called once before training with a subset of the training windows (normalized)
-        and the total number of training windows. Closed-form models fit here."""
+        and the total number of training windows (and, for an affine model, their commands tau). Closed-form models
+        fit here."""
 
     def loss(self, frames: torch.Tensor, H: torch.Tensor) -> dict[str, torch.Tensor]:
         """Training objective; returns a dict holding at least 'loss'."""
@@ -109,6 +110,17 @@ class ResidualModel(nn.Module):
     def predictive_std(self, frames: torch.Tensor) -> torch.Tensor | None:
         """Analytic predictive std (B, S, h_dim) where the model has one (GP), else None."""
         return None
+
+    # -- the control-affine form (model.config.residual=affine, models/residual_form.py) -----------------------
+    @property
+    def affine(self) -> bool:
+        """H_hat = a(window) + B(window) tau_t: predict, loss and prepare then take ``tau`` (B, S, h_dim), the
+        normalized commands tau_t..tau_{t+S-1}, which a and B never see."""
+        return self.config.get("residual", "plain") == "affine"
+
+    def affine_terms(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(a (B, S, h_dim), B (B, S, h_dim, h_dim)) in normalized units; affine models only."""
+        raise NotImplementedError(f"model {self.name!r} has no control-affine form")
 
 
 MODEL_REGISTRY = {name: paths[0] for name, paths in MODELS.items()}

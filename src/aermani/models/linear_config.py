@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from aermani.models.residual_form import check_residual
+
 INPUTS = ("frame", "window")
 
 
@@ -12,6 +14,8 @@ INPUTS = ("frame", "window")
 class LinearConfig:
     inputs: str = "frame"  # frame: (zeta_t, tau_{t-1}) only | window: all L+1 frames flattened
     alpha: float = 1e-4  # ridge penalty per window on the normalized weights (0: plain least squares)
+    # plain: H_hat from the window | affine: a(window) + C tau_t, C a fitted constant (models/residual_form.py)
+    residual: str = "plain"
 
     def __post_init__(self):
         if self.inputs not in INPUTS:
@@ -19,3 +23,4 @@ class LinearConfig:
         if not float(self.alpha) >= 0:
             raise ValueError(f"alpha must be >= 0, got {self.alpha}")
         self.alpha = float(self.alpha)
+        check_residual(self.residual, "linear")

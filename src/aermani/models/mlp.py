@@ -8,6 +8,10 @@ did not cost accuracy on a test law (docs/decisions.md, "MLP Lipschitz bound").
 Training does ``n_power_iterations`` power-iteration steps per forward (cheap, but it lags a
 weight that moves); switching to eval runs ``refresh_iters`` more so the bound evaluated and
 deployed is tight.
+
+residual="affine" (models/residual_form.py): the same net outputs, per horizon step, a (6+n) and a full (6+n)x(6+n)
+B from the frame (zeta_t, tau_{t-1}), and H_hat_{t+k} = a_k + B_k tau_{t+k} with the logged command; the loss is the
+same MSE on H.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import torch
 from torch import nn
 from torch.nn.utils.parametrizations import spectral_norm as _spectral_norm
 
+from aermani.models.affine import check_tau, combine
 from aermani.models.base import ResidualModel, WindowSpec
 from aermani.models.mlp_config import MLPConfig
 
@@ -50,7 +55,8 @@ class MLPResidual(ResidualModel):
         super().__init__(spec, config)
         hidden, spectral_norm, lipschitz = config.hidden, config.spectral_norm, config.lipschitz
         n_power_iterations = config.n_power_iterations
-        sizes = [spec.frame_dim, *hidden, spec.horizon * spec.h_dim]
+        out = spec.horizon * spec.h_dim * (1 + spec.h_dim if config.residual == "affine" else 1)  # + B per step
+        sizes = [spec.frame_dim, *hidden, out]
         # Split the total bound evenly: the product of per-layer gains equals `lipschitz`.
         gain = float(lipschitz) ** (1.0 / (len(sizes) - 1)) if spectral_norm else 1.0
         layers: list[nn.Module] = []
@@ -70,10 +76,20 @@ class MLPResidual(ResidualModel):
     def linear_layers(self) -> list[nn.Linear]:
         return [m.linear for m in self.net if isinstance(m, _ScaledLinear)]
 
-    def predict(self, frames: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+    def affine_terms(self, frames: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        if not self.affine:
+            return super().affine_terms(frames)
+        n, S, D = frames.shape[0], self.spec.horizon, self.spec.h_dim
+        out = self.net(frames[:, -1])
+        return out[:, :S * D].view(n, S, D), out[:, S * D:].view(n, S, D, D)
+
+    def predict(self, frames: torch.Tensor, generator: torch.Generator | None = None,
+                tau: torch.Tensor | None = None) -> torch.Tensor:
+        if self.affine:
+            return combine(*self.affine_terms(frames), check_tau(tau, frames, self.spec.horizon, self.spec.h_dim))
         out = self.net(frames[:, -1])
         return out.view(frames.shape[0], self.spec.horizon, self.spec.h_dim)
 
-    def loss(self, frames: torch.Tensor, H: torch.Tensor) -> dict[str, torch.Tensor]:
-        mse = torch.mean((self.predict(frames) - H) ** 2)
+    def loss(self, frames: torch.Tensor, H: torch.Tensor, tau: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        mse = torch.mean((self.predict(frames, tau=tau) - H) ** 2)
         return {"loss": mse, "mse": mse.detach()}

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from aermani.models.residual_form import check_residual
+
 
 @dataclass
 class MLPConfig:
@@ -13,6 +15,8 @@ class MLPConfig:
     lipschitz: float = 16.0  # bound on the network's Lipschitz constant (normalized units; models/mlp.py says why 16)
     n_power_iterations: int = 1  # spectral-norm power-iteration steps per training forward
     refresh_iters: int = 100  # more power iterations on the switch to eval, so the deployed bound is tight
+    # plain: H_hat from the frame | affine: a(frame) + B(frame) tau_t, B full (6+n)x(6+n) (models/residual_form.py)
+    residual: str = "plain"
 
     def __post_init__(self):
         self.hidden = [int(h) for h in self.hidden]
@@ -25,3 +29,4 @@ class MLPConfig:
                              f"{self.n_power_iterations} and {self.refresh_iters}")
         self.spectral_norm, self.lipschitz = bool(self.spectral_norm), float(self.lipschitz)
         self.n_power_iterations, self.refresh_iters = int(self.n_power_iterations), int(self.refresh_iters)
+        check_residual(self.residual, "mlp")

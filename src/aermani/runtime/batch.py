@@ -3,7 +3,8 @@
 A diffusion model draws through accel's Sampler with `backend`: "auto" takes the fastest here (native where a C++
 compiler builds it), "eager" runs the model's own reference loop (model.sample). Both draw the same noise from the
 same generator in the same order, so they give the same draws to float32 rounding. Other models predict and sample
-through their own torch code.
+through their own torch code. A control-affine model (model.config.residual=affine) is scored at the logged
+commands: ``predict_batch(frames, tau)`` with tau (N, S, D) physical, tau_t..tau_{t+S-1} of each window.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import numpy as np
 import torch
 
 from aermani.accel.sampler import Sampler
+from aermani.models.affine import normalize_tau
 from aermani.runtime.artifact import Artifact, load_artifact
 
 # Most chains per reference-loop call (the fast path draws the same noise per chunk and cuts it finer itself,
@@ -74,13 +76,42 @@ class BatchPredictor:
                 out[k].append(self.normalizer.denormalize_h(h[:, :, 0]))
         return {k: torch.cat(v, dim=1).double().numpy() for k, v in out.items()}
 
+    @property
+    def affine(self) -> bool:
+        return self.model.affine
+
     @torch.inference_mode()
-    def predict_batch(self, frames: np.ndarray) -> np.ndarray:
+    def predict_batch(self, frames: np.ndarray, tau: np.ndarray | None = None) -> np.ndarray:
+        if self.model.affine:
+            return self._predict_affine(frames, tau)
+        if tau is not None:
+            raise ValueError(f"tau is an affine model's input; model {self.model.name!r} is plain "
+                             f"(model.config.residual=plain) and predicts from the frames alone")
         if self.model.is_diffusion:  # model.predict: the mean of predict_samples draws at H^0
             return self._denormalized(frames, int(self.model.config["predict_samples"]), (0,))[0].mean(0)
         g = torch.Generator().manual_seed(self.seed)
         out = [self.normalizer.denormalize_h(self.model.predict(f, g)[:, 0]) for f in self._chunks(frames)]
         return torch.cat(out).double().numpy()
+
+    def _predict_affine(self, frames: np.ndarray, tau: np.ndarray | None) -> np.ndarray:
+        if tau is None or np.shape(tau)[:1] != np.shape(frames)[:1]:
+            raise ValueError(f"an affine model (model.config.residual=affine) is scored at the logged commands: pass "
+                             f"tau (N, S, 6+n) beside the {len(frames)} frames, got "
+                             f"{None if tau is None else np.shape(tau)}")
+        out, start = [], 0
+        for f in self._chunks(frames):
+            t = normalize_tau(torch.as_tensor(tau[start:start + len(f)], dtype=torch.float32), self.normalizer)
+            out.append(self.normalizer.denormalize_h(self.model.predict(f, tau=t)[:, 0]))
+            start += len(f)
+        return torch.cat(out).double().numpy()
+
+    @torch.inference_mode()
+    def affine_terms(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(a (N, D), B (N, D, D)) physical at H_t of an affine model: H_hat_t = a + B tau_t."""
+        from aermani.models.affine import physical
+
+        out = [physical(*(x[:, 0] for x in self.model.affine_terms(f)), self.normalizer) for f in self._chunks(frames)]
+        return tuple(torch.cat([o[i] for o in out]).double().numpy() for i in (0, 1))
 
     @torch.inference_mode()
     def sample_batch(self, frames: np.ndarray, n: int) -> np.ndarray:

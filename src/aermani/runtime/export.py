@@ -71,6 +71,10 @@ def export_artifact(artifact, out, output_step: int | None = None) -> Path:
     model = artifact.model.eval()
     name = getattr(model, "name", type(model).__name__)
     diffusion = bool(getattr(model, "is_diffusion", False))
+    if getattr(model, "affine", False):
+        raise ValueError(f"model {name!r} is control-affine (model.config.residual=affine): its H_hat_t = a + B tau_t "
+                         "needs the command the controller solves for, and an export holds frames -> H_hat only; it "
+                         "is not exported (fly it from the artifact)")
     if diffusion and output_step is None:
         output_step = 1
     if diffusion and output_step not in (0, 1):

@@ -2,7 +2,9 @@
 
 A rolling buffer of the last L+1 frames (chi_j, chi_dot_j, tau_{j-1}) in physical units feeds the model (widths:
 the checkpoint's vehicle, 6+n each);
-``estimate()`` returns the first element H_t of the predicted horizon, zeros until the buffer is full.
+``estimate()`` returns the first element H_t of the predicted horizon, zeros until the buffer is full. A
+control-affine model (``affine``: model.config.residual=affine) answers ``estimate_affine()`` instead: (a, B) of
+H_hat_t = a + B tau_t in physical units, tau_t left to the controller to solve (control/affine_command.py).
 No Lightning or Hydra here: this is the hot path.
 """
 
@@ -79,6 +81,9 @@ class OnlinePredictor:
         for name, v in (("clip_frames_std", clip_frames_std), ("clip_h_std", clip_h_std)):
             if v is not None and not float(v) > 0:
                 raise ValueError(f"{name} must be None or > 0 (training std), got {v}")
+        if self.model.affine and clip_h_std is not None:
+            raise ValueError(f"clip_h_std={clip_h_std}: an affine model's H_hat is solved with the command in the "
+                             "controller, not predicted; use null (clip_frames_std still guards its inputs)")
         self.clip_frames_std = None if clip_frames_std is None else float(clip_frames_std)
         self.clip_h_std = None if clip_h_std is None else float(clip_h_std)
         self.output_step = 1 if (is_diffusion and output_step is None) else output_step
@@ -91,6 +96,10 @@ class OnlinePredictor:
         self._buffer = np.zeros((self.window, artifact.spec.frame_dim), dtype=np.float32)
         self._count = 0
         self.last_latency_s = 0.0
+
+    @property
+    def affine(self) -> bool:
+        return self.model.affine
 
     @property
     def ready(self) -> bool:
@@ -115,14 +124,38 @@ class OnlinePredictor:
         self._buffer[-1] = frame
         self._count += 1
 
-    @torch.inference_mode()
-    def estimate(self) -> np.ndarray:
-        if not self.ready:
-            return np.zeros(self.chi_dim)
-        start = time.perf_counter()
+    def _frames(self) -> torch.Tensor:
         frames = self.normalizer.normalize_frames(torch.from_numpy(self._buffer)).unsqueeze(0)
         if self.clip_frames_std is not None:
             frames = frames.clamp(-self.clip_frames_std, self.clip_frames_std)
+        return frames
+
+    @torch.inference_mode()
+    def estimate_affine(self) -> tuple[np.ndarray, np.ndarray]:
+        """(a (D,), B (D, D)) physical of H_hat_t = a + B tau_t; zeros until the buffer is full."""
+        if not self.model.affine:
+            raise ValueError(f"estimate_affine: model {self.model.name!r} is plain (model.config.residual=plain); "
+                             "call estimate()")
+        d = self.chi_dim
+        if not self.ready:
+            return np.zeros(d), np.zeros((d, d))
+        from aermani.models.affine import physical
+
+        start = time.perf_counter()
+        a_n, B_n = self.model.affine_terms(self._frames())
+        a, B = physical(a_n[0, 0], B_n[0, 0], self.normalizer)
+        self.last_latency_s = time.perf_counter() - start
+        return a.numpy().astype(np.float64), B.numpy().astype(np.float64)
+
+    @torch.inference_mode()
+    def estimate(self) -> np.ndarray:
+        if self.model.affine:
+            raise ValueError("an affine model (model.config.residual=affine) answers estimate_affine(): H_hat_t "
+                             "depends on the command tau_t the controller solves for")
+        if not self.ready:
+            return np.zeros(self.chi_dim)
+        start = time.perf_counter()
+        frames = self._frames()
         if self._sampler is not None:
             batch = frames.expand(self.n_samples, -1, -1)
             H_n = self._sampler(batch, generator=self.generator, final_step=self.output_step).mean(0)[0]

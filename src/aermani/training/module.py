@@ -92,9 +92,14 @@ class ResidualLitModule(L.LightningModule):
         # Closed-form fits and GP inducing points need data once; a resumed run is already prepared.
         if not bool(self.prepared):
             dm = self.trainer.datamodule
-            frames, H = dm.prepare_subset(self.hparams.prepare_windows)
             self.model.set_frame_stats(self.normalizer.frame_mean, self.normalizer.frame_std)
-            self.model.prepare(frames.to(self.device), H.to(self.device), dm.num_train_windows)
+            if self.model.affine:  # the logged commands too (models/residual_form.py)
+                frames, H, tau = dm.prepare_subset(self.hparams.prepare_windows, with_tau=True)
+                self.model.prepare(frames.to(self.device), H.to(self.device), dm.num_train_windows,
+                                   tau=tau.to(self.device))
+            else:
+                frames, H = dm.prepare_subset(self.hparams.prepare_windows)
+                self.model.prepare(frames.to(self.device), H.to(self.device), dm.num_train_windows)
             if self.ema is not None:
                 self.ema.load_state_dict(self.model.state_dict())
             self.prepared.fill_(True)
@@ -116,12 +121,16 @@ class ResidualLitModule(L.LightningModule):
     def training_step(self, batch, batch_idx):
         if not self.model.trainable:
             return None
-        losses = self.model.loss(batch["frames"], batch["H"])
+        losses = self.model.loss(batch["frames"], batch["H"], **self._tau(batch))
         if self._loggers_write_this_step():
             for key, value in losses.items():
                 self.log(f"train/{key}", value, prog_bar=key == "loss", on_step=True, on_epoch=False)
             self.log("train/lr", self.optimizers().param_groups[0]["lr"], on_step=True, on_epoch=False)
         return losses["loss"]
+
+    def _tau(self, batch) -> dict:
+        """The batch's logged commands for a control-affine model's predict/loss (models/residual_form.py)."""
+        return {"tau": batch["tau"]} if self.model.affine else {}
 
     def _loggers_write_this_step(self) -> bool:
         """Lightning hands step metrics to the loggers only every log_every_n_steps (and on a stop); a self.log call
@@ -157,11 +166,12 @@ class ResidualLitModule(L.LightningModule):
         # Fixed noise per batch: validation numbers of stochastic models are reproducible.
         generator = torch.Generator(device=frames.device).manual_seed(self.hparams.val_seed + batch_idx)
         model = self.eval_model
-        draws = self.draws(frames, generator)  # (n, B, S, h_dim)
-        self.val_err.update(draws.mean(0)[:, 0] - H[:, 0])
+        tau = self._tau(batch)
+        draws = model.predict(frames, generator, **tau).unsqueeze(0) if tau else self.draws(frames, generator)
+        self.val_err.update(draws.mean(0)[:, 0] - H[:, 0])  # draws: (n, B, S, h_dim)
         self.val_err_1.update(draws[0, :, 0] - H[:, 0])
         if self.model.trainable:
-            self._val_losses.append(model.loss(frames, H)["loss"].detach())
+            self._val_losses.append(model.loss(frames, H, **tau)["loss"].detach())
 
     def draws(self, frames: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
         """The validation draws (n, B, S, h_dim) of the eval model: val_samples of a probabilistic model, the
