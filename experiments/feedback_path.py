@@ -9,7 +9,9 @@ slope of the true residual with respect to the command it holds is S = I - Mbar 
 generalized mass matrix at that frame, from PyBullet, payload of the validation flight as a point mass at the grasp
 point). Per checkpoint this prints, over windows of the validation flight, the diagonal of the model's slope (central
 finite differences through its point prediction with common noise, in physical units) beside S's, and the
-relative Frobenius distance ||J - S|| / ||S||; then flies one cell with the guards (input clip, 2 Hz H filter) and
+relative Frobenius distance ||J - S|| / ||S||. A control-affine model (model.config.residual=affine: H_hat = a + B tau_t)
+states its slope outright: its row is B itself (physical units, at each window), marked "B", against the same S
+(the slope of H in the command it holds: tau_t here). Then flies one cell with the guards (input clip, 2 Hz H filter) and
 without them (``--no-fly`` skips it). Nothing here is fitted or tuned.
 """
 
@@ -91,16 +93,28 @@ class VehicleMass:
         return M
 
 
+def learned_slope(predictor, frames: np.ndarray) -> np.ndarray:
+    """(N, 8, 8): a control-affine model's B (physical), else the finite-difference slope in tau_(t-1)."""
+    if getattr(predictor, "affine", False):
+        return predictor.affine_terms(frames)[1]
+    return model_slope(predictor, frames)
+
+
 def physical_slope(mass: VehicleMass, chis: np.ndarray) -> np.ndarray:
     """(N, 8, 8) I - Mbar M(chi)^-1 at each state."""
     return np.stack([np.eye(CHI_DIM) - np.diag(MBAR) @ np.linalg.inv(mass(c)) for c in chis])
 
 
 def slope_report(J: np.ndarray, S: np.ndarray) -> dict:
-    """Mean diagonal of each slope and the relative Frobenius distance (mean over windows)."""
+    """Mean diagonal of each slope and the relative Frobenius distance (mean over windows); the median condition
+    number and smallest singular value of I - J and of I - S (what a control-affine command's solve inverts)."""
     dist = np.linalg.norm(J - S, axis=(1, 2)) / np.linalg.norm(S, axis=(1, 2))
+    sv = lambda X: np.linalg.svd(np.eye(X.shape[-1]) - X, compute_uv=False)  # noqa: E731
+    sj, ss = sv(J), sv(S)
     return {"model_diag": np.mean(np.diagonal(J, axis1=1, axis2=2), 0),
-            "physical_diag": np.mean(np.diagonal(S, axis1=1, axis2=2), 0), "rel_dist": float(np.mean(dist))}
+            "physical_diag": np.mean(np.diagonal(S, axis1=1, axis2=2), 0), "rel_dist": float(np.mean(dist)),
+            "cond": float(np.median(sj[:, 0] / sj[:, -1])), "sv_min": float(np.median(sj[:, -1])),
+            "physical_cond": float(np.median(ss[:, 0] / ss[:, -1])), "physical_sv_min": float(np.median(ss[:, -1]))}
 
 
 def _compose(overrides: list[str]):
@@ -159,15 +173,19 @@ def main(argv=None):
         for ckpt in ckpts:
             pred = BatchPredictor(ckpt, seed=int(cfg.seed))
             frames = validation_windows(cfg, pred.artifact.spec, a.windows)
-            rep = slope_report(model_slope(pred, frames), physical_slope(mass, frames[:, -1, :CHI_DIM]))
+            rep = slope_report(learned_slope(pred, frames), physical_slope(mass, frames[:, -1, :CHI_DIM]))
             fly_txt = ""
             if not a.no_fly:
                 (e_on, f_on), (e_off, f_off) = (fly(cfg, ckpt, g, a.trials, *a.cell) for g in (True, False))
                 fly_txt = f"guards {e_on:.3f} m ({f_on} fail), none {e_off:.3f} m ({f_off} fail)"
             folder, name = Path(ckpt).parent.name, pred.artifact.model_name
             name = folder if name in folder else name  # the run's name tells linear_frame_s0 from linear_window_s0
+            name = f"{name} (B)" if pred.affine else name
             print(f"{name:<22} " + " ".join(f"{v:>7.3f}" for v in rep["model_diag"]) + f" {rep['rel_dist']:>10.2f}  "
                   + fly_txt)
+            if pred.affine:  # what the controller's solve (I - B) tau = v + a inverts
+                print(f"{'':<22} I - B: median cond {rep['cond']:.3g}, median smallest singular value "
+                      f"{rep['sv_min']:.3g} (physics: {rep['physical_cond']:.3g}, {rep['physical_sv_min']:.3g})")
         print(f"{'physics I - Mbar M^-1':<22} " + " ".join(f"{v:>7.3f}" for v in rep["physical_diag"]))
     finally:
         mass.close()

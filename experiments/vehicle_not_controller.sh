@@ -9,6 +9,7 @@
 # skipped.
 set -euo pipefail
 OUT=${OUT:?set OUT to a run folder}
+mkdir -p "$OUT"/{train,open_loop,closed_loop_on,closed_loop_off}
 SEEDS=${SEEDS:-0 1 2}
 TRIALS=${TRIALS:-2}
 CELLS=${CELLS:-[300]}
@@ -27,6 +28,8 @@ declare -A MODEL=(
 )
 ORDER=${ORDER:-mlp_affine mlp linear_frame_affine linear_frame linear_window_affine linear_window}
 declare -A GUARD=([on]="" [off]="eval.h_filter_hz=null predictor.clip_frames_std=null")
+# An affine model is also flown with every solve refused (controller.affine_cond_max=1: the 2-norm condition number
+# is >= 1), so its H_hat is a + B tau_(t-1), the fallback, at every control step: folders closed_loop_prev_<guards>.
 
 for name in $ORDER; do
   for seed in $SEEDS; do
@@ -43,6 +46,12 @@ for name in $ORDER; do
       [ -f "$cl/metrics.json" ] || run evaluate.py eval=closed_loop ckpt_path="$tr/predictor" eval.trials="$TRIALS" \
         eval.payloads_g="$CELLS" eval.speeds="$SPEEDS" eval.workers=1 eval.plots=false ${GUARD[$g]} \
         hydra.run.dir="$cl" > "$cl.log" 2>&1
+      case $name in *_affine) ;; *) continue ;; esac
+      cl=$OUT/closed_loop_prev_$g/$run_name
+      mkdir -p "$OUT/closed_loop_prev_$g"
+      [ -f "$cl/metrics.json" ] || run evaluate.py eval=closed_loop ckpt_path="$tr/predictor" eval.trials="$TRIALS" \
+        eval.payloads_g="$CELLS" eval.speeds="$SPEEDS" eval.workers=1 eval.plots=false ${GUARD[$g]} \
+        controller.affine_cond_max=1 hydra.run.dir="$cl" > "$cl.log" 2>&1
     done
   done
 done

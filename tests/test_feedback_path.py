@@ -60,3 +60,29 @@ def test_model_slope_recovers_a_fitted_linear_system(tmp_path):
     np.testing.assert_allclose(J, np.broadcast_to(A, J.shape), atol=2e-3 * np.abs(A).max())
     rep = fp.slope_report(J, np.broadcast_to(A, J.shape))
     assert rep["rel_dist"] < 1e-3 and np.allclose(rep["model_diag"], np.diag(A), atol=1e-2)
+
+
+def test_an_affine_model_s_slope_is_its_fitted_B_in_physical_units(tmp_path):
+    """An affine ridge fitted on H_t = C tau_t + rest reports B = C itself (physical), not a finite difference."""
+    fp = _fp()
+    from aermani.data.normalization import Normalizer
+    from aermani.models.affine import normalize_tau
+    from aermani.models.base import WindowSpec, build_model
+    from aermani.runtime.artifact import save_artifact
+    from aermani.runtime.batch import BatchPredictor
+
+    spec = WindowSpec(history=3, horizon=1, **ARM.window_dims())
+    rng = np.random.default_rng(1)
+    frames = rng.normal(0.0, 2.0, size=(600, 4, 24))
+    tau = frames[:, -1, 16:] + rng.normal(0.0, 1.0, size=(600, 8))  # tau_t near tau_(t-1), as under a PID
+    C = np.diag([0.3, 0.3, 0.34, 0.8, 0.5, 0.8, -1.9, -1.4])
+    H = (tau @ C.T + 0.5 * frames[:, -1, :1])[:, None]
+    norm = Normalizer(frames.reshape(-1, 24).mean(0), frames.reshape(-1, 24).std(0), H[:, 0].mean(0), H[:, 0].std(0))
+    model = build_model("linear", spec, residual="affine", alpha=0.0)
+    model.prepare(norm.normalize_frames(torch.as_tensor(frames, dtype=torch.float32)),
+                  norm.normalize_h(torch.as_tensor(H, dtype=torch.float32)), len(frames),
+                  tau=normalize_tau(torch.as_tensor(tau[:, None], dtype=torch.float32), norm))
+    path = save_artifact(tmp_path / "predictor", model, norm, spec, {"trained_steps": 0})
+    J = fp.learned_slope(BatchPredictor(path), frames[:8])
+    np.testing.assert_allclose(J, np.broadcast_to(C, J.shape), atol=1e-3)
+    assert fp.slope_report(J, np.broadcast_to(C, J.shape))["rel_dist"] < 1e-3

@@ -14,7 +14,6 @@ import numpy as np
 def solve_command(v, a, B, cond_max: float) -> np.ndarray | None:
     """tau with (I - B) tau = v + a, or None where cond(I - B) > cond_max (or is not finite)."""
     A = np.eye(len(v)) - np.asarray(B, float)
-    cond = np.linalg.cond(A)
-    if not np.isfinite(cond) or cond > float(cond_max):
+    if not np.all(np.isfinite(A)) or not np.linalg.cond(A) <= float(cond_max):
         return None
     return np.linalg.solve(A, np.asarray(v, float) + np.asarray(a, float))
