@@ -34,6 +34,9 @@ def resolve(data_cfg) -> dict:
     flights checked and completed under ``benchmark_flights``, the key of their cache; one ValueError naming the
     bad value otherwise."""
     c = dcfg.resolve(data_cfg)
+    # The same flights (and cache entry) whatever the training flights' protocol: Tables I and II score every
+    # model on them (data/excitation.py).
+    c["collection"] = "pid"
     b = copy.deepcopy(c["validation"]["benchmark"])
     ev, sh = b["events"], b["shift"]
     for name, f in b.items():

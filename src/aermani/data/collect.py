@@ -35,6 +35,7 @@ import time
 import numpy as np
 
 from aermani import console
+from aermani.data import excitation
 from aermani.data.labels import differentiate, residual_labels
 from aermani.vehicle import arm_vehicle
 from aermani.worker_watchdog import exit_with_parent
@@ -60,7 +61,7 @@ def event_schedule(rng: np.random.Generator, duration_s: float, first_s, hold_s)
 def _jobs(c: dict) -> list[dict]:
     """Plain-data job descriptions (picklable), in a fixed order."""
     jobs = []
-    k = int(c["chunks_per_flight"])
+    k = excitation.sub_flights(c)
     chunk_s = float(c["flight_s"]) / k
     ev = c["events"]
     for f, grams in enumerate(c["payloads_g"]):
@@ -74,6 +75,8 @@ def _jobs(c: dict) -> list[dict]:
                          "payload_kg": float(grams) / 1000.0, "attach_all": False, "events": events,
                          "traj_kind": tcfg.pop("kind", "random"), "traj_kwargs": tcfg, "traj_seed": traj_seed,
                          "sim_seed": sim_seed})
+            if c["collection"] == "excite":
+                jobs[-1].update(excitation.mode_job(c, f, ch))
     v = c["validation"]
     if float(v["duration_s"]) > 0:
         tcfg = dict(v.get("trajectory") or {"kind": "lemniscate"})
@@ -108,6 +111,7 @@ def fly(job: dict, c: dict) -> dict:
         chi0, _, _ = traj(0.0)
         sim.reset(chi0)
         controller, inner = _controller(job, c, params, dt_c)
+        push = excitation.signal(job, c, n_ctrl)  # input excitation on top of the command (collection excite)
         if job["attach_all"] and job["payload_kg"] > 0:
             sim.attach_payload(job["payload_kg"])
         events, e = list(job["events"]), 0
@@ -126,6 +130,8 @@ def fly(job: dict, c: dict) -> dict:
             chi, chi_dot = sim.measure()
             chi_d, chi_dot_d, chi_ddot_d = ref[0][i], ref[1][i], ref[2][i]
             tau = np.asarray(controller(chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d), dtype=np.float64)
+            if push is not None:
+                tau = tau + push[i]
             if i % k_log == 0:
                 j = i // k_log
                 ct, cdt = sim.true_state()
@@ -143,7 +149,8 @@ def fly(job: dict, c: dict) -> dict:
                 sim.set_command(tau)
                 sim.step(n_sub)
             else:  # the ASMC's attitude and joint rows at the physics rate; the label takes the mean command
-                applied = _fly_inner(sim, inner, tau, n_sub, (chi_d, chi_dot_d, chi_ddot_d))
+                applied = _fly_inner(sim, inner, tau, n_sub, (chi_d, chi_dot_d, chi_ddot_d),
+                                     None if push is None else push[i])
                 if i % k_log == 0:
                     log["tau"][i // k_log] = applied
     finally:
@@ -164,7 +171,7 @@ def _controller(job: dict, c: dict, params, dt_c: float):
     if job.get("controller", "pid") == "pid":
         from aermani.control.pid import PIDCascade
 
-        pid = PIDCascade(**c["pid"])
+        pid = PIDCascade(**excitation.pid_kwargs(c["pid"], job.get("pid_scale")))
         pid.reset()
         return (lambda *ref_state: pid.command(*ref_state, dt_c)), None
     from aermani.control.asmc import AdaptiveSlidingModeController
@@ -187,14 +194,17 @@ def _controller(job: dict, c: dict, params, dt_c: float):
     return command, inner
 
 
-def _fly_inner(sim, inner, tau: np.ndarray, n_sub: int, reference) -> np.ndarray:
+def _fly_inner(sim, inner, tau: np.ndarray, n_sub: int, reference, push=None) -> np.ndarray:
     """n_sub physics steps, the inner rows refreshed from a fresh measurement before each but the first (the
-    control step's own command). Returns the mean applied command over the interval."""
+    control step's own command; ``push``, the control step's excitation, added to the refreshed rows too). Returns
+    the mean applied command over the interval."""
     total = np.zeros_like(tau)
     for s in range(n_sub):
         if s:
             chi, chi_dot = sim.measure()
             tau = inner(chi, chi_dot, reference, tau)
+            if push is not None:
+                tau[3:] += push[3:]
         sim.set_command(tau)
         sim.step(1)
         total += tau
@@ -288,7 +298,8 @@ def generate(c: dict) -> tuple[dict, dict, dict]:
             val.append(log)
         info.append({k: job[k] for k in ("split", "flight", "chunk", "t0", "duration_s", "payload_kg", "events",
                                          "traj_kind", "traj_seed", "sim_seed")} | {"wall_s": job_wall, "cpu_s": job_cpu,
-                                                                                  "samples": len(log["t"])})
+                                                                                  "samples": len(log["t"])}
+                    | {k: job[k] for k in ("mode", "pid_scale", "excitation") if k in job})
     train_a, val_a = concat(train), concat(val)
     if not val_a:  # no validation flight: an empty split with the right trailing shapes
         val_a = {k: v[:0] for k, v in train_a.items()}

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, Dict, List, Optional, Union
 
 from aermani.conventions import DATA_SCHEMA, check_rate_divides, to_plain
+from aermani.data import excitation
 from aermani.data.labels import check_derivative_cfg
 from aermani.vehicle import arm_vehicle, vehicle_from_config
 
@@ -90,6 +91,21 @@ class EventsConfig:
     hold_s: List[Num] = field(default_factory=lambda: [5.0, 20.0])
 
 
+@dataclass
+class ExciteConfig:
+    """data.collection=excite: the modes of the sub-flights each payload condition is flown as, and their draws
+    (data/excitation.py; the choices: docs/decisions.md). Enters the cache key only under excite."""
+
+    modes: List[str] = field(default_factory=lambda: ["pid_gains", "pid_gains_chirp", "pid_gains_multisine", "asmc",
+                                                      "asmc_multisine"])
+    gain_range: List[Num] = field(default_factory=lambda: [0.7, 1.4])  # PID gain factors, log-uniform
+    # peak per axis on top of the tracking command: x, y, z [N]; roll, pitch, yaw, a1, a2 [N m]
+    amplitude: List[Num] = field(default_factory=lambda: [0.3, 0.3, 0.6, 0.1, 0.1, 0.02, 0.05, 0.05])
+    freq_hz: List[Num] = field(default_factory=lambda: [0.2, 8.0])  # chirp sweep / multisine band
+    multisine_terms: int = 8
+    asmc_prior: str = "nominal"  # the ASMC-flown modes' H_hat: nominal (first-principles prior) | zero
+
+
 def _random_trajectory() -> dict:
     """control/trajectories.py RandomSinusoidTrajectory kwargs."""
     return {"kind": "random", "n_terms": 3, "freq_hz": [0.03, 0.25], "angle_freq_hz": [0.03, 0.2], "blend_s": 4.0,
@@ -106,6 +122,8 @@ class DataConfig:
     source: str = "sim"  # one of SOURCES
     root: str = "outputs/datasets"  # relative: from $AERMANI_ROOT if set, else the working directory
     seed: int = 0
+    collection: str = "pid"  # training flights: pid (the paper's PID cascade) | excite (ExciteConfig, data/excitation.py)
+    excite: ExciteConfig = field(default_factory=ExciteConfig)
     log_hz: Num = 100  # samples on disk (csv: the logs' rate, checked against their t column)
     control_hz: Num = 100  # PID cascade rate; a multiple of log_hz
     physics_hz: Num = 400  # overrides sim.physics_hz; a multiple of control_hz
@@ -203,6 +221,7 @@ def resolve(cfg) -> dict:
     lo, hi = c["events"]["hold_s"]
     if not 0 < float(lo) <= float(hi):
         raise ValueError(f"events.hold_s must satisfy 0 < low <= high, got {c['events']['hold_s']}")
+    excitation.check(c)
     if c["source"] == "csv" and not c["path"]:
         raise ValueError("data source 'csv' needs path= (a CSV file or a folder of CSV files)")
     if c["source"] == "nanobench":
@@ -237,6 +256,10 @@ def generating_part(c: dict) -> dict:
     # the simulated datasets keep theirs; sim_source.load_cached refuses an entry written with another arm Mbar.
     if out.get("source") == "sim":
         out.pop("vehicle", None)
+    # The paper's protocol keeps the key it had before the option existed.
+    if out.get("collection", "pid") == "pid":
+        out.pop("collection", None)
+        out.pop("excite", None)
     # The benchmark flights are cached on their own (data/benchmark_flights.py): the training set keeps its key.
     if isinstance(out.get("validation"), dict):
         out["validation"] = {k: v for k, v in out["validation"].items() if k != "benchmark"}
