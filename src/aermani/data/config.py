@@ -122,7 +122,7 @@ class DataConfig:
     source: str = "sim"  # one of SOURCES
     root: str = "outputs/datasets"  # relative: from $AERMANI_ROOT if set, else the working directory
     seed: int = 0
-    collection: str = "pid"  # training flights: pid (the paper's PID cascade) | excite (ExciteConfig, data/excitation.py)
+    collection: str = "pid"  # training flights: pid (the paper's PID cascade) | excite (ExciteConfig; excitation.py)
     excite: ExciteConfig = field(default_factory=ExciteConfig)
     log_hz: Num = 100  # samples on disk (csv: the logs' rate, checked against their t column)
     control_hz: Num = 100  # PID cascade rate; a multiple of log_hz

@@ -63,7 +63,8 @@ def check(c: dict) -> None:
     lo, hi = (float(x) for x in e["freq_hz"])
     nyquist = float(c["control_hz"]) / 2
     if not 0 < lo <= hi < nyquist:
-        raise ValueError(f"data.excite.freq_hz={list(e['freq_hz'])}: 0 < low <= high < control_hz/2 = {nyquist:g} Hz")
+        raise ValueError(f"data.excite.freq_hz={list(e['freq_hz'])}: 0 < low <= high < control_hz/2 = "
+                         f"{nyquist:g} Hz")
     glo, ghi = (float(x) for x in e["gain_range"])
     if not 0 < glo <= ghi:
         raise ValueError(f"data.excite.gain_range={list(e['gain_range'])}: 0 < low <= high")
@@ -74,7 +75,8 @@ def check(c: dict) -> None:
 
 
 def sub_flights(c: dict) -> int:
-    """Sub-flights per payload condition: one per mode (times chunks_per_flight) under excite, else chunks_per_flight."""
+    """Sub-flights per payload condition: one per mode (times chunks_per_flight) under excite, else
+    chunks_per_flight."""
     k = int(c["chunks_per_flight"])
     return k * len(c["excite"]["modes"]) if c["collection"] == "excite" else k
 
