@@ -16,8 +16,9 @@ import numpy as np
 ROWS = ("mlp", "mlp_affine", "linear_frame", "linear_frame_affine", "linear_window", "linear_window_affine")
 OPEN = (("mean", "open_loop/rmse_norm"), ("after events", "open_loop_events_post/rmse_norm"),
         ("ctrl shift", "open_loop_shift/rmse_norm"))
-FLOWN = (("solve, guards on", "closed_loop_on"), ("solve, guards off", "closed_loop_off"),
-         ("at tau_(t-1), guards on", "closed_loop_prev_on"), ("at tau_(t-1), guards off", "closed_loop_prev_off"))
+# (guards, folder, H_hat of an affine model: solved with the command, or at the previous command)
+FLOWN = (("on", "closed_loop_on", "solved"), ("off", "closed_loop_off", "solved"),
+         ("on", "closed_loop_prev_on", "at tau_(t-1)"), ("off", "closed_loop_prev_off", "at tau_(t-1)"))
 
 
 def _runs(out: Path, folder: str, row: str) -> list[dict]:
@@ -45,11 +46,11 @@ def _cells(runs: list[dict]) -> list[str]:
 
 
 def table2(out: Path) -> str:
-    cells = sorted({c for row in ROWS for _, f in FLOWN for c in _cells(_runs(out, f, row))})
-    lines = ["| model | flown | seeds | " + " | ".join(cells) + " | failures | refused solves |",
-             "|---" * (len(cells) + 5) + "|"]
+    cells = sorted({c for row in ROWS for _, f, _ in FLOWN for c in _cells(_runs(out, f, row))})
+    lines = ["| model | H_hat | guards | seeds | " + " | ".join(cells) + " | failures | refused solves |",
+             "|---" * (len(cells) + 6) + "|"]
     for row in ROWS:
-        for label, folder in FLOWN:
+        for guards, folder, how in FLOWN:
             runs = _runs(out, folder, row)
             if not runs:
                 continue
@@ -62,7 +63,8 @@ def table2(out: Path) -> str:
             trials = sum(int(r["closed_loop/trials"]) for r in runs)
             steps = sum(int(r.get("closed_loop/affine_steps", 0)) for r in runs)
             refused = sum(int(r.get("closed_loop/affine_fallbacks", 0)) for r in runs)
-            lines.append(f"| {row} | {label} | {len(runs)} | " + " | ".join(vals) + f" | {fails}/{trials} | "
+            how = how if row.endswith("_affine") else "plain"
+            lines.append(f"| {row} | {how} | {guards} | {len(runs)} | " + " | ".join(vals) + f" | {fails}/{trials} | "
                          + (f"{refused}/{steps}" if steps else "n/a") + " |")
     return "\n".join(lines)
 
