@@ -1,11 +1,13 @@
-"""GP training: wall time to a validation score, today's path (q(u) in Cholesky form, Adam on everything) against
-natural-gradient steps for q(u) with Adam on the hyperparameters, in the same process, interleaved.
+"""GP training: wall time to a validation score, the benchmark's path (q(u) in Cholesky form, Adam on everything,
+gpytorch's ELBO) against another (by default conf/model/gp.yaml as shipped), in the same process, interleaved.
 
     python -m experiments.bench_gp [--steps old=6000 new=1500] [--eval-every 250] [--threads 1]
-        [--set old model.optimizer.lr=0.03] [--set new model.config.ngd_lr=0.1] [-- <overrides for both>]
+        [--set old model.optimizer.lr=0.03] [--set new model.config.variational=optimal]
+        [--target 0.236 --old-steps-to-target 6000] [-- <overrides for both>]
 
-Each path is `train.py model=gp` composed with its own overrides (old: model.config.variational=cholesky and the
-benchmark's searched learning rate, 0.03; new: conf/model/gp.yaml as shipped), built by the training run's
+Each path is `train.py model=gp` composed with its own overrides (old: model.config.variational=cholesky,
+train_path=reference and the benchmark's searched learning rate, 0.03; new: conf/model/gp.yaml as shipped), built by
+the training run's
 build_module, prepared by the training module's on_fit_start rule (prepare_windows windows) and trained by the bare
 loop (bench_train's step: Adam, gradient clipping at 1.0) on the same seeded batch order. The paths alternate in
 chunks of --eval-every steps (so machine noise hits both alike); after each chunk the path is scored by the training
@@ -16,6 +18,11 @@ Prints each path's score curve, the median seconds per step over its chunks (wal
 time the new path needs to reach the old path's final score, and the ratio
 old time to its final score / new time to the same score, both as (steps x median seconds per step) and as the
 summed chunk walls; one JSON line per path and one for the ratio.
+
+--target SCORE --old-steps-to-target N: the old path's score is not rerun to the end; it is SCORE, reached by the
+old path at step N in a recorded run (experiments/results/learning_curves.md), and the old path runs its --steps only
+to measure its seconds per step here; the new path stops at its first validation at or below SCORE. The ratio is
+then N x old median seconds per step / (new steps to SCORE x new median), and the summed-wall ratio is left out.
 """
 
 from __future__ import annotations
@@ -33,7 +40,7 @@ from aermani import console
 from aermani.data.datamodule import FlightDataModule
 from aermani.training.run import build_module
 
-OLD = ["model.config.variational=cholesky", "model.optimizer.lr=0.03"]
+OLD = ["model.config.variational=cholesky", "model.config.train_path=reference", "model.optimizer.lr=0.03"]
 
 
 def compose(overrides: list[str]):
@@ -118,12 +125,17 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", nargs=2, action="append", default=[], metavar=("PATH", "OVERRIDE"),
                     help="an override for one path only, e.g. --set new model.config.ngd_lr=0.05")
+    ap.add_argument("--target", type=float, help="the old path's recorded score (with --old-steps-to-target)")
+    ap.add_argument("--old-steps-to-target", type=int, help="the step at which the old path recorded --target")
     ap.add_argument("overrides", nargs="*", help="Hydra overrides for both paths, e.g. data.flight_s=60")
     a = ap.parse_args()
     budget = {k: int(v) for k, v in (s.split("=") for s in a.steps)}
     if sorted(budget) != ["new", "old"] or min(budget.values()) < 1 or a.eval_every < 1:
         raise SystemExit(f"--steps needs old=N new=N with N >= 1 and --eval-every >= 1; got {a.steps}, "
                          f"{a.eval_every}")
+    if (a.target is None) != (a.old_steps_to_target is None) or (a.old_steps_to_target or 1) < 1:
+        raise SystemExit(f"--target and --old-steps-to-target go together (steps >= 1); got {a.target}, "
+                         f"{a.old_steps_to_target}")
     console.setup()
     torch.set_num_threads(a.threads)
     extra = {"old": list(OLD), "new": []}
@@ -139,15 +151,21 @@ def main() -> None:
     paths = {p: Path_(p, cfgs[p], dm, a.seed) for p in ("old", "new")}
     wall0 = time.perf_counter()
     load0 = os.getloadavg()
-    while any(paths[p].steps < budget[p] for p in paths):
+    def running(p: str) -> bool:
+        path = paths[p]
+        done = a.target is not None and p == "new" and path.curve and path.curve[-1][1] <= a.target
+        return path.steps < budget[p] and not done
+
+    while any(running(p) for p in paths):
         for p, path in paths.items():
-            if path.steps < budget[p]:
+            if running(p):
                 path.train(min(a.eval_every, budget[p] - path.steps))
                 v = path.score()
                 print(f"{p:>4} step {path.steps:>5}: val/rmse_norm {v:.4f}  ({path.chunks[-1][1]:.1f} s wall)",
                       flush=True)
     old, new = paths["old"], paths["new"]
-    target = old.curve[-1][1]
+    target = old.curve[-1][1] if a.target is None else a.target
+    old_steps = old.steps if a.target is None else a.old_steps_to_target
     reach = new.first_reaching(target)
     print(f"\nload average at start {load0[0]:.1f}, at end {os.getloadavg()[0]:.1f}; {a.threads} thread(s); "
           f"total wall {time.perf_counter() - wall0:.0f} s; overrides {a.overrides}, old {extra['old']}, "
@@ -163,17 +181,21 @@ def main() -> None:
               f"wall, {c * 1e3:.0f} ms/step CPU")
     ow, oc = old.per_step()
     nw, nc = new.per_step()
-    result = {"bench": "gp_time_to_score", "target_val_rmse_norm": round(target, 4), "old_steps": old.steps,
-              "new_steps_to_target": reach}
+    result = {"bench": "gp_time_to_score", "target_val_rmse_norm": round(target, 4), "old_steps": old_steps,
+              "target_recorded": a.target is not None, "new_steps_to_target": reach}
     if reach is None:
         print(f"new path did not reach the old final score {target:.4f} in {new.steps} steps")
     else:
-        result.update(ratio_median_wall=round(old.steps * ow / (reach * nw), 2),
-                      ratio_median_cpu=round(old.steps * oc / (reach * nc), 2),
-                      ratio_summed_wall=round(old.wall_until(old.steps) / new.wall_until(reach), 2))
-        print(f"new reaches the old {old.steps}-step score {target:.4f} at step {reach}: "
+        result.update(ratio_median_wall=round(old_steps * ow / (reach * nw), 2),
+                      ratio_median_cpu=round(old_steps * oc / (reach * nc), 2))
+        summed = ""
+        if a.target is None:
+            result["ratio_summed_wall"] = round(old.wall_until(old.steps) / new.wall_until(reach), 2)
+            summed = f", {result['ratio_summed_wall']}x (summed chunk walls)"
+        print(f"new reaches the old {old_steps}-step score {target:.4f}"
+              f"{' (recorded)' if a.target is not None else ''} at step {reach}: "
               f"{result['ratio_median_wall']}x faster (steps x median wall/step), "
-              f"{result['ratio_median_cpu']}x (CPU), {result['ratio_summed_wall']}x (summed chunk walls)")
+              f"{result['ratio_median_cpu']}x (CPU){summed}")
     for r in (*rows, result):
         print(json.dumps(r))
 

@@ -152,3 +152,114 @@ def test_gp_refuses_bad_variational_options():
         build_model("gp", SPEC, variational="full")
     with pytest.raises(ValueError, match="ngd_lr must be in"):
         build_model("gp", SPEC, ngd_lr=0.0)
+
+
+# -- gp: the diagonal ELBO and the closed-form q(u) ------------------------------------------
+@pytest.mark.parametrize("kernel,variational", [("matern52", "cholesky"), ("rbf", "cholesky"),
+                                                ("matern12", "cholesky"), ("matern32", "natural")])
+def test_gp_diagonal_elbo_is_gpytorchs_elbo_with_its_gradients(kernel, variational):
+    """train_path=diagonal against gpytorch's VariationalELBO (reference) from the same trained state: loss to
+    float32 rounding (1e-5 relative), every gradient to 1e-3 relative of its largest entry (the triangular solve
+    runs in float32 against gpytorch's float64 here, as in gpytorch's own variance-only path)."""
+    frames, H = _gp_data()
+    torch.manual_seed(0)
+    ref = build_model("gp", SPEC, num_inducing=16, kernel=kernel, variational=variational, train_path="reference")
+    ref.prepare(frames, H, num_train=4 * frames.shape[0])
+    _fit(ref, frames, H, steps=8)
+    diag = build_model("gp", SPEC, **{**ref.config, "train_path": "diagonal"})
+    diag.load_state_dict(ref.state_dict())
+    out = {}
+    for name, m in (("reference", ref), ("diagonal", diag)):
+        m.train()
+        terms = m.loss(frames[:64], H[:64])
+        params = [p for p in m.parameters() if p.requires_grad]
+        out[name] = terms, torch.autograd.grad(terms["loss"], params, allow_unused=True)
+    (t_ref, g_ref), (t_diag, g_diag) = out["reference"], out["diagonal"]
+    torch.testing.assert_close(t_diag["loss"], t_ref["loss"], rtol=1e-5, atol=0)
+    torch.testing.assert_close(t_diag["mse"], t_ref["mse"], rtol=1e-5, atol=0)
+    for a, b in zip(g_ref, g_diag):
+        assert (a is None) == (b is None)
+        if a is not None:
+            torch.testing.assert_close(b, a, rtol=0, atol=1e-3 * float(a.abs().max()) + 1e-7)
+
+
+def test_gp_diagonal_training_follows_the_reference_trajectory():
+    """30 Adam steps on minibatches: the two ELBOs' loss sequences agree to 1e-4 relative."""
+    frames, H = _gp_data()
+    losses = {}
+    for path in ("reference", "diagonal"):
+        torch.manual_seed(0)
+        model = build_model("gp", SPEC, num_inducing=16, train_path=path)
+        model.prepare(frames, H, num_train=frames.shape[0])
+        losses[path] = torch.tensor([_fit(model, frames, H, steps=1) for _ in range(30)])
+    torch.testing.assert_close(losses["diagonal"], losses["reference"], rtol=1e-4, atol=0)
+
+
+def test_gp_optimal_q_is_the_elbos_optimum():
+    """After a refresh from the whole data (refresh_every=1, one full batch, num_data its size) the ELBO's gradient
+    by q(u) is zero to float32 rounding, and moving q(u) either way lowers the ELBO."""
+    frames, H = _gp_data(200)
+    torch.manual_seed(0)
+    model = build_model("gp", SPEC, num_inducing=16, variational="optimal", refresh_every=1, refresh_batches=1)
+    model.prepare(frames, H, num_train=frames.shape[0])
+    _fit(model, frames, H, steps=3)  # hyperparameters away from their start; each loss refreshes q(u) first
+    model.train()
+    model.loss(frames, H)  # q(u) refreshed for these hyperparameters and this data
+    probe = build_model("gp", SPEC, **{**model.config, "variational": "cholesky"})
+    probe.load_state_dict(model.state_dict())
+    q = probe.gp.whitened._variational_distribution
+    loss = probe.loss(frames, H)["loss"]
+    g_m, g_c = torch.autograd.grad(loss, [q.variational_mean, q.chol_variational_covar])
+    start = build_model("gp", SPEC, **probe.config)  # q(u) at gpytorch's initialization, same hyperparameters
+    start.load_state_dict({k: v for k, v in probe.state_dict().items() if "_variational_distribution" not in k},
+                          strict=False)
+    start.gp.whitened.variational_params_initialized.fill_(0)
+    q0 = start.gp.whitened._variational_distribution
+    g0 = torch.autograd.grad(start.loss(frames, H)["loss"], [q0.variational_mean])[0]
+    assert float(g_m.abs().max()) < 1e-3 * float(g0.abs().max())
+    assert float(g_c.tril().abs().max()) < 1e-3 * float(g0.abs().max())
+    with torch.no_grad():
+        for step in (1e-2, -1e-2):
+            q.variational_mean.add_(step)
+            assert probe.loss(frames, H)["loss"] > loss
+            q.variational_mean.sub_(step)
+
+
+def test_gp_optimal_refreshes_by_its_rule_and_the_optimizer_leaves_q_alone():
+    """refresh_every=4: q(u) changes after batches 1, 2, 4 and 8 of 9, never by the optimizer (no gradient)."""
+    frames, H = _gp_data()
+    torch.manual_seed(0)
+    model = build_model("gp", SPEC, num_inducing=16, variational="optimal", refresh_every=4, refresh_batches=4)
+    model.prepare(frames, H, num_train=frames.shape[0])
+    q = model.gp.whitened._variational_distribution
+    changed, before = [], q.variational_mean.detach().clone()
+    for step in range(1, 10):
+        _fit(model, frames[step * 32:], H[step * 32:], steps=1)
+        assert q.variational_mean.grad is None and q.chol_variational_covar.grad is None
+        changed.append(step) if not torch.equal(q.variational_mean, before) else None
+        before = q.variational_mean.detach().clone()
+    assert changed == [1, 2, 4, 8]
+
+
+def test_gp_optimal_training_is_deterministic_by_seed_and_fits():
+    frames, H = _gp_data()
+    states, mse = [], []
+    for _ in range(2):
+        torch.manual_seed(0)
+        model = build_model("gp", SPEC, num_inducing=32, variational="optimal", refresh_every=5)
+        model.prepare(frames, H, num_train=frames.shape[0])
+        _fit(model, frames, H, steps=20)
+        model.eval()
+        states.append(model.state_dict())
+        with torch.no_grad():
+            mse.append(torch.mean((model.predict(frames) - H) ** 2).item())
+    for k in states[0]:
+        assert torch.equal(states[0][k], states[1][k]), k
+    assert mse[0] < 0.25 * torch.mean(H**2).item()
+
+
+def test_gp_refuses_bad_train_path_and_refresh_every():
+    with pytest.raises(ValueError, match="train_path='gpytorch' not allowed"):
+        build_model("gp", SPEC, train_path="gpytorch")
+    with pytest.raises(ValueError, match="refresh_every and refresh_batches must be >= 1, got 0, 200"):
+        build_model("gp", SPEC, refresh_every=0)

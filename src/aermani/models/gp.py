@@ -33,6 +33,7 @@ from linear_operator.utils.cholesky import psd_safe_cholesky
 
 from aermani.models.base import ResidualModel, WindowSpec
 from aermani.models.gp_config import GPConfig
+from aermani.models.gp_math import base_kernel, diagonal_elbo, kernels, optimal_q
 
 _CHOL_KEYS = ("variational_mean", "chol_variational_covar")
 _NAT_KEYS = ("natural_vec", "natural_mat")
@@ -81,9 +82,17 @@ class _SVGP(gpytorch.models.ApproximateGP):
         return gpytorch.distributions.MultivariateNormal(self.mean_module(x), self.covar_module(x))
 
 
+def _refuse_ddp(variational: str) -> None:
+    if torch.distributed.is_available() and torch.distributed.is_initialized() \
+            and torch.distributed.get_world_size() > 1:
+        raise RuntimeError(f"gp variational={variational} sets q(u) in one process; under DDP use "
+                           "model.config.variational=cholesky")
+
+
 class GPResidual(ResidualModel):
     name = "gp"
     probabilistic = True
+    execution_keys = ("train_path",)  # the diagonal and reference ELBO are the same loss
 
     def __init__(self, spec: WindowSpec, config: GPConfig | None = None):
         config = config or GPConfig()
@@ -100,6 +109,12 @@ class GPResidual(ResidualModel):
         if config.variational == "natural":
             for p in self._natural_parameters():
                 p.register_post_accumulate_grad_hook(self._natural_step)
+        self._seen: list[tuple[torch.Tensor, torch.Tensor]] = []  # variational=optimal: the last training batches
+        self._steps = 0  # training losses since prepare() or the load (variational=optimal's refresh rule)
+        if config.variational == "optimal":  # q(u) is set in closed form, not by the optimizer
+            q = self.gp.whitened._variational_distribution
+            for k in _CHOL_KEYS:
+                getattr(q, k).requires_grad_(False)
 
     def _natural_parameters(self) -> list[torch.nn.Parameter]:
         q = self.gp.whitened._variational_distribution
@@ -111,10 +126,7 @@ class GPResidual(ResidualModel):
         natural parameters the gradient by the expectation parameters (what gpytorch's backward hands back) is the
         natural gradient, hence the factor num_data (gpytorch.optim.NGD's step, taken here so that one optimizer
         serves the rest). The gradient is then dropped: the optimizer skips parameters without one."""
-        if torch.distributed.is_available() and torch.distributed.is_initialized() \
-                and torch.distributed.get_world_size() > 1:
-            raise RuntimeError("gp variational=natural steps q(u) in one process; under DDP use "
-                               "model.config.variational=cholesky")
+        _refuse_ddp("natural")
         p.add_(p.grad, alpha=-self.config["ngd_lr"] * float(self.num_data))
         p.grad = None
 
@@ -147,15 +159,71 @@ class GPResidual(ResidualModel):
         ip = self.gp.whitened.inducing_points
         with torch.no_grad():
             ip.copy_(z.unsqueeze(0).expand_as(ip))
+        self._seen, self._steps = [], 0
 
     def loss(self, frames: torch.Tensor, H: torch.Tensor) -> dict[str, torch.Tensor]:
         if self.num_data.item() <= 0:
             raise ValueError("GPResidual.prepare(frames, H, num_train) must be called before loss(): "
                              "the ELBO needs num_train")
+        if self.config["variational"] == "optimal" and self.training:
+            self._optimal_step(frames[:, -1].detach(), H[:, 0].detach())
+        if self.config["train_path"] == "diagonal":
+            return self._diagonal_elbo(frames[:, -1], H[:, 0])
         mll = gpytorch.mlls.VariationalELBO(self.likelihood, self.gp, num_data=int(self.num_data.item()))
         out = self.gp(frames[:, -1])
         loss = -mll(out, H[:, 0])
         return {"loss": loss, "mse": torch.mean((out.mean.detach() - H[:, 0]) ** 2)}
+
+    def _optimal_step(self, x: torch.Tensor, y: torch.Tensor) -> None:
+        """variational=optimal: keep the last refresh_batches training batches; after the 1st, 2nd, 4th, ... batch
+        (fewer than refresh_every) and then after every refresh_every-th, set q(u) to the ELBO's optimum for the
+        current hyperparameters given those batches (gp_math.optimal_q, each window counted num_data / windows)."""
+        _refuse_ddp("optimal")
+        every, keep = self.config["refresh_every"], self.config["refresh_batches"]
+        self._seen = [*self._seen[len(self._seen) + 1 - keep:], (x, y)]
+        self._steps += 1
+        n = self._steps
+        if n % every and (n >= every or n & (n - 1)):
+            return
+        xs, ys = torch.cat([b[0] for b in self._seen]), torch.cat([b[1] for b in self._seen])
+        chunk = 4096
+        with torch.no_grad():
+            k_zz = self._kernel_terms(xs[:1])[0]
+            pairs = ((self._kernel_terms(xs[i:i + chunk])[1], ys[i:i + chunk]) for i in range(0, len(xs), chunk))
+            m, chol_s = optimal_q(k_zz, pairs, self.gp.mean_module.constant, self.likelihood.task_noises,
+                                  self.gp.whitened.jitter_val, float(self.num_data) / len(xs))
+            self._q_factors()  # gpytorch's first-use initialization, so that it does not overwrite this q(u)
+            q = self.gp.whitened._variational_distribution
+            q.variational_mean.copy_(m)
+            q.chol_variational_covar.copy_(chol_s)
+
+    def _q_factors(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(m (T, M), C (T, M, M)) of q(v) = N(m, C C^T), initialized on first use as gpytorch's strategy does."""
+        s = self.gp.whitened
+        s._clear_cache()  # q(u) is memoized per call; gpytorch's strategy refreshes it in training
+        if not s.variational_params_initialized.item():
+            s._variational_distribution.initialize_variational_distribution(s.prior_distribution)
+            s.variational_params_initialized.fill_(1)
+        q = s._variational_distribution
+        if self.config["variational"] == "natural":
+            dist = s.variational_distribution
+            return dist.mean, dist.lazy_covariance_matrix.root.to_dense()
+        return q.variational_mean, q.chol_variational_covar.tril()
+
+    def _kernel_terms(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        covar = self.gp.covar_module
+        return kernels(self.gp.whitened.inducing_points, x, covar.base_kernel.lengthscale, covar.outputscale,
+                       self.config["kernel"])
+
+    def _diagonal_elbo(self, x: torch.Tensor, y: torch.Tensor) -> dict[str, torch.Tensor]:
+        """gpytorch's VariationalELBO from the batch's predictive variances only (gp_math.diagonal_elbo), never
+        the B x B covariance that gpytorch's multitask strategy builds."""
+        m, chol_s = self._q_factors()
+        k_zz, k_zx = self._kernel_terms(x)
+        loss, mean = diagonal_elbo(k_zz, k_zx, y, m, chol_s, self.gp.covar_module.outputscale,
+                                   self.gp.mean_module.constant, self.likelihood.task_noises,
+                                   self.gp.whitened.jitter_val, float(self.num_data))
+        return {"loss": loss, "mse": torch.mean((mean.detach().mT - y) ** 2)}
 
     # -- inference --------------------------------------------------------------------------
     def _predictive(self, frames: torch.Tensor):
@@ -190,13 +258,7 @@ class GPResidual(ResidualModel):
             return self._predictive(frames)[0]
         z_scaled, inv_ls, scaled_alpha, c = self._mean_terms()
         d = torch.cdist(frames[:, -1].unsqueeze(0) * inv_ls, z_scaled)  # (T, B, M)
-        kernel = self.config["kernel"]
-        if kernel == "rbf":
-            k = torch.exp(-0.5 * d * d)
-        else:
-            nu = {"matern12": 0.5, "matern32": 1.5, "matern52": 2.5}[kernel]
-            r = math.sqrt(2 * nu) * d
-            k = torch.exp(-r) * (1 if nu == 0.5 else (1 + r if nu == 1.5 else 1 + r + r * r / 3))
+        k = base_kernel(d, self.config["kernel"])
         return (c + k @ scaled_alpha).squeeze(-1).transpose(0, 1)  # (T, B) -> (B, T); ONNX has no mT
 
     def _repeat(self, x: torch.Tensor) -> torch.Tensor:
