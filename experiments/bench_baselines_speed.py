@@ -2,6 +2,8 @@
 
 - GPT-2 training step (batch 256, Adam): engine=transformers (GPT2Model.forward) against engine=lean, from the same
   initial weights on the same batches, so the two loss sequences must agree to float32 rounding;
+- GP training step (batch 256, Adam): train_path=reference (gpytorch's VariationalELBO) against train_path=diagonal
+  (the same ELBO from the predictive variances only), likewise from the same state on the same batches;
 - the closed-loop predictor step (OnlinePredictor.estimate, batch 1) of GPT-2 and GP: before, the controller's H_t
   came from predict() (GPT-2: S autoregressive passes through GPT2Model; GP: gpytorch's predictive distribution);
   now from predict_first() (GPT-2: one lean pass over the L+1 frame tokens; GP: a kernel row times a cached vector).
@@ -40,11 +42,13 @@ def batches(n: int, size: int = 256) -> list[tuple[torch.Tensor, torch.Tensor]]:
              torch.randn(size, SPEC.horizon, SPEC.h_dim, generator=g)) for _ in range(n)]
 
 
-def gpt2_steps(engine: str, data, state: dict) -> tuple[float, float, list[float]]:
-    """(wall, CPU) seconds of len(data) Adam steps from `state`, and the losses."""
-    model = build_model("gpt2", SPEC, engine=engine).train()
+def train_steps(name: str, config: dict, data, state: dict) -> tuple[float, float, list[float]]:
+    """(wall, CPU) seconds of len(data) Adam steps of model `name` built with `config` from `state`, and the
+    losses."""
+    model = build_model(name, SPEC, **config).train()
     model.load_state_dict(state)
     opt = torch.optim.Adam(model.parameters(), lr=3e-4)
+    torch.manual_seed(0)  # the GP's q(u) is initialized from the global generator at its first loss
     losses = []
     wall, cpu = time.perf_counter(), time.process_time()
     for frames, H in data:
@@ -54,6 +58,33 @@ def gpt2_steps(engine: str, data, state: dict) -> tuple[float, float, list[float
         opt.step()
         losses.append(loss.item())
     return time.perf_counter() - wall, time.process_time() - cpu, losses
+
+
+def compare_steps(name: str, key: str, old: str, new: str, data, repeats: int) -> dict:
+    """The training step of `name` with config key=old against key=new, interleaved repeats, medians."""
+    torch.manual_seed(0)
+    model = build_model(name, SPEC)
+    if name == "gp":
+        model.prepare(*data[0], num_train=100 * len(data[0][0]))
+    state = model.state_dict()
+    for value in (new, old):  # warm-up of both paths' kernels
+        train_steps(name, {key: value}, data[:3], state)
+    runs: dict[str, list] = {old: [], new: []}
+    for _ in range(repeats):
+        for value in runs:
+            runs[value].append(train_steps(name, {key: value}, data, state))
+    med = {v: (statistics.median(r[0] for r in rs) / len(data), statistics.median(r[1] for r in rs) / len(data))
+           for v, rs in runs.items()}
+    gap = max(abs(x - y) / abs(x) for x, y in zip(runs[old][0][2], runs[new][0][2]))
+    row = {"bench": f"{name}_train_step", "old": f"{key}={old}", "new": f"{key}={new}", "batch": len(data[0][0]),
+           "steps": len(data), "repeats": repeats, "old_ms_wall": round(med[old][0] * 1e3, 1),
+           "new_ms_wall": round(med[new][0] * 1e3, 1), "old_ms_cpu": round(med[old][1] * 1e3, 1),
+           "new_ms_cpu": round(med[new][1] * 1e3, 1), "ratio_wall": round(med[old][0] / med[new][0], 2),
+           "ratio_cpu": round(med[old][1] / med[new][1], 2), "max_rel_loss_gap": gap}
+    print(f"{name} training step: {key}={old} {row['old_ms_wall']} ms wall / {row['old_ms_cpu']} ms CPU, {new} "
+          f"{row['new_ms_wall']} / {row['new_ms_cpu']} ms: {row['ratio_wall']}x wall, {row['ratio_cpu']}x CPU; "
+          f"losses over {len(data)} steps agree to {gap:.1e} (relative)", flush=True)
+    return row
 
 
 def predictor(name: str, old: bool) -> OnlinePredictor:
@@ -104,27 +135,9 @@ def main() -> None:
     print(f"{a.threads} thread(s), {os.cpu_count()} CPUs, load average {load0:.1f} at start")
     rows = []
 
-    torch.manual_seed(0)
-    state = build_model("gpt2", SPEC).state_dict()
     data = batches(a.steps)
-    gpt2_steps("lean", data[:3], state)  # warm-up of both paths' kernels
-    gpt2_steps("transformers", data[:3], state)
-    runs: dict[str, list] = {"transformers": [], "lean": []}
-    for _ in range(a.repeats):
-        for engine in runs:
-            runs[engine].append(gpt2_steps(engine, data, state))
-    med = {e: (statistics.median(r[0] for r in v) / a.steps, statistics.median(r[1] for r in v) / a.steps)
-           for e, v in runs.items()}
-    gap = max(abs(x - y) / abs(x) for x, y in zip(runs["transformers"][0][2], runs["lean"][0][2]))
-    rows.append({"bench": "gpt2_train_step", "batch": 256, "steps": a.steps, "repeats": a.repeats,
-                 "old_ms_wall": round(med["transformers"][0] * 1e3, 1), "new_ms_wall": round(med["lean"][0] * 1e3, 1),
-                 "old_ms_cpu": round(med["transformers"][1] * 1e3, 1), "new_ms_cpu": round(med["lean"][1] * 1e3, 1),
-                 "ratio_wall": round(med["transformers"][0] / med["lean"][0], 2),
-                 "ratio_cpu": round(med["transformers"][1] / med["lean"][1], 2), "max_rel_loss_gap": gap})
-    r = rows[-1]
-    print(f"GPT-2 training step: transformers {r['old_ms_wall']} ms wall / {r['old_ms_cpu']} ms CPU, lean "
-          f"{r['new_ms_wall']} / {r['new_ms_cpu']} ms: {r['ratio_wall']}x wall, {r['ratio_cpu']}x CPU; losses over "
-          f"{a.steps} steps agree to {gap:.1e} (relative)")
+    rows.append(compare_steps("gpt2", "engine", "transformers", "lean", data, a.repeats))
+    rows.append(compare_steps("gp", "train_path", "reference", "diagonal", data, a.repeats))
 
     for name in ("gpt2", "gp"):
         preds = {"old": predictor(name, True), "new": predictor(name, False)}

@@ -5,9 +5,9 @@ gpytorch's ELBO) against another (by default conf/model/gp.yaml as shipped), in 
         [--set old model.optimizer.lr=0.03] [--set new model.config.variational=optimal]
         [--target 0.236 --old-steps-to-target 6000] [-- <overrides for both>]
 
-Each path is `train.py model=gp` composed with its own overrides (old: model.config.variational=cholesky,
-train_path=reference and the benchmark's searched learning rate, 0.03; new: conf/model/gp.yaml as shipped), built by
-the training run's
+Each path is `train.py model=gp` composed with its own overrides (old: the benchmark's GP, model.config.
+variational=cholesky, train_path=reference, num_inducing=256 at its searched learning rate, 0.03; new:
+conf/model/gp.yaml as shipped), built by the training run's
 build_module, prepared by the training module's on_fit_start rule (prepare_windows windows) and trained by the bare
 loop (bench_train's step: Adam, gradient clipping at 1.0) on the same seeded batch order. The paths alternate in
 chunks of --eval-every steps (so machine noise hits both alike); after each chunk the path is scored by the training
@@ -40,7 +40,8 @@ from aermani import console
 from aermani.data.datamodule import FlightDataModule
 from aermani.training.run import build_module
 
-OLD = ["model.config.variational=cholesky", "model.config.train_path=reference", "model.optimizer.lr=0.03"]
+OLD = ["model.config.variational=cholesky", "model.config.train_path=reference", "model.config.num_inducing=256",
+       "model.optimizer.lr=0.03"]
 
 
 def compose(overrides: list[str]):

@@ -13,7 +13,7 @@ TRAIN_PATHS = ("diagonal", "reference")
 
 @dataclass
 class GPConfig:
-    num_inducing: int = 256  # inducing points per H component
+    num_inducing: int = 128  # inducing points per H component
     kernel: str = "matern52"  # one of KERNELS
     # The inducing-point rule: k-means (kmeans_iters Lloyd iterations, seeded by `seed`) on the current frames of
     # the module's prepare_windows training windows drawn at random (seeded by data.seed), the same for every H
@@ -26,7 +26,7 @@ class GPConfig:
     # set in closed form to the ELBO's optimum for the current hyperparameters given the last refresh_batches
     # training batches, after the 1st, 2nd, 4th, ... batch and then every refresh_every-th; the optimizer moves the
     # rest
-    variational: str = "cholesky"
+    variational: str = "optimal"
     ngd_lr: float = 0.1
     refresh_every: int = 50
     refresh_batches: int = 200

@@ -13,8 +13,9 @@ The GPT2Model is always built from a GPT2Config: no pretrained weights, nothing 
 Two engines compute the same function from the same GPT2Model weights (``engine``, an execution key):
 "transformers" calls GPT2Model.forward; "lean" runs the blocks as a few torch ops each (layer norms, the Conv1D
 weights as addmm, scaled dot-product attention), without the library's mask building and cache plumbing, and in
-the last block computes queries, the MLP and the output only at the tokens whose outputs are used: training reads
-the outputs from the last frame token on (S of the L+S tokens), the controller only the last frame token's
+the last block computes queries (their third of the input projection), the MLP and the output only at the tokens
+whose outputs are used: training reads the outputs from the last frame token on (S of the L+S tokens), the
+controller only the last frame token's
 (predict_first: one pass over the L+1 frame tokens, no horizon tokens).
 """
 
@@ -82,10 +83,18 @@ class GPT2Residual(ResidualModel):
         B, T, E = x.shape
         attn, mlp = block.attn, block.mlp
         heads = attn.num_heads
-        qkv = torch.addmm(attn.c_attn.bias, block.ln_1(x).reshape(B * T, E), attn.c_attn.weight)
-        q, k, v = qkv.view(B, T, 3, heads, E // heads).permute(2, 0, 3, 1, 4)  # (B, heads, T, head_dim) each
-        q, x = q[:, :, q_from:], x[:, q_from:]
+        h = block.ln_1(x)
+        w, b = attn.c_attn.weight, attn.c_attn.bias  # Conv1D: (E, 3E), columns q | k | v
         Tq = T - q_from
+        if q_from == 0:
+            qkv = torch.addmm(b, h.reshape(B * T, E), w).view(B, T, 3, heads, E // heads)
+            q, k, v = qkv.permute(2, 0, 3, 1, 4)  # (B, heads, T, head_dim) each
+        else:  # keys and values at every token, queries only where outputs are read
+            kv = torch.addmm(b[E:], h.reshape(B * T, E), w[:, E:]).view(B, T, 2, heads, E // heads)
+            k, v = kv.permute(2, 0, 3, 1, 4)
+            q = torch.addmm(b[:E], h[:, q_from:].reshape(B * Tq, E), w[:, :E]).view(B, Tq, heads, E // heads)
+            q = q.transpose(1, 2)
+        x = x[:, q_from:]
         p_drop = attn.attn_dropout.p if self.training else 0.0
         if self.config["attn_implementation"] == "sdpa":
             # query j sits at position q_from + j and sees keys 0..q_from + j (is_causal aligns top-left)
