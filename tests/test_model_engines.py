@@ -189,7 +189,7 @@ def test_gp_diagonal_training_follows_the_reference_trajectory():
     losses = {}
     for path in ("reference", "diagonal"):
         torch.manual_seed(0)
-        model = build_model("gp", SPEC, num_inducing=16, train_path=path)
+        model = build_model("gp", SPEC, num_inducing=16, variational="cholesky", train_path=path)
         model.prepare(frames, H, num_train=frames.shape[0])
         losses[path] = torch.tensor([_fit(model, frames, H, steps=1) for _ in range(30)])
     torch.testing.assert_close(losses["diagonal"], losses["reference"], rtol=1e-4, atol=0)

@@ -67,19 +67,20 @@ def diagonal_elbo(k_zz: torch.Tensor, k_zx: torch.Tensor, y: torch.Tensor, m: to
 def optimal_q(k_zz: torch.Tensor, k_zx_chunks, constant: torch.Tensor, noise: torch.Tensor, jitter: float,
               weight: float) -> tuple[torch.Tensor, torch.Tensor]:
     """(m (T, M), C (T, M, M)) of the q(v) that maximises the ELBO for fixed hyperparameters, from the streamed sums
-    K_ZX K_XZ and K_ZX (y - c) over (K_ZX chunk (T, M, n), y chunk (n, T)) pairs, each window counted `weight`
-    times (num_data / windows seen: the ELBO's likelihood term estimated from them). Gaussian likelihood, so in
-    closed form: P = I + weight L^-1 (K_ZX K_XZ) L^-T / noise, S = P^-1, m = S L^-1 K_ZX (y - c) weight / noise
-    (the Titsias / SGPR optimum); float64 after the chunks' products."""
-    kk = rhs = 0.0
-    for k_zx, y in k_zx_chunks:  # each chunk's products in the kernel's dtype, their sum in float64
-        r = (y.mT - constant.unsqueeze(-1)).unsqueeze(-1)
-        kk, rhs = kk + (k_zx @ k_zx.mT).double(), rhs + (k_zx @ r).double()
+    A A^T and A (y - c), A = L^-1 K_ZX, over (K_ZX chunk (T, M, n), y chunk (n, T)) pairs, each window counted
+    `weight` times (num_data / windows seen: the ELBO's likelihood term estimated from them). Gaussian likelihood, so
+    in closed form: P = I + weight A A^T / noise, S = P^-1, m = S A (y - c) weight / noise (the Titsias / SGPR
+    optimum). A is solved per chunk in the kernel's dtype, as the ELBO solves it, so that A A^T is a Gram matrix
+    (P >= I in floating point too); the sums and the rest in float64."""
     chol = whitening_factor(k_zz, jitter)
+    kk = rhs = 0.0
+    for k_zx, y in k_zx_chunks:
+        a = torch.linalg.solve_triangular(chol.to(k_zx.dtype), k_zx, upper=False)
+        r = (y.mT - constant.unsqueeze(-1)).unsqueeze(-1)
+        kk, rhs = kk + (a @ a.mT).double(), rhs + (a @ r).double()
     w = weight / noise.double().view(-1, 1, 1)
-    inner = torch.linalg.solve_triangular(chol, torch.linalg.solve_triangular(chol, kk, upper=False).mT, upper=False)
-    precision = torch.eye(kk.shape[-1], dtype=torch.float64, device=kk.device) + w * inner
+    precision = torch.eye(kk.shape[-1], dtype=torch.float64, device=kk.device) + w * kk
     chol_p = psd_safe_cholesky(0.5 * (precision + precision.mT))
-    m = torch.cholesky_solve(w * torch.linalg.solve_triangular(chol, rhs, upper=False), chol_p).squeeze(-1)
+    m = torch.cholesky_solve(w * rhs, chol_p).squeeze(-1)
     chol_s = psd_safe_cholesky(torch.cholesky_inverse(chol_p))
     return m, chol_s
