@@ -34,7 +34,8 @@ the desired tilt, its rates, H_hat and sigma_hat held from the last control step
 
 Control-affine residual (``command(..., h_slope=B)``, issue 24 route 1): h_hat is then the intercept a of
 H_hat = a + B tau_t and the command solves (I - B) tau = v + a (control/affine_command.py), v the law without H_hat;
-the desired tilt is taken from the force with H_hat at the previous command, a + B tau_(t-1), which is also the
+the desired tilt is taken from the force with H_hat at the previous control step's command, a + B tau_(t-1)
+(``last_tau``; the inner loops' later changes to rows 3-7 are not in it), which is also the
 fallback where I - B is ill-conditioned (cond > ``affine_cond_max``; counted in ``affine_fallbacks``).
 ``last_h_hat`` is the H_hat the command holds (the inner loops hold it).
 
@@ -259,9 +260,9 @@ class AdaptiveSlidingModeController:
         if h_slope is None:
             tau = base + h - lam * self.ki * self.int_s
             tau -= robust
-        else:
+            self.last_h_hat = h
+        else:  # sets last_h_hat to the solved H_hat
             tau = self._affine_command(base - lam * self.ki * self.int_s - robust, h, B, h_plain)
-        self.last_h_hat = h if h_slope is None else self.last_h_hat
         self.last_tau = tau
         self.last_s = s
         self.last_chi_d = chi_d
