@@ -108,6 +108,62 @@ def test_a_changed_log_is_read_again(tmp_path):
     assert not np.array_equal(again["pid/B2_circle_slow_rep3"][0]["chi"], first["pid/B2_circle_slow_rep3"][0]["chi"])
 
 
+def _same_flights(a: dict, b: dict) -> None:
+    assert list(a) == list(b)
+    for k in a:
+        assert a[k][1] == b[k][1] and sorted(a[k][0]) == sorted(b[k][0])
+        for field in a[k][0]:
+            assert a[k][0][field].dtype == b[k][0][field].dtype
+            np.testing.assert_array_equal(a[k][0][field], b[k][0][field])
+
+
+def test_a_later_process_reads_the_parsed_logs_from_the_cache(tmp_path, monkeypatch, caplog):
+    nb._LAST_READ.clear()
+    fresh = nb.read_flights(EXCERPT, CFG)
+    nb._LAST_READ.clear()
+    first = nb.read_flights(EXCERPT, CFG, tmp_path)  # parses, writes the entry
+    (entry,) = (tmp_path / "parsed-logs").iterdir()
+    assert sorted(f.name for f in entry.iterdir()) == ["arrays.npz", "index.json"]
+    nb._LAST_READ.clear()  # a new process: nothing in memory
+    monkeypatch.setattr(nb, "flight_arrays", lambda *a, **k: pytest.fail("parsed again despite the cache"))
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="aermani.data.nanobench"):
+        cached = nb.read_flights(EXCERPT, CFG, tmp_path)
+    _same_flights(cached, fresh)
+    _same_flights(first, fresh)
+    warned = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warned) == 1 and "B7_oval_slow_rep1" in warned[0]  # the skipped log is still named
+
+
+def test_the_cache_misses_on_a_changed_log_or_setting_and_survives_a_broken_entry(tmp_path, caplog):
+    root, cache = tmp_path / "logs", tmp_path / "cache"
+    root.mkdir()
+    shutil.copy(CIRCLE, root / CIRCLE.name)
+    nb._LAST_READ.clear()
+    first = nb.read_flights(root, CFG, cache)
+    header, rows = _rows(CIRCLE)
+    for r in rows[200:]:
+        r[header.index("pz")] = repr(float(r[header.index("pz")]) + 0.01)
+    _write(root / CIRCLE.name, header, rows)
+    nb._LAST_READ.clear()
+    changed = nb.read_flights(root, CFG, cache)
+    key = "pid/B2_circle_slow_rep3"
+    assert not np.array_equal(changed[key][0]["chi"], first[key][0]["chi"])
+    nb._LAST_READ.clear()
+    other = nb.read_flights(root, {**CFG, "derivative": {"method": "savgol", "window": 11, "order": 3}}, cache)
+    assert not np.array_equal(other[key][0]["H"], changed[key][0]["H"])
+    assert len(list((cache / "parsed-logs").iterdir())) == 3
+    for entry in (cache / "parsed-logs").iterdir():
+        (entry / "arrays.npz").write_bytes(b"not a zip")
+    nb._LAST_READ.clear()
+    with caplog.at_level(logging.WARNING, logger="aermani.data.parsed_logs"):
+        again = nb.read_flights(root, CFG, cache)
+    _same_flights(again, changed)
+    assert any("does not read back" in r.getMessage() for r in caplog.records)
+    nb._LAST_READ.clear()
+    _same_flights(nb.read_flights(root, CFG, cache), changed)  # rewritten whole
+
+
 # ----------------------------------------------------------------------------------------------- refusals --
 @pytest.mark.parametrize("column", ["motor_motor_m3", "qw", "pwr_pm_vbat", "pid_controller_cmd_thrust"])
 def test_missing_column_is_refused_naming_file_column_and_sources(tmp_path, column):

@@ -369,11 +369,14 @@ def crazyflie(data_vehicle=None):
 _LAST_READ: dict = {}  # the last read_flights result, keyed by its files' (name, size, mtime) and the config
 
 
-def read_flights(path, c: dict) -> dict[str, tuple[dict, dict]]:
+def read_flights(path, c: dict, cache_root: Path | None = None) -> dict[str, tuple[dict, dict]]:
     """{key: (arrays, info)} of every log under ``path`` that flies; the ones that never fly are skipped with one
     warning naming them. A second call on unchanged files with the same settings returns the first's result (a run
-    checks its data before any work, then loads it: the files are read once)."""
+    checks its data before any work, then loads it: the files are read once); with ``cache_root``, so does a later
+    process (data/parsed_logs.py)."""
     import json
+
+    from aermani.data import labels, parsed_logs
 
     v = crazyflie(c.get("vehicle"))
     files = log_files(path)
@@ -381,6 +384,22 @@ def read_flights(path, c: dict) -> dict[str, tuple[dict, dict]]:
                       c.get("derivative"), v.as_dict()], sort_keys=True, default=str)
     if _LAST_READ.get("key") == key:
         return _LAST_READ["flights"]
+    entry = None if cache_root is None else parsed_logs.entry(cache_root, key, (Path(__file__), Path(labels.__file__)))
+    cached = None if entry is None else parsed_logs.load(entry)
+    flights, skipped = cached if cached is not None else _parse(files, c, v)
+    if entry is not None and cached is None:
+        parsed_logs.save(entry, flights, skipped)
+    if skipped:
+        log.warning("skipped %d NanoBench log(s) that never fly (less than %g s with every motor above %g PWM and "
+                    "z above %g m): %s", len(skipped), MIN_FLIGHT_S, PWM_ON, AIRBORNE_Z_M, ", ".join(skipped))
+    if not flights:
+        raise NanoBenchLogError(f"data.path={str(path)!r}: no log under it flies")
+    _LAST_READ.update(key=key, flights=flights)
+    return flights
+
+
+def _parse(files: list[Path], c: dict, v) -> tuple[dict, list[str]]:
+    """(flights that fly by key, names of the logs that never do)."""
     flights, skipped = {}, []
     for f in files:
         arrays, info = flight_arrays(f, c, v.actuation, v.mbar_array)
@@ -391,13 +410,7 @@ def read_flights(path, c: dict) -> dict[str, tuple[dict, dict]]:
             raise NanoBenchLogError(f"{f}: flight {info['key']!r} again (also {flights[info['key']][1]['file']}); "
                                     "each flight must appear once under data.path")
         flights[info["key"]] = (arrays, info)
-    if skipped:
-        log.warning("skipped %d NanoBench log(s) that never fly (less than %g s with every motor above %g PWM and "
-                    "z above %g m): %s", len(skipped), MIN_FLIGHT_S, PWM_ON, AIRBORNE_Z_M, ", ".join(skipped))
-    if not flights:
-        raise NanoBenchLogError(f"data.path={str(path)!r}: no log under it flies")
-    _LAST_READ.update(key=key, flights=flights)
-    return flights
+    return flights, skipped
 
 
 def survey(path, derivative: dict | None = None) -> list[dict]:
@@ -420,10 +433,11 @@ def _concat(parts: list[tuple[int, dict]]) -> dict:
 
 def load_nanobench_dataset(data_cfg) -> FlightDataset:
     """The split's training flights (validation flights held out whole: meta ``heldout_segments``) and its test
-    flights (the ``validation`` arrays, scored open loop). Read every time: the logs are the source of truth."""
+    flights (the ``validation`` arrays, scored open loop). Read from the logs, through the parsed-log cache under
+data.root (keyed by the files and the reader, so the logs stay the source of truth)."""
     c = dcfg.resolve(data_cfg)
     split = nanobench_splits.check(c["split"])
-    flights = read_flights(c["path"], c)
+    flights = read_flights(c["path"], c, dcfg.resolve_root(c["root"]))
     keys = sorted(flights)
     present = {part: [k for k in split[part] if k in flights] for part in ("train", "validation", "test")}
     for part in ("train", "test"):

@@ -10,7 +10,8 @@ from aermani.data import config as dcfg
 from aermani.data import logs, nanobench, sim_source
 from aermani.data.store import FlightDataset
 
-# Sources whose files are read on every load (the simulator's flights are generated once and cached instead).
+# Sources whose files are read on every load (a reader may cache what it parsed, keyed by those files; the
+# simulator's flights are generated once and cached by their config instead).
 READERS = {"csv": logs.load_csv_dataset, "nanobench": nanobench.load_nanobench_dataset}
 
 
