@@ -1,4 +1,5 @@
-"""LightningDataModule over flight windows (docs/design.md §4).
+"""Flight windows for training and scoring (docs/design.md §4), without Lightning: an evaluation scores with it and
+never imports Lightning (seconds per process); data/datamodule.py makes it the LightningDataModule a trainer takes.
 
 - Split: by segment. The training file's segment ids are permuted with ``split_seed`` (default: the
   data seed) and ``val_fraction`` of them (at least one when > 0) are held out, so overlapping
@@ -22,13 +23,6 @@ from __future__ import annotations
 import numpy as np
 import torch
 from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler, SequentialSampler
-
-try:
-    import lightning as L
-
-    _Base = L.LightningDataModule
-except ImportError:  # pragma: no cover
-    _Base = object
 
 from aermani.conventions import DATA_SCHEMA, to_plain
 from aermani.data import config as dcfg
@@ -75,7 +69,7 @@ def evenly_spaced(ends: np.ndarray, n: int | None) -> np.ndarray:
     return ends[np.linspace(0, len(ends) - 1, int(n)).round().astype(np.int64)]
 
 
-class FlightDataModule(_Base):
+class FlightData:
     def __init__(self, data_cfg, spec, batch_size: int | None = None, val_fraction: float | None = None,
                  seed: int | None = None, num_workers: int | None = None, generator=None,
                  shuffle_seed: int | None = None):
