@@ -166,6 +166,22 @@ def test_a_step_is_done_when_its_output_exists_is_newer_than_its_input_and_repor
     assert not is_done(None)  # a step with no output always runs
 
 
+def test_a_run_of_the_old_format_trained_on_is_scored_through_the_folder_it_will_write(tmp_path):
+    a = real_nanobench.parse_args(["--data", str(EXCERPT), "--out", str(tmp_path), "--splits", "path", "--seeds", "0",
+                                   "--models", "mlp"])
+    run = tmp_path / "path" / "train" / "mlp_s0"
+    run.mkdir(parents=True)
+    (run / "predictor.pt").write_bytes(b"")  # written before artifacts were folders
+    (run / "metrics.json").write_text(json.dumps({"train/steps": 600}))
+
+    def scored(budget: int) -> str:
+        (job,) = real_nanobench.jobs(a, {"mlp": "0.001"}, {"mlp": budget})
+        return next(w for w in job.steps[1].command if w.startswith("ckpt_path="))
+
+    assert scored(600) == f"ckpt_path={run / 'predictor.pt'}"  # done: the artifact it holds
+    assert scored(1200) == f"ckpt_path={run / 'predictor'}"  # trains on first, and then holds a predictor folder
+
+
 def test_a_job_whose_lock_another_process_holds_is_skipped(tmp_path, recorded, capsys):
     locks = tmp_path / "locks"
     locks.mkdir()

@@ -22,12 +22,12 @@ import time
 from pathlib import Path
 
 from aermani.atomic_files import write_text
-from aermani.conventions import run_artifact
 
 from .. import RESULTS, ROOT, tables
 from ..orchestrator import Job, Step, python, run, say, show
 from .flags import Parser, check
-from .zoo import ORACLE, ZOO, add_flags, check_flags, log_of, lr_search_jobs, train_step, trained, work_off
+from .zoo import (ORACLE, ZOO, add_flags, check_flags, log_of, lr_search_jobs, scored_artifact, train_step, trained,
+                  work_off)
 
 TASK = "benchmark"
 CONTROLLER_ALONE = {"none": ("model=none",), "asmc_integral": ("model=none", "controller=asmc_integral")}
@@ -74,14 +74,15 @@ def jobs(a, rates: dict[str, str], budgets: dict[str, int]) -> list[Job]:
                 continue
             run_name = f"{name}_s{seed}"
             folder = a.out / "train" / run_name
-            predictor = run_artifact(folder)
+            train = train_step(a, name, overrides, seed, folder, rates, budgets, (), _log(run_name))
+            predictor = scored_artifact(train, folder)
             scored = a.out / "open_loop" / run_name
             oracle = (ORACLE_INPUTS,) if name in ORACLES else ()
             open_loop = Step("open_loop", python("evaluate.py", "eval=open_loop", f"ckpt_path={predictor}", *oracle,
                                                  "eval.n_samples=16", *_log(run_name), f"hydra.run.dir={scored}",
                                                  *a.override),
                              log_of(scored), scored / "metrics.json", newer_than=predictor, needs="train")
-            steps = (train_step(a, name, overrides, seed, folder, rates, budgets, (), _log(run_name)), open_loop)
+            steps = (train, open_loop)
             if name not in ORACLES:
                 steps += (_closed_loop(a, run_name, (f"ckpt_path={predictor}",), predictor),)
             out.append(Job(run_name, steps))

@@ -26,13 +26,13 @@ import time
 from pathlib import Path
 
 from aermani.atomic_files import write_text
-from aermani.conventions import run_artifact
 from aermani.data.nanobench_splits import NAMES
 
 from .. import ROOT, tables
 from ..orchestrator import Job, Step, python, say
 from .flags import Parser, check, check_choices
-from .zoo import CLOSED_FORM, ORACLE, ZOO, add_flags, check_flags, log_of, lr_search_jobs, train_step, trained, work_off
+from .zoo import (CLOSED_FORM, ORACLE, ZOO, add_flags, check_flags, log_of, lr_search_jobs, scored_artifact,
+                  train_step, trained, work_off)
 
 TASK = "real_nanobench"
 ORACLE_INPUTS = "data.oracle_inputs=[vbat]"
@@ -71,13 +71,14 @@ def jobs(a, rates: dict[str, str], budgets: dict[str, int]) -> list[Job]:
                 run_name = f"{split}_{name}_s{seed}"
                 log = (f"task_name={TASK}", f"run_name={run_name}", "logger=csv")
                 folder = a.out / split / "train" / f"{name}_s{seed}"
-                predictor, scored = run_artifact(folder), a.out / split / "open_loop" / f"{name}_s{seed}"
+                train = train_step(a, name, overrides, seed, folder, rates, budgets, _data(a, split), log)
+                predictor, scored = scored_artifact(train, folder), a.out / split / "open_loop" / f"{name}_s{seed}"
                 oracle = tuple(o for o in overrides if o.startswith("data.oracle_inputs="))
                 command = python("evaluate.py", "eval=open_loop", f"ckpt_path={predictor}", *_data(a, split), *oracle,
                                  "eval.n_samples=16", f"eval.window_stride={a.eval_stride}", *log,
                                  f"hydra.run.dir={scored}", *a.override)
                 out.append(Job(run_name, (
-                    train_step(a, name, overrides, seed, folder, rates, budgets, _data(a, split), log),
+                    train,
                     Step("open_loop", command, log_of(scored), scored / "metrics.json", newer_than=predictor,
                          needs="train"))))
     return out

@@ -16,6 +16,8 @@ from __future__ import annotations
 from functools import cache
 from pathlib import Path
 
+from aermani.conventions import RUN_ARTIFACT, run_artifact
+
 from .. import lr_choice
 from ..learning_curves import raise_budgets, read_budgets
 from ..orchestrator import Job, Step, python, run, say, show
@@ -143,6 +145,12 @@ def train_step(a, name: str, overrides: tuple[str, ...], seed: int, folder: Path
                      f"hydra.run.dir={folder}", *a.override)
     return Step("train", command, log_of(folder), folder / "metrics.json",
                 at_least=(("train/steps", 0 if name in CLOSED_FORM else steps),), note=f"to {steps} steps")
+
+
+def scored_artifact(train: Step, folder: Path) -> Path:
+    """The artifact the run folder holds once ``train`` is done: its run_artifact when it is done already, else the
+    predictor folder training writes (a run of an older format that trains on replaces its predictor.pt with one)."""
+    return run_artifact(folder) if train.done() else folder / RUN_ARTIFACT
 
 
 def work_off(a, lr_jobs: list[Job], table: Path, jobs, curves: Path) -> list[str]:
