@@ -384,7 +384,8 @@ def read_flights(path, c: dict, cache_root: Path | None = None) -> dict[str, tup
                       c.get("derivative"), v.as_dict()], sort_keys=True, default=str)
     if _LAST_READ.get("key") == key:
         return _LAST_READ["flights"]
-    entry = None if cache_root is None else parsed_logs.entry(cache_root, key, (Path(__file__), Path(labels.__file__)))
+    readers = (Path(__file__), Path(labels.__file__))
+    entry = None if cache_root is None else parsed_logs.entry(cache_root, key, files, readers)
     cached = None if entry is None else parsed_logs.load(entry)
     flights, skipped = cached if cached is not None else _parse(files, c, v)
     if entry is not None and cached is None:

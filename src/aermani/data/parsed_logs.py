@@ -1,12 +1,12 @@
 """A disk cache of what a log reader made of its files, so that the many short processes of a benchmark parse a
 release's logs once instead of once each (seconds of CPU a process: gzip and text parsing).
 
-An entry is a folder ``<root>/parsed-logs/<16 hex>/`` named by a digest of the reader's key (its files' paths,
-sizes and modification times and every setting it reads) and of the reader's own source files, so a changed log,
-setting or reader misses and reads the logs again: the logs stay the source of truth. It holds ``arrays.npz``
-(uncompressed .npy members ``<flight>/<field>``) and ``index.json`` (each flight's key, info and fields, and the
-names of the logs the reader skipped). Written as a whole folder (atomic_files.atomic_directory); read without
-pickle; an entry that does not read back is ignored with one warning and rewritten.
+An entry is a folder ``<root>/parsed-logs/<16 hex>/`` named by a digest of the reader's key (its files' paths and
+every setting it reads), of the logs' bytes and of the reader's own source files, so a changed log, setting or
+reader misses and reads the logs again: the logs stay the source of truth (hashing 50 MB costs about 0.1 s). It
+holds ``arrays.npz`` (uncompressed .npy members ``<flight>/<field>``) and ``index.json`` (each flight's key, info
+and fields, and the names of the logs the reader skipped). Written as a whole folder (atomic_files.atomic_directory);
+read without pickle; an entry that does not read back is ignored with one warning and rewritten.
 """
 
 from __future__ import annotations
@@ -26,11 +26,12 @@ log = logging.getLogger(__name__)
 Flights = dict[str, tuple[dict, dict]]  # key -> (arrays, info)
 
 
-def entry(root: Path, key: str, readers: tuple[Path, ...]) -> Path:
-    """The folder that caches the reading described by ``key`` with the code in ``readers``."""
+def entry(root: Path, key: str, logs: list[Path], readers: tuple[Path, ...]) -> Path:
+    """The folder that caches the reading described by ``key`` of the ``logs`` (by their bytes) with the code in
+    ``readers``."""
     h = hashlib.sha256(key.encode())
-    for f in readers:
-        h.update(Path(f).read_bytes())
+    for f in (*logs, *readers):
+        h.update(hashlib.sha256(Path(f).read_bytes()).digest())
     return Path(root) / "parsed-logs" / h.hexdigest()[:16]
 
 
