@@ -27,3 +27,14 @@ def test_a_run_may_resume_on_another_train_path_but_not_with_another_model_setti
     wider = build_model("regime_diffusion", spec, train_path="fused", embed_dim=16)
     assert differences(ckpt, 10, 16, "regime_diffusion", dict(wider.config), wider.execution_keys) == [
         "model.config.embed_dim=32 in the checkpoint, 16 in this run"]
+
+
+def test_a_checkpoint_from_before_a_setting_existed_resumes_at_that_settings_default():
+    spec = WindowSpec(history=10, horizon=16, **ARM.window_dims())
+    plain = build_model("mlp", spec)
+    older = {**_checkpoint_of(plain), "model_name": "mlp"}
+    older["model_config"] = {k: v for k, v in older["model_config"].items() if k != "residual"}  # written before it
+    assert differences(older, 10, 16, "mlp", dict(plain.config)) == []
+    affine = build_model("mlp", spec, residual="affine")
+    assert differences(older, 10, 16, "mlp", dict(affine.config)) == [
+        "model.config.residual='plain' in the checkpoint, 'affine' in this run"]

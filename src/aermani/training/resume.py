@@ -62,11 +62,25 @@ def differences(art: dict, history: int, horizon: int, model_name: str, model_co
     if data_key is not None and meta.get("data_key") is not None:
         pairs.append((DATA_KEY_LABEL, meta["data_key"], data_key))
     if art.get("model_name") == model_name:  # another model's config differs everywhere; its name says enough
-        stored = art.get("model_config", {})
+        # a setting added since the checkpoint was written: it trained as that setting's default
+        stored = {**_config_defaults(model_name), **art.get("model_config", {})}
         for k in sorted((set(stored) | set(model_config)) - set(execution_keys)):
             pairs.append((f"model.config.{k}", stored.get(k), model_config.get(k)))
     return [f"{k}={_as_lists(a)!r} in the checkpoint, {_as_lists(b)!r} in this run" for k, a, b in pairs
             if _as_lists(a) != _as_lists(b)]
+
+
+def _config_defaults(model_name: str) -> dict:
+    """Each model setting's default, from the model's config schema ({} for a name this version lacks)."""
+    import dataclasses
+
+    from aermani.models.registry import MODELS, config_class
+
+    if model_name not in MODELS:
+        return {}
+    return {f.name: f.default if f.default is not dataclasses.MISSING else f.default_factory()
+            for f in dataclasses.fields(config_class(model_name))
+            if f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING}
 
 
 def check_resume(path: str, cfg, model, vehicle: Vehicle, data_key: str | None) -> None:
