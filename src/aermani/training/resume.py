@@ -63,9 +63,10 @@ def differences(art: dict, history: int, horizon: int, model_name: str, model_co
         pairs.append((DATA_KEY_LABEL, meta["data_key"], data_key))
     if art.get("model_name") == model_name:  # another model's config differs everywhere; its name says enough
         # a setting added since the checkpoint was written: it trained as that setting's default
-        stored = {**_config_defaults(model_name), **art.get("model_config", {})}
-        for k in sorted((set(stored) | set(model_config)) - set(execution_keys)):
-            pairs.append((f"model.config.{k}", stored.get(k), model_config.get(k)))
+        defaults = _config_defaults(model_name)
+        stored, current = {**defaults, **art.get("model_config", {})}, {**defaults, **model_config}
+        for k in sorted((set(stored) | set(current)) - set(execution_keys)):
+            pairs.append((f"model.config.{k}", stored.get(k), current.get(k)))
     return [f"{k}={_as_lists(a)!r} in the checkpoint, {_as_lists(b)!r} in this run" for k, a, b in pairs
             if _as_lists(a) != _as_lists(b)]
 
