@@ -12,7 +12,7 @@ import pytest
 import torch
 from torch import nn
 
-from aermani.data.flight_data import evenly_spaced
+from aermani.data.datamodule import evenly_spaced
 from aermani.accel.layers import fast as fast_ops
 from aermani.models.base import WindowSpec, build_model
 from aermani.vehicle import arm_vehicle

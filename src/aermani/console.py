@@ -57,14 +57,12 @@ _FILTER = _DropNoise()
 def setup() -> None:
     """Idempotent. Lightning adds a stderr handler of its own when it is imported before logging is configured, so
     each of its lines came out twice (Hydra's and its own): its handlers go and its records reach the root logger's
-    (console and the run's log file) once. Imported later, under configured logging, it adds none, so a run that
-    never needs Lightning (an evaluation) is spared importing it (seconds)."""
+    (console and the run's log file) once."""
     for category, message in HARMLESS_WARNINGS:
         warnings.filterwarnings("ignore", message=message, category=category)
     root = logging.getLogger()
-    if not root.handlers and "lightning" not in sys.modules:
-        with contextlib.suppress(ImportError):  # it would add its handler on a later import: import it now, so it goes
-            import lightning  # noqa: F401
+    with contextlib.suppress(ImportError):  # its handler is added on import: import it now, so it goes now
+        import lightning  # noqa: F401
     for name in _LIGHTNING_LOGGERS:
         lg = logging.getLogger(name)
         if root.handlers:

@@ -314,7 +314,7 @@ class OpenLoopRunner:
 
     def run(self, predictor) -> dict:
         """Score ``predictor`` (an Artifact, or None: H_hat = 0) and return the flat metrics."""
-        from aermani.data.flight_data import FlightData
+        from aermani.data.datamodule import FlightDataModule
         from aermani.runtime.batch import BatchPredictor
 
         ol = self.cfg
@@ -322,7 +322,7 @@ class OpenLoopRunner:
         batch = (BatchPredictor(predictor, seed=ol.seed, **ol.predictor.batch_kwargs()) if predictor is not None
                  else None)
         spec = batch.artifact.spec if batch else dict(ol.window)  # the controller alone: the window config's L, S
-        dm = FlightData(dict(ol.data), spec)
+        dm = FlightDataModule(dict(ol.data), spec)
         if batch:
             batch.artifact.check_compatible(spec, dm.schema, dm.vehicle)
         frames, H = dm.validation_flight_windows()
