@@ -16,13 +16,14 @@ import pytest
 from conftest import ROOT
 from experiments import orchestrator
 from experiments.orchestrator import Job, Step, is_done
-from experiments.plans import benchmark, real_nanobench, study
+from experiments.plans import benchmark, real_nanobench, study, zoo
 from experiments.runs import read_metrics
 from fake_commands import fake
 
 CAPTURED = ROOT / "tests" / "data" / "plan_commands"  # what the replaced runners ran (capture.sh there)
 OLD_ROWS = [r for r in benchmark.ROWS if r not in benchmark.ORACLES]  # the rows benchmark.sh had
 EXCERPT = ROOT / "tests" / "data" / "nanobench"
+CAPTURE_RATES = {("model=gp",): 0.01}
 
 
 def _captured(name: str, **values: str) -> list[str]:
@@ -50,6 +51,9 @@ def recorded(monkeypatch) -> list[str]:
         return 0
 
     monkeypatch.setattr(orchestrator, "execute", execute)
+    # the rates the configs gave when the command lines were captured (the GP's default has moved since, 49e53cc)
+    config_lr = zoo.config_lr
+    monkeypatch.setattr(zoo, "config_lr", lambda o: CAPTURE_RATES.get(o, None) or config_lr(o))
     return calls
 
 
