@@ -38,7 +38,8 @@ def main(argv=None) -> None:
     t = t[(seg[t - 1] == seg[t]) & (seg[t + 1] == seg[t])]  # tau_(t-1) and chi_dot_(t+1) in the segment
     x = np.concatenate([d["chi"][t], d["chi_dot"][t], d["tau"][t - 1]], 1)
     fwd = d["tau"][t] - MBAR * (d["chi_dot_true"][t + 1] - d["chi_dot_true"][t]) / dt
-    labels = {"H (savgol, trained on)": d["H"][t], "H_true (sim chi_ddot)": d["H_true"][t], "H_fwd (held interval)": fwd}
+    labels = {"H (savgol, trained on)": d["H"][t], "H_true (sim chi_ddot)": d["H_true"][t],
+              "H_fwd (held interval)": fwd}
     print(f"slope C of H = W x + C tau_t + b, diagonal; {len(t)} samples of {path}")
     print(f"{'label':<24} " + " ".join(f"{r:>7}" for r in ROWS))
     for name, H in labels.items():

@@ -9,10 +9,10 @@ slope of the true residual with respect to the command it holds is S = I - Mbar 
 generalized mass matrix at that frame, from PyBullet, payload of the validation flight as a point mass at the grasp
 point). Per checkpoint this prints, over windows of the validation flight, the diagonal of the model's slope (central
 finite differences through its point prediction with common noise, in physical units) beside S's, and the
-relative Frobenius distance ||J - S|| / ||S||. A control-affine model (model.config.residual=affine: H_hat = a + B tau_t)
-states its slope outright: its row is B itself (physical units, at each window), marked "B", against the same S
-(the slope of H in the command it holds: tau_t here). Then flies one cell with the guards (input clip, 2 Hz H filter) and
-without them (``--no-fly`` skips it). Nothing here is fitted or tuned.
+relative Frobenius distance ||J - S|| / ||S||. A control-affine model (model.config.residual=affine:
+H_hat = a + B tau_t) states its slope outright: its row is B itself (physical units, at each window), marked "B",
+against the same S (the slope of H in the command it holds: tau_t here). Then flies one cell with the guards (input
+clip, 2 Hz H filter) and without them (``--no-fly`` skips it). Nothing here is fitted or tuned.
 """
 
 from __future__ import annotations

@@ -13,10 +13,10 @@ A control-affine predictor (``predictor.affine``, model.config.residual=affine) 
 ``h_hat`` then returns the intercept a (plus the prior) and ``slope`` holds B for the controller's solve
 (control/affine_command.py); ``slope`` is None whenever H_hat is plain (the stand-in, a plain model).
 
-After it: ``h_filter_hz`` low-passes the estimate at the control rate (first order; an affine one's a and B alike). The estimate feeds the force,
-whose direction is the desired tilt, differentiated twice for the attitude rows, so H_hat jitter becomes a saturating
-attitude command. The input guard ``predictor.clip_frames_std`` lives in OnlinePredictor. What each choice measured:
-docs/decisions.md, "Handing a learned H_hat to the controller".
+After it: ``h_filter_hz`` low-passes the estimate at the control rate (first order; an affine one's a and B alike).
+The estimate feeds the force, whose direction is the desired tilt, differentiated twice for the attitude rows, so
+H_hat jitter becomes a saturating attitude command. The input guard ``predictor.clip_frames_std`` lives in
+OnlinePredictor. What each choice measured: docs/decisions.md, "Handing a learned H_hat to the controller".
 
 The predictor's frames (``FrameFeed``): tau_{j-1} is the command held at the frame (``frame_tau: last``) or the time
 average of the commands applied over the last frame interval (``mean``; differs when inner loops run).
@@ -70,7 +70,8 @@ class HandoverPolicy:
             self.t_handover = t if self.learned else None
         if self.learned:
             affine = getattr(p, "affine", False)
-            est = np.concatenate([x.ravel() for x in p.estimate_affine()]) if affine else np.asarray(p.estimate(), float)
+            est = (np.concatenate([x.ravel() for x in p.estimate_affine()]) if affine
+                   else np.asarray(p.estimate(), float))
             self.h_learned = est if self.h_learned is None else self.h_learned + self.alpha * (est - self.h_learned)
             self.latency_ms.append(1e3 * float(p.last_latency_s))
             if affine:
