@@ -121,7 +121,10 @@ def test_a_later_process_reads_the_parsed_logs_from_the_cache(tmp_path, monkeypa
     nb._LAST_READ.clear()
     fresh = nb.read_flights(EXCERPT, CFG)
     nb._LAST_READ.clear()
-    first = nb.read_flights(EXCERPT, CFG, tmp_path)  # parses, writes the entry
+    checked = nb.read_flights(EXCERPT, CFG, tmp_path, write_cache=False)  # the check before work: writes nothing
+    assert not tmp_path.joinpath("parsed-logs").exists()
+    first = nb.read_flights(EXCERPT, CFG, tmp_path)  # the load after it: writes the entry, parses nothing again
+    assert first is checked
     (entry,) = (tmp_path / "parsed-logs").iterdir()
     assert sorted(f.name for f in entry.iterdir()) == ["arrays.npz", "index.json"]
     nb._LAST_READ.clear()  # a new process: nothing in memory
@@ -431,6 +434,7 @@ def test_train_and_evaluate_open_loop_through_the_cli(tmp_path):
         f"hydra.run.dir={run}", root=tmp_path)
     m = json.loads((run / "metrics.json").read_text())
     assert m["train/steps"] == 12 and "val/rmse_norm/H6" in m and "val/rmse_norm/H7" not in m
+    assert len(list(tmp_path.rglob("parsed-logs/*/arrays.npz"))) == 1  # the run left the parsed logs for the next
     out = tmp_path / "eval"
     cli("evaluate.py", "eval=open_loop", f"ckpt_path={run / 'predictor'}", *data, "eval.n_samples=4",
         "eval.window_stride=3", "logger=csv", f"hydra.run.dir={out}", root=tmp_path)

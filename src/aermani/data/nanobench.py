@@ -369,11 +369,13 @@ def crazyflie(data_vehicle=None):
 _LAST_READ: dict = {}  # the last read_flights result, keyed by its files' (name, size, mtime) and the config
 
 
-def read_flights(path, c: dict, cache_root: Path | None = None) -> dict[str, tuple[dict, dict]]:
+def read_flights(path, c: dict, cache_root: Path | None = None, write_cache: bool = True
+                 ) -> dict[str, tuple[dict, dict]]:
     """{key: (arrays, info)} of every log under ``path`` that flies; the ones that never fly are skipped with one
     warning naming them. A second call on unchanged files with the same settings returns the first's result (a run
     checks its data before any work, then loads it: the files are read once); with ``cache_root``, so does a later
-    process (data/parsed_logs.py)."""
+    process (data/parsed_logs.py). ``write_cache=False`` (a check before work: a refused run writes nothing) leaves
+    the entry to the next call that may write."""
     import json
 
     from aermani.data import labels, parsed_logs
@@ -383,19 +385,25 @@ def read_flights(path, c: dict, cache_root: Path | None = None) -> dict[str, tup
     key = json.dumps([[(str(f), f.stat().st_size, f.stat().st_mtime_ns) for f in files], c.get("log_hz"),
                       c.get("derivative"), v.as_dict()], sort_keys=True, default=str)
     if _LAST_READ.get("key") == key:
+        unsaved = _LAST_READ.get("unsaved")
+        if write_cache and unsaved is not None:
+            parsed_logs.save(*unsaved)
+            _LAST_READ["unsaved"] = None
         return _LAST_READ["flights"]
     readers = (Path(__file__), Path(labels.__file__))
     entry = None if cache_root is None else parsed_logs.entry(cache_root, key, files, readers)
     cached = None if entry is None else parsed_logs.load(entry)
     flights, skipped = cached if cached is not None else _parse(files, c, v)
-    if entry is not None and cached is None:
-        parsed_logs.save(entry, flights, skipped)
+    unsaved = (entry, flights, skipped) if entry is not None and cached is None else None
+    if write_cache and unsaved is not None:
+        parsed_logs.save(*unsaved)
+        unsaved = None
     if skipped:
         log.warning("skipped %d NanoBench log(s) that never fly (less than %g s with every motor above %g PWM and "
                     "z above %g m): %s", len(skipped), MIN_FLIGHT_S, PWM_ON, AIRBORNE_Z_M, ", ".join(skipped))
     if not flights:
         raise NanoBenchLogError(f"data.path={str(path)!r}: no log under it flies")
-    _LAST_READ.update(key=key, flights=flights)
+    _LAST_READ.update(key=key, flights=flights, unsaved=unsaved)
     return flights
 
 
@@ -432,13 +440,13 @@ def _concat(parts: list[tuple[int, dict]]) -> dict:
     return {k: np.concatenate([p[k] for p in out]) for k in out[0]}
 
 
-def load_nanobench_dataset(data_cfg) -> FlightDataset:
+def load_nanobench_dataset(data_cfg, write_cache: bool = True) -> FlightDataset:
     """The split's training flights (validation flights held out whole: meta ``heldout_segments``) and its test
     flights (the ``validation`` arrays, scored open loop). Read from the logs, through the parsed-log cache under
 data.root (keyed by the files and the reader, so the logs stay the source of truth)."""
     c = dcfg.resolve(data_cfg)
     split = nanobench_splits.check(c["split"])
-    flights = read_flights(c["path"], c, dcfg.resolve_root(c["root"]))
+    flights = read_flights(c["path"], c, dcfg.resolve_root(c["root"]), write_cache)
     keys = sorted(flights)
     present = {part: [k for k in split[part] if k in flights] for part in ("train", "validation", "test")}
     for part in ("train", "test"):

@@ -13,6 +13,8 @@ from aermani.data.store import FlightDataset
 # Sources whose files are read on every load (a reader may cache what it parsed, keyed by those files; the
 # simulator's flights are generated once and cached by their config instead).
 READERS = {"csv": logs.load_csv_dataset, "nanobench": nanobench.load_nanobench_dataset}
+# What a reader is told when it checks the data before any work: a refused run writes nothing, not even a cache.
+CHECK_OPTIONS = {"nanobench": {"write_cache": False}}
 
 
 def load(data_cfg, generator=None, verbose: bool = False) -> FlightDataset:
@@ -30,5 +32,5 @@ def check_before_work(data_cfg) -> FlightDataset | None:
     exists already (None: the simulator will generate it)."""
     c = dcfg.resolve(data_cfg)
     if c["source"] in READERS:
-        return READERS[c["source"]](c)
+        return READERS[c["source"]](c, **CHECK_OPTIONS.get(c["source"], {}))
     return sim_source.check_before_work(c)
