@@ -443,7 +443,8 @@ def _concat(parts: list[tuple[int, dict]]) -> dict:
 def load_nanobench_dataset(data_cfg, write_cache: bool = True) -> FlightDataset:
     """The split's training flights (validation flights held out whole: meta ``heldout_segments``) and its test
     flights (the ``validation`` arrays, scored open loop). Read from the logs, through the parsed-log cache under
-data.root (keyed by the files and the reader, so the logs stay the source of truth)."""
+    data.root (keyed by the files and the reader, so the logs stay the source of truth); ``write_cache=False``: the
+    check before work, which writes nothing."""
     c = dcfg.resolve(data_cfg)
     split = nanobench_splits.check(c["split"])
     flights = read_flights(c["path"], c, dcfg.resolve_root(c["root"]), write_cache)
