@@ -1,4 +1,4 @@
-"""The control-affine residual (model.config.residual=affine, issue 24 route 1): H_hat = a(window) + B(window) tau_t.
+"""The control-affine residual (model.config.residual=affine): H_hat = a(window) + B(window) tau_t.
 
 What is checked: the option's shapes on linear (frame, window) and MLP; the ridge recovers a known constant slope in
 closed form; the artifact round trip (save, load, predict) and the export's refusal; the physical (a, B) that the

@@ -1,4 +1,4 @@
-"""experiments/vehicle_not_controller_tables.py and experiments/affine_label_slope.py: route 1's readers."""
+"""The readers of the control-affine results: experiments/vehicle_not_controller_tables.py and affine_label_slope.py."""
 
 import json
 

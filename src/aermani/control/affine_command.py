@@ -1,4 +1,4 @@
-"""The command of a control-affine residual (issue 24, route 1), in closed form.
+"""The command of a control-affine residual in closed form.
 
 With H_hat_t = a + B tau_t and a law tau_t = v + H_hat_t (v: the rest of the law), the command is the solution of
 (I - B) tau_t = v + a, one (6+n)x(6+n) solve per control step. Where I - B is ill-conditioned (2-norm condition

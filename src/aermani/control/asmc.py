@@ -32,7 +32,7 @@ pitch row and 5.25 N/m z row until the mission fails). The same controller serve
 The attitude rows can also be re-evaluated between control steps (``attitude_rows``; closed_loop.attitude_hz) with
 the desired tilt, its rates, H_hat and sigma_hat held from the last control step.
 
-Control-affine residual (``command(..., h_slope=B)``, issue 24 route 1): h_hat is then the intercept a of
+Control-affine residual (``command(..., h_slope=B)``): h_hat is then the intercept a of
 H_hat = a + B tau_t and the command solves (I - B) tau = v + a (control/affine_command.py), v the law without H_hat;
 the desired tilt is taken from the force with H_hat at the previous control step's command, a + B tau_(t-1)
 (``last_tau``; the inner loops' later changes to rows 3-7 are not in it), which is also the

@@ -1,4 +1,4 @@
-"""Training flights that excite the vehicle rather than one controller (``data.collection=excite``, issue 24 route 2).
+"""Training flights that excite the vehicle rather than one controller (``data.collection=excite``).
 
 Under the paper's protocol (``collection: pid``) every training flight is flown by one PID cascade, so a model can
 predict the next command from the last one and the PID law instead of learning the vehicle. ``excite`` flies each

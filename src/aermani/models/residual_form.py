@@ -3,7 +3,7 @@ before torch is imported.
 
 plain : H_hat_t = f(window), the window holding tau_{t-1} at most (the paper's; every model).
 affine: H_hat_t = a(window) + B(window) tau_t, the control-affine form of H = tau - Mbar chi_ddot, whose slope in
-        tau_t is I - Mbar M^-1 (issue 24, route 1). a and B never see tau_t; the logged tau_t is a training target-side
+        tau_t is I - Mbar M^-1. a and B never see tau_t; the logged tau_t is a training target-side
         input, and the controller solves (I - B) tau_t = v + a for it (control/affine_command.py). Linear and MLP only.
 """
 
