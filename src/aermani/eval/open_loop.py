@@ -112,11 +112,7 @@ def _batched_affine(predictor, frames, tau, batch_size) -> np.ndarray:
     tau = np.asarray(tau)
     if len(tau) != len(frames):
         raise ValueError(f"tau holds {len(tau)} windows' commands, frames {len(frames)}")
-    outs, start = [], 0
-    for f in _batches(frames, batch_size):
-        outs.append(np.asarray(predictor.predict_batch(f, tau[start:start + len(f)]), float))
-        start += len(f)
-    return np.concatenate(outs, axis=0)
+    return _batched(lambda i: predictor.predict_batch(frames[i], tau[i]), np.arange(len(frames)), batch_size, 0)
 
 
 def _batched_steps(fn, frames, batch_size) -> dict:
