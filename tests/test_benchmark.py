@@ -187,6 +187,16 @@ def test_short_benchmark_flights_fly_their_events_and_the_asmc(tmp_path):
         assert np.array_equal(oracle[name][1], plain[name][1])
     frames = oracle["events"][0]
     assert set(np.unique(frames[..., -2])) <= {0.0, 0.1, 0.3} and set(np.unique(frames[..., -1])) == {0.0, 1.0}
+    # With the logged commands of the same windows (a control-affine model is scored at them): inside a segment
+    # step 0's command tau_t is the next window's last frame's tau_{t-1}.
+    assert "tau" not in plain
+    both = benchmark_flights.windows(_sim_cfg(**over), 10, 8, 2.0, commands=True)
+    d = plain["shift"][1].shape[-1]
+    for name in ("events", "shift"):
+        tau, f = both["tau"][name], plain[name][0]
+        assert tau.shape == (len(f), 8, d) and np.array_equal(both[name][0], f)
+        next_frame = np.all(tau[:-1, 0] == f[1:, -1, 2 * d:3 * d], axis=1)  # but where a segment ends
+        assert next_frame.mean() > 0.95
 
 
 def test_table1_rows_give_diffusion_an_h1_row_and_mark_missing_scores():

@@ -147,23 +147,19 @@ def event_window_mask(arrays: dict, ends: np.ndarray, window_s: float) -> np.nda
     return (last >= 0) & (f[ev] == f[ends]) & (dt >= 0) & (dt < float(window_s))
 
 
-def windows(data_cfg, L: int, S: int, window_s: float, extra: tuple[str, ...] = ()) -> dict:
+def windows(data_cfg, L: int, S: int, window_s: float, extra: tuple[str, ...] = (), commands: bool = False) -> dict:
     """{"events": (frames, H, mask), "shift": (frames, H)}: every valid window of each flight, physical float64,
     the per-sample fields ``extra`` names appended to each frame (the oracle inputs, as the training windows have
-    them); mask marks the events flight's windows within ``window_s`` after an event."""
-    from aermani.data.windows import gather_windows, window_starts
+    them); mask marks the events flight's windows within ``window_s`` after an event. ``commands``: also
+    "tau": {"events": tau, "shift": tau}, the logged commands tau_t..tau_{t+S-1} (n, S, D) of the same windows (a
+    control-affine residual is scored at them, models/residual_form.py)."""
+    from aermani.data.windows import gather_tau, gather_windows, window_starts
 
     flights = load_or_generate(data_cfg)
     ev, sh = flights["events"], flights["shift"]
-    ends_ev = window_starts(ev["segment"], L, S)
-    return {"events": (*gather_windows(ev, ends_ev, L, S, extra=extra), event_window_mask(ev, ends_ev, window_s)),
-            "shift": gather_windows(sh, window_starts(sh["segment"], L, S), L, S, extra=extra)}
-
-
-def command_windows(data_cfg, L: int, S: int) -> dict:
-    """{"events": tau, "shift": tau}: the logged commands tau_t..tau_{t+S-1} (n, S, D) of ``windows``' windows, in
-    their order (a control-affine residual is scored at them, models/residual_form.py)."""
-    from aermani.data.windows import gather_tau, window_starts
-
-    flights = load_or_generate(data_cfg)
-    return {k: gather_tau(flights[k], window_starts(flights[k]["segment"], L, S), S) for k in ("events", "shift")}
+    ends_ev, ends_sh = window_starts(ev["segment"], L, S), window_starts(sh["segment"], L, S)
+    out = {"events": (*gather_windows(ev, ends_ev, L, S, extra=extra), event_window_mask(ev, ends_ev, window_s)),
+           "shift": gather_windows(sh, ends_sh, L, S, extra=extra)}
+    if commands:
+        out["tau"] = {"events": gather_tau(ev, ends_ev, S), "shift": gather_tau(sh, ends_sh, S)}
+    return out

@@ -353,12 +353,11 @@ class OpenLoopRunner:
             log.info("benchmark flights skipped (eval.benchmark=false or a non-simulated data source)")
             return {}
         flights = benchmark_flights.windows(dict(ol.data), int(spec.history), int(spec.horizon), ol.event_window_s,
-                                            oracle)
+                                            oracle, commands=affine)
         # Their CRPS and coverage use the point estimate's draws only: three times the windows of the validation
         # flight, so no extra draws beyond the point estimate's.
         score_kw = {**score_kw, "n_samples": min(score_kw["n_samples"], score_kw["point_samples"])}
-        taus = (benchmark_flights.command_windows(dict(ol.data), int(spec.history), int(spec.horizon)) if affine
-                else {"events": None, "shift": None})
+        taus = flights.get("tau", {"events": None, "shift": None})
         ev_frames, ev_H, ev_mask = flights["events"]
         out = run_open_loop(scorer, ev_frames, ev_H, h_std, prefix="open_loop_events",
                             subsets={"open_loop_events_post": ev_mask}, tau=taus["events"], **score_kw)
