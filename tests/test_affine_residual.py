@@ -18,7 +18,7 @@ from aermani.control.asmc import AdaptiveSlidingModeController
 from aermani.data.normalization import Normalizer
 from aermani.data.windows import gather_tau
 from aermani.eval.open_loop import run_open_loop
-from aermani.models.affine import normalize_tau, physical
+from aermani.models.affine import physical
 from aermani.models.base import WindowSpec, build_config, build_model
 from aermani.runtime.artifact import load_artifact, save_artifact
 from aermani.runtime.batch import BatchPredictor
@@ -117,7 +117,7 @@ def test_physical_terms_give_the_normalized_model_s_prediction():
     m, norm = _fitted("mlp"), _norm(2)
     f_phys = torch.randn(7, SPEC.history + 1, SPEC.frame_dim, dtype=torch.float64).float()
     tau_phys = 3 * torch.randn(7, SPEC.horizon, D)
-    H_n = m.predict(norm.normalize_frames(f_phys), tau=normalize_tau(tau_phys, norm))
+    H_n = m.predict(norm.normalize_frames(f_phys), tau=norm.normalize_commands(tau_phys))
     a, B = physical(*(x[:, 0] for x in m.affine_terms(norm.normalize_frames(f_phys))), norm)
     torch.testing.assert_close(a + (B @ tau_phys[:, 0, :, None])[..., 0], norm.denormalize_h(H_n[:, 0]),
                                atol=1e-4, rtol=1e-4)

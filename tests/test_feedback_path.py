@@ -66,7 +66,6 @@ def test_an_affine_model_s_slope_is_its_fitted_B_in_physical_units(tmp_path):
     """An affine ridge fitted on H_t = C tau_t + rest reports B = C itself (physical), not a finite difference."""
     fp = _fp()
     from aermani.data.normalization import Normalizer
-    from aermani.models.affine import normalize_tau
     from aermani.models.base import WindowSpec, build_model
     from aermani.runtime.artifact import save_artifact
     from aermani.runtime.batch import BatchPredictor
@@ -81,7 +80,7 @@ def test_an_affine_model_s_slope_is_its_fitted_B_in_physical_units(tmp_path):
     model = build_model("linear", spec, residual="affine", alpha=0.0)
     model.prepare(norm.normalize_frames(torch.as_tensor(frames, dtype=torch.float32)),
                   norm.normalize_h(torch.as_tensor(H, dtype=torch.float32)), len(frames),
-                  tau=normalize_tau(torch.as_tensor(tau[:, None], dtype=torch.float32), norm))
+                  tau=norm.normalize_commands(torch.as_tensor(tau[:, None], dtype=torch.float32)))
     path = save_artifact(tmp_path / "predictor", model, norm, spec, {"trained_steps": 0})
     J = fp.learned_slope(BatchPredictor(path), frames[:8])
     np.testing.assert_allclose(J, np.broadcast_to(C, J.shape), atol=1e-3)

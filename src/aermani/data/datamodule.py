@@ -151,9 +151,7 @@ class FlightDataModule(_Base):
         self._F_phys, self._H_phys = F, tr["H"]
         self.F_n = self.normalizer.normalize_frames(torch.as_tensor(F, dtype=torch.float32))
         self.H_n = self.normalizer.normalize_h(torch.as_tensor(tr["H"], dtype=torch.float32))
-        d = self.spec.h_dim  # tau_j normalized by the statistics of the frames' tau_{j-1} columns
-        self.T_n = (torch.as_tensor(tr["tau"], dtype=torch.float32) - self.normalizer.frame_mean[2 * d:3 * d]) \
-            / self.normalizer.frame_std[2 * d:3 * d]
+        self.T_n = self.normalizer.normalize_commands(torch.as_tensor(tr["tau"], dtype=torch.float32))
         self._ready = True
 
     # -- loaders -----------------------------------------------------------------------------

@@ -26,6 +26,12 @@ class Normalizer(torch.nn.Module):
     def normalize_frames(self, frames):
         return (frames - self.frame_mean) / self.frame_std
 
+    def normalize_commands(self, tau):
+        """Commands tau_j (..., D) normalized by the frames' tau_{j-1} statistics (the same signal one frame later):
+        what a control-affine residual is evaluated at."""
+        d = self.h_mean.shape[0]
+        return (tau - self.frame_mean[2 * d:3 * d]) / self.frame_std[2 * d:3 * d]
+
     def normalize_h(self, H):
         return (H - self.h_mean) / self.h_std
 

@@ -33,9 +33,3 @@ def physical(a_n: torch.Tensor, B_n: torch.Tensor, normalizer) -> tuple[torch.Te
     B = h_std[:, None] * B_n / s[None, :]
     a = h_mean + h_std * a_n - (B @ m.unsqueeze(-1)).squeeze(-1)
     return a, B
-
-
-def normalize_tau(tau: torch.Tensor, normalizer) -> torch.Tensor:
-    """Physical commands (..., D) normalized by the frames' tau_{j-1} statistics."""
-    d = normalizer.h_mean.shape[0]
-    return (tau - normalizer.frame_mean[2 * d:3 * d]) / normalizer.frame_std[2 * d:3 * d]

@@ -13,7 +13,6 @@ import numpy as np
 import torch
 
 from aermani.accel.sampler import Sampler
-from aermani.models.affine import normalize_tau
 from aermani.runtime.artifact import Artifact, load_artifact
 
 # Most chains per reference-loop call (the fast path draws the same noise per chunk and cuts it finer itself,
@@ -100,7 +99,7 @@ class BatchPredictor:
                              f"{None if tau is None else np.shape(tau)}")
         out, start = [], 0
         for f in self._chunks(frames):
-            t = normalize_tau(torch.as_tensor(tau[start:start + len(f)], dtype=torch.float32), self.normalizer)
+            t = self.normalizer.normalize_commands(torch.as_tensor(tau[start:start + len(f)], dtype=torch.float32))
             out.append(self.normalizer.denormalize_h(self.model.predict(f, tau=t)[:, 0]))
             start += len(f)
         return torch.cat(out).double().numpy()
