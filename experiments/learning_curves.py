@@ -70,12 +70,15 @@ def read_budgets(budgets_path: Path) -> dict[str, int]:
     return {m: int(n) for m, n in (line.split() for line in budgets_path.read_text().splitlines() if line)}
 
 
-def raise_budgets(train_dir: Path, budgets_path: Path, steps: int, max_steps: int) -> list[str]:
-    """Double the budget of each unflattened model whose seeds all reached it (capped at max_steps); rewrite
-    budgets_path ("<model> <steps>" lines) and return one line per raised model."""
+def raise_budgets(train_dir: Path, budgets_path: Path, steps: int, max_steps: int,
+                  only: tuple[str, ...] | None = None) -> list[str]:
+    """Double the budget of each unflattened model (of ``only``, when given) whose seeds all reached it (capped at
+    max_steps); rewrite budgets_path ("<model> <steps>" lines) and return one line per raised model."""
     budgets = read_budgets(budgets_path)
     raised = []
     for name, (curves, _) in curves_by_model(train_dir).items():
+        if only is not None and name not in only:
+            continue
         at, values = seed_mean(curves)
         budget = budgets.get(name, steps)
         drop = flattening(at, values)

@@ -9,6 +9,9 @@ A plan (experiments/plans/) turns its parameters into Jobs and hands them to ``r
 - a Job is one run's steps in order; a step whose ``needs`` failed is not started, the others still are;
 - each job holds a lock file (flock) while it works: a second process working off the same plan skips that job;
 - ``workers`` jobs at once, each command with one torch thread (OMP_NUM_THREADS=1) and W&B offline unless set;
+- a plan whose later work depends on earlier results (the budget rule) hands its jobs to a ``Scheduler`` in groups:
+  a group's follow-up runs as soon as that group has finished and may submit more, so no worker waits on a barrier
+  while other work is queued; queued jobs start highest priority first;
 - a failure is reported (with its log's last lines) and the rest goes on; ``run`` returns the failed steps.
 
 Rerunning a plan therefore resumes it: what is done is skipped, an interrupted training resumes from its last.ckpt
@@ -18,12 +21,15 @@ Rerunning a plan therefore resumes it: what is done is skipped, an interrupted t
 from __future__ import annotations
 
 import fcntl
+import heapq
+import itertools
 import os
 import shlex
 import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,6 +59,7 @@ class Step:
 class Job:
     name: str                    # unique in its plan: the lock's name and the prefix of its lines
     steps: tuple[Step, ...]
+    row: str = ""                # the plan's row it belongs to (a model of the zoo: the budget rule's unit)
 
 
 def is_done(output: Path | None, newer_than: Path | None = None, at_least=()) -> bool:
@@ -136,6 +143,84 @@ def run(jobs: list[Job], workers: int, locks: Path) -> list[str]:
     """Every job, ``workers`` at once in the given order; the failed steps."""
     with ThreadPoolExecutor(workers) as pool:  # each worker waits on its job's commands, one at a time
         return [f for failed in pool.map(lambda job: run_job(job, locks), jobs) for f in failed]
+
+
+class Scheduler:
+    """Jobs run ``workers`` at once, highest ``priority`` first (ties in submission order). ``submit`` takes a group
+    of jobs and a follow-up, called in ``wait``'s thread (one at a time, so follow-ups never race) once each job of
+    the group has finished; a follow-up may submit more groups. ``wait`` returns when nothing is queued, running or
+    left to follow up, with the failed steps in the order they failed."""
+
+    def __init__(self, workers: int, locks: Path):
+        self.workers, self.locks = workers, locks
+        self._queue: list = []  # heap of (-priority, order, job, group)
+        self._order = itertools.count()
+        self._ready: list[Callable[[], None]] = []  # follow-ups of finished groups
+        self._left: dict[int, int] = {}  # group -> its jobs not finished yet
+        self._then: dict[int, Callable[[], None] | None] = {}
+        self._busy, self._following = 0, False  # jobs running; a follow-up running
+        self._failed: list[str] = []
+        self._changed = threading.Condition()
+
+    def submit(self, jobs: list[Job], then: Callable[[], None] | None = None, priority: float = 0.0) -> None:
+        with self._changed:
+            group = next(self._order)
+            self._then[group] = then
+            self._left[group] = len(jobs)
+            for job in jobs:
+                heapq.heappush(self._queue, (-priority, next(self._order), job, group))
+            if not jobs:
+                self._finish(group)
+            self._changed.notify_all()
+
+    def _finish(self, group: int) -> None:
+        then = self._then.pop(group)
+        del self._left[group]
+        if then is not None:
+            self._ready.append(then)
+
+    def _idle(self) -> bool:
+        """Nothing queued, running or left to follow up: the end (called with the lock held)."""
+        return not (self._queue or self._left or self._ready or self._busy or self._following)
+
+    def _work(self) -> None:
+        while True:
+            with self._changed:
+                while not self._queue and not self._idle():
+                    self._changed.wait()
+                if not self._queue:
+                    return
+                _, _, job, group = heapq.heappop(self._queue)
+                self._busy += 1
+            failed = run_job(job, self.locks)
+            with self._changed:
+                self._busy -= 1
+                self._failed += failed
+                self._left[group] -= 1
+                if not self._left[group]:
+                    self._finish(group)
+                self._changed.notify_all()
+
+    def wait(self) -> list[str]:
+        workers = [threading.Thread(target=self._work, daemon=True) for _ in range(self.workers)]
+        for worker in workers:
+            worker.start()
+        while True:
+            with self._changed:
+                while not self._ready and not self._idle():
+                    self._changed.wait()
+                if not self._ready:
+                    break
+                then, self._following = self._ready.pop(0), True
+            try:
+                then()  # outside the lock: it may submit
+            finally:
+                with self._changed:
+                    self._following = False
+                    self._changed.notify_all()
+        for worker in workers:
+            worker.join()
+        return self._failed
 
 
 def show(jobs: list[Job]) -> None:

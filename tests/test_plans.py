@@ -8,6 +8,7 @@ import os
 import shlex
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -35,6 +36,35 @@ def _captured(name: str, **values: str) -> list[str]:
     return lines
 
 
+def _folder(line: str, key: str) -> str | None:
+    """The run folder a command line names by ``key`` (hydra.run.dir= or ckpt_path=), its predictor left off."""
+    word = next((w for w in line.split() if w.startswith(key)), None)
+    return None if word is None else word.split("=", 1)[1].removesuffix("/predictor")
+
+
+def _scored_after_the_last_budget(lines: list[str]) -> list[str]:
+    """The replaced runners scored a run at each budget; the plans score it once, after its last: the captured lines
+    without a scoring that a later training of the same run follows."""
+    trained_later = [{_folder(ln, "hydra.run.dir=") for ln in lines[i + 1:] if ln.startswith("train.py")}
+                     for i in range(len(lines))]
+    return [ln for i, ln in enumerate(lines) if not (ln.startswith("evaluate.py")
+                                                      and _folder(ln, "ckpt_path=") in trained_later[i])]
+
+
+def _in_dependency_order(lines: list[str]) -> bool:
+    """Each run is scored after its last training, and each model trains after every search run of its model."""
+    for i, line in enumerate(lines):
+        later = lines[i + 1:]
+        if line.startswith("evaluate.py") and _folder(line, "ckpt_path=") in {
+                _folder(ln, "hydra.run.dir=") for ln in later if ln.startswith("train.py")}:
+            return False
+        if "/lr_search/" in line:
+            model = _folder(line, "hydra.run.dir=").rsplit("/", 1)[1].rsplit("_lr", 1)[0]
+            if any(f"/train/{model}_s" in ln or f"/train/oracle_{model}_s" in ln for ln in lines[:i]):
+                return False
+    return True
+
+
 @pytest.fixture
 def recorded(monkeypatch) -> list[str]:
     """The command lines the orchestrator runs, the interpreter left out; train.py and evaluate.py are stand-ins
@@ -59,12 +89,15 @@ def recorded(monkeypatch) -> list[str]:
 
 def test_the_benchmark_plan_runs_what_benchmark_sh_ran(tmp_path, recorded):
     """The lr search, the controller alone, every run's train / open loop / closed loop, and gpt2's doubled budget
-    (its stand-in curve still falls at 500 steps) continued and scored again; gp and gpt2 at the slow seed only."""
+    (its stand-in curve still falls at 500 steps) continued and scored only then; gp and gpt2 at the slow seed only.
+    The same command lines as the runner, in an order that respects what each needs."""
     out = tmp_path / "out"
     assert benchmark.main(["--seeds", "0", "1", "--slow-seeds", "1", "--steps", "500", "--max-steps", "4000",
                            "--trials", "2", "--jobs", "1", "--lr-steps", "250", "--lr-factors", "1", "3",
                            "--out", str(out), "--results-dir", str(tmp_path / "results"), "--models", *OLD_ROWS]) == 0
-    assert recorded == _captured("benchmark.txt", out=str(out))
+    want = _scored_after_the_last_budget(_captured("benchmark.txt", out=str(out)))
+    assert sorted(recorded) == sorted(want) and len(recorded) == len(want) and _in_dependency_order(recorded)
+    assert len(want) == len(_captured("benchmark.txt", out=str(out))) - 2  # gpt2_s1 not flown or scored at 500
     assert (out / "budgets.txt").read_text() == "gpt2 1000\n"
     assert (out / "lr_choice.txt").read_text().splitlines() == [
         "diffusion 0.0006", "gp 0.01", "gpt2 0.0009", "mlp 0.003", "regime_diffusion 0.0006"]  # nearest 0.002
@@ -109,7 +142,8 @@ def test_the_real_data_plan_runs_what_real_nanobench_sh_ran(tmp_path, recorded, 
     data.mkdir()
     (data / "flight.csv").write_text("t\n")
     assert real_nanobench.main([*argv, "--data", str(data), "--out", str(out)]) == 0
-    assert recorded == _captured(captured, out=str(out), data=str(data))
+    want = _scored_after_the_last_budget(_captured(captured, out=str(out), data=str(data)))
+    assert sorted(recorded) == sorted(want) and _in_dependency_order(recorded)
     assert (out / f"table_{argv[1]}.md").is_file()
 
 
@@ -204,6 +238,55 @@ def test_a_job_whose_lock_another_process_holds_is_skipped(tmp_path, recorded, c
     assert orchestrator.run([Job("mlp_s0", (step,))], 1, locks) == [] and len(recorded) == 2  # released: it runs
 
 
+def _fake_jobs(monkeypatch, body) -> list[str]:
+    """run_job replaced by ``body(job)``; the names of the jobs in the order they started."""
+    started = []
+
+    def run_job(job, locks):
+        started.append(job.name)
+        return body(job)
+
+    monkeypatch.setattr(orchestrator, "run_job", run_job)
+    return started
+
+
+def test_the_scheduler_starts_the_highest_priority_first_and_follows_up_a_group_once_it_finished(tmp_path,
+                                                                                                 monkeypatch):
+    started = _fake_jobs(monkeypatch, lambda job: [f"{job.name} train"] if job.name == "bad" else [])
+    scheduler = orchestrator.Scheduler(1, tmp_path / "locks")
+    followed = []
+
+    def then():
+        followed.append(list(started))
+        scheduler.submit([Job("next", ())], lambda: followed.append("end"))
+
+    scheduler.submit([Job("low", ())], priority=0)
+    scheduler.submit([Job("high", ()), Job("bad", ())], then, priority=2)
+    scheduler.submit([], lambda: followed.append("empty"))  # an empty group is followed up at once
+    assert scheduler.wait() == ["bad train"]
+    assert started == ["high", "bad", "low", "next"] or started == ["high", "bad", "next", "low"]
+    assert followed[0] == "empty" and followed[1][:2] == ["high", "bad"] and followed[-1] == "end"
+
+
+def test_the_scheduler_has_no_barrier_a_group_s_follow_up_runs_beside_a_slower_group(tmp_path, monkeypatch):
+    """With two workers, the long job of one group is still running when another group's follow-up work runs and
+    finishes: that work releases the long job (a barrier between the groups would hold it to the timeout)."""
+    released = threading.Event()
+
+    def body(job):
+        if job.name == "long":
+            assert released.wait(30), "the follow-up's job never ran beside the long job"
+        if job.name == "follow_up":
+            released.set()
+        return []
+
+    started = _fake_jobs(monkeypatch, body)
+    scheduler = orchestrator.Scheduler(2, tmp_path / "locks")
+    scheduler.submit([Job("long", ())])
+    scheduler.submit([Job("short", ())], lambda: scheduler.submit([Job("follow_up", ())]))
+    assert scheduler.wait() == [] and sorted(started) == ["follow_up", "long", "short"]
+
+
 def test_a_failure_stops_only_the_steps_that_need_it_and_the_rest_goes_on(tmp_path, monkeypatch, capsys):
     ran = []
 
@@ -296,4 +379,5 @@ def test_the_real_data_plan_end_to_end_through_its_cli_on_the_tests_flights(tmp_
     table = (out / "table_controller.md").read_text()
     assert "| DNN |" in table and "| Linear (frame) |" in table
     again = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900)
-    assert again.returncode == 0 and again.stdout.count("done, skipped") == 5  # search, 2 x (train, open loop)
+    # the search, and per run its training job and its scoring job (its training, its open loop)
+    assert again.returncode == 0 and again.stdout.count("done, skipped") == 7

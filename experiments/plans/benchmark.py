@@ -66,7 +66,7 @@ def _closed_loop(a, name: str, command: tuple[str, ...], predictor: Path | None)
 def jobs(a, rates: dict[str, str], budgets: dict[str, int]) -> list[Job]:
     """The controller alone (closed loop only), then per seed every row: train, open loop, closed loop; seeds outer,
     so the first seeds finish first."""
-    out = [Job(name, (_closed_loop(a, name, overrides, None),)) for name, overrides in CONTROLLER_ALONE.items()
+    out = [Job(name, (_closed_loop(a, name, overrides, None),), name) for name, overrides in CONTROLLER_ALONE.items()
            if name in a.models]
     for seed in a.seeds:
         for name, overrides in {**ZOO, **ORACLES}.items():
@@ -85,7 +85,7 @@ def jobs(a, rates: dict[str, str], budgets: dict[str, int]) -> list[Job]:
             steps = (train, open_loop)
             if name not in ORACLES:
                 steps += (_closed_loop(a, run_name, (f"ckpt_path={predictor}",), predictor),)
-            out.append(Job(run_name, steps))
+            out.append(Job(run_name, steps, name))
     return out
 
 

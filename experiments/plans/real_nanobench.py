@@ -80,7 +80,7 @@ def jobs(a, rates: dict[str, str], budgets: dict[str, int]) -> list[Job]:
                 out.append(Job(run_name, (
                     train,
                     Step("open_loop", command, log_of(scored), scored / "metrics.json", newer_than=predictor,
-                         needs="train"))))
+                         needs="train")), name))
     return out
 
 

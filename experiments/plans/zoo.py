@@ -7,7 +7,7 @@ final val/rmse_norm (lr_choice.py; --out/lr_choice.txt records them). Then every
 at batch 256 (closed-form models are fitted on every training window), validating every --val-every steps; a model
 whose seed-mean learning curve has not flattened (< 2% better over its last third: learning_curves.py) gets its
 budget doubled, up to --max-steps (--out/budgets.txt), its runs continue from their last.ckpt (a constant learning
-rate, so that is the longer run) and are scored again, until every curve is flat or at the cap. gp and gpt2, the
+rate, so that is the longer run), until its curve is flat or at the cap; then its runs are scored. gp and gpt2, the
 slowest to train and to fly, train with --slow-seeds only.
 """
 
@@ -20,7 +20,7 @@ from aermani.conventions import RUN_ARTIFACT, run_artifact
 
 from .. import lr_choice
 from ..learning_curves import raise_budgets, read_budgets
-from ..orchestrator import Job, Step, python, run, say, show
+from ..orchestrator import Job, Scheduler, Step, python, say, show
 from .flags import Parser, check, check_choices, check_seeds
 
 # name -> train.py overrides
@@ -110,7 +110,8 @@ def lr_search_jobs(a, task: str, data: tuple[str, ...] = ()) -> list[Job]:
                              f"task_name={task}", f"run_name=lr_{run_name}", "logger=csv", f"hydra.run.dir={folder}",
                              *a.override)
             jobs.append(Job(f"lr_{run_name}", (Step("train", command, log_of(folder), folder / "metrics.json",
-                                                    at_least=(("train/steps", a.lr_steps),), note="(lr search)"),)))
+                                                    at_least=(("train/steps", a.lr_steps),), note="(lr search)"),),
+                            row=name))
     return jobs
 
 
@@ -153,24 +154,59 @@ def scored_artifact(train: Step, folder: Path) -> Path:
     return run_artifact(folder) if train.done() else folder / RUN_ARTIFACT
 
 
+def _training_only(job: Job) -> Job:
+    """The job's training step alone (none for a job that does not train: the controller alone)."""
+    return Job(job.name, tuple(step for step in job.steps if step.name == "train"), job.row)
+
+
 def work_off(a, lr_jobs: list[Job], table: Path, jobs, curves: Path) -> list[str]:
-    """The protocol: the search, the choice, every job (``jobs(rates, budgets)``), then the budget rule's rounds
-    over the learning curves under ``curves``; the failed steps. A dry run prints what would run now."""
+    """The protocol: the search, the choice, every job (``jobs(rates, budgets)``, each job's ``row`` its zoo row),
+    the budget rule over the learning curves under ``curves``; the failed steps. A dry run prints what would run now.
+
+    Scheduled per row, not in rounds: a model's runs train as soon as its own search has chosen its rate; once all
+    of a row's runs reach its budget, the budget rule looks at that row's curve alone, and the row either trains on
+    (a doubled budget) or is scored, while the other rows go on. So nothing is scored at a budget the rule then
+    raises, and no worker waits for the slowest model of a round. Queued work starts in this order: the training of
+    the slow rows (the long pole), then the other training, then scoring."""
     budgets_path, locks = a.out / "budgets.txt", a.out / "locks"
     if a.dry_run:
         show(lr_jobs)
         rates = {name: SEARCHED for name in TUNED} | chosen_rates(a, None)
         show(jobs(rates, read_budgets(budgets_path)))
         print(f"then: a model whose learning curve is not flat gets its budget doubled (up to {a.max_steps} steps), "
-              "its runs continue and are scored again")
+              "its runs continue and are scored after its last budget")
         return []
-    failed = run(lr_jobs, a.jobs, locks)
-    rates = chosen_rates(a, table)
-    failed += run(jobs(rates, read_budgets(budgets_path)), a.jobs, locks)
-    while curves.is_dir():
-        raised = raise_budgets(curves, budgets_path, a.steps, a.max_steps)
-        say("\n".join(raised) or "every learning curve has flattened or reached --max-steps")
-        if not raised:
-            break
-        failed += run(jobs(rates, read_budgets(budgets_path)), a.jobs, locks)
+    scheduler, rates = Scheduler(a.jobs, locks), {}
+
+    def of_row(row: str) -> list[Job]:
+        return [job for job in jobs(rates, read_budgets(budgets_path)) if job.row == row]
+
+    def train(row: str) -> None:
+        priority = 2 if row.removeprefix(ORACLE) in SLOW else 1
+        scheduler.submit([_training_only(job) for job in of_row(row)], lambda: budget_rule(row), priority)
+
+    def budget_rule(row: str) -> None:
+        raised = curves.is_dir() and raise_budgets(curves, budgets_path, a.steps, a.max_steps, only=(row,))
+        if raised:
+            say("\n".join(raised))
+            train(row)
+        else:
+            scheduler.submit(of_row(row))  # each job's training is done (skipped): its scoring
+
+    def searched(model: str) -> None:
+        rates.update(chosen_rates(a, None))
+        for row in rows:
+            if row.removeprefix(ORACLE) == model:
+                train(row)
+
+    rows = list(dict.fromkeys(job.row for job in jobs({}, read_budgets(budgets_path))))
+    searching = list(dict.fromkeys(job.row for job in lr_jobs))
+    for model in searching:
+        scheduler.submit([job for job in lr_jobs if job.row == model], lambda m=model: searched(m),
+                         2 if model in SLOW else 1)
+    for row in rows:
+        if row.removeprefix(ORACLE) not in searching:
+            train(row)
+    failed = scheduler.wait()
+    chosen_rates(a, table)
     return list(dict.fromkeys(failed))  # a step that failed in several rounds, once
