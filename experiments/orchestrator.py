@@ -34,7 +34,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import ROOT
+from . import ROOT, warm_start
 from .runs import UnreadableMetrics, read_metrics
 
 LOG_TAIL = 8  # lines of a failed step's log printed with its failure
@@ -88,8 +88,11 @@ def environment() -> dict[str, str]:
 
 
 def execute(command: tuple[str, ...], log: Path) -> int:
-    """Run one command line in ROOT, its stdout and stderr into ``log``; its exit status."""
+    """Run one command line in ROOT, its stdout and stderr into ``log``; its exit status. This interpreter's
+    scripts and modules run forked from a process that has imported torch and Lightning (warm_start.py)."""
     log.parent.mkdir(parents=True, exist_ok=True)
+    if warm_start.enabled() and warm_start.runnable(command):
+        return warm_start.execute(command, log, ROOT, environment())
     with open(log, "w") as f:
         return subprocess.run(command, cwd=ROOT, env=environment(), stdout=f, stderr=subprocess.STDOUT).returncode
 
