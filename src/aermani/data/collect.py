@@ -100,7 +100,7 @@ def fly(job: dict, c: dict) -> dict:
     k_log = int(round(float(c["control_hz"]) / float(c["log_hz"])))
     dt_c = 1.0 / float(c["control_hz"])
     n_ctrl = int(round(job["duration_s"] * float(c["control_hz"])))
-    n_log = (n_ctrl + k_log - 1) // k_log
+    n_log = logged_samples(job, c)
 
     log = {k: np.zeros((n_log, CHI_DIM)) for k in ("chi", "chi_dot", "tau", "chi_true", "chi_dot_true",
                                                    "chi_d", "chi_dot_d", "chi_ddot_d")}
@@ -159,6 +159,27 @@ def fly(job: dict, c: dict) -> dict:
     log["condition_mass"] = np.full(n_log, job["payload_kg"])
     log["trajectory_family"] = np.full(n_log, FAMILY.get(job["traj_kind"], -1), dtype=np.int64)
     return log
+
+
+def logged_samples(job: dict, c: dict) -> int:
+    """How many samples at log_hz flight ``job`` logs: every control_hz/log_hz-th control step."""
+    k_log = int(round(float(c["control_hz"]) / float(c["log_hz"])))
+    return (int(round(job["duration_s"] * float(c["control_hz"]))) + k_log - 1) // k_log
+
+
+def _segments(n: int, c: dict) -> int:
+    """How many segments add_labels cuts n samples into (a short remainder joins the last)."""
+    return max(1, n // max(1, int(round(float(c["segment_s"]) * float(c["log_hz"])))))
+
+
+def segment_starts(jobs: list[dict], c: dict) -> list[int]:
+    """Each job's first segment id: the training flights number their segments on from one another in job order, the
+    validation flights theirs from 0 (known before any flight is flown, so a worker labels its own flight)."""
+    out, nxt = [], {"train": 0, "validation": 0}
+    for job in jobs:
+        out.append(nxt[job["split"]])
+        nxt[job["split"]] += _segments(logged_samples(job, c), c)
+    return out
 
 
 def _controller(job: dict, c: dict, params, dt_c: float):
@@ -222,13 +243,32 @@ def _check_envelope(chi_true: np.ndarray, job: dict, t: float) -> None:
 
 
 def _run(args):
-    job, c = args
+    job, c, spill = args
     t0, c0 = time.perf_counter(), time.process_time()
     out = fly(job, c)
-    return out, (time.perf_counter() - t0, time.process_time() - c0)
+    timing = (time.perf_counter() - t0, time.process_time() - c0)
+    if spill is not None:
+        out = _labelled_to_disk(out, job, c, *spill)
+    return out, timing
 
 
-def run_jobs(jobs: list[dict], c: dict) -> list[tuple[dict, float]]:
+def _labelled_to_disk(log: dict, job: dict, c: dict, folder: str, segment_start: int) -> dict:
+    """Label the flight (its flight id, segments from ``segment_start``, H) and write each field to
+    ``folder/<field>.npy``; returns {field: path}. The worker holds one flight, the parent none."""
+    log["flight"] = np.full(len(log["t"]), job["flight"], dtype=np.int64)
+    log = add_labels(log, c, segment_start)
+    os.makedirs(folder)
+    out = {}
+    for k, a in log.items():
+        out[k] = os.path.join(folder, f"{k}.npy")
+        np.save(out[k], a, allow_pickle=False)
+    return out
+
+
+def run_jobs(jobs: list[dict], c: dict, spill: list | None = None) -> list[tuple[dict, float]]:
+    """[(result, (wall s, cpu s))] per job, in job order: the flight's arrays, or with ``spill`` (one (folder,
+    segment start) per job) the paths of its labelled fields written there."""
+    spill = spill or [None] * len(jobs)
     procs = min(int(c["processes"]), len(jobs))
     # Longest jobs first so the pool finishes together; results are put back in job order.
     order = sorted(range(len(jobs)), key=lambda i: -jobs[i]["duration_s"])
@@ -237,20 +277,20 @@ def run_jobs(jobs: list[dict], c: dict) -> list[tuple[dict, float]]:
     with console.progress(sum(float(j["duration_s"]) for j in jobs), "flights", "sim s") as advance:
         if procs <= 1:
             for i in range(len(jobs)):
-                out[i] = _run((jobs[i], c))
+                out[i] = _run((jobs[i], c, spill[i]))
                 advance(float(jobs[i]["duration_s"]))
             return out
         # Workers end with this process: a killed generation leaves no flights running on (aermani.worker_watchdog).
         with mp.get_context("spawn").Pool(procs, initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
-            for i, r in pool.imap_unordered(_run_at, [(i, jobs[i], c) for i in order], chunksize=1):
+            for i, r in pool.imap_unordered(_run_at, [(i, jobs[i], c, spill[i]) for i in order], chunksize=1):
                 out[i] = r
                 advance(float(jobs[i]["duration_s"]))
     return out
 
 
 def _run_at(args):
-    i, job, c = args
-    return i, _run((job, c))
+    i, *rest = args
+    return i, _run(tuple(rest))
 
 
 def add_labels(log: dict, c: dict, segment_start: int) -> dict:
@@ -274,33 +314,32 @@ def add_labels(log: dict, c: dict, segment_start: int) -> dict:
     return log
 
 
-def concat(logs: list[dict]) -> dict:
-    if not logs:
-        return {}
-    return {k: np.concatenate([lg[k] for lg in logs]) for k in logs[0]}
+def generate(c: dict) -> tuple[list, list, dict]:
+    """All flights of a resolved data config -> (train parts, validation parts, meta info): one dict of read-only
+    memory-mapped arrays per flight, in job order (store.write_dataset concatenates them). Each worker labels its
+    flight and writes it to a folder beside the dataset, so no process ever holds more than one flight."""
+    import tempfile
 
+    from aermani.data import config as dcfg
 
-def generate(c: dict) -> tuple[dict, dict, dict]:
-    """All flights of a resolved data config -> (train arrays, validation arrays, meta info)."""
     jobs = _jobs(c)
-    t0 = time.perf_counter()
-    results = run_jobs(jobs, c)
-    wall = time.perf_counter() - t0
-    train, val, info, seg = [], [], [], 0
-    for job, (log, (job_wall, job_cpu)) in zip(jobs, results):
-        log["flight"] = np.full(len(log["t"]), job["flight"], dtype=np.int64)
-        start = seg if job["split"] == "train" else (0 if not val else int(val[-1]["segment"][-1]) + 1)
-        log = add_labels(log, c, start)
-        if job["split"] == "train":
-            seg = int(log["segment"][-1]) + 1
-            train.append(log)
-        else:
-            val.append(log)
+    root = dcfg.resolve_root(c["root"])
+    root.mkdir(parents=True, exist_ok=True)
+    # Named like the dataset's own temp folders: a killed generation's is removed by store.remove_stale_tmp.
+    with tempfile.TemporaryDirectory(prefix=f".tmp-{dcfg.cache_key(c)}-{os.getpid()}-flights-", dir=root) as tmp:
+        spill = [(os.path.join(tmp, f"{i:04d}"), s) for i, s in enumerate(segment_starts(jobs, c))]
+        t0 = time.perf_counter()
+        results = run_jobs(jobs, c, spill)
+        wall = time.perf_counter() - t0
+        # Mapped before the folder goes: the maps keep the unlinked files readable until they are dropped.
+        parts = [{k: np.load(f, mmap_mode="r", allow_pickle=False) for k, f in paths.items()} for paths, _ in results]
+    train, val, info = [], [], []
+    for job, part, (_, (job_wall, job_cpu)) in zip(jobs, parts, results):
+        (train if job["split"] == "train" else val).append(part)
         info.append({k: job[k] for k in ("split", "flight", "chunk", "t0", "duration_s", "payload_kg", "events",
                                          "traj_kind", "traj_seed", "sim_seed")} | {"wall_s": job_wall, "cpu_s": job_cpu,
-                                                                                  "samples": len(log["t"])}
+                                                                                  "samples": len(part["t"])}
                     | {k: job[k] for k in ("mode", "pid_scale", "excitation") if k in job})
-    train_a, val_a = concat(train), concat(val)
-    if not val_a:  # no validation flight: an empty split with the right trailing shapes
-        val_a = {k: v[:0] for k, v in train_a.items()}
-    return train_a, val_a, {"flights": info, "seeds": {"seed": int(c["seed"])}, "flights_wall_s": wall}
+    if not val:  # no validation flight: an empty split with the right trailing shapes
+        val = [{k: v[:0] for k, v in train[0].items()}]
+    return train, val, {"flights": info, "seeds": {"seed": int(c["seed"])}, "flights_wall_s": wall}

@@ -4,7 +4,8 @@
   data seed) and ``val_fraction`` of them (at least one when > 0) are held out, so overlapping
   windows never straddle train/val. A source that names its own held-out segments (dataset meta
   ``heldout_segments``: the NanoBench split's validation flights, whole) replaces that draw.
-- Normalization: Normalizer.fit on the per-sample frames and H covered by *training* windows only.
+- Normalization: Normalizer.fit on the per-sample frames and H covered by *training* windows only, in blocks of
+  store.BLOCK_ROWS samples (Normalizer.fit_blocks: one block at the paper's size), from the memory-mapped arrays.
 - Batches: frames and H of every sample are normalized once into float32 tensors; a window batch is
   one fancy-index gather (ends[:, None] + offsets). The DataLoader gets a BatchSampler and
   batch_size=None, so the Dataset's __getitem__ receives the whole index batch.
@@ -33,9 +34,8 @@ except ImportError:  # pragma: no cover
 from aermani.conventions import DATA_SCHEMA, to_plain
 from aermani.data import config as dcfg
 from aermani.data.normalization import Normalizer
-from aermani.data.store import content_key
-from aermani.data.windows import (covered_mask, frame_array, gather_tau, gather_windows, split_windows,
-                                  window_starts)
+from aermani.data.store import BLOCK_ROWS, content_key, release_pages
+from aermani.data.windows import covered_mask, frame_rows, gather_tau, gather_windows, split_windows, window_starts
 from aermani.errors import UserError
 from aermani.vehicle import vehicle_from_config
 
@@ -143,15 +143,23 @@ class FlightDataModule(_Base):
                 ds.meta.get("heldout_segments"))  # a source may hold out whole flights (nanobench)
         except ValueError as e:
             raise ValueError(f"{e} (segment_s={self.cfg['segment_s']}, log_hz={self.cfg['log_hz']})") from None
-        F = frame_array(tr, self.oracle)
-        n = len(F)
+        n = len(tr["t"])
         fmask = covered_mask(n, self.train_ends, -self.L, 0)
         hmask = covered_mask(n, self.train_ends, 0, self.S - 1)
-        self.normalizer = Normalizer.fit(F[fmask], tr["H"][hmask])
-        self._F_phys, self._H_phys = F, tr["H"]
-        self.F_n = self.normalizer.normalize_frames(torch.as_tensor(F, dtype=torch.float32))
-        self.H_n = self.normalizer.normalize_h(torch.as_tensor(tr["H"], dtype=torch.float32))
-        self.T_n = self.normalizer.normalize_commands(torch.as_tensor(tr["tau"], dtype=torch.float32))
+        blocks = [slice(lo, min(lo + BLOCK_ROWS, n)) for lo in range(0, n, BLOCK_ROWS)] or [slice(0, 0)]
+        self.normalizer = Normalizer.fit_blocks((frame_rows(tr, b, self.oracle)[fmask[b]] for b in blocks),
+                                                (tr["H"][b][hmask[b]] for b in blocks))
+        # Normalized float32 per sample, filled block by block from the (memory-mapped) flight arrays.
+        self.F_n = torch.empty(n, self.spec.frame_dim, dtype=torch.float32)
+        self.H_n, self.T_n = (torch.empty(n, self.spec.h_dim, dtype=torch.float32) for _ in range(2))
+        for b in blocks:
+            self.F_n[b] = self.normalizer.normalize_frames(torch.as_tensor(frame_rows(tr, b, self.oracle),
+                                                                           dtype=torch.float32))
+            self.H_n[b] = self.normalizer.normalize_h(torch.as_tensor(np.array(tr["H"][b]), dtype=torch.float32))
+            self.T_n[b] = self.normalizer.normalize_commands(torch.as_tensor(np.array(tr["tau"][b]),
+                                                                             dtype=torch.float32))
+        for k in ("chi", "chi_dot", "tau", "H", *self.oracle):
+            release_pages(tr[k])
         self._ready = True
 
     # -- loaders -----------------------------------------------------------------------------
@@ -192,7 +200,7 @@ class FlightDataModule(_Base):
         v = self.dataset.validation
         if self.validation_source == "validation_flight":
             return gather_windows(v, window_starts(v["segment"], self.L, self.S), self.L, self.S, extra=self.oracle)
-        return gather_windows(self.dataset.train, self.val_ends, self.L, self.S, frames=self._F_phys)
+        return gather_windows(self.dataset.train, self.val_ends, self.L, self.S, extra=self.oracle)
 
     def validation_flight_tau(self) -> np.ndarray:
         """The logged commands tau_t..tau_{t+S-1} (n, S, h_dim) of validation_flight_windows()' windows, physical."""
@@ -205,11 +213,28 @@ class FlightDataModule(_Base):
     def prepare_subset(self, n: int, with_tau: bool = False) -> tuple[torch.Tensor, ...]:
         """A seeded random subset of at most n training windows, normalized float32: (frames, H), and their
         normalized commands tau_t..tau_{t+S-1} third when ``with_tau``."""
+        b = self._batches()[self._prepare_pick(n)]
+        return (b["frames"], b["H"], b["tau"]) if with_tau else (b["frames"], b["H"])
+
+    def prepare_blocks(self, n: int, block: int):
+        """prepare_subset(n)'s windows in blocks of at most ``block`` (in their order): an iterator of (frames, H,
+        tau), each gathered when reached, so a streaming fit holds one block at a time."""
+        pick, b = self._prepare_pick(n), self._batches()
+        if int(block) < 1:
+            raise ValueError(f"prepare_blocks needs block >= 1, got {block}")
+        for lo in range(0, len(pick), int(block)):
+            w = b[pick[lo:lo + int(block)]]
+            yield w["frames"], w["H"], w["tau"]
+
+    def _batches(self) -> WindowBatches:
+        return WindowBatches(self.F_n, self.H_n, self.train_ends, self.L, self.S, self.T_n)
+
+    def _prepare_pick(self, n: int) -> np.ndarray:
+        """Indices into train_ends of prepare_subset(n)'s windows: at most n drawn without replacement (seeded by
+        split_seed + 1), ascending; every window when there are at most n."""
         self.setup()
         if int(n) <= 0:
             raise ValueError(f"prepare_subset needs n > 0, got {n}")
         rng = np.random.default_rng(self.split_seed + 1)
         k = min(int(n), len(self.train_ends))
-        pick = np.sort(rng.choice(len(self.train_ends), size=k, replace=False))
-        b = WindowBatches(self.F_n, self.H_n, self.train_ends, self.L, self.S, self.T_n)[pick]
-        return (b["frames"], b["H"], b["tau"]) if with_tau else (b["frames"], b["H"])
+        return np.sort(rng.choice(len(self.train_ends), size=k, replace=False))

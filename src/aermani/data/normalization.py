@@ -3,6 +3,8 @@ every checkpoint (as plain lists, so a checkpoint needs no pickled classes)."""
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import torch
 
@@ -22,6 +24,13 @@ class Normalizer(torch.nn.Module):
     def fit(cls, frames: np.ndarray, H: np.ndarray) -> "Normalizer":
         """frames: (N, frame_dim) per-sample frames; H: (N, h_dim)."""
         return cls(frames.mean(0), frames.std(0), H.mean(0), H.std(0))
+
+    @classmethod
+    def fit_blocks(cls, frame_blocks, h_blocks) -> "Normalizer":
+        """fit() over data given in row blocks (iterables of (n_i, dim) arrays): one block is fit() itself; several are
+        merged by Chan et al.'s pairwise rule for means and sums of squared deviations, so the whole never sits in
+        memory at once."""
+        return cls(*_mean_std(frame_blocks), *_mean_std(h_blocks))
 
     def normalize_frames(self, frames):
         return (frames - self.frame_mean) / self.frame_std
@@ -44,3 +53,22 @@ class Normalizer(torch.nn.Module):
     @classmethod
     def from_dict(cls, d: dict) -> "Normalizer":
         return cls(d["frame_mean"], d["frame_std"], d["h_mean"], d["h_std"])
+
+
+def _mean_std(blocks) -> tuple[np.ndarray, np.ndarray]:
+    """(mean, std) over the rows of all blocks (float64, population std, as numpy's mean/std of their stack)."""
+    it = iter(blocks)
+    first = np.asarray(next(it), dtype=np.float64)
+    second = next(it, None)
+    if second is None:  # a single block: exactly numpy's statistics
+        return first.mean(0), first.std(0)
+    n, mean, m2 = 0, 0.0, 0.0
+    for b in itertools.chain([first, second], it):
+        b = np.asarray(b, dtype=np.float64)
+        if len(b) == 0:
+            continue
+        nb, mb = len(b), b.mean(0)
+        delta, tot = mb - mean, n + nb
+        m2 = m2 + ((b - mb) ** 2).sum(0) + delta ** 2 * (n * nb / tot)
+        mean, n = mean + delta * (nb / tot), tot
+    return mean, np.sqrt(m2 / n)

@@ -52,6 +52,7 @@ against the schema and meta, finiteness, and zip CRCs; errors name the file and 
 from __future__ import annotations
 
 import json
+import mmap
 import os
 import shutil
 import subprocess
@@ -141,7 +142,37 @@ def content_key(ds: FlightDataset) -> str:
             a = np.ascontiguousarray(arrays[k])
             h.update(f"{split}/{k}|{a.dtype.str}|{a.shape}\n".encode())
             h.update(a.data)
+            release_pages(arrays[k])
     return h.hexdigest()[:16]
+
+
+def release_pages(a) -> None:
+    """Drop a memory-mapped array's pages from this process's resident set (the page cache keeps them; the next read
+    faults them back in), so one pass over a loaded dataset holds one field at a time, not the whole file. Arrays in
+    memory are left alone."""
+    while a is not None:  # a view of a memory map (np.asarray of one) reaches the mmap through its bases
+        if isinstance(a, mmap.mmap):
+            if hasattr(a, "madvise"):
+                a.madvise(mmap.MADV_DONTNEED)
+            return
+        a = getattr(a, "base", None)
+
+
+# Rows per block when a pass over a (memory-mapped) field goes block by block.
+BLOCK_ROWS = 1 << 20
+
+
+def _all_finite(a: np.ndarray) -> int | None:
+    """None when every value of float array ``a`` (n, ...) is finite, else the first bad row; block by block, so a
+    memory-mapped field is read once and its pages released."""
+    n = len(a)
+    flat = a.reshape(n, -1)
+    for lo in range(0, n, BLOCK_ROWS):
+        ok = np.isfinite(flat[lo:lo + BLOCK_ROWS]).all(1)
+        if not ok.all():
+            return lo + int(np.flatnonzero(~ok)[0])
+    release_pages(a)
+    return None
 
 
 def coerce(arrays: dict, where: str = "arrays") -> dict:
@@ -172,8 +203,8 @@ def verify_arrays(arrays: dict, where: str, vehicle: Vehicle, expected: dict | N
             raise DatasetError(f"{where}: field {k!r} has shape {a.shape}, expected {shape}{names}")
         if a.dtype != _DTYPES[kind]:
             raise DatasetError(f"{where}: field {k!r} has dtype {a.dtype}, expected {np.dtype(_DTYPES[kind])}")
-        if kind == "f" and not np.isfinite(a).all():
-            bad = int(np.flatnonzero(~np.isfinite(a.reshape(n, -1)).all(1))[0]) if n else 0
+        bad = _all_finite(a) if kind == "f" else None
+        if bad is not None:
             raise DatasetError(f"{where}: field {k!r} holds non-finite values (first at sample {bad})")
         if expected is not None and k in expected:
             e = expected[k]
@@ -188,14 +219,16 @@ def verify_arrays(arrays: dict, where: str, vehicle: Vehicle, expected: dict | N
         raise DatasetError(f"{where}: field 'segment' must be non-decreasing (contiguous segment ids)")
 
 
-def _write_npz(path: Path, arrays: dict) -> dict:
-    """Deterministic uncompressed npz; returns {"bytes", "members": {field: [start, end)}}."""
+def _write_npz(path: Path, parts: dict | list[dict]) -> dict:
+    """Deterministic uncompressed npz, one member per field holding the parts' arrays of that field concatenated in
+    order (one part: the bytes numpy's own writer gives); returns {"bytes", "members": {field: [start, end)}}."""
+    parts = [parts] if isinstance(parts, dict) else parts
     with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as zf:
-        for k in sorted(arrays):
+        for k in sorted(parts[0]):
             info = zipfile.ZipInfo(f"{k}.npy", date_time=(1980, 1, 1, 0, 0, 0))
             info.compress_type = zipfile.ZIP_STORED
             with zf.open(info, "w", force_zip64=True) as f:
-                np.lib.format.write_array(f, arrays[k], allow_pickle=False)
+                _write_concatenated(f, [p[k] for p in parts])
     with open(path, "rb+") as f:
         os.fsync(f.fileno())
     with zipfile.ZipFile(path) as zf:
@@ -205,7 +238,21 @@ def _write_npz(path: Path, arrays: dict) -> dict:
     return {"bytes": path.stat().st_size, "members": members}
 
 
+def _write_concatenated(f, pieces: list[np.ndarray]) -> None:
+    """One .npy stream of the pieces stacked along their first axis, written block by block (a memory-mapped piece
+    never sits in memory whole)."""
+    header = np.lib.format.header_data_from_array_1_0(pieces[0])
+    header["shape"] = (sum(len(p) for p in pieces), *pieces[0].shape[1:])
+    np.lib.format.write_array_header_1_0(f, header)  # the header np.save writes for these shapes
+    for p in pieces:
+        for lo in range(0, len(p), BLOCK_ROWS):
+            f.write(np.ascontiguousarray(p[lo:lo + BLOCK_ROWS]).tobytes())
+        release_pages(p)
+
+
 def _read_npz(path: Path, file_meta: dict | None) -> dict:
+    """The npz's fields as read-only memory maps of its stored members (each read through once, which checks its
+    CRC); a compressed member (never written here) is read into memory."""
     if not path.is_file():
         raise DatasetError(f"{path}: file missing")
     try:
@@ -223,11 +270,42 @@ def _read_npz(path: Path, file_meta: dict | None) -> dict:
         for info in zf.infolist():
             k = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
             try:
-                with zf.open(info) as f:
-                    out[k] = np.lib.format.read_array(f, allow_pickle=False)
+                if info.compress_type == zipfile.ZIP_STORED:
+                    out[k] = _mapped_member(path, zf, info)
+                else:
+                    with zf.open(info) as f:
+                        out[k] = np.lib.format.read_array(f, allow_pickle=False)
             except Exception as e:  # CRC error, short member, bad header
                 raise DatasetError(f"{path}: field {k!r} unreadable ({type(e).__name__}: {e})") from None
     return out
+
+
+def _mapped_member(path: Path, zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> np.ndarray:
+    """A stored .npy member as a read-only np.memmap at its place in the file, after one streamed read of the member
+    (zipfile checks the CRC at its end; the length is checked against the header)."""
+    with zf.open(info) as f:
+        version = np.lib.format.read_magic(f)
+        read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+        shape, fortran, dtype = read_header(f)
+        if dtype.hasobject:
+            raise ValueError("object arrays are not allowed")
+        head = f.tell()
+        want = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+        got = 0
+        while chunk := f.read(1 << 24):
+            got += len(chunk)
+    if got != want:
+        raise ValueError(f"{got} data bytes, the header's shape {shape} needs {want}")
+    if want == 0:
+        return np.zeros(shape, dtype)
+    with open(path, "rb") as fh:
+        fh.seek(info.header_offset)
+        local = fh.read(30)
+    if local[:4] != b"PK\x03\x04":
+        raise ValueError("bad local file header")
+    name_len, extra_len = int.from_bytes(local[26:28], "little"), int.from_bytes(local[28:30], "little")
+    start = info.header_offset + 30 + name_len + extra_len + head
+    return np.memmap(path, dtype=dtype, mode="r", offset=start, shape=shape, order="F" if fortran else "C")
 
 
 # -------------------------------------------------------------------------------- metadata --
@@ -271,8 +349,9 @@ def base_meta(c: dict) -> dict:
 
 
 # ------------------------------------------------------------------------------ write/read --
-def write_dataset(path, train: dict, validation: dict, meta: dict, overwrite: bool = False) -> Path:
-    """Atomically write a dataset directory (see module docstring). Returns the final path."""
+def write_dataset(path, train: dict | list, validation: dict | list, meta: dict, overwrite: bool = False) -> Path:
+    """Atomically write a dataset directory (see module docstring). Returns the final path. A split is a dict of
+    arrays or a list of such parts (one per flight), concatenated in order as they are written."""
     path = Path(path)
     if path.exists() and not overwrite:
         raise FileExistsError(f"{path} already holds a dataset; pass overwrite=True to replace it")
@@ -282,14 +361,33 @@ def write_dataset(path, train: dict, validation: dict, meta: dict, overwrite: bo
         meta["arrays"], meta["files"] = {}, {}
         vehicle = dataset_vehicle(meta)
         for split, arrays in (("train", train), ("validation", validation)):
-            arrays = coerce(arrays, f"{split}.npz")
-            verify_arrays(arrays, f"{split}.npz", vehicle)
+            parts = _checked_parts(arrays, f"{split}.npz", vehicle)
             with naming_full_disk(path / f"{split}.npz", kept):
-                meta["files"][f"{split}.npz"] = _write_npz(tmp / f"{split}.npz", arrays)
-            meta["arrays"][split] = {k: {"shape": list(a.shape), "dtype": str(a.dtype)} for k, a in arrays.items()}
+                meta["files"][f"{split}.npz"] = _write_npz(tmp / f"{split}.npz", parts)
+            n = sum(len(p["t"]) for p in parts)
+            meta["arrays"][split] = {k: {"shape": [n, *a.shape[1:]], "dtype": str(a.dtype)}
+                                     for k, a in parts[0].items()}
         with naming_full_disk(path / "meta.json", kept), open(tmp / "meta.json", "w") as f:
             json.dump(meta, f, indent=1, sort_keys=True, default=_json_default)
     return path
+
+
+def _checked_parts(arrays, where: str, vehicle: Vehicle) -> list[dict]:
+    """A split given whole (one dict) or as parts to concatenate in order (a list of dicts, e.g. one per flight,
+    possibly memory-mapped): each coerced and verified, one field set, segment ids non-decreasing across parts."""
+    parts = [coerce(p, where) for p in ([arrays] if isinstance(arrays, dict) else list(arrays))]
+    if not parts:
+        raise DatasetError(f"{where}: no arrays given")
+    last = None
+    for i, p in enumerate(parts):
+        verify_arrays(p, where, vehicle)
+        if set(p) != set(parts[0]):
+            raise DatasetError(f"{where}: part {i} holds fields {sorted(p)}, part 0 {sorted(parts[0])}")
+        if len(p["segment"]):
+            if last is not None and p["segment"][0] < last:
+                raise DatasetError(f"{where}: field 'segment' must be non-decreasing (contiguous segment ids)")
+            last = p["segment"][-1]
+    return parts
 
 
 def _json_default(o):

@@ -34,24 +34,40 @@ def frame_array(arrays: dict, extra: tuple = ()) -> np.ndarray:
     """Per-sample frames (N, 3 D + len(extra)), D = chi's width: row j = (chi_j, chi_dot_j, tau_{j-1}, then the
     per-sample fields ``extra`` names at j: the oracle inputs); row 0's tau part is zero (never used by a valid
     window)."""
-    chi, chi_dot, tau = (np.asarray(arrays[k]) for k in ("chi", "chi_dot", "tau"))
-    tau_prev = np.zeros_like(tau)
-    tau_prev[1:] = tau[:-1]
+    return frame_rows(arrays, slice(None), extra)
+
+
+def frame_rows(arrays: dict, rows, extra: tuple = ()) -> np.ndarray:
+    """Rows ``rows`` (a slice of consecutive rows or an index array) of frame_array(arrays, extra), computed from those
+    rows alone (a large, memory-mapped dataset never has its whole frame array built)."""
+    chi, chi_dot, tau = (arrays[k] for k in ("chi", "chi_dot", "tau"))
     if not chi.shape[1:] == chi_dot.shape[1:] == tau.shape[1:]:
         raise ValueError(f"chi {chi.shape}, chi_dot {chi_dot.shape} and tau {tau.shape} must have one width")
-    cols = [np.asarray(arrays[k], dtype=np.float64).reshape(len(chi), 1) for k in extra]  # oracle inputs at j
-    return np.concatenate([chi, chi_dot, tau_prev, *cols], axis=1)
+    if isinstance(rows, slice):
+        lo, hi, step = rows.indices(len(chi))
+        rows = slice(lo, max(hi, lo)) if step == 1 else np.arange(lo, hi, step)
+    if isinstance(rows, slice):  # consecutive rows: tau_{j-1} is the block shifted by one
+        lo, hi = rows.start, rows.stop
+        tau_prev = np.zeros((hi - lo, *tau.shape[1:]), dtype=tau.dtype)
+        if hi > lo:
+            tau_prev[int(lo == 0):] = tau[max(lo - 1, 0):hi - 1]
+    else:
+        rows = np.asarray(rows, dtype=np.int64)
+        tau_prev = np.where((rows > 0)[:, None], np.asarray(tau)[np.maximum(rows - 1, 0)], 0).astype(tau.dtype)
+    cols = [np.asarray(arrays[k][rows], dtype=np.float64).reshape(len(tau_prev), 1) for k in extra]  # oracle inputs
+    return np.concatenate([chi[rows], chi_dot[rows], tau_prev, *cols], axis=1)
 
 
 def gather_windows(arrays: dict, t_idx: np.ndarray, L: int, S: int, frames: np.ndarray | None = None,
                    extra: tuple = ()):
     """frames (n, L+1, 3 D) and H (n, S, D) for window ends t_idx, in the arrays' units and dtype.
-    Pass a precomputed ``frames`` (from frame_array) to avoid rebuilding it."""
+    Pass a precomputed ``frames`` (from frame_array) to avoid rebuilding its rows."""
     _check_LS(L, S)
     t_idx = np.asarray(t_idx, dtype=np.int64)
-    F = frame_array(arrays, extra) if frames is None else frames
+    rows = t_idx[:, None] + np.arange(-L, 1)
     H = np.asarray(arrays["H"])
-    return F[t_idx[:, None] + np.arange(-L, 1)], H[t_idx[:, None] + np.arange(S)]
+    F = frame_rows(arrays, rows.ravel(), extra).reshape(*rows.shape, -1) if frames is None else frames[rows]
+    return F, H[t_idx[:, None] + np.arange(S)]
 
 
 def gather_tau(arrays: dict, t_idx: np.ndarray, S: int) -> np.ndarray:

@@ -5,8 +5,10 @@ inputs="window": all L+1 frames flattened ((L+1) * 24 features), the information
 
 Fitted once in prepare() (trainable=False) on the normalized windows it is given, in float64, by the normal
 equations with an unpenalized intercept: minimize mean ||y - W x - b||^2 + alpha ||W||^2 (alpha per window, so
-its meaning does not change with the dataset size). The training CLI passes up to ``prepare_windows`` windows;
-conf/model/linear.yaml sets that above the training-set size so the fit sees every training window.
+its meaning does not change with the dataset size). The training module streams up to ``prepare_windows`` windows
+to prepare_blocks() in blocks of ``fit_block`` (LinearConfig: the normal equations summed over the blocks);
+conf/model/linear.yaml sets prepare_windows above the paper's and 10x's training-set sizes, so the fit sees every
+training window there and a uniform random million at 100x.
 
 residual="affine" (models/residual_form.py): horizon step k is fitted on the features and the logged command
 tau_{t+k}, H_{t+k} = W_k x + b_k + C_k tau_{t+k}, one ridge solve per step with the same alpha on W_k and C_k; B = C_k
@@ -42,35 +44,70 @@ class LinearResidual(ResidualModel):
             raise ValueError(f"frames must have shape (B, {want[0]}, {want[1]}), got {tuple(frames.shape)}")
         return frames[:, -1] if self.config["inputs"] == "frame" else frames.flatten(1)
 
-    def _ridge(self, x: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(w, b) minimizing mean ||y - x w - b||^2 + alpha ||w||^2, float64."""
-        x_mean, y_mean = x.mean(0), y.mean(0)
-        xc, yc = x - x_mean, y - y_mean
-        n = float(len(x))
-        gram = xc.T @ xc / n
-        if self.config["alpha"] > 0:
-            w = torch.linalg.solve(gram + self.config["alpha"] * torch.eye(len(gram), dtype=gram.dtype), xc.T @ yc / n)
-        else:  # no ridge: least squares, which also copes with collinear inputs
-            w = torch.linalg.lstsq(xc, yc).solution
-        return w, y_mean - x_mean @ w
-
     def prepare(self, frames: torch.Tensor, H: torch.Tensor, num_train: int, tau: torch.Tensor | None = None) -> None:
-        x = self.features(frames).double()
-        if len(x) == 0:
-            raise ValueError("linear model needs at least one training window to fit")
+        self.prepare_blocks(lambda: iter([(frames, H, tau)]), num_train)
+
+    def prepare_blocks(self, blocks, num_train: int) -> None:
+        """The fit over windows given block by block (``blocks()``: a fresh iterator of (frames, H, tau or None), the
+        same windows each call; LinearConfig.fit_block says how many the training module puts in a block)."""
         S, D = self.spec.horizon, self.spec.h_dim
+        dev = self.weight.device
+
+        def design():  # per block: one (features, targets) pair per ridge solve
+            for frames, H, tau in blocks():
+                frames, H = frames.to(dev), H.to(dev)
+                x = self.features(frames).double()
+                if not self.affine:
+                    yield [(x, H[:, :S].flatten(1).double())]
+                else:
+                    tau = check_tau(None if tau is None else tau.to(dev), frames, S, D).double()
+                    yield [(torch.cat([x, tau[:, k]], 1), H[:, k].double()) for k in range(S)]
+
+        solved = self._ridge(design)
+        n_x = self.weight.shape[0]
         if not self.affine:
-            w, b = self._ridge(x, H[:, :S].flatten(1).double())
+            w, b = solved[0]
         else:
-            tau = check_tau(tau, frames, S, D).double()
-            w, b = torch.zeros_like(self.weight, dtype=x.dtype), torch.zeros_like(self.bias, dtype=x.dtype)
-            for k in range(S):  # step k: the features and tau_{t+k}
-                wk, b[k * D:(k + 1) * D] = self._ridge(torch.cat([x, tau[:, k]], 1), H[:, k].double())
-                w[:, k * D:(k + 1) * D] = wk[:x.shape[1]]
-                self.slope[k].copy_(wk[x.shape[1]:].T.to(self.slope))
+            w, b = torch.zeros_like(self.weight, dtype=torch.float64), torch.zeros_like(self.bias, dtype=torch.float64)
+            for k, (wk, bk) in enumerate(solved):  # step k: the features and tau_{t+k}
+                w[:, k * D:(k + 1) * D], b[k * D:(k + 1) * D] = wk[:n_x], bk
+                self.slope[k].copy_(wk[n_x:].T.to(self.slope))
         self.weight.copy_(w.to(self.weight))
         self.bias.copy_(b.to(self.bias))
         self.fitted.fill_(True)
+
+    def _ridge(self, design) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """[(w, b)] per pair of ``design()``'s blocks, each minimizing mean ||y - x w - b||^2 + alpha ||w||^2, float64,
+        from the centred normal equations summed over the blocks: a first pass for the means, a second for the
+        cross-products (one block: no second pass, and exactly the one-shot solve)."""
+        n, sums, blocks, last = 0, None, 0, None
+        for pairs in design():
+            sums = [(0.0, 0.0)] * len(pairs) if sums is None else sums
+            sums = [(sx + x.sum(0), sy + y.sum(0)) for (sx, sy), (x, y) in zip(sums, pairs)]
+            n, blocks, last = n + len(pairs[0][0]), blocks + 1, pairs
+        if n == 0:
+            raise ValueError("linear model needs at least one training window to fit")
+        if blocks == 1:
+            means = [(x.mean(0), y.mean(0)) for x, y in last]
+        else:
+            means, last = [(sx / n, sy / n) for sx, sy in sums], None
+        grams = [[0.0, 0.0] for _ in means]
+        for pairs in ([last] if blocks == 1 else design()):
+            for g, (xm, ym), (x, y) in zip(grams, means, pairs):
+                xc = x - xm
+                g[0], g[1] = g[0] + xc.T @ xc, g[1] + xc.T @ (y - ym)
+        out = []
+        for i, ((xm, ym), (xx, xy)) in enumerate(zip(means, grams)):
+            gram, rhs = xx / float(n), xy / float(n)
+            if self.config["alpha"] > 0:
+                w = torch.linalg.solve(gram + self.config["alpha"] * torch.eye(len(gram), dtype=gram.dtype), rhs)
+            elif blocks == 1:  # no ridge: least squares on the windows, which also copes with collinear inputs
+                x, y = last[i]
+                w = torch.linalg.lstsq(x - xm, y - ym).solution
+            else:  # no ridge over several blocks: least squares on the normal equations
+                w = torch.linalg.lstsq(gram, rhs).solution
+            out.append((w, ym - xm @ w))
+        return out
 
     def _intercept(self, frames: torch.Tensor) -> torch.Tensor:
         h = self.features(frames) @ self.weight.to(frames) + self.bias.to(frames)

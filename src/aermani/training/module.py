@@ -93,7 +93,11 @@ class ResidualLitModule(L.LightningModule):
         if not bool(self.prepared):
             dm = self.trainer.datamodule
             self.model.set_frame_stats(self.normalizer.frame_mean, self.normalizer.frame_std)
-            if self.model.affine:  # the logged commands too (models/residual_form.py)
+            if hasattr(self.model, "prepare_blocks"):  # a fit streamed block by block (LinearConfig.fit_block)
+                self.model.prepare_blocks(lambda: dm.prepare_blocks(self.hparams.prepare_windows,
+                                                                    self.model.config["fit_block"]),
+                                          dm.num_train_windows)
+            elif self.model.affine:  # the logged commands too (models/residual_form.py)
                 frames, H, tau = dm.prepare_subset(self.hparams.prepare_windows, with_tau=True)
                 self.model.prepare(frames.to(self.device), H.to(self.device), dm.num_train_windows,
                                    tau=tau.to(self.device))
