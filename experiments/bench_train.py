@@ -31,7 +31,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from aermani import console
 from aermani.data.datamodule import FlightDataModule
-from aermani.models.diffusion import TRAIN_PATHS
+from aermani.accel.layers import TRAIN_PATHS
 from aermani.training.run import build_module
 
 ROOT_CONF = "conf"

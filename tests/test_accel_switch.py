@@ -40,6 +40,8 @@ def test_off_writes_the_reference_paths_over_every_node_that_holds_a_speed_setti
     assert train.model.config.train_path == "reference" and train.model.val_backend == "eager"
     assert train.callbacks.closed_loop_score.runner.predictor.backend == "eager"
     assert apply_accel(compose_config("train", ["accel=off", "model=mlp"])) == ["model.val_backend=eager"]
+    gpt2 = compose_config("train", ["accel=off", "model=gpt2"])  # its loss's GELU: torch's, not the C++ pass
+    assert sorted(apply_accel(gpt2)) == ["model.config.train_path=reference", "model.val_backend=eager"]
     evaluation = compose_config("eval", ["accel=off", "predictor.backend=torchscript"])
     assert apply_accel(evaluation) == ["predictor.backend=eager"] and evaluation.predictor.backend == "eager"
     assert apply_accel(compose_config("eval", ["accel=off", "model=none"])) == ["predictor.backend=eager"]

@@ -145,9 +145,10 @@ def test_gpt2_fused_gelu_has_gpt2s_gelu_new_loss_and_gradients():
         block.mlp.act = NewGELUActivation()
     frames, H = _frames(16), torch.randn(16, SPEC.horizon, SPEC.h_dim)
     out = []  # the fused model's and gelu_new's loss and gradients, then gelu_new's in float64
-    for m in (model, original, copy.deepcopy(original).double()):
+    runs = ((model, None), (original, "reference"), (copy.deepcopy(original).double(), "reference"))
+    for m, path in runs:  # reference: the loss runs the modules' own activation (the fused path, the C++ GELU)
         dtype = next(m.parameters()).dtype
-        loss = m.loss(frames.to(dtype), H.to(dtype))["loss"]
+        loss = m.loss(frames.to(dtype), H.to(dtype), path)["loss"]
         out.append([loss, *torch.autograd.grad(loss, [p for p in m.parameters() if p.requires_grad],
                                                allow_unused=True)])
     for fused, new, ref64 in zip(*out):  # each within the float32 bound of float64 (tests/reference64.py)

@@ -17,11 +17,12 @@ def _frames(b: int, seed: int = 0) -> torch.Tensor:
 
 
 # -- gpt2 -----------------------------------------------------------------------------------
-@pytest.mark.parametrize("attn", ["sdpa", "eager"])
-def test_gpt2_lean_engine_computes_gpt2model(attn):
+@pytest.mark.parametrize("attn, per", [("sdpa", 1), ("eager", 1), ("sdpa", 4)])
+def test_gpt2_lean_engine_computes_gpt2model(attn, per):
     torch.manual_seed(0)
-    ref = build_model("gpt2", SPEC, n_layer=2, n_embd=32, n_head=4, engine="transformers", attn_implementation=attn)
-    lean = build_model("gpt2", SPEC, n_layer=2, n_embd=32, n_head=4, engine="lean", attn_implementation=attn)
+    kw = dict(n_layer=2, n_embd=32, n_head=4, attn_implementation=attn, frames_per_token=per)
+    ref = build_model("gpt2", SPEC, engine="transformers", **kw)
+    lean = build_model("gpt2", SPEC, engine="lean", **kw)
     lean.load_state_dict(ref.state_dict())
     frames, H = _frames(6), torch.randn(6, SPEC.horizon, SPEC.h_dim)
     grads = []
@@ -37,7 +38,7 @@ def test_gpt2_lean_engine_computes_gpt2model(attn):
     with torch.no_grad():
         torch.testing.assert_close(ref.predict(frames), lean.predict(frames), rtol=1e-4, atol=1e-5)
         full = ref.hidden(frames, H[:, :-1])
-        torch.testing.assert_close(lean.hidden(frames, H[:, :-1], outputs_from=4), full[:, 4:], rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(lean.hidden(frames, H[:, :-1], outputs_from=2), full[:, 2:], rtol=1e-4, atol=1e-5)
 
 
 @pytest.mark.parametrize("engine", ["lean", "transformers"])
@@ -54,6 +55,60 @@ def test_gpt2_predict_first_is_predicts_first_step(engine):
 def test_gpt2_refuses_an_unknown_engine():
     with pytest.raises(ValueError, match="engine='fast' not allowed"):
         build_model("gpt2", SPEC, engine="fast")
+
+
+def test_gpt2_tokens_group_the_window_right_aligned_first_group_zero_padded():
+    torch.manual_seed(0)
+    model = build_model("gpt2", SPEC, n_layer=1, n_embd=16, n_head=2, frames_per_token=4)
+    frames = _frames(3)  # L+1 = 11 frames: groups [pad, f0, f1, f2], [f3..f6], [f7..f10]
+    with torch.no_grad():
+        tok = model.tokens(frames, None)
+        first = torch.cat([torch.zeros(3, 1, SPEC.frame_dim), frames[:, :3]], 1)
+        want = [model.frame_embed(g.reshape(3, -1)) for g in (first, frames[:, 3:7], frames[:, 7:])]
+    assert model.history_tokens == 3 and tok.shape == (3, 3, 16)
+    torch.testing.assert_close(tok, torch.stack(want, 1))
+    assert model.transformer.config.n_positions == 3 + SPEC.horizon - 1  # the tokens it can be given, no more
+
+
+@pytest.mark.parametrize("per", [1, 4, SPEC.history + 1])
+def test_gpt2_with_frame_groups_is_causal_and_predicts_autoregressively(per):
+    torch.manual_seed(0)
+    model = build_model("gpt2", SPEC, n_layer=2, n_embd=32, n_head=2, frames_per_token=per).double().eval()
+    frames = _frames(4).double()
+    j = 5  # a frame of history token (j + pad) // per
+    token = (j + model.history_tokens * per - (SPEC.history + 1)) // per
+    changed = frames.clone()
+    changed[:, j] += 3.0
+    with torch.no_grad():
+        a, b = model.hidden(frames), model.hidden(changed)
+        pred = model.predict(frames)
+        forced, first = model._teacher_forced(frames, pred), model.predict_first(frames)
+    torch.testing.assert_close(a[:, :token], b[:, :token])
+    assert not torch.allclose(a[:, token:], b[:, token:])
+    torch.testing.assert_close(pred, forced, atol=1e-12, rtol=1e-12)  # an identity of the algorithm: float64
+    torch.testing.assert_close(first, pred[:, 0], atol=1e-12, rtol=1e-12)
+
+
+def test_gpt2_with_frame_groups_is_deterministic_by_seed():
+    frames, H = _frames(8), torch.randn(8, SPEC.horizon, SPEC.h_dim, generator=torch.Generator().manual_seed(1))
+
+    def loss(seed):
+        torch.manual_seed(seed)
+        return build_model("gpt2", SPEC, n_layer=1, n_embd=16, n_head=2, frames_per_token=4).loss(frames, H)["loss"]
+
+    assert torch.equal(loss(3), loss(3)) and not torch.equal(loss(3), loss(4))
+
+
+@pytest.mark.parametrize("config, line", [
+    ({"frames_per_token": 0}, "frames_per_token must be >= 1, got 0"),
+    ({"frames_per_token": SPEC.history + 2}, f"frames_per_token={SPEC.history + 2} exceeds the window's L+1="
+                                             f"{SPEC.history + 1} frames"),
+    ({"train_path": "quick"}, "train_path must be one of ('reference', 'fast', 'fused'), got 'quick'"),
+])
+def test_gpt2_refuses_bad_frame_groups_and_train_paths_in_one_line(config, line):
+    with pytest.raises(ValueError) as e:
+        build_model("gpt2", SPEC, **config)
+    assert str(e.value) == line
 
 
 # -- gp -------------------------------------------------------------------------------------

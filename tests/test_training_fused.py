@@ -260,3 +260,39 @@ def test_native_march_builds_for_the_named_target_into_its_own_cache_entry(tmp_p
     monkeypatch.setenv(native_build.MARCH_ENV, "x86-64 -O0")
     with pytest.raises(UserError, match=r"AERMANI_NATIVE_MARCH='x86-64 -O0' is not a -march target"):
         native_build.load(source, "this test")
+
+
+# -- GPT-2's GELU ----------------------------------------------------------------------------------------------------
+def test_fused_gelu_tanh_is_torchs_tanh_gelu_in_float64_and_within_float32_rounding():
+    x = torch.cat([torch.linspace(-12, 12, 4001, dtype=torch.float64),
+                   torch.tensor([-1e4, -100.0, -30.0, 0.0, 30.0, 100.0, 1e4], dtype=torch.float64)])
+    x64 = x.clone().requires_grad_()
+    want = F.gelu(x64, approximate="tanh")
+    (want_grad,) = torch.autograd.grad(want, x64, torch.ones_like(want))
+    for dtype, tol in ((torch.float64, 1e-12), (torch.float32, 1e-5)):
+        xd = x.to(dtype).requires_grad_()
+        got = fused_ops.FusedLayers.mlp_act(None, xd)
+        (grad,) = torch.autograd.grad(got, xd, torch.ones_like(got))
+        assert got.dtype == dtype
+        torch.testing.assert_close(got.double(), want.detach(), rtol=tol, atol=tol)
+        torch.testing.assert_close(grad.double(), want_grad, rtol=tol, atol=tol)
+
+
+@pytest.mark.parametrize("per", [1, 4])
+def test_gpt2_fused_train_path_has_the_reference_loss_and_gradients(per, one_thread):
+    assert fused_ops.usable()
+    torch.manual_seed(0)
+    model = build_model("gpt2", SPEC, n_layer=2, n_embd=32, n_head=2, frames_per_token=per).train()
+    frames, H = 2 * torch.randn(64, 11, 24), torch.randn(64, 8, 8)
+
+    def loss_and_grads(m, path):
+        dtype = next(m.parameters()).dtype
+        loss = m.loss(frames.to(dtype), H.to(dtype), path)["loss"]
+        return [loss, *torch.autograd.grad(loss, [p for n, p in m.named_parameters() if "wte" not in n])]
+
+    fused, ref = loss_and_grads(model, "fused"), loss_and_grads(model, "reference")
+    ref64 = loss_and_grads(copy.deepcopy(model).double(), "reference")
+    for a, b, r in zip(fused, ref, ref64):  # both within the float32 bound of float64 (tests/reference64.py)
+        bound = float32_bound(r, b, GRAD_STEPS, scale=float(r.abs().max()))
+        assert max(error_ratio(a, r, bound), error_ratio(b, r, bound)) <= 1.0
+    assert build_model("gpt2", SPEC).config["train_path"] == "fused"  # the default

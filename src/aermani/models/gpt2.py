@@ -2,9 +2,11 @@
 history window, autoregressive over the horizon.
 
 Tokens: each of the L+1 frames is linearly embedded to one token (GPT-2 adds its learned
-positional embedding). The output at the last frame token predicts H_t.
+positional embedding); with frames_per_token P > 1, each group of P consecutive frames (right-aligned, the first
+group zero-padded in front) is one token, so the model sees the same window in fewer tokens. The output at the last
+history token predicts H_t.
 Horizon tokens: future states are unknown when H_t is predicted, so the token for horizon step
-k >= 1 is  frame_embed(last frame) + h_embed(H_{t+k-1}) : the current frame's features with the
+k >= 1 is  frame_embed(last frames) + h_embed(H_{t+k-1}) : the current frame's features with the
 previous residual fed back; its output predicts H_{t+k}. Training uses teacher forcing (true H),
 inference feeds back its own predictions.
 
@@ -16,7 +18,9 @@ weights as addmm, scaled dot-product attention), without the library's mask buil
 the last block computes queries (their third of the input projection), the MLP and the output only at the tokens
 whose outputs are used: training reads the outputs from the last frame token on (S of the L+S tokens), the
 controller only the last frame token's
-(predict_first: one pass over the L+1 frame tokens, no horizon tokens).
+(predict_first: one pass over the history tokens, no horizon tokens). The training loss of the lean engine runs
+its MLP activation through accel's layer set (train_path; fused: GPT-2's GELU as one C++ pass that also writes the
+derivative), the same function as the module's.
 """
 
 from __future__ import annotations
@@ -26,13 +30,15 @@ import torch.nn.functional as F
 from torch import nn
 from transformers import GPT2Config, GPT2Model
 
+from aermani.accel.layers import training_layers
 from aermani.models.base import ResidualModel, WindowSpec
 from aermani.models.gpt2_config import GPT2ResidualConfig
+from aermani.models.layers import ReferenceLayers
 
 class GPT2Residual(ResidualModel):
     name = "gpt2"
     use_ema = True
-    execution_keys = ("engine",)
+    execution_keys = ("engine", "train_path")
     export_options = {"engine": "lean"}  # transformers' mask building uses aten::diff, which ONNX lacks
 
     def __init__(self, spec: WindowSpec, config: GPT2ResidualConfig | None = None):
@@ -40,9 +46,13 @@ class GPT2Residual(ResidualModel):
         super().__init__(spec, config)
         n_layer, n_embd, n_head = config.n_layer, config.n_embd, config.n_head
         dropout, attn_implementation = config.dropout, config.attn_implementation
+        per = config.frames_per_token
+        if per > spec.history + 1:
+            raise ValueError(f"frames_per_token={per} exceeds the window's L+1={spec.history + 1} frames")
+        self.history_tokens = -(-(spec.history + 1) // per)
         cfg = GPT2Config(
             vocab_size=1, bos_token_id=0, eos_token_id=0,  # tokens come in as embeddings; wte is unused
-            n_positions=spec.history + spec.horizon, n_embd=int(n_embd), n_layer=int(n_layer),
+            n_positions=self.history_tokens + spec.horizon - 1, n_embd=int(n_embd), n_layer=int(n_layer),
             n_head=int(n_head), n_inner=4 * int(n_embd),
             resid_pdrop=float(dropout), embd_pdrop=float(dropout), attn_pdrop=float(dropout),
             use_cache=False, attn_implementation=attn_implementation,
@@ -51,34 +61,41 @@ class GPT2Residual(ResidualModel):
             activation_function="gelu_pytorch_tanh",
         )
         self.transformer = GPT2Model(cfg)
-        self.frame_embed = nn.Linear(spec.frame_dim, int(n_embd))
+        self.frame_embed = nn.Linear(per * spec.frame_dim, int(n_embd))
         self.h_embed = nn.Linear(spec.h_dim, int(n_embd))
         self.head = nn.Linear(int(n_embd), spec.h_dim)
 
     def tokens(self, frames: torch.Tensor, H_prev: torch.Tensor | None) -> torch.Tensor:
-        """(B, L+1 [+K], n_embd): frame tokens, then one token per fed-back residual H_prev (B, K, 8)."""
+        """(B, N [+K], n_embd): the N history tokens (one per frames_per_token frames), then one token per fed-back
+        residual H_prev (B, K, 8)."""
+        per = self.config["frames_per_token"]
+        if per > 1:
+            B, T, D = frames.shape
+            frames = F.pad(frames, (0, 0, self.history_tokens * per - T, 0)).reshape(B, self.history_tokens, per * D)
         tok = self.frame_embed(frames)
         if H_prev is None or H_prev.shape[1] == 0:
             return tok
         extra = tok[:, -1:] + self.h_embed(H_prev)
         return torch.cat([tok, extra], dim=1)
 
-    def hidden(self, frames: torch.Tensor, H_prev: torch.Tensor | None = None, outputs_from: int = 0) -> torch.Tensor:
-        """Last hidden states (B, T - outputs_from, n_embd) of the tokens from index outputs_from on."""
+    def hidden(self, frames: torch.Tensor, H_prev: torch.Tensor | None = None, outputs_from: int = 0,
+               layers=ReferenceLayers) -> torch.Tensor:
+        """Last hidden states (B, T - outputs_from, n_embd) of the tokens from index outputs_from on; layers: the
+        layer set whose mlp_act the lean blocks run (default: the modules' own)."""
         tok = self.tokens(frames, H_prev)
         if self.config["engine"] == "transformers":
             return self.transformer(inputs_embeds=tok).last_hidden_state[:, outputs_from:]
-        return self._lean_hidden(tok, outputs_from)
+        return self._lean_hidden(tok, outputs_from, layers)
 
-    def _lean_hidden(self, tok: torch.Tensor, outputs_from: int) -> torch.Tensor:
+    def _lean_hidden(self, tok: torch.Tensor, outputs_from: int, layers) -> torch.Tensor:
         gpt = self.transformer
         x = gpt.drop(tok + gpt.wpe.weight[: tok.shape[1]])
         last = len(gpt.h) - 1
         for i, block in enumerate(gpt.h):
-            x = self._lean_block(block, x, outputs_from if i == last else 0)
+            x = self._lean_block(block, x, outputs_from if i == last else 0, layers)
         return gpt.ln_f(x)
 
-    def _lean_block(self, block, x: torch.Tensor, q_from: int) -> torch.Tensor:
+    def _lean_block(self, block, x: torch.Tensor, q_from: int, layers) -> torch.Tensor:
         """GPT2Block.forward (pre-norm attention and MLP, residuals), queries and outputs from token q_from on."""
         B, T, E = x.shape
         attn, mlp = block.attn, block.mlp
@@ -107,19 +124,21 @@ class GPT2Residual(ResidualModel):
             y = F.dropout(scores.masked_fill(future, float("-inf")).softmax(-1), p_drop, self.training) @ v
         y = torch.addmm(attn.c_proj.bias, y.transpose(1, 2).reshape(B * Tq, E), attn.c_proj.weight)
         x = x + attn.resid_dropout(y.view(B, Tq, E))
-        h = mlp.act(torch.addmm(mlp.c_fc.bias, block.ln_2(x).reshape(B * Tq, E), mlp.c_fc.weight))
+        h = layers.mlp_act(mlp, torch.addmm(mlp.c_fc.bias, block.ln_2(x).reshape(B * Tq, E), mlp.c_fc.weight))
         return x + mlp.dropout(torch.addmm(mlp.c_proj.bias, h, mlp.c_proj.weight).view(B, Tq, E))
 
-    def _teacher_forced(self, frames: torch.Tensor, H: torch.Tensor) -> torch.Tensor:
-        """All S predictions in one causal pass: output at token L+k predicts H_{t+k}."""
-        return self.head(self.hidden(frames, H[:, :-1], outputs_from=frames.shape[1] - 1))
+    def _teacher_forced(self, frames: torch.Tensor, H: torch.Tensor, layers=ReferenceLayers) -> torch.Tensor:
+        """All S predictions in one causal pass: output at token N-1+k (N history tokens) predicts H_{t+k}."""
+        return self.head(self.hidden(frames, H[:, :-1], outputs_from=self.history_tokens - 1, layers=layers))
 
-    def loss(self, frames: torch.Tensor, H: torch.Tensor) -> dict[str, torch.Tensor]:
-        mse = torch.mean((self._teacher_forced(frames, H) - H) ** 2)
+    def loss(self, frames: torch.Tensor, H: torch.Tensor, path: str | None = None) -> dict[str, torch.Tensor]:
+        """Teacher-forced MSE over the horizon; path: the train_path whose layers run it (default: the config's)."""
+        layers = training_layers(path or self.config["train_path"], H.device)
+        mse = torch.mean((self._teacher_forced(frames, H, layers) - H) ** 2)
         return {"loss": mse, "mse": mse.detach()}
 
     def predict(self, frames: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        last = frames.shape[1] - 1
+        last = self.history_tokens - 1
         preds: list[torch.Tensor] = []
         for k in range(self.spec.horizon):  # S <= ~10 tokens: recomputing is cheaper than a KV cache's bookkeeping
             H_prev = torch.stack(preds, 1) if preds else None
@@ -127,4 +146,4 @@ class GPT2Residual(ResidualModel):
         return torch.stack(preds, 1)
 
     def predict_first(self, frames: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        return self.head(self.hidden(frames, outputs_from=frames.shape[1] - 1)[:, -1])
+        return self.head(self.hidden(frames, outputs_from=self.history_tokens - 1)[:, -1])

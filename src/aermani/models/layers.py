@@ -10,6 +10,7 @@ model.config.train_path) compute the same function faster. Every form has these 
     block(b, h, t, c)         one FiLM residual block
     down(conv, h), up(conv, h), exit(net, h)   the U-Net's resampling convolutions and its output head
     causal_conv_tanh(conv, norm, h, pad)       one encoder layer: tanh(norm(conv(h))) with `pad` zeros on the left
+    mlp_act(mlp, h)           a GPT-2 block's MLP activation (the lean engine's training loss, models/gpt2.py)
 """
 
 from __future__ import annotations
@@ -50,3 +51,7 @@ class ReferenceLayers:
     @staticmethod
     def causal_conv_tanh(conv, norm, h, pad: int):
         return torch.tanh(norm(conv(F.pad(h, (pad, 0)))))
+
+    @staticmethod
+    def mlp_act(mlp, h):
+        return mlp.act(h)

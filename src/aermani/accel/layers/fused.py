@@ -53,6 +53,7 @@ def library() -> ctypes.CDLL:
             getattr(lib, f"aermani_im2col_{sfx}").argtypes = [p, p] + [i] * 9
             getattr(lib, f"aermani_col2im_{sfx}").argtypes = [p, p] + [i] * 9
             getattr(lib, f"aermani_mish_{sfx}").argtypes = [p, p, p, i]
+            getattr(lib, f"aermani_gelu_tanh_{sfx}").argtypes = [p, p, p, i]
         for name in ("conv_forward", "conv_dx", "conv_dw"):
             getattr(lib, f"aermani_{name}_f32").argtypes = [p] * 3 + [i] * 9
         _LIB = lib
@@ -204,20 +205,32 @@ def _conv_backward(dh: torch.Tensor, saved: torch.Tensor, w2: torch.Tensor, geom
     return (geom.col2im(dh.mm(w2), shape) if need_dx else None), dh.t().mm(saved)
 
 
-class _Mish(torch.autograd.Function):
-    """Elementwise Mish whose forward also writes its derivative (the backward is one product)."""
+class _Elementwise(torch.autograd.Function):
+    """An elementwise activation whose forward kernel also writes its derivative (the backward is one product)."""
 
-    @staticmethod
-    def forward(ctx, x):
+    kernel = ""  # the C++ kernel's name
+
+    @classmethod
+    def forward(cls, ctx, x):
         x = x.contiguous()
         out, dact = torch.empty_like(x), torch.empty_like(x)
-        _kernel("mish", x)(x.data_ptr(), out.data_ptr(), dact.data_ptr(), x.numel())
+        _kernel(cls.kernel, x)(x.data_ptr(), out.data_ptr(), dact.data_ptr(), x.numel())
         ctx.save_for_backward(dact)
         return out
 
     @staticmethod
     def backward(ctx, grad):
         return grad * ctx.saved_tensors[0]
+
+
+class _Mish(_Elementwise):
+    kernel = "mish"
+
+
+class _GeluTanh(_Elementwise):
+    """GPT-2's tanh-approximate GELU, F.gelu(x, approximate="tanh")."""
+
+    kernel = "gelu_tanh"
 
 
 def _taps(conv: nn.Conv1d) -> torch.Tensor:
@@ -295,3 +308,7 @@ class FusedLayers:
     @staticmethod
     def causal_conv_tanh(conv, norm, h, pad: int):
         return conv_gn_act(h, conv, norm, "tanh", pad=(pad, 0))
+
+    @staticmethod
+    def mlp_act(mlp, h):  # GPT2Residual builds its blocks with GPT-2's tanh GELU
+        return _GeluTanh.apply(h)

@@ -473,6 +473,20 @@ template <class T> void mish_rows(const T* __restrict x, T* __restrict out, T* _
   for (int64_t i = 0; i < n; ++i) activate<T, MISH>(x[i], out[i], dact[i]);
 }
 
+// GPT-2's tanh-approximate GELU, 0.5 x (1 + tanh u) with u = sqrt(2/pi) (x + 0.044715 x^3), written as x s with
+// s = sigmoid(2u) = 1 / (1 + e^{-2u}) (the same function: 0.5 (1 + tanh u) = sigmoid(2u)), and its derivative
+// s + x s (1 - s) 2 u'(x). -2u is capped at 80, where s is already below float32's smallest normal times x.
+template <class T> void gelu_tanh_rows(const T* __restrict x, T* __restrict out, T* __restrict dact, int64_t n) {
+  const T c = T(0.7978845608028654), k = T(0.044715);
+  for (int64_t i = 0; i < n; ++i) {
+    const T v = x[i], v2 = v * v;
+    const T m2u = T(-2) * c * v * (T(1) + k * v2);
+    const T s = T(1) / (T(1) + exp_approx(m2u < T(80) ? m2u : T(80)));
+    out[i] = v * s;
+    dact[i] = s + v * s * (T(1) - s) * T(2) * c * (T(1) + T(3) * k * v2);
+  }
+}
+
 }  // namespace
 
 // one exported symbol per kernel and dtype; pointers are contiguous arrays of that dtype, film / res may be null
@@ -501,7 +515,10 @@ template <class T> void mish_rows(const T* __restrict x, T* __restrict out, T* _
                                           int64_t threads) {                                                        \
     cols_parallel<T, true>(dcols, dx, B, n_t, C, k, pad_left, stride, dilation, t_out, threads);                    \
   }                                                                                                                 \
-  extern "C" void aermani_mish_##SUFFIX(const T* x, T* out, T* dact, int64_t n) { mish_rows<T>(x, out, dact, n); }
+  extern "C" void aermani_mish_##SUFFIX(const T* x, T* out, T* dact, int64_t n) { mish_rows<T>(x, out, dact, n); } \
+  extern "C" void aermani_gelu_tanh_##SUFFIX(const T* x, T* out, T* dact, int64_t n) {                             \
+    gelu_tanh_rows<T>(x, out, dact, n);                                                                             \
+  }
 
 AERMANI_TRAIN_OPS(float, f32)
 AERMANI_TRAIN_OPS(double, f64)
