@@ -186,8 +186,8 @@ def gpt2_run(overrides: list[str], seed: int, steps: int, val_every: int):
 
 
 def gpt2_curve(steps: int, val_every: int, seeds: list[int], new: list[str], warmup: int = 20) -> list[dict]:
-    """GPT2_BEFORE against today's defaults with the overrides `new`: per seed, the median training-step CPU time and the val/rmse_norm
-    curve of each; printed as a table, returned as rows."""
+    """GPT2_BEFORE against today's defaults with the overrides `new`: per seed, the median training-step CPU time
+    and the val/rmse_norm curve of each; printed as a table, returned as rows."""
     from aermani import console
 
     console.setup()
@@ -201,21 +201,21 @@ def gpt2_curve(steps: int, val_every: int, seeds: list[int], new: list[str], war
                          "run_wall_s": round(time.perf_counter() - wall, 1), "val_rmse_norm": c.val})
             print(f"seed {seed} {label}: {rows[-1]['step_ms_cpu']} ms CPU a step (median after {warmup}), "
                   f"val/rmse_norm " + " ".join(f"{k}:{v:.4f}" for k, v in c.val.items()), flush=True)
-    old = [r for r in rows if r["variant"] == "old"]
-    new = [r for r in rows if r["variant"] == "new"]
-    t_old = statistics.median(r["step_ms_cpu"] for r in old)
-    t_new = statistics.median(r["step_ms_cpu"] for r in new)
+    olds = [r for r in rows if r["variant"] == "old"]
+    news = [r for r in rows if r["variant"] == "new"]
+    t_old = statistics.median(r["step_ms_cpu"] for r in olds)
+    t_new = statistics.median(r["step_ms_cpu"] for r in news)
     print(f"gpt2 training step (Lightning, batch 256, 1 thread): old {t_old:.1f} ms CPU, new {t_new:.1f} ms: "
           f"{t_old / t_new:.2f}x (medians over seeds {' '.join(map(str, seeds))})")
     print(f"{'step':>6} " + " ".join(f"{'old s' + str(s):>9} {'new s' + str(s):>9}" for s in seeds)
           + f" {'old mean':>9} {'new mean':>9} {'new-old':>8} {'old seed sd':>11}")
-    for step in old[0]["val_rmse_norm"]:
-        o = [r["val_rmse_norm"][step] for r in old]
-        n = [r["val_rmse_norm"][step] for r in new]
+    for step in olds[0]["val_rmse_norm"]:
+        o = [r["val_rmse_norm"][step] for r in olds]
+        n = [r["val_rmse_norm"][step] for r in news]
         sd = statistics.stdev(o) if len(o) > 1 else float("nan")
         print(f"{step:>6} " + " ".join(f"{a:>9.4f} {b:>9.4f}" for a, b in zip(o, n))
-              + f" {statistics.mean(o):>9.4f} {statistics.mean(n):>9.4f} {statistics.mean(n) - statistics.mean(o):>+8.4f}"
-              f" {sd:>11.4f}")
+              + f" {statistics.mean(o):>9.4f} {statistics.mean(n):>9.4f}"
+              f" {statistics.mean(n) - statistics.mean(o):>+8.4f} {sd:>11.4f}")
     rows.append({"bench": "gpt2_curve_summary", "old": " ".join(GPT2_BEFORE), "new": " ".join(new) or "defaults",
                  "old_step_ms_cpu": t_old, "new_step_ms_cpu": t_new, "ratio_cpu": round(t_old / t_new, 2)})
     return rows
