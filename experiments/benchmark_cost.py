@@ -1,5 +1,5 @@
 """Where a benchmark's time goes: the per-stage breakdown of one or more runs of the benchmark plan (or of the
-experiments/benchmark.sh it replaced: both print one "<step> <run>: <seconds> s" line per step), side by side,
+shell runner it replaced, benchmark.sh: both print one "<step> <run>: <seconds> s" line per step), side by side,
 with each stage's ratio to the first run (the baseline).
 
     python -m experiments.benchmark_cost before=outputs/old.log after=outputs/new.log [--wall before=8100 after=2400]
