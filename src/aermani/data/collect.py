@@ -88,8 +88,13 @@ def _jobs(c: dict) -> list[dict]:
     return jobs
 
 
-def fly(job: dict, c: dict) -> dict:
-    """Run one (sub-)flight; returns per-sample arrays (no labels/segments yet)."""
+def fly(job: dict, c: dict, controller=None, outcome: dict | None = None) -> dict:
+    """Run one (sub-)flight; returns per-sample arrays (no labels/segments yet).
+
+    ``controller(job, c, params, dt_c) -> (command, inner)`` replaces the job's own (``_controller``): the on-policy
+    flights' learned closed loop (eval/onpolicy_flights.py). ``outcome``, when given, is filled with how the flight
+    ended, and a flight that leaves the envelope (checked at every logged sample), commands a non-finite tau or
+    crashes the physics ends there, its log cut ``outcome["drop_s"]`` before the failure, instead of raising."""
     from aermani.control.trajectories import build_trajectory
     from aermani.sim.params import SimParams
     from aermani.sim.vehicle import AerialManipulatorSim
@@ -107,10 +112,11 @@ def fly(job: dict, c: dict) -> dict:
     log.update(t=np.zeros(n_log), payload_mass=np.zeros(n_log), attached=np.zeros(n_log, bool),
                motor_thrusts=np.zeros((n_log, 4)), ee_pos=np.zeros((n_log, 3)))
     sim = AerialManipulatorSim(params, seed=job["sim_seed"], gui=False)
+    failure, i, j = None, 0, -1
     try:
         chi0, _, _ = traj(0.0)
         sim.reset(chi0)
-        controller, inner = _controller(job, c, params, dt_c)
+        command, inner = (controller or _controller)(job, c, params, dt_c)
         push = excitation.signal(job, c, n_ctrl)  # input excitation on top of the command (collection excite)
         if job["attach_all"] and job["payload_kg"] > 0:
             sim.attach_payload(job["payload_kg"])
@@ -129,13 +135,21 @@ def fly(job: dict, c: dict) -> dict:
                 e += 1
             chi, chi_dot = sim.measure()
             chi_d, chi_dot_d, chi_ddot_d = ref[0][i], ref[1][i], ref[2][i]
-            tau = np.asarray(controller(chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d), dtype=np.float64)
+            tau = np.asarray(command(chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d), dtype=np.float64)
             if push is not None:
                 tau = tau + push[i]
+            if outcome is not None and not np.all(np.isfinite(tau)):
+                failure = (t, "non-finite command")
+                break
             if i % k_log == 0:
                 j = i // k_log
                 ct, cdt = sim.true_state()
-                if j % 50 == 0:  # cheap periodic check; the whole log is checked at the end
+                if outcome is not None:
+                    reason = _envelope_failure(ct[None])
+                    if reason:
+                        failure = (t, reason)
+                        break
+                elif j % 50 == 0:  # cheap periodic check; the whole log is checked at the end
                     _check_envelope(ct[None], job, t)
                 log["t"][j] = job["t0"] + t
                 log["chi"][j], log["chi_dot"][j], log["tau"][j] = chi, chi_dot, tau
@@ -153,11 +167,18 @@ def fly(job: dict, c: dict) -> dict:
                                      None if push is None else push[i])
                 if i % k_log == 0:
                     log["tau"][i // k_log] = applied
+    except Exception as exc:  # a crashing physics step fails a flight that reports its outcome
+        if outcome is None:
+            raise
+        failure = (i * dt_c, f"exception:{type(exc).__name__}:{exc}"[:200])
     finally:
         sim.close()
+    if outcome is not None:
+        log = _cut(log, failure, j, float(outcome.get("drop_s", 0.0)) * float(c["log_hz"]), outcome)
     _check_envelope(log["chi_true"], job, job["duration_s"])
-    log["condition_mass"] = np.full(n_log, job["payload_kg"])
-    log["trajectory_family"] = np.full(n_log, FAMILY.get(job["traj_kind"], -1), dtype=np.int64)
+    n = len(log["t"])
+    log["condition_mass"] = np.full(n, job["payload_kg"])
+    log["trajectory_family"] = np.full(n, FAMILY.get(job["traj_kind"], -1), dtype=np.int64)
     return log
 
 
@@ -182,6 +203,15 @@ def segment_starts(jobs: list[dict], c: dict) -> list[int]:
     return out
 
 
+def _cut(log: dict, failure, j_fail: int, drop: float, outcome: dict) -> dict:
+    """The log of a flight that reports its outcome: whole when it did not fail, else its samples before
+    ``drop`` samples ahead of the failing one (the failing sample j_fail itself is never kept)."""
+    n = len(log["t"]) if failure is None else max(0, j_fail - int(round(drop)))
+    outcome.update(failed=failure is not None, t_fail=None if failure is None else float(failure[0]),
+                   failure="" if failure is None else failure[1], kept_samples=n)
+    return {k: v[:n] for k, v in log.items()}
+
+
 def _controller(job: dict, c: dict, params, dt_c: float):
     """(command, inner) for the flight. command(chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d) -> tau once per control
     step. The data-collection PID cascade holds it until the next step (inner None). Job controller "asmc"
@@ -195,21 +225,33 @@ def _controller(job: dict, c: dict, params, dt_c: float):
         pid = PIDCascade(**excitation.pid_kwargs(c["pid"], job.get("pid_scale")))
         pid.reset()
         return (lambda *ref_state: pid.command(*ref_state, dt_c)), None
-    from aermani.control.asmc import AdaptiveSlidingModeController
     from aermani.control.nominal import NominalResidual
 
-    asmc = AdaptiveSlidingModeController({**job.get("asmc", {}), "control_hz": float(c["control_hz"])}, params)
     prior = NominalResidual(params) if job.get("prior", "nominal") == "nominal" else None
-    h_hat = [None]
+    return asmc_controller(c, params, job.get("asmc", {}),
+                           lambda chi, chi_dot, chi_ddot_d, tau_held: None if prior is None else prior(chi, chi_ddot_d))
+
+
+def asmc_controller(c: dict, params, asmc_cfg: dict, h_source):
+    """(command, inner) of the closed loop's ASMC at the data control rate, its attitude and joint rows refreshed by
+    inner at every physics step. ``h_source(chi, chi_dot, chi_ddot_d, tau_held) -> H_hat`` once per control step
+    (tau_held: the command held on the vehicle until then, the closed loop's predictor frame input); the inner
+    rows hold that H_hat."""
+    from aermani.control.asmc import AdaptiveSlidingModeController
+
+    asmc = AdaptiveSlidingModeController({**asmc_cfg, "control_hz": float(c["control_hz"])}, params)
+    h_hat, held = [None], [np.zeros(CHI_DIM)]
 
     def command(chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d):
-        h_hat[0] = None if prior is None else prior(chi, chi_ddot_d)
-        return asmc.command(chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d, h_hat=h_hat[0])
+        h_hat[0] = h_source(chi, chi_dot, chi_ddot_d, held[0])
+        held[0] = asmc.command(chi, chi_dot, chi_d, chi_dot_d, chi_ddot_d, h_hat=h_hat[0])
+        return held[0]
 
     def inner(chi, chi_dot, reference, tau):
         tau = tau.copy()
         tau[3:6] = asmc.attitude_rows(chi, chi_dot, h_hat=h_hat[0])
         tau[6:] = asmc.joint_rows(chi, chi_dot, *reference, h_hat=h_hat[0])
+        held[0] = tau
         return tau
 
     return command, inner
@@ -232,9 +274,23 @@ def _fly_inner(sim, inner, tau: np.ndarray, n_sub: int, reference, push=None) ->
     return total / n_sub
 
 
+def _outside_envelope(chi_true: np.ndarray) -> np.ndarray:
+    """(n,) bool: the rows of chi_true (n, 8) that are NaN, below 5 cm or tilted beyond 80 deg."""
+    return ~np.isfinite(chi_true).all(1) | (chi_true[:, 2] < 0.05) | (np.abs(chi_true[:, 3:5]).max(1) > 80 * DEG)
+
+
+def _envelope_failure(chi_true: np.ndarray) -> str:
+    """Why the first row of chi_true (n, 8) outside the envelope is outside ('' when none is)."""
+    bad = _outside_envelope(chi_true)
+    if not bad.any():
+        return ""
+    row = chi_true[int(np.flatnonzero(bad)[0])]
+    return f"left the flight envelope (chi={np.round(row, 3).tolist()})"
+
+
 def _check_envelope(chi_true: np.ndarray, job: dict, t: float) -> None:
     """chi_true (n, 8): raise if any row is NaN, below 5 cm or tilted beyond 80 deg."""
-    bad = ~np.isfinite(chi_true).all(1) | (chi_true[:, 2] < 0.05) | (np.abs(chi_true[:, 3:5]).max(1) > 80 * DEG)
+    bad = _outside_envelope(chi_true)
     if bad.any():
         row = chi_true[int(np.flatnonzero(bad)[0])]
         raise RuntimeError(f"{job['split']} flight {job['flight']} chunk {job['chunk']} left the flight envelope "

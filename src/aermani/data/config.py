@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, Dict, List, Optional, Union
 
 from aermani.conventions import DATA_SCHEMA, check_rate_divides, to_plain
-from aermani.data import excitation
+from aermani.data import excitation, onpolicy
 from aermani.data.labels import check_derivative_cfg
 from aermani.vehicle import arm_vehicle, vehicle_from_config
 
@@ -106,6 +106,18 @@ class ExciteConfig:
     asmc_prior: str = "nominal"  # the ASMC-flown modes' H_hat: nominal (first-principles prior) | zero
 
 
+@dataclass
+class OnPolicyConfig:
+    """data.collection=onpolicy: the rounds' predictors and the guards their flights are flown with
+    (data/onpolicy.py; the flights: eval/onpolicy_flights.py). Enters the cache key only under onpolicy."""
+
+    predictors: List[str] = field(default_factory=list)  # the predictor folders of rounds 0..r-1, in order
+    # The closed loop's guards as Table II flies them (their defaults: eval.h_filter_hz, predictor.clip_frames_std)
+    h_filter_hz: Optional[float] = 2.0
+    clip_frames_std: Optional[float] = 4.0
+    drop_before_failure_s: Num = 1.0  # a flight that fails keeps its samples up to this long before the failure
+
+
 def _random_trajectory() -> dict:
     """control/trajectories.py RandomSinusoidTrajectory kwargs."""
     return {"kind": "random", "n_terms": 3, "freq_hz": [0.03, 0.25], "angle_freq_hz": [0.03, 0.2], "blend_s": 4.0,
@@ -122,8 +134,10 @@ class DataConfig:
     source: str = "sim"  # one of SOURCES
     root: str = "outputs/datasets"  # relative: from $AERMANI_ROOT if set, else the working directory
     seed: int = 0
-    collection: str = "pid"  # training flights: pid (the paper's PID cascade) | excite (ExciteConfig; excitation.py)
+    # training flights: pid (the paper's PID cascade) | excite (ExciteConfig; excitation.py) | onpolicy (OnPolicyConfig)
+    collection: str = "pid"
     excite: ExciteConfig = field(default_factory=ExciteConfig)
+    onpolicy: OnPolicyConfig = field(default_factory=OnPolicyConfig)
     log_hz: Num = 100  # samples on disk (csv: the logs' rate, checked against their t column)
     control_hz: Num = 100  # PID cascade rate; a multiple of log_hz
     physics_hz: Num = 400  # overrides sim.physics_hz; a multiple of control_hz
@@ -256,10 +270,16 @@ def generating_part(c: dict) -> dict:
     # the simulated datasets keep theirs; sim_source.load_cached refuses an entry written with another arm Mbar.
     if out.get("source") == "sim":
         out.pop("vehicle", None)
-    # The paper's protocol keeps the key it had before the option existed.
-    if out.get("collection", "pid") == "pid":
+    # The paper's protocol keeps the key it had before the options existed; each protocol keys its own section only.
+    collection = out.get("collection", "pid")
+    if collection == "pid":
         out.pop("collection", None)
+    if collection != "excite":
         out.pop("excite", None)
+    if collection == "onpolicy":
+        out["onpolicy"] = onpolicy.key_part(out["onpolicy"])
+    else:
+        out.pop("onpolicy", None)
     # The benchmark flights are cached on their own (data/benchmark_flights.py): the training set keeps its key.
     if isinstance(out.get("validation"), dict):
         out["validation"] = {k: v for k, v in out["validation"].items() if k != "benchmark"}

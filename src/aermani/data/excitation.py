@@ -24,7 +24,9 @@ import inspect
 
 import numpy as np
 
-COLLECTIONS = ("pid", "excite")
+from aermani.data import onpolicy
+
+COLLECTIONS = ("pid", "excite", "onpolicy")  # onpolicy: data/onpolicy.py
 # mode -> (controller, randomized PID gains, excitation)
 MODES = {
     "pid": ("pid", False, None),
@@ -44,7 +46,7 @@ TAPER_S = 2.0  # the excitation rises smoothly from 0 over the first seconds of 
 
 
 def check(c: dict) -> None:
-    """Refuse a bad collection or excite section in one line naming the value and what is allowed."""
+    """Refuse a bad collection, excite or onpolicy section in one line naming the value and what is allowed."""
     if c["collection"] not in COLLECTIONS:
         raise ValueError(f"data.collection={c['collection']!r}; allowed: {', '.join(COLLECTIONS)}")
     if c["collection"] == "pid":
@@ -52,6 +54,9 @@ def check(c: dict) -> None:
     if c["source"] != "sim":
         raise ValueError(f"data.collection={c['collection']!r} flies simulated flights; data source "
                          f"{c['source']!r} allows collection 'pid' only (its logs are what they are)")
+    if c["collection"] == "onpolicy":
+        onpolicy.check(c)
+        return
     e = c["excite"]
     bad = [m for m in e["modes"] if m not in MODES]
     if bad or not e["modes"]:

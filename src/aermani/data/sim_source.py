@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 from aermani.data import config as dcfg
+from aermani.data import onpolicy
 from aermani.data.store import DatasetError, FlightDataset, base_meta, load_dataset, remove_stale_tmp, write_dataset
 from aermani.errors import UserError
 from aermani.vehicle import arm_vehicle
@@ -31,11 +32,13 @@ def load_or_generate(data_cfg, generator=None, verbose: bool = False) -> FlightD
 
     ``generator(c) -> (train, validation, info)`` replaces the simulator (tests, the benchmark flights)."""
     c = _sim_config(data_cfg)
-    if generator is None:
-        from aermani.data.collect import generate as generator
     path = dcfg.resolve_root(c["root"]) / dcfg.cache_key(c)
     if path.exists() and not c["regenerate"]:
         return load_cached(path)
+    if generator is None:
+        if c["collection"] == "onpolicy":
+            raise UserError(onpolicy.needs_generator(path))
+        from aermani.data.collect import generate as generator
     check_payloads(c)
     check_writable(path.parent)
     remove_stale_tmp(path)
@@ -60,6 +63,8 @@ def check_before_work(data_cfg) -> FlightDataset | None:
     path = dcfg.resolve_root(c["root"]) / dcfg.cache_key(c)
     if path.exists() and not c["regenerate"]:
         return load_cached(path)
+    if c["collection"] == "onpolicy":
+        raise UserError(onpolicy.needs_generator(path))
     check_payloads(c)
     check_writable(path.parent)
     return None
