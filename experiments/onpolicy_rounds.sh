@@ -5,7 +5,8 @@
 # same model and seed are retrained on it. Every round is scored like experiments/vehicle_not_controller.sh scores
 # route 1: Table I (open loop), Table II on a reduced cell set with the guards on and off, and the slopes
 # (experiments/feedback_path.py --no-fly). Results: experiments/results/vehicle_not_controller_route3.md. Usage:
-#   OUT=/tmp/onpolicy ROUNDS="0 1 2" CHAINS="linear_window:0 mlp:0" bash experiments/onpolicy_rounds.sh
+#   OUT=/tmp/onpolicy ROUNDS="0 1 2" CHAINS="linear_window:0 mlp:0" ONPOLICY=data.onpolicy.flight_s=100 \
+#     bash experiments/onpolicy_rounds.sh
 # OUT must hold outputs/datasets/ with the benchmark's data (keys edd422d0b4e89f52, 9408a4d6f34304bc) or generates
 # it. Every step runs under nice (NICE, default 10) with one torch thread, one at a time; a step whose output exists
 # is skipped.
@@ -18,6 +19,7 @@ TRIALS=${TRIALS:-2}
 CELLS=${CELLS:-[300]}
 SPEEDS=${SPEEDS:-[0.5]}
 NICE=${NICE:-10}
+ONPOLICY=${ONPOLICY:-}  # further data.onpolicy overrides of every round, e.g. data.onpolicy.flight_s=100
 PY=${PY:-.venv/bin/python}
 export AERMANI_ROOT=$OUT OMP_NUM_THREADS=1 WANDB_MODE=offline WANDB_SILENT=true
 run() { echo "+ $(date -u +%T) $*" >&2; nice -n "$NICE" "$PY" "$@"; }
@@ -37,7 +39,7 @@ for chain in $CHAINS; do
     run_name=${name}_s${seed}_r${r}
     data=()
     if [ "$r" != 0 ]; then
-      data=(data.collection=onpolicy "data.onpolicy.predictors=[${predictors}]")
+      data=(data.collection=onpolicy "data.onpolicy.predictors=[${predictors}]" $ONPOLICY)
       d=$OUT/data/$run_name.txt
       if [ ! -f "$d" ]; then
         run -m aermani.eval.onpolicy_flights "${data[@]}" > "$d.tmp" 2> "${d%.txt}.log"

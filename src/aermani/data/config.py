@@ -116,6 +116,7 @@ class OnPolicyConfig:
     h_filter_hz: Optional[float] = 2.0
     clip_frames_std: Optional[float] = 4.0
     drop_before_failure_s: Num = 1.0  # a flight that fails keeps its samples up to this long before the failure
+    flight_s: Optional[Num] = None  # each round flies the first flight_s of every training path (null: all of it)
 
 
 def _random_trajectory() -> dict:

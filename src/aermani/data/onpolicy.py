@@ -2,8 +2,9 @@
 
 Round 0 is the paper's PID training set (``collection: pid``). ``onpolicy.predictors`` lists the artifacts of rounds
 0..r-1 (a run's ``predictor`` folder); the training set of round r is round r-1's plus one more flight of every
-training path and payload condition of the PID set (the same trajectories, events and sensor seeds), flown by the
-closed loop's ASMC with the last listed predictor as H_hat and the guards set here. Those flights are flown by a
+training path and payload condition of the PID set (the same trajectories, events and sensor seeds; its first
+``onpolicy.flight_s`` when set), flown by the closed loop's ASMC with the last listed predictor as H_hat and the
+guards set here. Those flights are flown by a
 learned model, which this layer cannot load: ``python -m aermani.eval.onpolicy_flights`` generates them into the
 cache; training then finds the entry by its key like any other. The labels are the PID set's (collect.add_labels).
 
@@ -40,6 +41,8 @@ def check(c: dict) -> None:
     k = o["clip_frames_std"]
     if k is not None and not float(k) > 0:
         raise ValueError(f"data.onpolicy.clip_frames_std={k}: null or > 0")
+    if o["flight_s"] is not None and not 0 < float(o["flight_s"]) <= float(c["flight_s"]):
+        raise ValueError(f"data.onpolicy.flight_s={o['flight_s']}: null or in (0, data.flight_s = {c['flight_s']}] s")
     if not float(o["drop_before_failure_s"]) >= 0:
         raise ValueError(f"data.onpolicy.drop_before_failure_s={o['drop_before_failure_s']}: must be >= 0 s")
 

@@ -71,6 +71,9 @@ def generate(c: dict) -> tuple[dict, dict, dict]:
     base = sim_source.load_or_generate({**onpolicy.previous_round(c), "regenerate": False}, generator=generate)
     pid_c = {**c, "collection": "pid"}
     jobs = [j for j in collect._jobs(pid_c) if j["split"] == "train"]
+    if o["flight_s"] is not None:  # the first flight_s of each path (its sub-flights in order, as the PID set's)
+        jobs = [{**j, "duration_s": min(float(j["duration_s"]), float(o["flight_s"]) - float(j["t0"]))}
+                for j in jobs if float(j["t0"]) < float(o["flight_s"])]
     path = o["predictors"][-1]
     make = learned_controller(load_predictor(path, o), o["h_filter_hz"])
     first_flight = int(base.train["flight"].max()) + 1
