@@ -19,6 +19,7 @@ TRIALS=${TRIALS:-2}
 CELLS=${CELLS:-[300]}
 SPEEDS=${SPEEDS:-[0.5]}
 NICE=${NICE:-10}
+CL_ROUNDS=${CL_ROUNDS:-$ROUNDS}  # the rounds whose Table II is flown
 ONPOLICY=${ONPOLICY:-}  # further data.onpolicy overrides of every round, e.g. data.onpolicy.flight_s=100
 PY=${PY:-.venv/bin/python}
 export AERMANI_ROOT=$OUT OMP_NUM_THREADS=1 WANDB_MODE=offline WANDB_SILENT=true
@@ -58,6 +59,7 @@ for chain in $CHAINS; do
       mv "$sl.tmp" "$sl"
     fi
     for g in on off; do
+      case " $CL_ROUNDS " in *" $r "*) ;; *) continue ;; esac
       cl=$OUT/closed_loop_$g/$run_name
       [ -f "$cl/metrics.json" ] || run evaluate.py eval=closed_loop ckpt_path="$tr/predictor" eval.trials="$TRIALS" \
         eval.payloads_g="$CELLS" eval.speeds="$SPEEDS" eval.workers=1 eval.plots=false ${GUARD[$g]} \
