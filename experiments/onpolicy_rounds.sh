@@ -53,11 +53,6 @@ for chain in $CHAINS; do
     ol=$OUT/open_loop/$run_name
     [ -f "$ol/metrics.json" ] || run evaluate.py eval=open_loop ckpt_path="$tr/predictor" eval.n_samples=16 \
       eval.plots=false hydra.run.dir="$ol" > "$ol.log" 2>&1
-    sl=$OUT/slopes/$run_name.txt
-    if [ ! -f "$sl" ]; then
-      run -m experiments.feedback_path --no-fly "$tr/predictor" > "$sl.tmp" 2> "${sl%.txt}.log"
-      mv "$sl.tmp" "$sl"
-    fi
     for g in on off; do
       case " $CL_ROUNDS " in *" $r "*) ;; *) continue ;; esac
       cl=$OUT/closed_loop_$g/$run_name
@@ -65,6 +60,11 @@ for chain in $CHAINS; do
         eval.payloads_g="$CELLS" eval.speeds="$SPEEDS" eval.workers=1 eval.plots=false ${GUARD[$g]} \
         hydra.run.dir="$cl" > "$cl.log" 2>&1
     done
+    sl=$OUT/slopes/$run_name.txt
+    if [ ! -f "$sl" ]; then
+      run -m experiments.feedback_path --no-fly "$tr/predictor" > "$sl.tmp" 2> "${sl%.txt}.log"
+      mv "$sl.tmp" "$sl"
+    fi
     predictors=${predictors:+$predictors,}$tr/predictor
   done
 done
