@@ -68,7 +68,7 @@ def test_the_cli_refuses_a_bad_collection_before_any_flight(tmp_path, capsys):
 
     assert generate.main(["data.collection=random", "--root", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
-    assert err == "error: data.collection='random'; allowed: pid, excite" and not list(tmp_path.iterdir())
+    assert err == "error: data.collection='random'; allowed: pid, excite, onpolicy" and not list(tmp_path.iterdir())
 
 
 def test_signals_stay_within_their_amplitudes():

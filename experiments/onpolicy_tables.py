@@ -1,0 +1,124 @@
+"""Tables of experiments/onpolicy_rounds.sh's runs (issue 24, route 3): per chain (model, seed) and round, Table I on
+the PID training set's H std (experiments/common_scale.py), the reduced Table II with the guards on and off (failures
+and when they happened), the on-policy flights each round added, and the slope row of experiments/feedback_path.py.
+
+    python -m experiments.onpolicy_tables /tmp/onpolicy --reference /tmp/onpolicy/train/linear_window_s0_r0/predictor
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+
+from experiments.common_scale import COLUMNS, rescored
+
+RUN = re.compile(r"^(?P<chain>.+_s\d+)_r(?P<round>\d+)$")
+
+
+def _runs(out: Path) -> dict[str, list[tuple[int, str]]]:
+    """chain -> [(round, run name)] of the trained runs, rounds in order."""
+    chains: dict[str, list[tuple[int, str]]] = {}
+    for p in sorted((out / "train").glob("*/metrics.json")):
+        m = RUN.match(p.parent.name)
+        if m:
+            chains.setdefault(m["chain"], []).append((int(m["round"]), p.parent.name))
+    return {k: sorted(v) for k, v in chains.items()}
+
+
+def _json(p: Path) -> dict | None:
+    return json.loads(p.read_text()) if p.is_file() else None
+
+
+def table1(out: Path, h_std: np.ndarray) -> str:
+    lines = ["| chain | round | " + " | ".join(COLUMNS) + " | own-scale mean |", "|---" * (len(COLUMNS) + 3) + "|"]
+    for chain, rounds in _runs(out).items():
+        for r, name in rounds:
+            m = _json(out / "open_loop" / name / "metrics.json")
+            if m is None:
+                continue
+            row = rescored(m, h_std)
+            lines.append(f"| {chain} | {r} | " + " | ".join(f"{v:.3f}" for v in row.values())
+                         + f" | {m['open_loop/rmse_norm']:.3f} |")
+    return "\n".join(lines)
+
+
+def _trials(folder: Path) -> str:
+    """The failed trials' times (t_fail - t_handover, s after the hand-over)."""
+    p = folder / "closed_loop_trials.csv"
+    if not p.is_file():
+        return ""
+    rows = [r for r in csv.DictReader(p.open()) if r["failed"] == "True"]
+    return ", ".join(f"{float(r['t_fail']) - float(r['t_handover']):.2f} s" for r in rows)
+
+
+def _m(v) -> str:
+    """A cell's RMSE; n/a where every trial failed (metrics.json holds null)."""
+    return "n/a" if v is None or not np.isfinite(v) else f"{v:.3f}"
+
+
+def table2(out: Path) -> str:
+    lines = ["| chain | round | guards | cells: RMSE [m] (failures/trials) | failed after hand-over |",
+             "|---|---|---|---|---|"]
+    for chain, rounds in _runs(out).items():
+        for r, name in rounds:
+            for g in ("on", "off"):
+                m = _json(out / f"closed_loop_{g}" / name / "metrics.json")
+                if m is None:
+                    continue
+                cells = sorted({k.split("/")[1] for k in m if k.endswith("/rmse_mean")})
+                text = ", ".join(f"{c} {_m(m[f'closed_loop/{c}/rmse_mean'])} ({m[f'closed_loop/{c}/failures']}/"
+                                 f"{m[f'closed_loop/{c}/trials']})" for c in cells)
+                lines.append(f"| {chain} | {r} | {g} | {text} | {_trials(out / f'closed_loop_{g}' / name)} |")
+    return "\n".join(lines)
+
+
+def flights(out: Path) -> str:
+    lines = ["| chain | round | on-policy flights added (each round's model flew them) |", "|---|---|---|"]
+    for chain, rounds in _runs(out).items():
+        for r, name in rounds:
+            p = out / "data" / f"{name}.txt"
+            if p.is_file():
+                added = [ln for ln in p.read_text().splitlines() if ln.startswith(f"round {r} flight")]
+                keys = [ln.split()[1] for ln in p.read_text().splitlines() if ln.startswith("key")]
+                lines.append(f"| {chain} | {r} | key {keys[0] if keys else '?'}: "
+                             + "; ".join(ln.split(": ", 1)[1].replace("|", "/") for ln in added) + " |")
+    return "\n".join(lines)
+
+
+def slopes(out: Path) -> str:
+    lines = []
+    for chain, rounds in _runs(out).items():
+        for r, name in rounds:
+            p = out / "slopes" / f"{name}.txt"
+            if not p.is_file():
+                continue
+            text = p.read_text().splitlines()
+            if not lines:
+                lines += [ln for ln in text if ln.strip().startswith("model")][:1]
+            lines += [ln for ln in text if ln.startswith(name[:20]) or ln.startswith("predictor")]
+            phys = [ln for ln in text if ln.startswith("physics")]
+    return "\n".join(lines + (phys if lines else []))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("out", type=Path)
+    ap.add_argument("--reference", required=True, help="a PID-trained run's predictor: the Table I scale")
+    a = ap.parse_args(argv)
+    from aermani.runtime.batch import BatchPredictor
+
+    h_std = np.asarray(BatchPredictor(a.reference).h_std, dtype=float).reshape(-1)
+    print("Table I (normalized RMSE of H_t on the PID training set's H std)\n\n" + table1(a.out, h_std))
+    print("\nTable II, reduced (position RMSE [m], mean over the trials flown through)\n\n" + table2(a.out))
+    print("\nOn-policy flights\n\n" + flights(a.out))
+    print("\nSlopes dH/dtau_(t-1), diagonal (experiments/feedback_path.py)\n\n```\n" + slopes(a.out) + "\n```")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
