@@ -68,7 +68,9 @@ def load_predictor(path, o: dict):
 def generate(c: dict) -> tuple[dict, dict, dict]:
     """sim_source.load_or_generate's generator for a resolved onpolicy config: (train, validation, info)."""
     o = c["onpolicy"]
-    base = sim_source.load_or_generate({**onpolicy.previous_round(c), "regenerate": False}, generator=generate)
+    before = {**onpolicy.previous_round(c), "regenerate": False}
+    # round 0 (the PID set) is the simulator's own generation; a later round is this one's
+    base = sim_source.load_or_generate(before, generator=generate if before["collection"] == "onpolicy" else None)
     pid_c = {**c, "collection": "pid"}
     jobs = [j for j in collect._jobs(pid_c) if j["split"] == "train"]
     if o["flight_s"] is not None:  # the first flight_s of each path (its sub-flights in order, as the PID set's)
