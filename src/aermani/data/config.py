@@ -143,9 +143,11 @@ class DataConfig:
     control_hz: Num = 100  # PID cascade rate; a multiple of log_hz
     physics_hz: Num = 400  # overrides sim.physics_hz; a multiple of control_hz
     payloads_g: List[Num] = field(default_factory=lambda: [0, 200, 400])  # one training flight per payload
-    flight_s: Num = 300  # per payload condition (3 x 5 min at 100 Hz = 90,000 samples)
+    # per payload condition (3 x 5 min at 100 Hz = 90,000 samples); k x 300: k times the paper's data (100x: 9M)
+    flight_s: Num = 300
     segment_s: Num = 10  # train/val split unit; windows never cross a segment
-    chunks_per_flight: int = 1  # >1: fly each condition as independent sub-flights (balances the pool)
+    # >1: fly each condition as independent sub-flights (balances the pool; a worker holds one sub-flight)
+    chunks_per_flight: int = 1
     processes: int = 2  # (serving) worker processes for the flights; results do not depend on it
     validation: ValidationFlightConfig = field(default_factory=ValidationFlightConfig)
     derivative: DerivativeConfig = field(default_factory=DerivativeConfig)
