@@ -120,23 +120,52 @@ def _child_generate(root: str, overrides: list[str]) -> None:
                       "bytes": sum(os.path.getsize(os.path.join(ds.path, f)) for f in os.listdir(ds.path))}))
 
 
+class _StepClock:
+    """(wall, process CPU) of the training steps after `warmup`, as Lightning runs them (data loading included)."""
+
+    def __init__(self, warmup: int):
+        import lightning as L
+
+        class Clock(L.Callback):
+            def on_train_batch_start(cb, trainer, *args):
+                if trainer.global_step == warmup:
+                    self.start = (time.perf_counter(), time.process_time())
+
+            def on_train_batch_end(cb, trainer, *args):
+                self.end = (time.perf_counter(), time.process_time())
+
+        self.callback, self.start, self.end = Clock(), None, None
+
+    def elapsed(self) -> tuple[float, float]:
+        return self.end[0] - self.start[0], self.end[1] - self.start[1]
+
+
 def _child_train(root: str, overrides: list[str], steps: int, warmup: int, model: str) -> None:
+    import lightning as L
     import torch
+    from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
     from aermani import console
+    from aermani.config_files import CONF_DIR
     from aermani.data.datamodule import FlightDataModule
-    from experiments.bench_train import compose_train, lightning
+    from aermani.training.run import build_module
 
     console.setup()
     torch.set_num_threads(1)
-    cfg = compose_train(model, [*overrides, f"data.root={root}"])
+    with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
+        cfg = compose("train", overrides=[f"model={model}", *overrides, f"data.root={root}"])
     dm = FlightDataModule(OmegaConf.to_container(cfg.data, resolve=True),
                           {"history": int(cfg.window.history), "horizon": int(cfg.window.horizon)})
     t0 = time.perf_counter()
     dm.setup()
     setup_s = time.perf_counter() - t0
-    wall, cpu, _ = lightning(cfg, dm, steps, warmup)
+    clock = _StepClock(warmup)
+    trainer = L.Trainer(accelerator="cpu", devices=1, max_steps=warmup + steps, logger=False,
+                        enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
+                        limit_val_batches=0, gradient_clip_val=1.0, callbacks=[clock.callback])
+    trainer.fit(build_module(cfg, dm.spec), datamodule=dm)
+    wall, cpu = clock.elapsed()
     print(json.dumps({"steps_per_s": round(steps / wall, 3), "cpu_ms_per_step": round(1e3 * cpu / steps, 2),
                       "setup_s": round(setup_s, 1), "train_windows": dm.num_train_windows, "data_key": dm.data_key,
                       "samples": len(dm.dataset.train["t"])}))
@@ -159,6 +188,11 @@ def bench_scales(scales: list[int], root: str, job_s: float) -> list[dict]:
                      "cpu_s_per_sim_min": round(r["cpu_s"] / (r["sim_s"] / 60), 3),
                      "loadavg": round(os.getloadavg()[0], 2)})
         print(json.dumps(rows[-1]), flush=True)
+    scale_table(rows)
+    return rows
+
+
+def scale_table(rows: list[dict]) -> None:
     base = rows[0]
     print(f"\n{'scale':>5}{'jobs':>5}{'sim s':>9}{'samples':>10}{'wall s':>8}{'cpu s':>8}{'cpu/sim min':>12}"
           f"{'cpu vs first':>13}{'peak GiB':>9}{'GB disk':>8}")
@@ -166,7 +200,6 @@ def bench_scales(scales: list[int], root: str, job_s: float) -> list[dict]:
         print(f"{r['scale']:>5}{r['jobs']:>5}{r['sim_s']:>9.0f}{r['samples']:>10}{r['elapsed_s']:>8.1f}{r['cpu_s']:>8.1f}"
               f"{r['cpu_s_per_sim_min']:>12.3f}{r['cpu_s'] / base['cpu_s']:>12.1f}x{r['peak_rss_gib']:>9.2f}"
               f"{r['bytes'] / 1e9:>8.2f}")
-    return rows
 
 
 def project(rows: list[dict], scale: int, processes: int) -> dict:
@@ -223,13 +256,18 @@ def bench_train_scales(scales: list[int], root: str, job_s: float, steps: int, w
         for k in scales:
             r = _timed_child(["--child", "train", "--root", root, "--steps", str(steps), "--warmup", str(warmup),
                               "--model", model, *scale_overrides(k, job_s)])
-            print(json.dumps({"bench": "train_scale_run", "scale": k, **r}), flush=True)
+            print(json.dumps({"bench": "train_scale_run", "scale": k, "model": model, "steps": steps,
+                              "warmup": warmup, **r}), flush=True)
             runs[k].append(r)
+    return train_table(runs, model, steps, warmup)
+
+
+def train_table(runs: dict, model: str, steps: int, warmup: int) -> list[dict]:
+    """Medians per scale of the runs {scale: [run]}, ratios to the first scale."""
     rows, base = [], None
-    for k in scales:
-        v = runs[k]
+    for k, v in runs.items():
         row = {"bench": "train_scale", "model": model, "scale": k, "steps": steps, "warmup": warmup,
-               "repeats": repeats, "samples": v[0]["samples"], "train_windows": v[0]["train_windows"],
+               "repeats": len(v), "samples": v[0]["samples"], "train_windows": v[0]["train_windows"],
                "steps_per_s": statistics.median(r["steps_per_s"] for r in v),
                "cpu_ms_per_step": statistics.median(r["cpu_ms_per_step"] for r in v),
                "setup_s": statistics.median(r["setup_s"] for r in v),
@@ -248,11 +286,34 @@ def bench_train_scales(scales: list[int], root: str, job_s: float, steps: int, w
     return rows
 
 
+def summarize(logs: list[str], project_scale: int | None, steps: int, warmup: int) -> None:
+    """The tables (and projection) again from the JSON lines earlier runs printed: runs cut short keep their rows
+    (`steps`, `warmup`: those of runs whose lines do not state them)."""
+    gen, runs, meta = [], {}, {}
+    for path in logs:
+        for ln in Path(path).read_text().splitlines():
+            if not ln.startswith("{"):
+                continue
+            r = json.loads(ln)
+            if r.get("bench") == "datagen_scale":
+                gen.append(r)
+            elif r.get("bench") == "train_scale_run":
+                runs.setdefault(r["scale"], []).append(r)
+                meta = {"model": r.get("model", "regime_diffusion"), "steps": r.get("steps", steps),
+                        "warmup": r.get("warmup", warmup)}
+    if gen:
+        scale_table(gen)
+        if project_scale:
+            project(gen, project_scale, int(build_cfg([]).get("processes", 2)))
+    if runs:
+        train_table(dict(sorted(runs.items())), meta["model"], meta["steps"], meta["warmup"])
+
+
 def scale_main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="experiments.bench_datagen")
     ap.add_argument("--scales", type=int, nargs="+", help="generate the protocol at these multiples of its length")
     ap.add_argument("--train", type=int, nargs="+", help="time training on the protocol at these multiples")
-    ap.add_argument("--root", required=True, help="dataset root the scales are generated into and trained from")
+    ap.add_argument("--root", default="outputs/scale", help="dataset root the scales are generated into and trained from")
     ap.add_argument("--job-s", type=float, default=3000.0, help="longest flight job [s] (longer: sub-flights)")
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--warmup", type=int, default=20)
@@ -261,6 +322,7 @@ def scale_main(argv: list[str]) -> int:
     ap.add_argument("--project", type=int, help="after --scales: project this scale from the largest measured")
     ap.add_argument("--tile", type=int, nargs=2, metavar=("FROM", "COPIES"),
                     help="NOT SIMULATED: the cached FROM-scale flights written COPIES times as the FROMxCOPIES set")
+    ap.add_argument("--summarize", nargs="+", metavar="LOG", help="reprint the tables from earlier runs' output")
     ap.add_argument("--child", choices=("gen", "train"), help=argparse.SUPPRESS)
     ap.add_argument("overrides", nargs="*")
     a = ap.parse_args(argv)
@@ -278,6 +340,8 @@ def scale_main(argv: list[str]) -> int:
         raise SystemExit(f"--steps, --repeats >= 1, --warmup >= 0, --job-s > 0; got {a.steps}, {a.repeats}, "
                          f"{a.warmup}, {a.job_s}")
     _header(argv)
+    if a.summarize:
+        summarize(a.summarize, a.project, a.steps, a.warmup)
     if a.scales:
         rows = bench_scales(a.scales, a.root, a.job_s)
         if a.project:

@@ -46,7 +46,9 @@ directory is renamed onto ``<parent>/<name>`` (atomic on POSIX). On any error th
 an existing complete dataset is never overwritten unless ``overwrite=True`` (then swapped in by
 rename, the old one removed afterwards). A writer killed outright (SIGKILL) leaves only its
 ``.tmp-*`` directory, which ``remove_stale_tmp`` drops. Loading verifies every required field, shapes and dtypes
-against the schema and meta, finiteness, and zip CRCs; errors name the file and the field.
+against the schema and meta, finiteness, and zip CRCs; errors name the file and the field. The loaded fields are
+read-only memory maps of the stored members (a split may be written as parts, e.g. one per flight, streamed into
+one member per field), so a dataset larger than memory trains from its file.
 """
 
 from __future__ import annotations
