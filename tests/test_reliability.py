@@ -285,7 +285,7 @@ def test_full_disk_keeps_the_previous_dataset(tmp_path, monkeypatch):
     empty = {k: v[:0] for k, v in arrays.items()}
     path = store.write_dataset(tmp_path / "key", arrays, empty, {"schema": DATA_SCHEMA})
     before = _tree_hashes(path)
-    monkeypatch.setattr(np.lib.format, "write_array", _full_disk)
+    monkeypatch.setattr(store, "_write_concatenated", _full_disk)  # every field's bytes go through it
     with pytest.raises(UserError, match=r"key/train.npz: disk full .*dataset at .*key is unchanged"):
         store.write_dataset(path, arrays, empty, {"schema": DATA_SCHEMA}, overwrite=True)
     assert _tree_hashes(path) == before

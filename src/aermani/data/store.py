@@ -168,7 +168,7 @@ def _all_finite(a: np.ndarray) -> int | None:
     """None when every value of float array ``a`` (n, ...) is finite, else the first bad row; block by block, so a
     memory-mapped field is read once and its pages released."""
     n = len(a)
-    flat = a.reshape(n, -1)
+    flat = a.reshape(n, -1) if n else a.reshape(0, 0)  # an empty split has no bad row (and -1 is undefined at 0 rows)
     for lo in range(0, n, BLOCK_ROWS):
         ok = np.isfinite(flat[lo:lo + BLOCK_ROWS]).all(1)
         if not ok.all():
