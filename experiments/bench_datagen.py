@@ -216,8 +216,8 @@ def project(rows: list[dict], scale: int, processes: int) -> dict:
            "projected_cpu_s": round(cpu, 0), "projected_wall_s_idle": round(cpu / processes, 0),
            "projected_bytes": round(r["bytes"] * sim_s / r["sim_s"])}
     print(json.dumps(out))
-    print(f"PROJECTION (not measured) of {scale}x from {r['scale']}x's {r['cpu_s_per_sim_min']:.3f} CPU s per simulated "
-          f"minute: {out['projected_cpu_s']:.0f} CPU s, {out['projected_wall_s_idle'] / 60:.1f} min wall on "
+    print(f"PROJECTION (not measured) of {scale}x from {r['scale']}x's {r['cpu_s_per_sim_min']:.3f} CPU s per "
+          f"simulated minute: {out['projected_cpu_s']:.0f} CPU s, {out['projected_wall_s_idle'] / 60:.1f} min wall on "
           f"{processes} idle cores, {out['projected_bytes'] / 1e9:.1f} GB on disk")
     return out
 
@@ -313,7 +313,8 @@ def scale_main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="experiments.bench_datagen")
     ap.add_argument("--scales", type=int, nargs="+", help="generate the protocol at these multiples of its length")
     ap.add_argument("--train", type=int, nargs="+", help="time training on the protocol at these multiples")
-    ap.add_argument("--root", default="outputs/scale", help="dataset root the scales are generated into and trained from")
+    ap.add_argument("--root", default="outputs/scale",
+                    help="dataset root the scales are generated into and trained from")
     ap.add_argument("--job-s", type=float, default=3000.0, help="longest flight job [s] (longer: sub-flights)")
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--warmup", type=int, default=20)
