@@ -92,8 +92,8 @@ def flights(out: Path) -> str:
 
 def slopes(out: Path) -> str:
     lines = []
-    for chain, rounds in _runs(out).items():
-        for r, name in rounds:
+    for rounds in _runs(out).values():
+        for _, name in rounds:
             p = out / "slopes" / f"{name}.txt"
             if not p.is_file():
                 continue

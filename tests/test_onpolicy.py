@@ -27,8 +27,8 @@ def _key(c: dict) -> str:
 
 
 def _round(root: Path, predictors: list, **kw) -> dict:
-    return {**SMALL, "root": str(root), "collection": "onpolicy", "onpolicy": {"predictors": [str(p) for p in predictors]},
-            **kw}
+    return {**SMALL, "root": str(root), "collection": "onpolicy",
+            "onpolicy": {"predictors": [str(p) for p in predictors]}, **kw}
 
 
 @pytest.fixture(scope="module")

@@ -2,7 +2,8 @@
 paths and cache round r's training set.
 
     python -m aermani.eval.onpolicy_flights data.collection=onpolicy data.onpolicy.predictors=[<round0>/predictor]
-    python -m aermani.eval.onpolicy_flights data.collection=onpolicy 'data.onpolicy.predictors=[<r0>,<r1>]' data.root=...
+    python -m aermani.eval.onpolicy_flights data.collection=onpolicy 'data.onpolicy.predictors=[<r0>,<r1>]' \
+        data.root=...
 
 Round r's set is round r-1's (loaded from the cache, or generated first the same way; round 0 is the PID set,
 generated as train.py would) plus every training job of the PID protocol (collect._jobs: the same paths, payload
