@@ -154,6 +154,11 @@ def scored_artifact(train: Step, folder: Path) -> Path:
     return run_artifact(folder) if train.done() else folder / RUN_ARTIFACT
 
 
+def _training_priority(row: str) -> int:
+    """The queue's order: the slow rows' training (the long pole) before the others' (1), scoring last (0)."""
+    return 2 if row.removeprefix(ORACLE) in SLOW else 1
+
+
 def _training_only(job: Job) -> Job:
     """The job's training step alone (none for a job that does not train: the controller alone)."""
     return Job(job.name, tuple(step for step in job.steps if step.name == "train"), job.row)
@@ -182,8 +187,8 @@ def work_off(a, lr_jobs: list[Job], table: Path, jobs, curves: Path) -> list[str
         return [job for job in jobs(rates, read_budgets(budgets_path)) if job.row == row]
 
     def train(row: str) -> None:
-        priority = 2 if row.removeprefix(ORACLE) in SLOW else 1
-        scheduler.submit([_training_only(job) for job in of_row(row)], lambda: budget_rule(row), priority)
+        scheduler.submit([_training_only(job) for job in of_row(row)], lambda: budget_rule(row),
+                         _training_priority(row))
 
     def budget_rule(row: str) -> None:
         raised = curves.is_dir() and raise_budgets(curves, budgets_path, a.steps, a.max_steps, only=(row,))
@@ -203,7 +208,7 @@ def work_off(a, lr_jobs: list[Job], table: Path, jobs, curves: Path) -> list[str
     searching = list(dict.fromkeys(job.row for job in lr_jobs))
     for model in searching:
         scheduler.submit([job for job in lr_jobs if job.row == model], lambda m=model: searched(m),
-                         2 if model in SLOW else 1)
+                         _training_priority(model))
     for row in rows:
         if row.removeprefix(ORACLE) not in searching:
             train(row)
