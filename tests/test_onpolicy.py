@@ -195,6 +195,7 @@ def test_a_failing_flight_is_cut_before_the_failure(tmp_path):
         collect.fly(job, c, controller=flip)
 
 
+@pytest.mark.slow  # four closed-loop generations, ~40 s; the default suite's determinism checks are test_collection's
 def test_a_round_is_reproduced_by_its_seed(round0, tmp_path):
     p = [round0 / "r0" / "predictor"]
     a = sim_source.load_or_generate(_round(tmp_path / "a", p), generator=_generator())
