@@ -26,9 +26,11 @@ _last_stamp_ns = 0
 def write(path: Path, data: bytes | str) -> None:
     """Write a stand-in's file, stamped at least 1 ms after the one before."""
     global _last_stamp_ns
-    path.write_bytes(data) if isinstance(data, bytes) else path.write_text(data)
+    part = path.with_name(path.name + ".part")  # whole or not at all, as the real commands write: a plan's
+    part.write_bytes(data) if isinstance(data, bytes) else part.write_text(data)  # follow-up reads beside a run
     _last_stamp_ns = max(time.time_ns(), _last_stamp_ns + 1_000_000)
-    os.utime(path, ns=(_last_stamp_ns, _last_stamp_ns))
+    os.utime(part, ns=(_last_stamp_ns, _last_stamp_ns))
+    os.replace(part, path)
 
 
 def overrides(command) -> dict[str, str]:
@@ -64,7 +66,7 @@ def _train(folder: Path, o: dict) -> None:
         falling = model == "gpt2" and steps < FALLING_BELOW
         rows = "".join(f"{s},{0.5 - 0.2 * i / max(1, len(at) - 1) if falling else 0.3}\n" for i, s in enumerate(at))
         (folder / "csv").mkdir(exist_ok=True)
-        (folder / "csv" / "metrics.csv").write_text("step,val/rmse_norm\n" + rows)
+        write(folder / "csv" / "metrics.csv", "step,val/rmse_norm\n" + rows)
     write(folder / "metrics.json", json.dumps(metrics))
 
 
