@@ -36,11 +36,15 @@ from .runs import SEEDED, method_of, read_metrics, run_curves
 FLAT = 0.02
 
 
-def curves_by_model(train_dir: Path) -> dict[str, tuple[list[list[tuple[int, float]]], list[float]]]:
-    """model -> (one val/rmse_norm curve [(step, value)] per seed, each seed's train/wall_s); closed-form fits
-    have one point and are skipped."""
+def curves_by_model(train_dir: Path, only: tuple[str, ...] | None = None
+                    ) -> dict[str, tuple[list[list[tuple[int, float]]], list[float]]]:
+    """model (of ``only``, when given: the other models' runs, perhaps training now, are not read) -> (one
+    val/rmse_norm curve [(step, value)] per seed, each seed's train/wall_s); closed-form fits have one point and
+    are skipped."""
     out: dict[str, tuple[list, list]] = {}
     for run in sorted(p for p in train_dir.iterdir() if p.is_dir()):
+        if only is not None and method_of(run.name) not in only:
+            continue
         curve = run_curves(run).get("val/rmse_norm", [])
         metrics = read_metrics(run)
         if SEEDED.match(run.name) and len(curve) > 1 and metrics:
@@ -76,9 +80,7 @@ def raise_budgets(train_dir: Path, budgets_path: Path, steps: int, max_steps: in
     max_steps); rewrite budgets_path ("<model> <steps>" lines) and return one line per raised model."""
     budgets = read_budgets(budgets_path)
     raised = []
-    for name, (curves, _) in curves_by_model(train_dir).items():
-        if only is not None and name not in only:
-            continue
+    for name, (curves, _) in curves_by_model(train_dir, only).items():
         at, values = seed_mean(curves)
         budget = budgets.get(name, steps)
         drop = flattening(at, values)
