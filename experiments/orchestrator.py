@@ -30,7 +30,6 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -142,12 +141,6 @@ def run_job(job: Job, locks: Path) -> list[str]:
     return [f"{job.name} {step.name}" for step in job.steps if step.name in failed]
 
 
-def run(jobs: list[Job], workers: int, locks: Path) -> list[str]:
-    """Every job, ``workers`` at once in the given order; the failed steps."""
-    with ThreadPoolExecutor(workers) as pool:  # each worker waits on its job's commands, one at a time
-        return [f for failed in pool.map(lambda job: run_job(job, locks), jobs) for f in failed]
-
-
 class Scheduler:
     """Jobs run ``workers`` at once, highest ``priority`` first (ties in submission order). ``submit`` takes a group
     of jobs and a follow-up, called in ``wait``'s thread (one at a time, so follow-ups never race) once each job of
@@ -237,3 +230,10 @@ def show(jobs: list[Job]) -> None:
 def python(*args: str) -> tuple[str, ...]:
     """A command line of this interpreter (train.py, evaluate.py, -m <module>)."""
     return (sys.executable, *args)
+
+
+def run(jobs: list[Job], workers: int, locks: Path) -> list[str]:
+    """Every job, ``workers`` at once in the given order; the failed steps."""
+    scheduler = Scheduler(workers, locks)
+    scheduler.submit(jobs)
+    return scheduler.wait()
