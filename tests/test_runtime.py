@@ -15,7 +15,7 @@ from aermani.data.normalization import Normalizer
 from aermani.models.base import MODEL_REGISTRY, WindowSpec, build_model
 from aermani.runtime.artifact import load_artifact, save_artifact
 from aermani.accel.sampler import backends
-from aermani.runtime.online import OnlinePredictor, ZeroPredictor
+from aermani.runtime.online import OnlinePredictor
 from aermani.accel.sampler.fast import LOWERINGS, FastDiffusionSampler
 from aermani.vehicle import arm_vehicle
 
@@ -92,7 +92,6 @@ def test_online_predictor_refuses_bad_width_and_diffusion_only_options(tmp_path)
     with pytest.raises(ValueError, match="diffusion-only"):
         OnlinePredictor(path, backend="native")
     assert OnlinePredictor(path, backend="auto")._sampler is None  # the default backend: every model takes it
-    assert np.all(ZeroPredictor(ARM.h_dim).estimate() == 0)
 
 
 def test_another_sampler_for_the_same_weights(tmp_path):

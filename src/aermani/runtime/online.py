@@ -20,25 +20,6 @@ from aermani.errors import UserError
 from aermani.runtime.artifact import Artifact, load_artifact
 
 
-class ZeroPredictor:
-    """H_hat = 0 always: the paper's "ASMC" row (model=none). h_dim: the controlled vehicle's 6+n."""
-
-    ready = True
-    last_latency_s = 0.0
-
-    def __init__(self, h_dim: int):
-        self.h_dim = int(h_dim)
-
-    def reset(self) -> None:
-        pass
-
-    def push(self, chi, chi_dot, tau_prev) -> None:
-        pass
-
-    def estimate(self) -> np.ndarray:
-        return np.zeros(self.h_dim)
-
-
 class OnlinePredictor:
     """Args:
         artifact: an Artifact or a path to a checkpoint.
