@@ -1,6 +1,8 @@
 """Tables of experiments/onpolicy_rounds.sh's runs (issue 24, route 3): per chain (model, seed) and round, Table I on
-the PID training set's H std (experiments/common_scale.py), the reduced Table II with the guards on and off (failures
-and when they happened), the on-policy flights each round added, and the slope row of experiments/feedback_path.py.
+the PID training set's H std (experiments/common_scale.py; diffusion at the H^1 the closed loop flies, as the
+benchmark's Table I), the reduced Table II with the guards on and off (failures and when they happened), the same two
+over training seeds per model and round, the on-policy flights each round added, and the slope row of
+experiments/feedback_path.py.
 
     python -m experiments.onpolicy_tables /tmp/onpolicy --reference /tmp/onpolicy/train/linear_window_s0_r0/predictor
 """
@@ -17,7 +19,7 @@ import numpy as np
 
 from experiments.common_scale import COLUMNS, rescored
 
-RUN = re.compile(r"^(?P<chain>.+_s\d+)_r(?P<round>\d+)$")
+RUN = re.compile(r"^(?P<chain>(?P<model>.+)_s\d+)_r(?P<round>\d+)$")
 
 
 def _runs(out: Path) -> dict[str, list[tuple[int, str]]]:
@@ -34,14 +36,19 @@ def _json(p: Path) -> dict | None:
     return json.loads(p.read_text()) if p.is_file() else None
 
 
+def _table1_row(out: Path, name: str, h_std: np.ndarray) -> tuple[dict | None, dict | None]:
+    """(the run's metrics, its Table I columns on the reference scale; diffusion at H^1), or (None, None)."""
+    m = _json(out / "open_loop" / name / "metrics.json")
+    return (None, None) if m is None else (m, rescored(m, h_std, step=1))
+
+
 def table1(out: Path, h_std: np.ndarray) -> str:
     lines = ["| chain | round | " + " | ".join(COLUMNS) + " | own-scale mean |", "|---" * (len(COLUMNS) + 3) + "|"]
     for chain, rounds in _runs(out).items():
         for r, name in rounds:
-            m = _json(out / "open_loop" / name / "metrics.json")
+            m, row = _table1_row(out, name, h_std)
             if m is None:
                 continue
-            row = rescored(m, h_std)
             lines.append(f"| {chain} | {r} | " + " | ".join(f"{v:.3f}" for v in row.values())
                          + f" | {m['open_loop/rmse_norm']:.3f} |")
     return "\n".join(lines)
@@ -74,6 +81,39 @@ def table2(out: Path) -> str:
                 text = ", ".join(f"{c} {_m(m[f'closed_loop/{c}/rmse_mean'])} ({m[f'closed_loop/{c}/failures']}/"
                                  f"{m[f'closed_loop/{c}/trials']})" for c in cells)
                 lines.append(f"| {chain} | {r} | {g} | {text} | {_trials(out / f'closed_loop_{g}' / name)} |")
+    return "\n".join(lines)
+
+
+def _spread(values: list[float]) -> str:
+    """mean ± sample std over seeds (the benchmark tables' spread), n/a for none."""
+    v = [x for x in values if x is not None and np.isfinite(x)]
+    if not v:
+        return "n/a"
+    return f"{np.mean(v):.3f} ± {np.std(v, ddof=1) if len(v) > 1 else 0.0:.3f}" + ("" if len(v) == len(values) else
+                                                                                 f" ({len(v)} of {len(values)})")
+
+
+def by_model(out: Path, h_std: np.ndarray) -> str:
+    """Per model and round, over its chains' seeds: Table I's columns and each guard setting's reduced Table II cells
+    (the mean of the seeds' flown-through means; failures over all their trials)."""
+    groups: dict[tuple[str, int], list[str]] = {}
+    for rounds in _runs(out).values():
+        for r, name in rounds:
+            groups.setdefault((RUN.match(name)["model"], r), []).append(name)
+    lines = ["| model | round | seeds | " + " | ".join(COLUMNS) + " | Table II, guards on | guards off |",
+             "|---" * (len(COLUMNS) + 5) + "|"]
+    for (model, r), names in sorted(groups.items()):
+        rows = [row for row in (_table1_row(out, n, h_std)[1] for n in names) if row is not None]
+        table_1 = [_spread([row[c] for row in rows]) if rows else "n/a" for c in COLUMNS]
+        table_2 = []
+        for g in ("on", "off"):
+            runs = [m for m in (_json(out / f"closed_loop_{g}" / n / "metrics.json") for n in names) if m]
+            cells = sorted({k.split("/")[1] for m in runs for k in m if k.endswith("/rmse_mean")})
+            table_2.append(", ".join(
+                f"{c} {_spread([m.get(f'closed_loop/{c}/rmse_mean') for m in runs])} "
+                f"({sum(m[f'closed_loop/{c}/failures'] for m in runs)}/"
+                f"{sum(m[f'closed_loop/{c}/trials'] for m in runs)})" for c in cells) or "not flown")
+        lines.append(f"| {model} | {r} | {len(names)} | " + " | ".join(table_1 + table_2) + " |")
     return "\n".join(lines)
 
 
@@ -115,6 +155,7 @@ def main(argv=None) -> int:
     h_std = np.asarray(BatchPredictor(a.reference).h_std, dtype=float).reshape(-1)
     print("Table I (normalized RMSE of H_t on the PID training set's H std)\n\n" + table1(a.out, h_std))
     print("\nTable II, reduced (position RMSE [m], mean over the trials flown through)\n\n" + table2(a.out))
+    print("\nOver training seeds (mean ± std; Table II failures/trials)\n\n" + by_model(a.out, h_std))
     print("\nOn-policy flights\n\n" + flights(a.out))
     print("\nSlopes dH/dtau_(t-1), diagonal (experiments/feedback_path.py)\n\n```\n" + slopes(a.out) + "\n```")
     return 0
