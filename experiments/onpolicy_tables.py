@@ -93,9 +93,9 @@ def _spread(values: list[float]) -> str:
                                                                                  f" ({len(v)} of {len(values)})")
 
 
-def by_model(out: Path, h_std: np.ndarray) -> str:
-    """Per model and round, over its chains' seeds: Table I's columns and each guard setting's reduced Table II cells
-    (the mean of the seeds' flown-through means; failures over all their trials)."""
+def by_model(out: Path, h_std: np.ndarray, flown: str = "closed_loop") -> str:
+    """Per model and round, over its chains' seeds: Table I's columns and each guard setting's Table II cells from
+    ``<flown>_on`` / ``<flown>_off`` (the mean of the seeds' flown-through means; failures over all their trials)."""
     groups: dict[tuple[str, int], list[str]] = {}
     for rounds in _runs(out).values():
         for r, name in rounds:
@@ -107,7 +107,7 @@ def by_model(out: Path, h_std: np.ndarray) -> str:
         table_1 = [_spread([row[c] for row in rows]) if rows else "n/a" for c in COLUMNS]
         table_2 = []
         for g in ("on", "off"):
-            runs = [m for m in (_json(out / f"closed_loop_{g}" / n / "metrics.json") for n in names) if m]
+            runs = [m for m in (_json(out / f"{flown}_{g}" / n / "metrics.json") for n in names) if m]
             cells = sorted({k.split("/")[1] for m in runs for k in m if k.endswith("/rmse_mean")})
             table_2.append(", ".join(
                 f"{c} {_spread([m.get(f'closed_loop/{c}/rmse_mean') for m in runs])} "
@@ -156,6 +156,8 @@ def main(argv=None) -> int:
     print("Table I (normalized RMSE of H_t on the PID training set's H std)\n\n" + table1(a.out, h_std))
     print("\nTable II, reduced (position RMSE [m], mean over the trials flown through)\n\n" + table2(a.out))
     print("\nOver training seeds (mean ± std; Table II failures/trials)\n\n" + by_model(a.out, h_std))
+    if any(a.out.glob("table2_*/*/metrics.json")):  # experiments/onpolicy_rounds.sh's full Table II, where flown
+        print("\nOver training seeds, the full Table II (4 cells x 5 trials)\n\n" + by_model(a.out, h_std, "table2"))
     print("\nOn-policy flights\n\n" + flights(a.out))
     print("\nSlopes dH/dtau_(t-1), diagonal (experiments/feedback_path.py)\n\n```\n" + slopes(a.out) + "\n```")
     return 0

@@ -57,3 +57,10 @@ def test_a_diffusion_run_is_scored_at_the_h1_it_flies(tmp_path):
     _chain(tmp_path, "regime_diffusion_s0_r0", _open_loop((1.0, 2.0), step1=(2.0, 4.0)), _closed_loop(0.05, 0))
     row = onpolicy_tables.table1(tmp_path, H_STD).splitlines()[2]
     assert row.startswith("| regime_diffusion_s0 | 0 | 2.000 | 2.000 | 2.000 | 2.000 |")
+
+
+def test_the_full_table_ii_is_read_from_its_own_folders(tmp_path):
+    _chain(tmp_path, "mlp_s0_r1", _open_loop((1.0, 2.0)), _closed_loop(0.02, 0))
+    _write(tmp_path / "table2_off" / "mlp_s0_r1", _closed_loop(0.07, 1, trials=5))
+    row = onpolicy_tables.by_model(tmp_path, H_STD, flown="table2").splitlines()[2]
+    assert row.endswith("| not flown | p300_v0.5 0.070 ± 0.000 (1/5) |")
