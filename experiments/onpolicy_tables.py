@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from experiments.common_scale import COLUMNS, rescored
+from experiments.learning_curves import FLAT, flattening, seed_mean
+from experiments.runs import run_curves
 
 RUN = re.compile(r"^(?P<chain>(?P<model>.+)_s\d+)_r(?P<round>\d+)$")
 
@@ -93,6 +95,16 @@ def _spread(values: list[float]) -> str:
                                                                                  f" ({len(v)} of {len(values)})")
 
 
+def _flat(out: Path, names: list[str]) -> str:
+    """The benchmark's budget rule on the seeds' mean curve (experiments/learning_curves.py): its improvement over
+    the last third of the steps, and whether that is under the rule's 2%; "fit" for a closed-form model."""
+    curves = [sorted(c) for c in (run_curves(out / "train" / n).get("val/rmse_norm", []) for n in names)]
+    if not all(len(c) > 1 for c in curves):
+        return "fit"
+    change = flattening(*seed_mean(curves))
+    return f"{'yes' if change < FLAT else 'no'} ({100 * change:+.1f}%)"
+
+
 def by_model(out: Path, h_std: np.ndarray, flown: str = "closed_loop") -> str:
     """Per model and round, over its chains' seeds: Table I's columns and each guard setting's Table II cells from
     ``<flown>_on`` / ``<flown>_off`` (the mean of the seeds' flown-through means; failures over all their trials)."""
@@ -100,8 +112,8 @@ def by_model(out: Path, h_std: np.ndarray, flown: str = "closed_loop") -> str:
     for rounds in _runs(out).values():
         for r, name in rounds:
             groups.setdefault((RUN.match(name)["model"], r), []).append(name)
-    lines = ["| model | round | seeds | " + " | ".join(COLUMNS) + " | Table II, guards on | guards off |",
-             "|---" * (len(COLUMNS) + 5) + "|"]
+    lines = ["| model | round | seeds | " + " | ".join(COLUMNS) + " | Table II, guards on | guards off | flat |",
+             "|---" * (len(COLUMNS) + 6) + "|"]
     for (model, r), names in sorted(groups.items()):
         rows = [row for row in (_table1_row(out, n, h_std)[1] for n in names) if row is not None]
         table_1 = [_spread([row[c] for row in rows]) if rows else "n/a" for c in COLUMNS]
@@ -113,7 +125,7 @@ def by_model(out: Path, h_std: np.ndarray, flown: str = "closed_loop") -> str:
                 f"{c} {_spread([m.get(f'closed_loop/{c}/rmse_mean') for m in runs])} "
                 f"({sum(m[f'closed_loop/{c}/failures'] for m in runs)}/"
                 f"{sum(m[f'closed_loop/{c}/trials'] for m in runs)})" for c in cells) or "not flown")
-        lines.append(f"| {model} | {r} | {len(names)} | " + " | ".join(table_1 + table_2) + " |")
+        lines.append(f"| {model} | {r} | {len(names)} | " + " | ".join(table_1 + table_2) + f" | {_flat(out, names)} |")
     return "\n".join(lines)
 
 

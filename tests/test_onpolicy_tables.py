@@ -50,7 +50,7 @@ def test_seeds_of_a_round_are_one_row_with_their_spread_and_summed_failures(tmp_
     assert "| 2 | 2.000 ± 1.414 | 2.000 ± 1.414 |" in r1
     assert "p300_v0.5 0.030 ± 0.014 (0/4)" in r1
     assert "p300_v0.5 0.500 ± 0.000 (1 of 2) (3/4)" in r1  # the seed whose flights all failed has no RMSE
-    assert rows[("| mlp", "0")].endswith("| p300_v0.5 0.060 ± 0.000 (0/2) | not flown |")
+    assert rows[("| mlp", "0")].endswith("| p300_v0.5 0.060 ± 0.000 (0/2) | not flown | fit |")
 
 
 def test_a_diffusion_run_is_scored_at_the_h1_it_flies(tmp_path):
@@ -63,4 +63,14 @@ def test_the_full_table_ii_is_read_from_its_own_folders(tmp_path):
     _chain(tmp_path, "mlp_s0_r1", _open_loop((1.0, 2.0)), _closed_loop(0.02, 0))
     _write(tmp_path / "table2_off" / "mlp_s0_r1", _closed_loop(0.07, 1, trials=5))
     row = onpolicy_tables.by_model(tmp_path, H_STD, flown="table2").splitlines()[2]
-    assert row.endswith("| not flown | p300_v0.5 0.070 ± 0.000 (1/5) |")
+    assert row.endswith("| not flown | p300_v0.5 0.070 ± 0.000 (1/5) | fit |")
+
+
+def test_the_budget_rule_is_read_on_the_seeds_mean_curve(tmp_path):
+    for seed, last in ((0, 0.97), (1, 0.95)):  # seed mean 1.0 at 2/3 of the budget, 0.96 at its end: 4% better
+        name = f"mlp_s{seed}_r1"
+        _chain(tmp_path, name, _open_loop((1.0, 2.0)), _closed_loop(0.02, 0))
+        (tmp_path / "train" / name / "csv").mkdir()
+        (tmp_path / "train" / name / "csv" / "metrics.csv").write_text(
+            f"step,val/rmse_norm\n99,1.2\n199,1.0\n299,{last}\n")
+    assert onpolicy_tables.by_model(tmp_path, H_STD).splitlines()[2].endswith("| no (+4.0%) |")
